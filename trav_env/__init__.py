@@ -1,0 +1,26 @@
+"""trav-env: rough-terrain robot navigation with B-spline traversability maps.
+
+Importing the package registers its Gymnasium environments (``TravNav-v0``, ...).
+"""
+
+from trav_env.dynamics import DubinsCar, VehicleModel
+from trav_env.maps import PerlinTerrain, RasterTerrain, Terrain, TraversabilityMap
+from trav_env.robot import RobotLimits
+from trav_env.scenarios import Scenario, paper_scenario, random_scenario
+from trav_env.spline import BSplineSurface
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BSplineSurface",
+    "DubinsCar",
+    "PerlinTerrain",
+    "RasterTerrain",
+    "RobotLimits",
+    "Scenario",
+    "Terrain",
+    "TraversabilityMap",
+    "VehicleModel",
+    "paper_scenario",
+    "random_scenario",
+]

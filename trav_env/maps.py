@@ -1,0 +1,568 @@
+"""Terrains and traversability maps.
+
+Two things are kept apart:
+
+* a **terrain** is the true traversability field ``T(x, y)`` in ``[0, 1]`` that the
+  robot physically drives on, evaluable at any point (:class:`PerlinTerrain`,
+  :class:`RasterTerrain`);
+* a **map** (:class:`TraversabilityMap`) is the sampling of a terrain on a
+  uniform grid of spacing ``h``: what a planner or a policy perceives.
+
+Index convention, used everywhere in the package: ``values[i, j]`` is ``T`` at
+``(x[i], y[j])`` (``indexing="ij"``). Coordinates are metres; ``bounds`` are
+``(x_min, x_max, y_min, y_max)``. ``T = 0`` is flat free ground, ``T = 1`` the
+least traversable.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol, runtime_checkable
+
+import noise
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+
+__all__ = [
+    "PerlinTerrain",
+    "RasterTerrain",
+    "Terrain",
+    "TraversabilityMap",
+    "elevation_to_traversability",
+    "grid_axes",
+    "validate_grid",
+]
+
+Bounds = tuple[float, float, float, float]
+
+
+@runtime_checkable
+class Terrain(Protocol):
+    """The true traversability field: ``T(x, y)`` in ``[0, 1]`` at any point (metres)."""
+
+    bounds: Bounds
+
+    def __call__(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
+        """``T`` on arrays of any broadcast shape."""
+        ...
+
+    def value_at(self, x: float, y: float) -> float:
+        """``T`` at one point, without array overhead."""
+        ...
+
+
+def _check_bounds(bounds: ArrayLike) -> Bounds:
+    b = np.asarray(bounds, dtype=float)
+    if b.shape != (4,) or not np.all(np.isfinite(b)):
+        raise ValueError(f"bounds must be 4 finite numbers (x_min, x_max, y_min, y_max), got {bounds!r}")
+    if not (b[0] < b[1] and b[2] < b[3]):
+        raise ValueError(f"bounds must satisfy x_min < x_max and y_min < y_max, got {tuple(b)}")
+    return (float(b[0]), float(b[1]), float(b[2]), float(b[3]))
+
+
+def grid_axes(bounds: ArrayLike, h: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Node coordinates ``(x, y)`` of a uniform grid of spacing ``h`` metres over ``bounds``.
+
+    The extent of each axis must be a whole number of steps ``h``.
+    """
+    b = _check_bounds(bounds)
+    if not (np.isfinite(h) and h > 0):
+        raise ValueError(f"grid spacing h must be a positive number of metres, got {h!r}")
+    axes = []
+    for lo, hi, name in ((b[0], b[1], "x"), (b[2], b[3], "y")):
+        steps = (hi - lo) / h
+        n = round(steps)
+        if n < 1 or abs(steps - n) > 1e-6 * max(1.0, steps):
+            raise ValueError(
+                f"the {name} extent {hi - lo:g} m is not a whole number of steps h={h:g} m"
+            )
+        axes.append(lo + h * np.arange(n + 1))
+    return axes[0], axes[1]
+
+
+def _check_axis(axis: ArrayLike, name: str) -> NDArray[np.float64]:
+    a = np.asarray(axis, dtype=float)
+    if a.ndim != 1 or a.size < 2:
+        raise ValueError(f"axis {name} must be 1-D with at least 2 nodes, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"axis {name} contains NaN or infinite values")
+    if not np.all(np.diff(a) > 0):
+        raise ValueError(f"axis {name} must be strictly increasing")
+    return a
+
+
+def _check_values(values: ArrayLike, nx: int, ny: int) -> NDArray[np.float64]:
+    v = np.asarray(values, dtype=float)
+    if v.shape != (nx, ny):
+        raise ValueError(f"values must have shape (len(x), len(y)) = {(nx, ny)}, got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        bad = int(np.count_nonzero(~np.isfinite(v)))
+        raise ValueError(f"values contain {bad} NaN or infinite entries")
+    return np.ascontiguousarray(v)
+
+
+def validate_grid(
+    values: ArrayLike, x: ArrayLike, y: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
+    """Check a uniform grid and return ``(values, x, y, h)`` as float arrays.
+
+    Raises :class:`ValueError` for a wrong shape, NaN or infinite entries, a
+    non-increasing axis, or spacing that is not uniform and equal on both axes.
+    """
+    xa = _check_axis(x, "x")
+    ya = _check_axis(y, "y")
+    v = _check_values(values, xa.size, ya.size)
+    h = float(xa[-1] - xa[0]) / (xa.size - 1)
+    for a, name in ((xa, "x"), (ya, "y")):
+        if not np.allclose(np.diff(a), h, rtol=1e-6, atol=1e-9 * h):
+            raise ValueError(f"axis {name} must be uniform with the same spacing as x (h={h:g} m)")
+    return v, xa, ya, h
+
+
+# ---------------------------------------------------------------------------
+# terrains
+
+
+@numba.njit(cache=True)
+def _bilinear(
+    values: NDArray[np.float64],
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    out: NDArray[np.float64],
+) -> None:
+    """Bilinear interpolation of ``values`` on axes ``x, y``; points clamped to the raster."""
+    nx = x.shape[0]
+    ny = y.shape[0]
+    for k in range(px.shape[0]):
+        u = min(max(px[k], x[0]), x[nx - 1])
+        v = min(max(py[k], y[0]), y[ny - 1])
+        i = min(max(np.searchsorted(x, u, side="right") - 1, 0), nx - 2)
+        j = min(max(np.searchsorted(y, v, side="right") - 1, 0), ny - 2)
+        tu = (u - x[i]) / (x[i + 1] - x[i])
+        tv = (v - y[j]) / (y[j + 1] - y[j])
+        out[k] = (
+            (1.0 - tu) * (1.0 - tv) * values[i, j]
+            + tu * (1.0 - tv) * values[i + 1, j]
+            + (1.0 - tu) * tv * values[i, j + 1]
+            + tu * tv * values[i + 1, j + 1]
+        )
+
+
+def bilinear(
+    values: NDArray[np.float64],
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+    px: ArrayLike,
+    py: ArrayLike,
+) -> NDArray[np.float64]:
+    """Bilinear interpolation of a grid (``values[i, j]`` at ``(x[i], y[j])``) at points.
+
+    Points outside the grid take the value of the nearest border point.
+    """
+    pxa, pya = np.broadcast_arrays(np.asarray(px, dtype=float), np.asarray(py, dtype=float))
+    out = np.empty(pxa.size)
+    _bilinear(values, x, y, np.ascontiguousarray(pxa).ravel(), np.ascontiguousarray(pya).ravel(), out)
+    return out.reshape(pxa.shape)
+
+
+class RasterTerrain:
+    """Bilinear interpolation of a raster: the truth for maps that come from data.
+
+    Args:
+        values: traversability in ``[0, 1]``, shape ``(len(x), len(y))``.
+        x, y: strictly increasing node coordinates in metres (need not be uniform).
+
+    Points outside the raster take the value of the nearest border point.
+    """
+
+    def __init__(self, values: ArrayLike, x: ArrayLike, y: ArrayLike) -> None:
+        self.x = _check_axis(x, "x")
+        self.y = _check_axis(y, "y")
+        self.values = _check_values(values, self.x.size, self.y.size)
+        self.bounds: Bounds = (float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1]))
+        self._px = np.empty(1)
+        self._py = np.empty(1)
+        self._out = np.empty(1)
+
+    def __call__(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
+        return bilinear(self.values, self.x, self.y, x, y)
+
+    def value_at(self, x: float, y: float) -> float:
+        self._px[0] = x
+        self._py[0] = y
+        _bilinear(self.values, self.x, self.y, self._px, self._py, self._out)
+        return float(self._out[0])
+
+
+class PerlinTerrain:
+    """Perlin-noise traversability (paper, section III), built on :func:`noise.pnoise2`.
+
+    ``T(x, y) = clip((P(x, y) - P_min) / (P_max - P_min), 0, 1)`` with
+    ``P(x, y) = pnoise2(x / scale + ox, y / scale + oy, octaves, persistence,
+    lacunarity, base)``, where ``P_min`` and ``P_max`` are the extremes of ``P``
+    on the map grid of spacing ``h`` over ``bounds``: the map is exactly
+    normalised to ``[0, 1]`` and the field between nodes is clipped to it.
+
+    ``pnoise2``'s ``base`` alone repeats every 256 values, so the seed also sets
+    a coordinate offset ``(ox, oy)`` drawn from ``numpy.random.default_rng(seed)``:
+    every non-negative integer seed gives a different terrain, and the same seed
+    and parameters give the same terrain bitwise.
+
+    Args:
+        bounds: ``(x_min, x_max, y_min, y_max)`` in metres.
+        octaves: number of noise layers (more = finer detail), >= 1.
+        seed: non-negative integer.
+        scale: horizontal length in metres of one unit of noise input (larger = smoother).
+        persistence: amplitude ratio between octaves, in (0, 1].
+        lacunarity: frequency ratio between octaves, >= 1.
+        h: spacing of the normalisation grid in metres.
+    """
+
+    def __init__(
+        self,
+        bounds: ArrayLike = (-7.5, 7.5, -7.5, 7.5),
+        octaves: int = 4,
+        seed: int = 10,
+        scale: float = 6.0,
+        persistence: float = 0.5,
+        lacunarity: float = 2.0,
+        h: float = 0.2,
+    ) -> None:
+        if isinstance(octaves, bool) or not isinstance(octaves, (int, np.integer)) or octaves < 1:
+            raise ValueError(f"octaves must be an integer >= 1, got {octaves!r}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        for name, value, ok in (
+            ("scale", scale, scale > 0),
+            ("persistence", persistence, 0 < persistence <= 1),
+            ("lacunarity", lacunarity, lacunarity >= 1),
+        ):
+            if not (np.isfinite(value) and ok):
+                raise ValueError(f"invalid {name}={value!r}")
+        self.bounds: Bounds = _check_bounds(bounds)
+        self.octaves = int(octaves)
+        self.seed = int(seed)
+        self.scale = float(scale)
+        self.persistence = float(persistence)
+        self.lacunarity = float(lacunarity)
+        self.h = float(h)
+        offset = np.random.default_rng(self.seed).uniform(0.0, 256.0, size=2)
+        self._ox, self._oy = float(offset[0]), float(offset[1])
+        self._base = self.seed % 256
+        self.x, self.y = grid_axes(self.bounds, self.h)
+        raw = self._raw(*np.meshgrid(self.x, self.y, indexing="ij"))
+        self._low = float(raw.min())
+        span = float(raw.max()) - self._low
+        self._inv_span = 1.0 / span if span > 0 else 0.0
+        #: ``T`` on the normalisation grid ``(x, y)``, shape ``(len(x), len(y))``.
+        self.grid_values = np.clip((raw - self._low) * self._inv_span, 0.0, 1.0)
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """The generator's parameters (JSON-serialisable)."""
+        return {
+            "generator": "perlin",
+            "bounds": list(self.bounds),
+            "octaves": self.octaves,
+            "seed": self.seed,
+            "scale": self.scale,
+            "persistence": self.persistence,
+            "lacunarity": self.lacunarity,
+            "h": self.h,
+        }
+
+    def _raw_at(self, x: float, y: float) -> float:
+        return noise.pnoise2(
+            x / self.scale + self._ox,
+            y / self.scale + self._oy,
+            octaves=self.octaves,
+            persistence=self.persistence,
+            lacunarity=self.lacunarity,
+            repeatx=1024,
+            repeaty=1024,
+            base=self._base,
+        )
+
+    def _raw(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
+        xa, ya = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        flat = [self._raw_at(a, b) for a, b in zip(xa.ravel().tolist(), ya.ravel().tolist())]
+        return np.asarray(flat, dtype=float).reshape(xa.shape)
+
+    def __call__(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
+        return np.clip((self._raw(x, y) - self._low) * self._inv_span, 0.0, 1.0)
+
+    def value_at(self, x: float, y: float) -> float:
+        t = (self._raw_at(x, y) - self._low) * self._inv_span
+        return 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+
+
+# ---------------------------------------------------------------------------
+# elevation
+
+
+def elevation_to_traversability(
+    heights: ArrayLike,
+    h: float,
+    slope_limit: float = 0.5,
+    roughness_limit: float = 0.05,
+    step_limit: float = 0.3,
+    window: int = 3,
+) -> NDArray[np.float64]:
+    """Traversability from a digital elevation model: the operator of Assumption 1.
+
+    ``T = clip(max(slope / slope_limit, roughness / roughness_limit,
+    step / step_limit), 0, 1)``, computed per node over a ``window x window``
+    neighbourhood (edges replicated), where
+
+    * ``slope`` is ``|grad z|`` (rise over run, dimensionless) of the least-squares
+      plane fitted to the window;
+    * ``roughness`` is the RMS residual of that plane fit, metres;
+    * ``step`` is the height range ``max z - min z`` within the window, metres.
+
+    Each term is scaled by the robot's limit, so ``T = 1`` where any one of them
+    reaches it (non-traversable) and ``T = 0`` on flat, smooth ground. Every term
+    is a continuous function of the heights, hence so is ``T``.
+
+    Args:
+        heights: elevation in metres on a grid of spacing ``h``, shape ``(nx, ny)``.
+        h: grid spacing in metres.
+        slope_limit: steepest slope the robot climbs (rise over run).
+        roughness_limit: largest RMS roughness it crosses, metres.
+        step_limit: highest step it climbs, metres.
+        window: odd neighbourhood size in nodes, >= 3.
+    """
+    z = np.asarray(heights, dtype=float)
+    if z.ndim != 2 or min(z.shape) < 2:
+        raise ValueError(f"heights must be a 2-D grid with at least 2 x 2 nodes, got shape {z.shape}")
+    if not np.all(np.isfinite(z)):
+        raise ValueError("heights contain NaN or infinite values")
+    if not (np.isfinite(h) and h > 0):
+        raise ValueError(f"h must be a positive number of metres, got {h!r}")
+    for name, value in (("slope_limit", slope_limit), ("roughness_limit", roughness_limit),
+                        ("step_limit", step_limit)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive, got {value!r}")
+    if window < 3 or window % 2 == 0:
+        raise ValueError(f"window must be an odd integer >= 3, got {window!r}")
+
+    def mean(a: NDArray[np.float64]) -> NDArray[np.float64]:
+        return ndimage.uniform_filter(a, size=window, mode="nearest")
+
+    # local coordinates: use the node offsets within the window (a plane fit
+    # z ~ a + b u + c v with u, v in metres, centred, so the normal equations decouple)
+    offsets = (np.arange(window) - window // 2) * h
+    u, v = np.meshgrid(offsets, offsets, indexing="ij")
+    su2 = float(np.mean(u**2))
+    zu = ndimage.correlate(z, u / u.size, mode="nearest")  # mean of z * u
+    zv = ndimage.correlate(z, v / v.size, mode="nearest")
+    slope_x = zu / su2
+    slope_y = zv / su2
+    z_mean = mean(z)
+    z2_mean = mean(z * z)
+    # residual variance of the plane fit: var(z) - b^2 var(u) - c^2 var(v)
+    residual = np.maximum(z2_mean - z_mean**2 - (slope_x**2 + slope_y**2) * su2, 0.0)
+    roughness = np.sqrt(residual)
+    slope = np.hypot(slope_x, slope_y)
+    step = ndimage.maximum_filter(z, size=window, mode="nearest") - ndimage.minimum_filter(
+        z, size=window, mode="nearest"
+    )
+    score = np.maximum.reduce([slope / slope_limit, roughness / roughness_limit, step / step_limit])
+    return np.clip(score, 0.0, 1.0)
+
+
+# ---------------------------------------------------------------------------
+# maps
+
+_NPZ_KEYS = ("x", "y", "T")
+
+
+def _atomic_write(path: Path, write: Any) -> None:
+    """Write through a temporary file in the same folder, then rename: never half-written."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            write(handle)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+@dataclass(frozen=True, eq=False)
+class TraversabilityMap:
+    """A terrain sampled on a uniform grid: what a planner or a policy perceives.
+
+    Attributes:
+        values: ``T`` in ``[0, 1]``, shape ``(nx, ny)``; ``values[i, j]`` at ``(x[i], y[j])``.
+        x: node x coordinates in metres, shape ``(nx,)``, uniform spacing ``h``.
+        y: node y coordinates in metres, shape ``(ny,)``, same spacing.
+        params: the generator's parameters (JSON-serialisable), saved with the map.
+    """
+
+    values: NDArray[np.float64]
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        values, x, y, _ = validate_grid(self.values, self.x, self.y)
+        if values.min() < 0.0 or values.max() > 1.0:
+            raise ValueError(
+                f"traversability values must lie in [0, 1], got range "
+                f"[{values.min():.4g}, {values.max():.4g}]"
+            )
+        try:
+            json.dumps(dict(self.params))
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"params must be JSON-serialisable: {err}") from None
+        for name, arr in (("values", values), ("x", x), ("y", y)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "params", dict(self.params))
+
+    @property
+    def h(self) -> float:
+        """Grid spacing in metres."""
+        return float(self.x[-1] - self.x[0]) / (self.x.size - 1)
+
+    @property
+    def bounds(self) -> Bounds:
+        """``(x_min, x_max, y_min, y_max)`` in metres."""
+        return (float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1]))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.x.size, self.y.size)
+
+    @classmethod
+    def from_terrain(
+        cls, terrain: Terrain, h: float, bounds: ArrayLike | None = None
+    ) -> TraversabilityMap:
+        """Sample ``terrain`` on the grid of spacing ``h`` over ``bounds`` (default: the terrain's)."""
+        x, y = grid_axes(terrain.bounds if bounds is None else bounds, h)
+        gx, gy = np.meshgrid(x, y, indexing="ij")
+        params = dict(getattr(terrain, "params", {}))
+        return cls(np.asarray(terrain(gx, gy), dtype=float), x, y, params)
+
+    @classmethod
+    def perlin(
+        cls,
+        octaves: int = 4,
+        seed: int = 10,
+        h: float = 0.2,
+        bounds: ArrayLike = (-7.5, 7.5, -7.5, 7.5),
+        **kwargs: Any,
+    ) -> tuple[TraversabilityMap, PerlinTerrain]:
+        """A Perlin map and its terrain; ``kwargs`` go to :class:`PerlinTerrain`."""
+        terrain = PerlinTerrain(bounds=bounds, octaves=octaves, seed=seed, h=h, **kwargs)
+        return cls(terrain.grid_values, terrain.x, terrain.y, terrain.params), terrain
+
+    def terrain(self) -> RasterTerrain:
+        """The map as a terrain (bilinear between nodes), for maps that come from data."""
+        return RasterTerrain(self.values, self.x, self.y)
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write ``x``, ``y``, ``T`` and ``params`` (JSON) to an ``.npz`` file, atomically."""
+        arrays = {"x": self.x, "y": self.y, "T": self.values,
+                  "params": np.array(json.dumps(dict(self.params)))}
+        _atomic_write(Path(path), lambda handle: np.savez(handle, **arrays))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> TraversabilityMap:
+        """Read a map written by :meth:`save` (or any ``.npz`` with ``x``, ``y``, ``T``)."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                missing = [k for k in _NPZ_KEYS if k not in data.files]
+                if missing:
+                    raise ValueError(f"{path}: not a traversability map, missing arrays {missing}")
+                x, y, values = (np.array(data[k], dtype=float) for k in _NPZ_KEYS)
+                params = json.loads(str(data["params"])) if "params" in data.files else {}
+        except FileNotFoundError:
+            raise
+        except ValueError as err:
+            if str(err).startswith(str(path)):
+                raise
+            raise ValueError(f"{path}: malformed map file ({err})") from None
+        except (OSError, EOFError, KeyError) as err:
+            raise ValueError(f"{path}: malformed map file ({err})") from None
+        try:
+            return cls(values, x, y, params)
+        except ValueError as err:
+            raise ValueError(f"{path}: {err}") from None
+
+    @classmethod
+    def from_image(
+        cls,
+        path: str | os.PathLike[str],
+        bounds: ArrayLike,
+        kind: Literal["traversability", "dem"] = "traversability",
+        height_range: tuple[float, float] = (0.0, 1.0),
+        **dem_limits: float,
+    ) -> TraversabilityMap:
+        """Load a grayscale PNG or TIFF as a map.
+
+        The image's columns run along x and its rows along y, top row at
+        ``y_max`` (as a map is drawn). Its pixel grid must fit ``bounds`` with
+        equal spacing on both axes. ``kind="traversability"`` scales pixel
+        intensities to ``[0, 1]`` by the image type's full range (8/16 bit) or,
+        for float images, takes them as they are; ``kind="dem"`` maps the
+        intensity range linearly onto ``height_range`` metres and applies
+        :func:`elevation_to_traversability` with ``dem_limits``.
+        """
+        from PIL import Image, UnidentifiedImageError
+
+        path = Path(path)
+        try:
+            with Image.open(path) as image:
+                mode = image.mode
+                pixels = np.asarray(image)
+        except UnidentifiedImageError:
+            raise ValueError(f"{path}: not a readable image") from None
+        if pixels.ndim != 2:
+            raise ValueError(f"{path}: expected a single-channel grayscale image, got mode {mode!r}")
+        if np.issubdtype(pixels.dtype, np.integer):
+            full = float(np.iinfo(pixels.dtype).max)
+            if mode.startswith("I") and pixels.max() <= 65535 and pixels.dtype != np.uint8:
+                full = 65535.0
+            unit = pixels.astype(float) / full
+        else:
+            unit = pixels.astype(float)
+        # image rows go from y_max down to y_min: flip and transpose to values[i, j] at (x[i], y[j])
+        grid = np.ascontiguousarray(unit[::-1, :].T)
+        b = _check_bounds(bounds)
+        nx, ny = grid.shape
+        if nx < 2 or ny < 2:
+            raise ValueError(f"{path}: image must be at least 2 x 2 pixels, got {pixels.shape}")
+        hx, hy = (b[1] - b[0]) / (nx - 1), (b[3] - b[2]) / (ny - 1)
+        if not np.isclose(hx, hy, rtol=1e-6):
+            raise ValueError(
+                f"{path}: a {ny} x {nx} image over bounds {b} gives unequal spacing "
+                f"hx={hx:g}, hy={hy:g} m"
+            )
+        x = b[0] + hx * np.arange(nx)
+        y = b[2] + hx * np.arange(ny)
+        params: dict[str, Any] = {"generator": f"image:{kind}", "source": path.name, "bounds": list(b)}
+        if kind == "traversability":
+            values = grid
+        elif kind == "dem":
+            lo, hi = (float(v) for v in height_range)
+            heights = lo + (hi - lo) * grid
+            values = elevation_to_traversability(heights, hx, **dem_limits)
+            params.update(height_range=[lo, hi], **dem_limits)
+        else:
+            raise ValueError(f"kind must be 'traversability' or 'dem', got {kind!r}")
+        try:
+            return cls(values, x, y, params)
+        except ValueError as err:
+            raise ValueError(f"{path}: {err}") from None

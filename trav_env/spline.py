@@ -1,0 +1,336 @@
+"""Uniform cubic bivariate B-spline surface of a traversability map (paper, section II).
+
+The surface is the tensor product of uniform cubic B-splines on the map's node
+grid, evaluated in the matrix form of eq. (6): in the cell ``[x_i, x_{i+1}] x
+[y_j, y_{j+1}]`` with local parameters ``t = (x - x_i)/h`` and ``s = (y - y_j)/h``,
+
+    S(x, y) = [1 t t^2 t^3] M P M^T [1 s s^2 s^3]^T,
+
+where ``M`` is the constant basis matrix of eq. (6) and ``P`` the 4 x 4 block of
+control points ``c[i-1 .. i+2, j-1 .. j+2]``. Derivatives (eqs. 4-5) differentiate
+the power vectors; they are exact, not finite differences.
+
+Index convention (as everywhere in :mod:`trav_env`): ``values[i, j]`` is ``T`` at
+``(x[i], y[j])``; control point ``c[i, j]`` belongs to the same node.
+
+Border: a uniform cubic spline over ``n`` nodes needs one control point beyond
+each end of each axis. With ``fit="paper"`` they are extrapolated linearly,
+``c[-1] = 2 c[0] - c[1]``, which makes the surface's second derivative across
+the border zero and its border values equal to the data. With
+``fit="interpolate"`` they are the extra unknowns of the interpolation system,
+closed by the *not-a-knot* condition (the third derivative is continuous at the
+second and the second-to-last node), which keeps the O(h^4) accuracy up to the
+border. Outside the node rectangle the surface continues the polynomial of the
+nearest border cell (as :class:`scipy.interpolate.NdBSpline` extrapolates).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Literal
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import solve_banded
+
+if TYPE_CHECKING:
+    from scipy.interpolate import NdBSpline
+
+    from trav_env.maps import Terrain, TraversabilityMap
+
+__all__ = ["BASIS_MATRIX", "BSplineSurface", "Fit", "SplineErrorReport"]
+
+Fit = Literal["paper", "interpolate"]
+
+#: The uniform cubic B-spline basis matrix of eq. (6), including its factor 1/6.
+BASIS_MATRIX: NDArray[np.float64] = (
+    np.array(
+        [
+            [1.0, 4.0, 1.0, 0.0],
+            [-3.0, 0.0, 3.0, 0.0],
+            [3.0, -6.0, 3.0, 0.0],
+            [-1.0, 3.0, -3.0, 1.0],
+        ]
+    )
+    / 6.0
+)
+
+
+@numba.njit(cache=True, fastmath=True)
+def _evaluate(
+    coef: NDArray[np.float64],
+    x0: float,
+    y0: float,
+    inv_h: float,
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    order: int,
+    out: NDArray[np.float64],
+) -> None:
+    """Evaluate at points ``(px[k], py[k])`` into ``out[:, k]`` (points must be finite).
+
+    Rows of ``out``: value; then d/dx, d/dy if ``order >= 1``; then d2/dx2,
+    d2/dxdy, d2/dy2 if ``order >= 2``.
+    """
+    nx = coef.shape[0] - 2
+    ny = coef.shape[1] - 2
+    m = BASIS_MATRIX
+    # wx[d, a]: d-th t-derivative of [1 t t^2 t^3] @ M, column a (Horner form); wy likewise in s
+    wx = np.empty((3, 4))
+    wy = np.empty((3, 4))
+    rows = np.empty((3, 4))  # rows[d, a] = sum_b P[a, b] wy[d, b]
+    for k in range(px.shape[0]):
+        u = (px[k] - x0) * inv_h
+        i = min(max(int(np.floor(u)), 0), nx - 2)
+        t = u - i
+        v = (py[k] - y0) * inv_h
+        j = min(max(int(np.floor(v)), 0), ny - 2)
+        s = v - j
+        for a in range(4):
+            wx[0, a] = m[0, a] + t * (m[1, a] + t * (m[2, a] + t * m[3, a]))
+            wy[0, a] = m[0, a] + s * (m[1, a] + s * (m[2, a] + s * m[3, a]))
+            wx[1, a] = m[1, a] + t * (2.0 * m[2, a] + 3.0 * t * m[3, a])
+            wy[1, a] = m[1, a] + s * (2.0 * m[2, a] + 3.0 * s * m[3, a])
+            wx[2, a] = 2.0 * m[2, a] + 6.0 * t * m[3, a]
+            wy[2, a] = 2.0 * m[2, a] + 6.0 * s * m[3, a]
+        for a in range(4):
+            r0 = 0.0
+            r1 = 0.0
+            r2 = 0.0
+            for b in range(4):
+                c = coef[i + a, j + b]
+                r0 += c * wy[0, b]
+                r1 += c * wy[1, b]
+                r2 += c * wy[2, b]
+            rows[0, a] = r0
+            rows[1, a] = r1
+            rows[2, a] = r2
+        value = 0.0
+        d_x = 0.0
+        d_y = 0.0
+        d_xx = 0.0
+        d_xy = 0.0
+        d_yy = 0.0
+        for a in range(4):
+            value += wx[0, a] * rows[0, a]
+            d_x += wx[1, a] * rows[0, a]
+            d_y += wx[0, a] * rows[1, a]
+            d_xx += wx[2, a] * rows[0, a]
+            d_xy += wx[1, a] * rows[1, a]
+            d_yy += wx[0, a] * rows[2, a]
+        out[0, k] = value
+        if order >= 1:
+            out[1, k] = d_x * inv_h
+            out[2, k] = d_y * inv_h
+        if order >= 2:
+            out[3, k] = d_xx * inv_h * inv_h
+            out[4, k] = d_xy * inv_h * inv_h
+            out[5, k] = d_yy * inv_h * inv_h
+
+
+@numba.njit(cache=True)
+def _value_and_gradient_scalar(
+    coef: NDArray[np.float64], x0: float, y0: float, inv_h: float, x: float, y: float
+) -> tuple[float, float, float]:
+    px = np.array([x])
+    py = np.array([y])
+    out = np.empty((3, 1))
+    _evaluate(coef, x0, y0, inv_h, px, py, 1, out)
+    return out[0, 0], out[1, 0], out[2, 0]
+
+
+def _not_a_knot_system(n: int) -> NDArray[np.float64]:
+    """Banded form (4 sub-, 4 super-diagonals) of the interpolation system of one axis.
+
+    Unknowns ``c[-1] .. c[n]``; rows: not-a-knot at node 1, ``(c[k-1] + 4 c[k] +
+    c[k+1]) / 6 = f[k]`` for ``k = 0 .. n-1``, not-a-knot at node ``n-2``.
+    """
+    size = n + 2
+    dense = np.zeros((size, size))
+    dense[0, 0:5] = [1.0, -4.0, 6.0, -4.0, 1.0]
+    for k in range(n):
+        dense[k + 1, k : k + 3] = [1.0 / 6.0, 4.0 / 6.0, 1.0 / 6.0]
+    dense[size - 1, size - 5 :] = [1.0, -4.0, 6.0, -4.0, 1.0]
+    lower = upper = 4
+    banded = np.zeros((lower + upper + 1, size))
+    for j in range(size):
+        for i in range(max(0, j - upper), min(size, j + lower + 1)):
+            banded[upper + i - j, j] = dense[i, j]
+    return banded
+
+
+def _interpolation_coefficients(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Control points (padded) whose surface passes through ``values`` at the nodes."""
+    nx, ny = values.shape
+    rhs = np.zeros((nx + 2, ny))
+    rhs[1:-1] = values
+    along_x = solve_banded((4, 4), _not_a_knot_system(nx), rhs)
+    rhs = np.zeros((ny + 2, nx + 2))
+    rhs[1:-1] = along_x.T
+    return np.ascontiguousarray(solve_banded((4, 4), _not_a_knot_system(ny), rhs).T)
+
+
+def _paper_coefficients(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Control points equal to the map values, padded by linear extrapolation."""
+    coef = np.pad(values, 1, mode="reflect", reflect_type="odd")
+    return np.ascontiguousarray(coef)
+
+
+@dataclass(frozen=True)
+class SplineErrorReport:
+    """Measured approximation error of a spline against the map and the terrain.
+
+    ``node_max_error`` is Prop. 1's ``E_max``: max over nodes of ``|T - S|``.
+    ``dense_max_error`` and ``dense_rms_error`` compare ``S`` with the terrain on
+    a grid ``oversample`` times finer than the map. ``prop1_holds`` tells
+    whether the dense sup error is at most ``E_max`` (Prop. 1's claim).
+    ``suggested_epsilon`` is the margin of eqs. (13)-(15) this measurement
+    supports: the dense sup error, since that is what a plan actually faces.
+    """
+
+    fit: str
+    h: float
+    node_max_error: float
+    dense_max_error: float
+    dense_rms_error: float
+    oversample: int
+    prop1_holds: bool
+    suggested_epsilon: float
+
+    def as_dict(self) -> dict[str, float | int | str | bool]:
+        return asdict(self)
+
+
+class BSplineSurface:
+    """Cubic B-spline surface ``S(x, y)`` of a map on a uniform grid.
+
+    Args:
+        values: map values, shape ``(nx, ny)``, ``values[i, j]`` at ``(x[i], y[j])``.
+        x: node x coordinates in metres, shape ``(nx,)``, uniform spacing ``h``.
+        y: node y coordinates in metres, shape ``(ny,)``, the same spacing ``h``.
+        fit: ``"paper"`` (control points are the map values: O(h^2), does not
+            pass through the data) or ``"interpolate"`` (passes through the data:
+            O(h^4) on smooth data).
+    """
+
+    def __init__(
+        self, values: ArrayLike, x: ArrayLike, y: ArrayLike, fit: Fit = "paper"
+    ) -> None:
+        from trav_env.maps import validate_grid
+
+        values, x, y, h = validate_grid(values, x, y)
+        if fit == "paper":
+            coef = _paper_coefficients(values)
+        elif fit == "interpolate":
+            if min(values.shape) < 4:
+                raise ValueError(
+                    f"fit='interpolate' needs at least 4 nodes per axis, got shape {values.shape}"
+                )
+            coef = _interpolation_coefficients(values)
+        else:
+            raise ValueError(f"fit must be 'paper' or 'interpolate', got {fit!r}")
+        self.x: NDArray[np.float64] = x
+        self.y: NDArray[np.float64] = y
+        self.h: float = h
+        self.fit: Fit = fit
+        #: Control points, shape ``(nx + 2, ny + 2)``: ``coefficients[i + 1, j + 1]``
+        #: belongs to node ``(x[i], y[j])``, the outer ring is the border padding.
+        self.coefficients: NDArray[np.float64] = coef
+        self._x0 = float(x[0])
+        self._y0 = float(y[0])
+        self._inv_h = 1.0 / h
+
+    @classmethod
+    def from_map(cls, traversability_map: TraversabilityMap, fit: Fit = "paper") -> BSplineSurface:
+        """The surface of a :class:`~trav_env.maps.TraversabilityMap`."""
+        return cls(traversability_map.values, traversability_map.x, traversability_map.y, fit)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(x_min, x_max, y_min, y_max)`` of the node grid, metres."""
+        return (float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1]))
+
+    def _run(self, x: ArrayLike, y: ArrayLike, order: int) -> tuple[NDArray[np.float64], ...]:
+        xa, ya = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        shape = xa.shape
+        px = np.ascontiguousarray(xa).reshape(-1)
+        py = np.ascontiguousarray(ya).reshape(-1)
+        if not (np.all(np.isfinite(px)) and np.all(np.isfinite(py))):
+            raise ValueError("spline evaluation points must be finite (got NaN or inf)")
+        out = np.empty((1 + 2 * order + (order == 2), px.size))
+        _evaluate(self.coefficients, self._x0, self._y0, self._inv_h, px, py, order, out)
+        return tuple(row.reshape(shape) for row in out)
+
+    def value(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
+        """``S(x, y)`` on arrays of any (broadcast) shape; coordinates in metres."""
+        return self._run(x, y, 0)[0]
+
+    def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(dS/dx, dS/dy)`` in 1/metre, eqs. (4a)-(4b)."""
+        _, gx, gy = self._run(x, y, 1)
+        return gx, gy
+
+    def value_and_gradient(
+        self, x: ArrayLike, y: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(S, dS/dx, dS/dy)`` in one pass."""
+        value, gx, gy = self._run(x, y, 1)
+        return value, gx, gy
+
+    def hessian(
+        self, x: ArrayLike, y: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(d2S/dx2, d2S/dxdy, d2S/dy2)`` in 1/metre^2."""
+        _, _, _, hxx, hxy, hyy = self._run(x, y, 2)
+        return hxx, hxy, hyy
+
+    def value_and_gradient_at(self, x: float, y: float) -> tuple[float, float, float]:
+        """Scalar fast path of :meth:`value_and_gradient` for one point (no array overhead)."""
+        return _value_and_gradient_scalar(
+            self.coefficients, self._x0, self._y0, self._inv_h, float(x), float(y)
+        )
+
+    def value_at(self, x: float, y: float) -> float:
+        """Scalar fast path of :meth:`value`."""
+        return self.value_and_gradient_at(x, y)[0]
+
+    @property
+    def knots(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Full knot vectors ``(tx, ty)`` in the convention of scipy (``len = n + 6``)."""
+        tx = self._x0 + self.h * np.arange(-3, self.x.size + 3)
+        ty = self._y0 + self.h * np.arange(-3, self.y.size + 3)
+        return tx, ty
+
+    def to_scipy(self) -> NdBSpline:
+        """An equal :class:`scipy.interpolate.NdBSpline` (same knots and coefficients)."""
+        from scipy.interpolate import NdBSpline
+
+        return NdBSpline(self.knots, self.coefficients, k=3)
+
+    def error_report(self, terrain: Terrain, oversample: int = 8) -> SplineErrorReport:
+        """Measure the approximation error against ``terrain`` (Prop. 1, eq. 15).
+
+        ``E_max`` uses the terrain at the nodes (the discrete map); the dense sup
+        error uses ``oversample`` samples per cell and axis over the whole grid.
+        """
+        if oversample < 1:
+            raise ValueError(f"oversample must be >= 1, got {oversample}")
+        gx, gy = np.meshgrid(self.x, self.y, indexing="ij")
+        node_error = np.abs(np.asarray(terrain(gx, gy)) - self.value(gx, gy))
+        dense_x = np.linspace(self.x[0], self.x[-1], oversample * (self.x.size - 1) + 1)
+        dense_y = np.linspace(self.y[0], self.y[-1], oversample * (self.y.size - 1) + 1)
+        dx, dy = np.meshgrid(dense_x, dense_y, indexing="ij")
+        dense_error = np.abs(np.asarray(terrain(dx, dy)) - self.value(dx, dy))
+        node_max = float(node_error.max())
+        dense_max = float(dense_error.max())
+        return SplineErrorReport(
+            fit=self.fit,
+            h=self.h,
+            node_max_error=node_max,
+            dense_max_error=dense_max,
+            dense_rms_error=float(np.sqrt(np.mean(dense_error**2))),
+            oversample=oversample,
+            prop1_holds=bool(dense_max <= node_max + 1e-12),
+            suggested_epsilon=dense_max,
+        )
