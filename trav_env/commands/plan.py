@@ -1,0 +1,11 @@
+"""(not yet written) the 'plan' command."""
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    pass
+
+
+def run(args: argparse.Namespace) -> int:
+    raise NotImplementedError("plan")
