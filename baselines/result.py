@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from enum import Enum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["IterationRecord", "PlanResult", "PlanStatus"]
+if TYPE_CHECKING:
+    from trav_env.maps import Terrain
+    from trav_env.robot import RobotLimits
+
+__all__ = ["IterationRecord", "PlanResult", "PlanStatus", "VerificationReport"]
 
 
 class PlanStatus(str, Enum):
@@ -36,6 +40,34 @@ class IterationRecord:
     accepted: bool
     solve_time_s: float
     solver: str
+
+
+@dataclass(frozen=True)
+class VerificationReport:
+    """The plan's controls integrated densely on the true terrain (see :meth:`PlanResult.verify`).
+
+    Attributes:
+        max_traversability: largest true ``T`` along the continuous path.
+        max_traversability_nodes: largest true ``T`` at the integrated node states.
+        max_speed_excess: largest ``u1(t) - speed_limit(T(x(t)))`` along the path, m/s
+            (negative when the limit holds everywhere).
+        enters_nta: whether ``T > tau1`` anywhere along the path.
+        max_state_error: largest distance, metres, between the integrated path at the node
+            times and the plan's nodes ``X[:, :2]``.
+        final_position_error: distance, metres, from the integrated end point to ``X[-1, :2]``.
+        samples: number of points checked along the path.
+    """
+
+    max_traversability: float
+    max_traversability_nodes: float
+    max_speed_excess: float
+    enters_nta: bool
+    max_state_error: float
+    final_position_error: float
+    samples: int
+
+    def as_dict(self) -> dict[str, float | bool | int]:
+        return asdict(self)
 
 
 @dataclass
@@ -97,3 +129,49 @@ class PlanResult:
             "min_margins": {k: float(np.min(v)) for k, v in self.margins.items()},
             "settings": self.settings,
         }
+
+    def verify(
+        self, terrain: Terrain, limits: RobotLimits, substeps: int = 20
+    ) -> VerificationReport:
+        """Integrate the plan's controls on the true ``terrain``, between nodes too.
+
+        The controls are first-order hold (linear between nodes). Each interval is cut
+        into ``substeps`` pieces, each integrated by the core's exact Dubins step under
+        the control at the piece's midpoint (error O((dt / substeps)^2)); ``T`` and the
+        speed limit of eq. (9) are checked at every piece's end and midpoint, from ``X[0]``.
+        """
+        from trav_env.dynamics import DubinsCar
+
+        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+            raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+        car = DubinsCar()
+        state = np.array(self.X[0], dtype=float)
+        points = [state[:2].copy()]
+        speeds = [float(self.U[0, 0])]
+        node_states = [state.copy()]
+        for k in range(self.num_intervals):
+            dt = (self.t[k + 1] - self.t[k]) / substeps
+            for i in range(substeps):
+                s_mid = (i + 0.5) / substeps
+                control = (1.0 - s_mid) * self.U[k] + s_mid * self.U[k + 1]
+                half = car.step(state, control, 0.5 * dt)
+                state = car.step(state, control, dt)
+                s_end = (i + 1.0) / substeps
+                points += [half[:2], state[:2].copy()]
+                speeds += [float(control[0]), float((1.0 - s_end) * self.U[k, 0] + s_end * self.U[k + 1, 0])]
+            node_states.append(state.copy())
+        xy = np.asarray(points)
+        values = np.asarray(terrain(xy[:, 0], xy[:, 1]), dtype=float)
+        excess = np.asarray(speeds) - np.asarray(limits.speed_limit(values))
+        nodes = np.asarray(node_states)
+        node_values = np.asarray(terrain(nodes[:, 0], nodes[:, 1]), dtype=float)
+        errors = np.hypot(*(nodes[:, :2] - self.X[:, :2]).T)
+        return VerificationReport(
+            max_traversability=float(values.max()),
+            max_traversability_nodes=float(node_values.max()),
+            max_speed_excess=float(excess.max()),
+            enters_nta=bool(values.max() > limits.tau1),
+            max_state_error=float(errors.max()),
+            final_position_error=float(errors[-1]),
+            samples=int(values.size),
+        )

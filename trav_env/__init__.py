@@ -5,11 +5,14 @@ Importing the package registers its Gymnasium environments (``TravNav-v0``, ...)
 
 from trav_env.dynamics import DubinsCar, VehicleModel
 from trav_env.maps import PerlinTerrain, RasterTerrain, Terrain, TraversabilityMap
+from trav_env.registration import register_envs
 from trav_env.robot import RobotLimits
 from trav_env.scenarios import Scenario, paper_scenario, random_scenario
 from trav_env.spline import BSplineSurface
 
 __version__ = "0.1.0"
+
+register_envs()
 
 __all__ = [
     "BSplineSurface",

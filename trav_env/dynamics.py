@@ -60,10 +60,7 @@ def dubins_exact_step(
     dtheta = turn_rate * dt
     half = 0.5 * dtheta
     # chord length of the arc: speed * dt * sin(half) / half, with sin(half)/half -> 1
-    if abs(half) < 1e-6:
-        factor = 1.0 - half * half / 6.0
-    else:
-        factor = np.sin(half) / half
+    factor = 1.0 - half * half / 6.0 if abs(half) < 1e-6 else np.sin(half) / half
     chord = speed * dt * factor
     mid = theta + half
     return x + chord * np.cos(mid), y + chord * np.sin(mid), theta + dtheta
@@ -100,6 +97,25 @@ def rk4_step(
     return state + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+def _state_and_control(
+    state: ArrayLike, control: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(state, control)`` as float arrays, checked to be ``(..., 3)`` and ``(..., 2)``."""
+    state = np.asarray(state, dtype=float)
+    control = np.asarray(control, dtype=float)
+    if state.ndim < 1 or state.shape[-1] != 3:
+        raise ValueError(f"state must have shape (..., 3) = (x, y, theta), got {state.shape}")
+    if control.ndim < 1 or control.shape[-1] != 2:
+        raise ValueError(f"control must have shape (..., 2) = (u1, u2), got {control.shape}")
+    try:
+        np.broadcast_shapes(state.shape[:-1], control.shape[:-1])
+    except ValueError:
+        raise ValueError(
+            f"state {state.shape} and control {control.shape} leading shapes do not broadcast"
+        ) from None
+    return state, control
+
+
 class DubinsCar:
     """The kinematic Dubins car of the paper's Example 1 (a :class:`VehicleModel`)."""
 
@@ -108,8 +124,7 @@ class DubinsCar:
 
     def derivative(self, state: ArrayLike, control: ArrayLike) -> NDArray[np.float64]:
         """``f(x, u) = (u1 cos theta, u1 sin theta, u2)``, shape ``(..., 3)``."""
-        state = np.asarray(state, dtype=float)
-        control = np.asarray(control, dtype=float)
+        state, control = _state_and_control(state, control)
         theta, speed = state[..., 2], control[..., 0]
         return np.stack(
             np.broadcast_arrays(speed * np.cos(theta), speed * np.sin(theta), control[..., 1]),
@@ -120,8 +135,7 @@ class DubinsCar:
         self, state: ArrayLike, control: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``A = df/dx`` of shape ``(..., 3, 3)`` and ``B = df/du`` of shape ``(..., 3, 2)``."""
-        state = np.asarray(state, dtype=float)
-        control = np.asarray(control, dtype=float)
+        state, control = _state_and_control(state, control)
         shape = np.broadcast_shapes(state.shape[:-1], control.shape[:-1])
         cos_t = np.broadcast_to(np.cos(state[..., 2]), shape)
         sin_t = np.broadcast_to(np.sin(state[..., 2]), shape)
@@ -150,10 +164,15 @@ class DubinsCar:
         """
         if method not in ("exact", "rk4"):
             raise ValueError(f"method must be 'exact' or 'rk4', got {method!r}")
-        if not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        if (
+            isinstance(substeps, bool)
+            or not isinstance(substeps, (int, np.integer))
+            or substeps < 1
+        ):
             raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-        state = np.asarray(state, dtype=float)
-        control = np.asarray(control, dtype=float)
+        if not np.isfinite(dt):
+            raise ValueError(f"dt must be a finite number of seconds, got {dt!r}")
+        state, control = _state_and_control(state, control)
         shape = np.broadcast_shapes(state.shape[:-1], control.shape[:-1])
         states = np.broadcast_to(state, (*shape, 3)).reshape(-1, 3)
         controls = np.ascontiguousarray(np.broadcast_to(control, (*shape, 2)).reshape(-1, 2))

@@ -31,6 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
 __all__ = [
+    "DEFAULT_PERLIN_SCALE",
     "PerlinTerrain",
     "RasterTerrain",
     "Terrain",
@@ -41,6 +42,10 @@ __all__ = [
 ]
 
 Bounds = tuple[float, float, float, float]
+
+#: Default horizontal length scale of Perlin terrains, metres: on the paper's 15 m
+#: domain it gives a few non-traversable islands per map, as in the paper's Fig. 1.
+DEFAULT_PERLIN_SCALE = 4.0
 
 
 @runtime_checkable
@@ -61,7 +66,9 @@ class Terrain(Protocol):
 def _check_bounds(bounds: ArrayLike) -> Bounds:
     b = np.asarray(bounds, dtype=float)
     if b.shape != (4,) or not np.all(np.isfinite(b)):
-        raise ValueError(f"bounds must be 4 finite numbers (x_min, x_max, y_min, y_max), got {bounds!r}")
+        raise ValueError(
+            f"bounds must be 4 finite numbers (x_min, x_max, y_min, y_max), got {bounds!r}"
+        )
     if not (b[0] < b[1] and b[2] < b[3]):
         raise ValueError(f"bounds must satisfy x_min < x_max and y_min < y_max, got {tuple(b)}")
     return (float(b[0]), float(b[1]), float(b[2]), float(b[3]))
@@ -170,7 +177,9 @@ def bilinear(
     """
     pxa, pya = np.broadcast_arrays(np.asarray(px, dtype=float), np.asarray(py, dtype=float))
     out = np.empty(pxa.size)
-    _bilinear(values, x, y, np.ascontiguousarray(pxa).ravel(), np.ascontiguousarray(pya).ravel(), out)
+    _bilinear(
+        values, x, y, np.ascontiguousarray(pxa).ravel(), np.ascontiguousarray(pya).ravel(), out
+    )
     return out.reshape(pxa.shape)
 
 
@@ -188,7 +197,12 @@ class RasterTerrain:
         self.x = _check_axis(x, "x")
         self.y = _check_axis(y, "y")
         self.values = _check_values(values, self.x.size, self.y.size)
-        self.bounds: Bounds = (float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1]))
+        self.bounds: Bounds = (
+            float(self.x[0]),
+            float(self.x[-1]),
+            float(self.y[0]),
+            float(self.y[-1]),
+        )
         self._px = np.empty(1)
         self._py = np.empty(1)
         self._out = np.empty(1)
@@ -213,7 +227,8 @@ class PerlinTerrain:
     normalised to ``[0, 1]`` and the field between nodes is clipped to it.
 
     ``pnoise2``'s ``base`` alone repeats every 256 values, so the seed also sets
-    a coordinate offset ``(ox, oy)`` drawn from ``numpy.random.default_rng(seed)``:
+    a coordinate offset ``(ox, oy)`` in ``[0, 1)^2`` drawn from
+    ``numpy.random.default_rng(seed)``:
     every non-negative integer seed gives a different terrain, and the same seed
     and parameters give the same terrain bitwise.
 
@@ -232,7 +247,7 @@ class PerlinTerrain:
         bounds: ArrayLike = (-7.5, 7.5, -7.5, 7.5),
         octaves: int = 4,
         seed: int = 10,
-        scale: float = 6.0,
+        scale: float = DEFAULT_PERLIN_SCALE,
         persistence: float = 0.5,
         lacunarity: float = 2.0,
         h: float = 0.2,
@@ -255,7 +270,9 @@ class PerlinTerrain:
         self.persistence = float(persistence)
         self.lacunarity = float(lacunarity)
         self.h = float(h)
-        offset = np.random.default_rng(self.seed).uniform(0.0, 256.0, size=2)
+        # offsets within one noise lattice cell: noise works in float32, so larger
+        # coordinates would quantise the terrain (at ~250, into 0.1 mm steps)
+        offset = np.random.default_rng(self.seed).uniform(0.0, 1.0, size=2)
         self._ox, self._oy = float(offset[0]), float(offset[1])
         self._base = self.seed % 256
         self.x, self.y = grid_axes(self.bounds, self.h)
@@ -294,7 +311,10 @@ class PerlinTerrain:
 
     def _raw(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
         xa, ya = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
-        flat = [self._raw_at(a, b) for a, b in zip(xa.ravel().tolist(), ya.ravel().tolist())]
+        flat = [
+            self._raw_at(a, b)
+            for a, b in zip(xa.ravel().tolist(), ya.ravel().tolist(), strict=True)
+        ]
         return np.asarray(flat, dtype=float).reshape(xa.shape)
 
     def __call__(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
@@ -326,11 +346,14 @@ def elevation_to_traversability(
     * ``slope`` is ``|grad z|`` (rise over run, dimensionless) of the least-squares
       plane fitted to the window;
     * ``roughness`` is the RMS residual of that plane fit, metres;
-    * ``step`` is the height range ``max z - min z`` within the window, metres.
+    * ``step`` is the height range ``max z - min z`` within the window (clipped
+      to the grid), metres.
 
     Each term is scaled by the robot's limit, so ``T = 1`` where any one of them
     reaches it (non-traversable) and ``T = 0`` on flat, smooth ground. Every term
-    is a continuous function of the heights, hence so is ``T``.
+    is a continuous function of the heights, hence so is ``T``. At the border the
+    plane fit extends the grid by linear extrapolation (``z[-k] = 2 z[0] - z[k]``),
+    which continues a plane exactly.
 
     Args:
         heights: elevation in metres on a grid of spacing ``h``, shape ``(nx, ny)``.
@@ -342,32 +365,52 @@ def elevation_to_traversability(
     """
     z = np.asarray(heights, dtype=float)
     if z.ndim != 2 or min(z.shape) < 2:
-        raise ValueError(f"heights must be a 2-D grid with at least 2 x 2 nodes, got shape {z.shape}")
+        raise ValueError(
+            f"heights must be a 2-D grid with at least 2 x 2 nodes, got shape {z.shape}"
+        )
     if not np.all(np.isfinite(z)):
         raise ValueError("heights contain NaN or infinite values")
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"h must be a positive number of metres, got {h!r}")
-    for name, value in (("slope_limit", slope_limit), ("roughness_limit", roughness_limit),
-                        ("step_limit", step_limit)):
+    for name, value in (
+        ("slope_limit", slope_limit),
+        ("roughness_limit", roughness_limit),
+        ("step_limit", step_limit),
+    ):
         if not (np.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be positive, got {value!r}")
-    if window < 3 or window % 2 == 0:
+    if (
+        isinstance(window, bool)
+        or not isinstance(window, (int, np.integer))
+        or window < 3
+        or window % 2 == 0
+    ):
         raise ValueError(f"window must be an odd integer >= 3, got {window!r}")
+    if window // 2 >= min(z.shape):
+        raise ValueError(f"window {window} is too large for a grid of shape {z.shape}")
+
+    # Border: for the plane fit the grid is extended by linear extrapolation (odd
+    # reflection, z[-k] = 2 z[0] - z[k]), which continues any plane exactly, so a
+    # tilted plane scores the same at the border as inside; the step uses only real
+    # heights. Heights are centred first so large elevations cost no precision.
+    r = window // 2
+    zp = np.pad(z - z.mean(), r, mode="reflect", reflect_type="odd")
+    inner = (slice(r, r + z.shape[0]), slice(r, r + z.shape[1]))
 
     def mean(a: NDArray[np.float64]) -> NDArray[np.float64]:
-        return ndimage.uniform_filter(a, size=window, mode="nearest")
+        return ndimage.uniform_filter(a, size=window, mode="nearest")[inner]
 
     # local coordinates: use the node offsets within the window (a plane fit
     # z ~ a + b u + c v with u, v in metres, centred, so the normal equations decouple)
-    offsets = (np.arange(window) - window // 2) * h
+    offsets = (np.arange(window) - r) * h
     u, v = np.meshgrid(offsets, offsets, indexing="ij")
     su2 = float(np.mean(u**2))
-    zu = ndimage.correlate(z, u / u.size, mode="nearest")  # mean of z * u
-    zv = ndimage.correlate(z, v / v.size, mode="nearest")
+    zu = ndimage.correlate(zp, u / u.size, mode="nearest")[inner]  # mean of z * u
+    zv = ndimage.correlate(zp, v / v.size, mode="nearest")[inner]
     slope_x = zu / su2
     slope_y = zv / su2
-    z_mean = mean(z)
-    z2_mean = mean(z * z)
+    z_mean = mean(zp)
+    z2_mean = mean(zp * zp)
     # residual variance of the plane fit: var(z) - b^2 var(u) - c^2 var(v)
     residual = np.maximum(z2_mean - z_mean**2 - (slope_x**2 + slope_y**2) * su2, 0.0)
     roughness = np.sqrt(residual)
@@ -421,6 +464,8 @@ class TraversabilityMap:
                 f"traversability values must lie in [0, 1], got range "
                 f"[{values.min():.4g}, {values.max():.4g}]"
             )
+        if not isinstance(self.params, Mapping):
+            raise ValueError(f"params must be a mapping, got {type(self.params).__name__}")
         try:
             json.dumps(dict(self.params))
         except (TypeError, ValueError) as err:
@@ -448,7 +493,7 @@ class TraversabilityMap:
     def from_terrain(
         cls, terrain: Terrain, h: float, bounds: ArrayLike | None = None
     ) -> TraversabilityMap:
-        """Sample ``terrain`` on the grid of spacing ``h`` over ``bounds`` (default: the terrain's)."""
+        """Sample ``terrain`` on the grid of spacing ``h`` over ``bounds`` (default: its own)."""
         x, y = grid_axes(terrain.bounds if bounds is None else bounds, h)
         gx, gy = np.meshgrid(x, y, indexing="ij")
         params = dict(getattr(terrain, "params", {}))
@@ -473,8 +518,12 @@ class TraversabilityMap:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write ``x``, ``y``, ``T`` and ``params`` (JSON) to an ``.npz`` file, atomically."""
-        arrays = {"x": self.x, "y": self.y, "T": self.values,
-                  "params": np.array(json.dumps(dict(self.params)))}
+        arrays = {
+            "x": self.x,
+            "y": self.y,
+            "T": self.values,
+            "params": np.array(json.dumps(dict(self.params))),
+        }
         _atomic_write(Path(path), lambda handle: np.savez(handle, **arrays))
 
     @classmethod
@@ -522,6 +571,9 @@ class TraversabilityMap:
         """
         from PIL import Image, UnidentifiedImageError
 
+        if kind not in ("traversability", "dem"):
+            raise ValueError(f"kind must be 'traversability' or 'dem', got {kind!r}")
+        b = _check_bounds(bounds)
         path = Path(path)
         try:
             with Image.open(path) as image:
@@ -529,8 +581,14 @@ class TraversabilityMap:
                 pixels = np.asarray(image)
         except UnidentifiedImageError:
             raise ValueError(f"{path}: not a readable image") from None
-        if pixels.ndim != 2:
-            raise ValueError(f"{path}: expected a single-channel grayscale image, got mode {mode!r}")
+        except FileNotFoundError:
+            raise
+        except OSError as err:  # truncated or corrupt image data
+            raise ValueError(f"{path}: unreadable image ({err})") from None
+        if mode == "P" or pixels.ndim != 2:
+            raise ValueError(
+                f"{path}: expected a single-channel grayscale image, got mode {mode!r}"
+            )
         if np.issubdtype(pixels.dtype, np.integer):
             full = float(np.iinfo(pixels.dtype).max)
             if mode.startswith("I") and pixels.max() <= 65535 and pixels.dtype != np.uint8:
@@ -540,7 +598,6 @@ class TraversabilityMap:
             unit = pixels.astype(float)
         # image rows go from y_max down to y_min: flip and transpose to values[i, j] at (x[i], y[j])
         grid = np.ascontiguousarray(unit[::-1, :].T)
-        b = _check_bounds(bounds)
         nx, ny = grid.shape
         if nx < 2 or ny < 2:
             raise ValueError(f"{path}: image must be at least 2 x 2 pixels, got {pixels.shape}")
@@ -552,16 +609,18 @@ class TraversabilityMap:
             )
         x = b[0] + hx * np.arange(nx)
         y = b[2] + hx * np.arange(ny)
-        params: dict[str, Any] = {"generator": f"image:{kind}", "source": path.name, "bounds": list(b)}
+        params: dict[str, Any] = {
+            "generator": f"image:{kind}",
+            "source": path.name,
+            "bounds": list(b),
+        }
         if kind == "traversability":
             values = grid
-        elif kind == "dem":
+        else:
             lo, hi = (float(v) for v in height_range)
             heights = lo + (hi - lo) * grid
             values = elevation_to_traversability(heights, hx, **dem_limits)
             params.update(height_range=[lo, hi], **dem_limits)
-        else:
-            raise ValueError(f"kind must be 'traversability' or 'dem', got {kind!r}")
         try:
             return cls(values, x, y, params)
         except ValueError as err:

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from trav_env.maps import PerlinTerrain, Terrain, TraversabilityMap
+from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap
 from trav_env.robot import RobotLimits
 
 __all__ = [
@@ -78,13 +78,14 @@ def check_endpoint(
     t = terrain.value_at(float(p[0]), float(p[1]))
     if t > tau1:
         raise ValueError(
-            f"{label} ({p[0]:g}, {p[1]:g}) is in the non-traversable area: T = {t:.3f} > tau1 = {tau1:g}"
+            f"{label} ({p[0]:g}, {p[1]:g}) is in the non-traversable area: "
+            f"T = {t:.3f} > tau1 = {tau1:g}"
         )
     return p
 
 
 def paper_scenario(h: float = PAPER["h"], **terrain_kwargs: Any) -> Scenario:
-    """The paper's scenario: map octaves 4, seed 10 on [-7.5, 7.5]^2, start [-4, -7, 0], goal [4, 5, 0]."""
+    """The paper's map (octaves 4, seed 10, [-7.5, 7.5]^2), start (-4, -7, 0) and goal (4, 5, 0)."""
     traversability_map, terrain = TraversabilityMap.perlin(
         octaves=PAPER["octaves"], seed=PAPER["seed"], h=h, bounds=PAPER["bounds"], **terrain_kwargs
     )
@@ -101,7 +102,7 @@ def random_scenario(
     bounds: ArrayLike = PAPER["bounds"],
     h: float = PAPER["h"],
     octaves: int = PAPER["octaves"],
-    scale: float = 6.0,
+    scale: float = DEFAULT_PERLIN_SCALE,
     tau0: float = 0.2,
     tau1: float = 0.9,
     epsilon: float = 0.05,
@@ -118,8 +119,20 @@ def random_scenario(
     nodes with ``T < tau1 - epsilon``; headings are uniform in ``[-pi, pi)``.
 
     Raises:
+        ValueError: for invalid thresholds, distances or ``max_tries``.
         RuntimeError: if ``max_tries`` terrains give no such pair (parameters too strict).
     """
+    if not (0.0 <= tau0 < tau1 <= 1.0):
+        raise ValueError(f"thresholds must satisfy 0 <= tau0 < tau1 <= 1, got {tau0!r}, {tau1!r}")
+    for name, value in (
+        ("epsilon", epsilon),
+        ("min_distance", min_distance),
+        ("border_margin", border_margin),
+    ):
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+    if isinstance(max_tries, bool) or not isinstance(max_tries, (int, np.integer)) or max_tries < 1:
+        raise ValueError(f"max_tries must be a positive integer, got {max_tries!r}")
     rng = np.random.default_rng(rng)
     for _ in range(max_tries):
         seed = int(rng.integers(0, 2**31 - 1)) if terrain_seed is None else int(terrain_seed)
@@ -140,8 +153,10 @@ def random_scenario(
         if candidates.size >= 2:
             start_idx = int(rng.choice(candidates))
             same = candidates[labels.flat[candidates] == labels.flat[start_idx]]
-            far = same[np.hypot(gx.flat[same] - gx.flat[start_idx], gy.flat[same] - gy.flat[start_idx])
-                       >= min_distance]
+            far = same[
+                np.hypot(gx.flat[same] - gx.flat[start_idx], gy.flat[same] - gy.flat[start_idx])
+                >= min_distance
+            ]
             if far.size:
                 goal_idx = int(rng.choice(far))
                 headings = rng.uniform(-math.pi, math.pi, size=2)

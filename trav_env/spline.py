@@ -214,9 +214,7 @@ class BSplineSurface:
             O(h^4) on smooth data).
     """
 
-    def __init__(
-        self, values: ArrayLike, x: ArrayLike, y: ArrayLike, fit: Fit = "paper"
-    ) -> None:
+    def __init__(self, values: ArrayLike, x: ArrayLike, y: ArrayLike, fit: Fit = "paper") -> None:
         from trav_env.maps import validate_grid
 
         values, x, y, h = validate_grid(values, x, y)
@@ -266,7 +264,9 @@ class BSplineSurface:
         """``S(x, y)`` on arrays of any (broadcast) shape; coordinates in metres."""
         return self._run(x, y, 0)[0]
 
-    def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def gradient(
+        self, x: ArrayLike, y: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(dS/dx, dS/dy)`` in 1/metre, eqs. (4a)-(4b)."""
         _, gx, gy = self._run(x, y, 1)
         return gx, gy

@@ -1,11 +1,178 @@
-"""(not yet written) the 'rollout' command."""
+"""Roll out one episode of an agent and print its outcome, the paper's cost and the time taken.
+
+Examples::
+
+    trav-env rollout --agent scvx                     # the paper's scenario, tf = 8 s
+    trav-env rollout --agent scvx --tf 11 --plot scvx.png
+    trav-env rollout --agent astar-pp --seed 3        # a random scenario (reset seed 3)
+    trav-env rollout --agent mppi --env TravTrack-v0 --json
+
+The outcome is one of success, nta (entered the non-traversable area), out_of_bounds or
+timeout. The paper's cost is ``sum_k u1_k^2 + u2_k^2 + T_k`` over the driven steps.
+``--plot`` draws the driven path over the map, with the agent's plan (or waypoints).
+"""
+
+from __future__ import annotations
 
 import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+ENV_IDS = ("TravNav-v0", "TravTrack-v0")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    from baselines.registry import AGENTS
+
+    parser.add_argument(
+        "--agent", default="scvx", choices=sorted(AGENTS), help="agent to roll out (default: scvx)"
+    )
+    parser.add_argument(
+        "--scenario",
+        choices=("paper", "random"),
+        default=None,
+        help="'paper' (default without --seed) or 'random' (default with --seed)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="reset seed (a random scenario unless --scenario paper)",
+    )
+    parser.add_argument(
+        "--tf",
+        type=float,
+        default=None,
+        help="final time tf of the problem, seconds (default: the env's, 8)",
+    )
+    parser.add_argument(
+        "--env", default="TravNav-v0", choices=ENV_IDS, help="environment id (default: TravNav-v0)"
+    )
+    parser.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write a PNG of the driven path over the map",
+    )
+    parser.add_argument("--json", action="store_true", help="print the record as JSON")
+
+
+def _config(args: argparse.Namespace) -> dict[str, Any]:
+    scenario = args.scenario or ("random" if args.seed is not None else "paper")
+    config: dict[str, Any] = {"scenario": scenario}
+    if args.tf is not None:
+        if not (math.isfinite(args.tf) and args.tf > 0):
+            raise ValueError(f"--tf must be a positive number of seconds, got {args.tf!r}")
+        config["final_time"] = float(args.tf)
+    if args.seed is not None and args.seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer, got {args.seed!r}")
+    return config
+
+
+def plot_rollout(record: Any, env: Any, path: Path) -> None:
+    """Write a PNG: the map, the NTA, the agent's reference, the driven path, start and goal."""
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle
+
+    unwrapped = env.unwrapped
+    scenario = unwrapped.scenario
+    grid = scenario.map
+    tau1 = unwrapped.limits.tau1
+    fig = Figure(figsize=(6.4, 5.6), dpi=110)
+    ax = fig.add_subplot()
+    b = grid.bounds
+    image = ax.imshow(
+        grid.values.T,
+        origin="lower",
+        extent=b,
+        cmap="viridis",
+        vmin=0.0,
+        vmax=1.0,
+        interpolation="nearest",
+    )
+    fig.colorbar(image, ax=ax, label="traversability T")
+    ax.contourf(grid.x, grid.y, grid.values.T, levels=[tau1, 1.0], colors="black", alpha=0.55)
+    ax.contour(grid.x, grid.y, grid.values.T, levels=[tau1], colors="white", linewidths=0.8)
+    if record.reference_path is not None:
+        ref = record.reference_path
+        ax.plot(ref[:, 0], ref[:, 1], "--", color="white", lw=1.4, label="plan")
+        ax.plot(ref[:, 0], ref[:, 1], ".", color="white", ms=3)
+    driven = record.path
+    ax.plot(driven[:, 0], driven[:, 1], "-", color="tab:red", lw=2.0, label="driven")
+    start, goal = scenario.start, scenario.goal
+    ax.plot(*start[:2], "o", color="tab:orange", ms=8, label="start")
+    ax.plot(*goal[:2], "*", color="tab:orange", ms=14, label="goal")
+    ax.add_patch(
+        Circle(
+            goal[:2],
+            float(unwrapped.config["goal_tolerance"]),
+            fill=False,
+            color="tab:orange",
+            lw=1.0,
+        )
+    )
+    ax.set_xlim(b[0], b[1])
+    ax.set_ylim(b[2], b[3])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(
+        f"{record.agent} on {record.scenario}, tf = {record.final_time:g} s: {record.outcome}\n"
+        f"paper cost {record.cost:.1f}, {record.sim_time_s:.1f} s driven",
+        fontsize=10,
+    )
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.7)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
 
 
 def run(args: argparse.Namespace) -> int:
-    raise NotImplementedError("rollout")
+    import gymnasium as gym
+
+    import trav_env  # noqa: F401  (registers the environments)
+    from baselines.registry import make_agent
+    from training.evaluation import run_episode
+
+    config = _config(args)
+    if args.plot is not None and args.plot.suffix.lower() != ".png":
+        raise ValueError(f"--plot must name a .png file, got {str(args.plot)!r}")
+    env = gym.make(args.env, **config)
+    try:
+        agent = make_agent(args.agent)
+        record = run_episode(agent, env, seed=args.seed)
+        if args.plot is not None:
+            plot_rollout(record, env, args.plot)
+    finally:
+        env.close()
+    if args.json:
+        summary = record.summary()
+        print(
+            json.dumps(
+                {
+                    k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                    for k, v in summary.items()
+                },
+                indent=2,
+            )
+        )
+    else:
+        print(f"agent        {record.agent}")
+        print(f"scenario     {record.scenario} (seed {record.seed}), tf = {record.final_time:g} s")
+        print(f"outcome      {record.outcome}: {record.reason}")
+        print(
+            f"paper cost   {record.cost:.3f}  (controls {record.cost_control:.3f}, "
+            f"traversability {record.cost_traversability:.3f})"
+        )
+        print(f"steps        {record.steps} ({record.sim_time_s:.2f} s simulated)")
+        print(f"goal error   {record.final_goal_distance:.3f} m")
+        print(f"max T        {record.max_traversability:.3f}")
+        print(
+            f"time taken   {record.wall_time_s:.3f} s wall ({record.reset_time_s:.3f} s in "
+            f"agent reset / planning)"
+        )
+        if args.plot is not None:
+            print(f"plot         {args.plot}")
+    return 0

@@ -1,0 +1,411 @@
+"""The SCvx expert: plan once with SCvx, then track the plan in closed loop.
+
+At each reset the expert plans on the episode's spline with
+:class:`baselines.scvx.SCvxPlanner` over the env's own horizon (``tf = final_time``,
+``N = num_intervals``, so the plan's nodes are the env's control instants) and then acts
+in one of three modes:
+
+- ``"track"`` (default): a time-varying LQR about the plan. The per-interval matrices
+  ``A_k, B_k, C_k`` come from the **same** discretisation SCvx uses
+  (:class:`baselines.scvx.discretization.Discretizer`, same hold and substeps), with
+  ``x_{k+1} ~ A_k x_k + B_k u_k + C_k u_{k+1}``. The env holds each action constant over a
+  period, so the input matrix of a held deviation is ``B_k + C_k``; the feed-forward is
+  the interval's mean control ``(U_k + U_{k+1}) / 2`` and the feedback
+  ``du_k = -K_k (x - X_k)`` (heading error wrapped) with ``K_k`` from the backward
+  Riccati recursion of :func:`tvlqr_gains`. Feedback corrects what the plan's model does
+  not know: substeps, the true terrain instead of the spline, speed clipping.
+- ``"mpc"``: as ``"track"``, and every ``replan_every`` periods it re-plans from the
+  current state over the time left (``N - k`` intervals), warm-started from the tail of
+  the previous plan, then tracks the new plan.
+- ``"openloop"``: replays the feed-forward only, to show why tracking matters.
+
+If the reset plan is not dynamically feasible (its largest defect exceeds
+``defect_tolerance``, as when SCvx stops at its iteration limit with virtual control left),
+it re-plans from each of ``fallback_inits`` (default the straight-line initial guess); if
+none is feasible (typically a start facing away from the way to go and a reversed goal
+heading: two half turns that ``tf`` leaves no time for), it first turns on the spot
+(``u1 = 0``) toward the direction of the initial guess and plans from the turned state
+over the time left, to the goal position with the guess's heading of arrival
+(``TravNav-v0`` succeeds on the position alone). The most feasible plan is kept. Plans
+are stored on the episode's clock (``plan.t`` starts at the period the plan starts).
+In ``TravTrack-v0`` it tracks the env's own reference (``env.unwrapped.reference``)
+instead of planning.
+
+After the plan's last node (or if the goal is not reached by then) it approaches the
+goal with :class:`baselines.heuristics.StraightToGoalAgent` until the episode ends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from baselines.agents import PrivilegedAgent
+from baselines.heuristics import StraightToGoalAgent, wrap_angle
+from baselines.result import PlanResult, PlanStatus
+from baselines.scvx import SCvxPlanner
+from baselines.scvx.discretization import Discretizer
+from trav_env.dynamics import DubinsCar
+from trav_env.scenarios import Scenario
+
+__all__ = ["ExpertMode", "SCvxExpert", "TrackingWeights", "planner_for_env", "tvlqr_gains"]
+
+ExpertMode = Literal["track", "mpc", "openloop"]
+
+
+@dataclass(frozen=True)
+class TrackingWeights:
+    """LQR weights of the tracker (diagonal ``Q``, ``R`` and terminal ``Q_N``).
+
+    Attributes:
+        position: weight of the position error, 1/m^2.
+        heading: weight of the heading error, 1/rad^2.
+        speed: weight of the speed correction, 1/(m/s)^2.
+        turn_rate: weight of the turn-rate correction, 1/(rad/s)^2.
+        terminal_scale: ``Q_N = terminal_scale * Q``.
+    """
+
+    position: float = 20.0
+    heading: float = 2.0
+    speed: float = 1.0
+    turn_rate: float = 1.0
+    terminal_scale: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"TrackingWeights.{name} must be positive, got {value!r}")
+
+    def matrices(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(Q (3, 3), R (2, 2), Q_N (3, 3))``."""
+        q = np.diag([self.position, self.position, self.heading])
+        r = np.diag([self.speed, self.turn_rate])
+        return q, r, self.terminal_scale * q
+
+
+def tvlqr_gains(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    Q: NDArray[np.float64],
+    R: NDArray[np.float64],
+    Q_final: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Gains ``K_k`` ``(N, m, n)`` of the finite-horizon LQR of ``dx_{k+1} = A_k dx_k + B_k du_k``.
+
+    Minimises ``sum_k dx_k' Q dx_k + du_k' R du_k + dx_N' Q_final dx_N`` by the backward
+    Riccati recursion ``K_k = (R + B' P B)^-1 B' P A``, ``P_k = Q + A' P (A - B K_k)``;
+    the control is ``du_k = -K_k dx_k``. ``A`` is ``(N, n, n)``, ``B`` is ``(N, n, m)``.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    if A.ndim != 3 or B.ndim != 3 or A.shape[:2] != B.shape[:2] or A.shape[1] != A.shape[2]:
+        raise ValueError(f"A must be (N, n, n) and B (N, n, m), got {A.shape} and {B.shape}")
+    num, n, m = B.shape
+    if Q.shape != (n, n) or Q_final.shape != (n, n) or R.shape != (m, m):
+        raise ValueError(
+            f"Q, Q_final must be ({n}, {n}) and R ({m}, {m}), got {Q.shape}, {Q_final.shape}, "
+            f"{R.shape}"
+        )
+    gains = np.empty((num, m, n))
+    cost_to_go = np.array(Q_final, dtype=float)
+    for k in range(num - 1, -1, -1):
+        a, b = A[k], B[k]
+        pb = cost_to_go @ b
+        gains[k] = np.linalg.solve(R + b.T @ pb, pb.T @ a)
+        cost_to_go = Q + a.T @ cost_to_go @ (a - b @ gains[k])
+        cost_to_go = 0.5 * (cost_to_go + cost_to_go.T)
+    return gains
+
+
+def planner_for_env(env: Any, **overrides: Any) -> SCvxPlanner:
+    """An :class:`SCvxPlanner` with the env's robot limits, margin ``epsilon`` and horizon.
+
+    ``env`` is an unwrapped TravNav/TravTrack env; ``overrides`` are fields of
+    :class:`~baselines.scvx.SCvxConfig` replacing these.
+    """
+    settings: dict[str, Any] = {
+        "limits": env.limits,
+        "epsilon": float(env.config["epsilon"]),
+        "final_time": float(env.final_time),
+        "num_intervals": int(env.config["num_intervals"]),
+    }
+    settings.update(overrides)
+    return SCvxPlanner(**settings)
+
+
+class SCvxExpert(PrivilegedAgent):
+    """Plans with SCvx at reset and tracks the plan (see the module doc).
+
+    Args:
+        mode: ``"track"`` (TVLQR), ``"mpc"`` (TVLQR plus receding-horizon re-planning)
+            or ``"openloop"`` (feed-forward replay).
+        weights: the tracker's LQR weights.
+        replan_every: ``"mpc"`` re-plans every this many control periods.
+        min_replan_intervals: ``"mpc"`` stops re-planning when fewer intervals are left.
+        plan_cache: a :class:`~trav_env.envs.plan_cache.PlanCache` for the reset plan
+            (``None``: plan every episode).
+        fallback_inits: initial guesses (:class:`~baselines.scvx.SCvxConfig` ``init``) tried
+            in turn when the reset plan's dynamics defect exceeds ``defect_tolerance``.
+        defect_tolerance: largest dynamics defect of an acceptable plan, m (or rad).
+        planner_overrides: extra settings for :func:`planner_for_env`.
+    """
+
+    def __init__(
+        self,
+        mode: ExpertMode = "track",
+        weights: TrackingWeights | None = None,
+        replan_every: int = 5,
+        min_replan_intervals: int = 8,
+        plan_cache: Any = None,
+        fallback_inits: tuple[str, ...] = ("straight",),
+        defect_tolerance: float = 1e-3,
+        **planner_overrides: Any,
+    ) -> None:
+        super().__init__()
+        if mode not in ("track", "mpc", "openloop"):
+            raise ValueError(f"mode must be 'track', 'mpc' or 'openloop', got {mode!r}")
+        for label, value in (
+            ("replan_every", replan_every),
+            ("min_replan_intervals", min_replan_intervals),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{label} must be a positive integer, got {value!r}")
+        if not (math.isfinite(defect_tolerance) and defect_tolerance > 0):
+            raise ValueError(f"defect_tolerance must be positive, got {defect_tolerance!r}")
+        self.mode: ExpertMode = mode
+        self.name = {"track": "scvx", "mpc": "scvx-mpc", "openloop": "scvx-openloop"}[mode]
+        self.weights = weights or TrackingWeights()
+        self.replan_every = replan_every
+        self.min_replan_intervals = min_replan_intervals
+        self.plan_cache = plan_cache
+        self.planner_overrides = planner_overrides
+        self.fallback_inits = tuple(fallback_inits)
+        self.defect_tolerance = float(defect_tolerance)
+        self._planners: dict[str | None, SCvxPlanner] = {}
+        self._planner_key: tuple[Any, ...] | None = None
+        self.plans: list[PlanResult] = []
+        self._approach = StraightToGoalAgent()
+        self._align_rate = 0.0
+        self._offset = 0  # env period index of the current plan's node 0
+        self._feedforward = np.zeros((0, 2))
+        self._gains = np.zeros((0, 2, 3))
+
+    @property
+    def plan(self) -> PlanResult | None:
+        """The plan made at reset (the first of :attr:`plans`)."""
+        return self.plans[0] if self.plans else None
+
+    @property
+    def current_plan(self) -> PlanResult | None:
+        """The plan being tracked (differs from :attr:`plan` after an ``"mpc"`` re-plan)."""
+        return self.plans[-1] if self.plans else None
+
+    def reset(self, env: gym.Env, info: dict[str, Any]) -> None:
+        super().reset(env, info)
+        self._approach.reset(env, info)
+        unwrapped = self.env
+        key = self._limits_of(unwrapped)
+        if key != self._planner_key:
+            self._planners = {}
+            self._planner_key = key
+        reference = getattr(unwrapped, "reference", None)  # TravTrack-v0's episode reference
+        if isinstance(reference, PlanResult):
+            first, offset = reference, 0
+        else:
+            first, offset = self._plan_episode()
+        # plans are kept on the episode's clock: node k of a plan starting at period p is at
+        # time (p + k) dt
+        first = dataclasses.replace(first, t=first.t + offset * float(self.env.dt))
+        self._align_rate = 0.0
+        if offset:
+            self._align_rate = float(first.X[0, 2] - self.env.scenario.start[2]) / (
+                offset * float(self.env.dt)
+            )
+        self.plans = [first]
+        self._use(first, offset=offset)
+
+    @property
+    def planner(self) -> SCvxPlanner:
+        """The planner of the current env (its limits, horizon and ``planner_overrides``)."""
+        return self._planner(None)
+
+    def _planner(self, init: str | None) -> SCvxPlanner:
+        if init not in self._planners:
+            overrides = dict(self.planner_overrides)
+            if init is not None:
+                overrides["init"] = init
+            self._planners[init] = planner_for_env(self.env, **overrides)
+        return self._planners[init]
+
+    def _solve(self, planner: SCvxPlanner, scenario: Scenario, periods_used: int = 0) -> PlanResult:
+        """SCvx's plan of ``scenario`` over the env's horizon less ``periods_used`` periods."""
+        env = self.env
+        num_intervals = int(env.config["num_intervals"]) - periods_used
+        final_time = float(env.final_time) - periods_used * float(env.dt)
+        if self.plan_cache is not None:
+            from trav_env.envs.plan_cache import cached_plan
+
+            return cached_plan(
+                self.plan_cache,
+                planner,
+                scenario,
+                env.spline,
+                final_time=final_time,
+                num_intervals=num_intervals,
+                fit=str(env.config["fit"]),
+            )
+        return planner.plan(
+            env.spline,
+            scenario.start,
+            scenario.goal,
+            final_time=final_time,
+            num_intervals=num_intervals,
+            traversability_map=scenario.map,
+        )
+
+    def _plan_episode(self) -> tuple[PlanResult, int]:
+        """The reset plan and the period it starts at (see the module doc).
+
+        The configured initial guess first, then each of ``fallback_inits`` while the plan
+        is not dynamically feasible; then, if still infeasible, the relaxed problem of
+        :meth:`_relaxed_scenario`. The most feasible plan is kept.
+        """
+        scenario = self.env.scenario
+        best: PlanResult | None = None
+        best_defect = math.inf
+        for init in (None, *self.fallback_inits):
+            plan = self._solve(self._planner(init), scenario)
+            defect = self.plan_defect(plan)
+            if best is None or defect < best_defect:
+                best, best_defect = plan, defect
+            if best_defect <= self.defect_tolerance:
+                return best, 0
+        assert best is not None
+        relaxed, periods = self._relaxed_scenario(best)
+        try:
+            plan = self._solve(self.planner, relaxed, periods)
+        except ValueError:  # e.g. too little time left for the distance
+            return best, 0
+        if self.plan_defect(plan) < best_defect:
+            return plan, periods
+        return best, 0
+
+    def _relaxed_scenario(self, plan: PlanResult) -> tuple[Scenario, int]:
+        """The scenario as the last fallback plans it, and the periods spent turning first.
+
+        The start is turned on the spot toward ``plan``'s initial guess 0.5 m ahead (at up
+        to ``omega_max``; the turn takes ``periods`` control periods), and the goal heading
+        becomes the guess's heading of arrival: ``TravNav-v0`` asks for the goal position
+        only, and a reversed goal heading costs a half turn the horizon may not have.
+        """
+        env = self.env
+        scenario = env.scenario
+        start = np.array(scenario.start, dtype=float)
+        goal = np.array(scenario.goal, dtype=float)
+        guess = plan.initial_X if plan.initial_X is not None else plan.X
+        ahead = np.flatnonzero(np.hypot(*(guess[:, :2] - start[:2]).T) > 0.5)
+        behind = np.flatnonzero(np.hypot(*(guess[:, :2] - goal[:2]).T) > 0.5)
+        periods = 0
+        if ahead.size:
+            direction = guess[ahead[0], :2] - start[:2]
+            turn = float(wrap_angle(math.atan2(direction[1], direction[0]) - start[2]))
+            periods = math.ceil(abs(turn) / (env.limits.omega_max * float(env.dt)) - 1e-9)
+            if int(env.config["num_intervals"]) - periods < 4:
+                periods = 0
+            else:
+                start[2] += turn
+        if behind.size:
+            direction = goal[:2] - guess[behind[-1], :2]
+            goal[2] = math.atan2(direction[1], direction[0])
+        return dataclasses.replace(scenario, start=start, goal=goal), periods
+
+    def plan_defect(self, plan: PlanResult) -> float:
+        """Largest dynamics defect of ``plan``, ``max_k |X_{k+1} - flow(X_k, U)|``, m or rad."""
+        config = self.planner.config
+        dt = float(plan.t[1] - plan.t[0])
+        discretizer = Discretizer(DubinsCar(), dt, hold=config.hold, substeps=config.substeps)
+        defects = discretizer.defects(plan.X, plan.U)
+        return float(np.max(np.abs(defects))) if np.all(np.isfinite(defects)) else math.inf
+
+    @staticmethod
+    def _limits_of(env: Any) -> tuple[Any, ...]:
+        return (env.limits, env.config["epsilon"], env.final_time, env.config["num_intervals"])
+
+    def _use(self, plan: PlanResult, offset: int) -> None:
+        """Track ``plan`` from env period ``offset`` on: feed-forward and TVLQR gains."""
+        if plan.status in (PlanStatus.SOLVER_ERROR,) or not np.all(np.isfinite(plan.X)):
+            raise RuntimeError(f"SCvx returned no usable plan (status {plan.status.value})")
+        hold = self.planner.config.hold
+        substeps = self.planner.config.substeps
+        dt = float(plan.t[1] - plan.t[0])
+        linear = Discretizer(DubinsCar(), dt, hold=hold, substeps=substeps).linearize(
+            plan.X, plan.U
+        )
+        q, r, q_final = self.weights.matrices()
+        self._gains = tvlqr_gains(linear.A, linear.B + linear.C, q, r, q_final)
+        self._feedforward = (
+            0.5 * (plan.U[:-1] + plan.U[1:]) if hold == "foh" else np.array(plan.U[:-1])
+        )
+        self._offset = offset
+
+    def _replan(self, state: NDArray[np.float64], period: int) -> None:
+        """Re-plan from ``state`` at env period ``period``, warm-started from the current plan."""
+        env, plan = self.env, self.current_plan
+        assert plan is not None
+        local = period - self._offset
+        X0 = np.array(plan.X[local:])
+        U0 = np.array(plan.U[local:])
+        X0[0] = state
+        X0[0, 2] = X0[1, 2] + float(wrap_angle(state[2] - X0[1, 2]))
+        intervals = X0.shape[0] - 1
+        remaining = float(env.final_time) - period * float(env.dt)
+        try:
+            new = self.planner.plan(
+                env.spline,
+                X0[0],
+                env.scenario.goal,
+                final_time=remaining,
+                num_intervals=intervals,
+                initial=(X0, U0),
+                traversability_map=env.scenario.map,
+            )
+        except (ValueError, RuntimeError):
+            return  # keep tracking the previous plan
+        if new.status is PlanStatus.CONVERGED or new.status is PlanStatus.MAX_ITERATIONS:
+            new = dataclasses.replace(new, t=new.t + period * float(env.dt))
+            self.plans.append(new)
+            self._use(new, offset=period)
+
+    def control(self, state: NDArray[np.float64], time: float) -> NDArray[np.float64]:
+        env = self.env
+        period = round(time / float(env.dt))
+        if (
+            self.mode == "mpc"
+            and period > self._offset
+            and period % self.replan_every == 0
+            and self.current_plan is not None
+            and self.current_plan.num_intervals - (period - self._offset)
+            >= self.min_replan_intervals
+        ):
+            self._replan(state, period)
+        local = period - self._offset
+        plan = self.current_plan
+        if local < 0:  # turning on the spot toward the plan's start heading
+            return np.array([0.0, self._align_rate])
+        if plan is None or local >= plan.num_intervals:
+            return self._approach.control(state, time)
+        control = np.array(self._feedforward[local])
+        if self.mode != "openloop":
+            error = np.asarray(state, dtype=float) - plan.X[local]
+            error[2] = float(wrap_angle(error[2]))
+            control -= self._gains[local] @ error
+        limits = env.limits
+        control[0] = float(np.clip(control[0], 0.0, limits.max_speed))
+        control[1] = float(np.clip(control[1], -limits.omega_max, limits.omega_max))
+        return control

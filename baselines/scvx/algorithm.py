@@ -1,0 +1,426 @@
+"""Generic successive convexification (SCvx, Algorithm 1 of the paper; Mao, Szmuk and Acikmese).
+
+The algorithm knows nothing of cars or maps: it is handed an
+:class:`~baselines.scvx.problem.SCPProblem`. Each iteration
+
+1. linearises the dynamics about the reference ``(X_ref, U_ref)`` with the exact
+   FOH/ZOH discretisation (:class:`~baselines.scvx.discretization.Discretizer`)
+   and lets the problem set its parameters (its linearised non-convex constraints);
+2. solves the convex subproblem::
+
+       min  L = cost_lin(X, U) + w_vc ||V||_1 + penalty_lin(slacks)
+       s.t. X[k+1] = A_k X[k] + B_k U[k] + C_k U[k+1] + z_k + V[k]     (E = I)
+            the problem's constraints,
+            |X - X_ref| <= eta * state_scale,  |U - U_ref| <= eta * control_scale
+
+   (a box trust region of radius ``eta`` in scaled units);
+3. compares the actual reduction of the penalised nonlinear cost
+   ``J = cost + w_vc ||defects||_1 + penalty`` with the reduction ``J(ref) - L``
+   predicted by the subproblem: ``rho = actual / predicted``. The step is rejected
+   if ``rho < rho0``, and the trust region shrinks if ``rho < rho1`` and grows if
+   ``rho >= rho2``;
+4. stops (``converged``) when an accepted step changes the trajectory by at most
+   ``step_tolerance`` (scaled, max norm) and lands on a feasible point (largest
+   nonlinear defect and non-convex violation at most ``feasibility_tolerance``), or
+   when the predicted reduction is at most ``predicted_reduction_tolerance * (1 + |J|)``
+   (the reference is stationary for the model: ``converged`` if it is feasible, else
+   ``infeasible``), or at ``max_iterations``.
+
+The subproblem is built once per (structure key, hold, weights) and cached in the
+:class:`SCvxSolver`; it is DPP, and is solved by Clarabel directly from cvxpy's
+canonicalised data (``backend="direct"``: cvxpy stays the modelling layer, its
+per-solve overhead is skipped) or through ``Problem.solve`` (``backend="cvxpy"``),
+trying each solver of ``solvers`` in turn.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
+
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from baselines.result import IterationRecord, PlanStatus
+from baselines.scvx.discretization import DiscreteLinearization, Discretizer, Hold
+from baselines.scvx.problem import SCPProblem, SubproblemTerms
+
+__all__ = ["SCvxOutcome", "SCvxSettings", "SCvxSolver", "SubproblemSolution"]
+
+Backend = Literal["direct", "cvxpy"]
+
+
+@dataclass
+class SCvxSettings:
+    """Constants of the SCvx algorithm, with their defaults.
+
+    Attributes:
+        max_iterations: outer iterations before giving up (status ``max_iterations``). 40.
+        virtual_control_weight: ``w_vc``, the L1 weight of the virtual control ``V`` in the
+            subproblem and of the nonlinear defects in ``J``; must exceed the dynamics'
+            multipliers for the penalty to be exact. 1e3.
+        trust_radius_init: initial radius ``eta`` (scaled units). 1.0.
+        trust_radius_min: the trust region is not shrunk below this; reaching it ends the
+            plan (the reference is as good as the model can make it). 1e-6.
+        trust_radius_max: the trust region is not grown above this. 10.0.
+        rho0: steps with ``rho < rho0`` are rejected. 0.0.
+        rho1: accepted steps with ``rho < rho1`` shrink ``eta``. 0.25.
+        rho2: accepted steps with ``rho >= rho2`` grow ``eta``. 0.7.
+        shrink_factor: ``eta <- eta / shrink_factor`` on shrink. 2.0.
+        growth_factor: ``eta <- eta * growth_factor`` on growth. 2.0.
+        step_tolerance: stop when an accepted step moves no scaled state or control by more
+            than this. 1e-4.
+        predicted_reduction_tolerance: stop when ``J(ref) - L <= tol * (1 + |J(ref)|)``. 1e-8.
+        feasibility_tolerance: a stopped plan is ``converged`` if its largest nonlinear
+            defect and non-convex violation are at most this, else ``infeasible``. 1e-6.
+        hold: control interpolation of the discretisation, ``"foh"`` or ``"zoh"``. "foh".
+        substeps: RK4 steps per interval of the discretisation. 10.
+        solvers: convex solvers tried in order until one succeeds. ("CLARABEL", "ECOS").
+        backend: ``"direct"`` (Clarabel from canonicalised data; other solvers through
+            cvxpy) or ``"cvxpy"`` (``Problem.solve`` for every solver). "direct".
+    """
+
+    max_iterations: int = 40
+    virtual_control_weight: float = 1e3
+    trust_radius_init: float = 1.0
+    trust_radius_min: float = 1e-6
+    trust_radius_max: float = 10.0
+    rho0: float = 0.0
+    rho1: float = 0.25
+    rho2: float = 0.7
+    shrink_factor: float = 2.0
+    growth_factor: float = 2.0
+    step_tolerance: float = 1e-4
+    predicted_reduction_tolerance: float = 1e-8
+    feasibility_tolerance: float = 1e-6
+    hold: Hold = "foh"
+    substeps: int = 10
+    solvers: tuple[str, ...] = ("CLARABEL", "ECOS")
+    backend: Backend = "direct"
+
+    def validate(self) -> None:
+        """Raise :class:`ValueError` naming the first inconsistent constant."""
+        if isinstance(self.max_iterations, bool) or int(self.max_iterations) != self.max_iterations \
+                or self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be a positive integer, got {self.max_iterations!r}")
+        for name in ("virtual_control_weight", "trust_radius_init", "trust_radius_min",
+                     "trust_radius_max", "step_tolerance", "predicted_reduction_tolerance",
+                     "feasibility_tolerance"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if not self.trust_radius_min <= self.trust_radius_init <= self.trust_radius_max:
+            raise ValueError(
+                "need trust_radius_min <= trust_radius_init <= trust_radius_max, got "
+                f"{self.trust_radius_min!r}, {self.trust_radius_init!r}, {self.trust_radius_max!r}"
+            )
+        if not self.rho0 <= self.rho1 <= self.rho2 < 1.0:
+            raise ValueError(
+                f"need rho0 <= rho1 <= rho2 < 1, got {self.rho0!r}, {self.rho1!r}, {self.rho2!r}"
+            )
+        if not (self.shrink_factor > 1 and self.growth_factor > 1):
+            raise ValueError(
+                f"shrink_factor and growth_factor must exceed 1, got {self.shrink_factor!r}, "
+                f"{self.growth_factor!r}"
+            )
+        if self.hold not in ("foh", "zoh"):
+            raise ValueError(f"hold must be 'foh' or 'zoh', got {self.hold!r}")
+        if not self.solvers:
+            raise ValueError("solvers must name at least one cvxpy solver")
+        if self.backend not in ("direct", "cvxpy"):
+            raise ValueError(f"backend must be 'direct' or 'cvxpy', got {self.backend!r}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+
+
+@dataclass
+class SubproblemSolution:
+    """A solved convex subproblem: its trajectory, virtual control and objective ``L``."""
+
+    X: NDArray[np.float64]
+    U: NDArray[np.float64]
+    V: NDArray[np.float64]
+    objective: float
+    slack_norm: float
+    solver: str
+
+
+@dataclass
+class SCvxOutcome:
+    """What :meth:`SCvxSolver.solve` returns (the planner wraps it in a ``PlanResult``)."""
+
+    status: PlanStatus
+    X: NDArray[np.float64]
+    U: NDArray[np.float64]
+    iterations: int
+    history: list[IterationRecord]
+    iteration_times_s: list[float]
+    solve_time_s: float
+    message: str = ""
+
+
+class _Subproblem:
+    """The convex subproblem of one problem structure, built once (DPP)."""
+
+    def __init__(self, problem: SCPProblem, weight: float, hold: Hold) -> None:
+        n, m, num = problem.model.state_dim, problem.model.control_dim, problem.num_intervals
+        self.X = cp.Variable((num + 1, n), name="X")
+        self.U = cp.Variable((num + 1, m), name="U")
+        self.V = cp.Variable((num, n), name="V")
+        self.A = cp.Parameter((num, n * n), name="A")
+        self.B = cp.Parameter((num, n * m), name="B")
+        self.C = cp.Parameter((num, n * m), name="C")
+        self.z = cp.Parameter((num, n), name="z")
+        self.X_ref = cp.Parameter((num + 1, n), name="X_ref")
+        self.U_ref = cp.Parameter((num + 1, m), name="U_ref")
+        self.X_radius = cp.Parameter((num + 1, n), nonneg=True, name="X_radius")
+        self.U_radius = cp.Parameter((num + 1, m), nonneg=True, name="U_radius")
+        self.hold = hold
+        X, U = self.X, self.U
+        dynamics = []
+        for i in range(n):
+            rhs = self.z[:, i] + self.V[:, i]
+            for j in range(n):
+                rhs = rhs + cp.multiply(self.A[:, i * n + j], X[:-1, j])
+            for j in range(m):
+                rhs = rhs + cp.multiply(self.B[:, i * m + j], U[:-1, j])
+                if hold == "foh":
+                    rhs = rhs + cp.multiply(self.C[:, i * m + j], U[1:, j])
+            dynamics.append(X[1:, i] == rhs)
+        trust = [
+            X - self.X_ref <= self.X_radius,
+            self.X_ref - X <= self.X_radius,
+            U - self.U_ref <= self.U_radius,
+            self.U_ref - U <= self.U_radius,
+        ]
+        self.terms: SubproblemTerms = problem.build(X, U)
+        self.virtual_control_norm = cp.sum(cp.abs(self.V))
+        objective = self.terms.cost + weight * self.virtual_control_norm + self.terms.penalty
+        self.problem = cp.Problem(
+            cp.Minimize(objective), dynamics + trust + list(self.terms.constraints)
+        )
+        if not self.problem.is_dpp():
+            raise ValueError("the SCvx subproblem is not DPP: check the problem's build()")
+        self._direct: dict[str, Any] | None = None
+        self._clarabel_settings: Any = None
+
+    def set_reference(
+        self,
+        problem: SCPProblem,
+        X: NDArray[np.float64],
+        U: NDArray[np.float64],
+        lin: DiscreteLinearization,
+    ) -> None:
+        num = lin.A.shape[0]
+        self.A.value = lin.A.reshape(num, -1)
+        self.B.value = lin.B.reshape(num, -1)
+        self.C.value = lin.C.reshape(num, -1)
+        self.z.value = lin.z
+        self.X_ref.value = X
+        self.U_ref.value = U
+        problem.assign(self.terms.parameters, X, U)
+
+    def set_radius(self, problem: SCPProblem, eta: float) -> None:
+        num = problem.num_intervals
+        self.X_radius.value = np.broadcast_to(eta * problem.state_scale, (num + 1, problem.model.state_dim)).copy()
+        self.U_radius.value = np.broadcast_to(eta * problem.control_scale, (num + 1, problem.model.control_dim)).copy()
+
+    # -- solving -------------------------------------------------------------------------
+
+    def _solve_direct_clarabel(self) -> tuple[bool, float]:
+        import clarabel
+        from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import dims_to_solver_cones
+
+        if self._direct is None:
+            data, _, _ = self.problem.get_problem_data(cp.CLARABEL)
+            param_prog = data[cp.settings.PARAM_PROB]
+            self._direct = {
+                "param_prog": param_prog,
+                "cones": dims_to_solver_cones(data["dims"]),
+                "columns": [
+                    (var, param_prog.var_id_to_col[var.id]) for var in self.problem.variables()
+                ],
+            }
+            settings = clarabel.DefaultSettings()
+            settings.verbose = False
+            self._clarabel_settings = settings
+        param_prog = self._direct["param_prog"]
+        # the formatted cone program: A x + s = b with s in the cones (cvxpy stores -A)
+        P, q, d, A, b = param_prog.apply_parameters(quad_obj=True)
+        solver = clarabel.DefaultSolver(
+            sp.triu(P).tocsc(), q, -A.tocsc(), b, self._direct["cones"], self._clarabel_settings
+        )
+        result = solver.solve()
+        if str(result.status) not in ("Solved", "AlmostSolved"):
+            return False, float("nan")
+        x = np.asarray(result.x)
+        for var, col in self._direct["columns"]:
+            var.value = x[col: col + var.size].reshape(var.shape, order="F")
+        return True, float(result.obj_val + d)
+
+    def _solve_cvxpy(self, solver: str) -> tuple[bool, float]:
+        self.problem.solve(solver=solver, warm_start=True)
+        if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            return False, float("nan")
+        return True, float(self.problem.value)
+
+    def solve(self, solvers: tuple[str, ...], backend: Backend) -> SubproblemSolution | str:
+        """Solve with each solver in turn; a message naming every failure if none succeeds."""
+        failures = []
+        for name in solvers:
+            try:
+                if backend == "direct" and name.upper() == "CLARABEL":
+                    ok, objective = self._solve_direct_clarabel()
+                else:
+                    ok, objective = self._solve_cvxpy(name)
+            except (cp.error.SolverError, ValueError, ArithmeticError) as err:
+                failures.append(f"{name}: {err}")
+                continue
+            if not ok or self.X.value is None:
+                failures.append(f"{name}: no solution")
+                continue
+            slack = self.terms.slack
+            return SubproblemSolution(
+                X=np.array(self.X.value),
+                U=np.array(self.U.value),
+                V=np.array(self.V.value),
+                objective=objective,
+                slack_norm=float(slack.value) if slack is not None else 0.0,
+                solver=name,
+            )
+        return "; ".join(failures)
+
+
+class SCvxSolver:
+    """Runs Algorithm 1 on any :class:`~baselines.scvx.problem.SCPProblem`.
+
+    The convex subproblem of each problem structure is built on first use and cached
+    here: keep one solver to reuse it across plans of the same size.
+    """
+
+    def __init__(self, settings: SCvxSettings | None = None) -> None:
+        self.settings = settings if settings is not None else SCvxSettings()
+        self.settings.validate()
+        self._cache: dict[tuple[Any, ...], _Subproblem] = {}
+
+    def subproblem(self, problem: SCPProblem) -> _Subproblem:
+        """The cached convex subproblem for ``problem``'s structure (built on first use)."""
+        s = self.settings
+        key = (problem.structure_key, s.hold, s.virtual_control_weight)
+        if key not in self._cache:
+            self._cache[key] = _Subproblem(problem, s.virtual_control_weight, s.hold)
+        return self._cache[key]
+
+    def penalized_cost(
+        self, problem: SCPProblem, disc: Discretizer, X: NDArray[np.float64], U: NDArray[np.float64]
+    ) -> tuple[float, float]:
+        """``J(X, U)`` and the largest violation (nonlinear defect or non-convex constraint)."""
+        defects = np.abs(disc.defects(X, U))
+        J = (
+            problem.cost(X, U)
+            + self.settings.virtual_control_weight * float(defects.sum())
+            + problem.penalty(X, U)
+        )
+        return J, max(float(defects.max()), problem.violation(X, U))
+
+    def solve(
+        self, problem: SCPProblem, X_init: NDArray[np.float64], U_init: NDArray[np.float64]
+    ) -> SCvxOutcome:
+        """Algorithm 1 from ``(X_init, U_init)`` (shapes ``(N+1, n)``, ``(N+1, m)``)."""
+        s = self.settings
+        start = time.perf_counter()
+        sub = self.subproblem(problem)
+        disc = Discretizer(problem.model, problem.final_time / problem.num_intervals, s.hold,
+                           s.substeps)
+        X_ref = np.array(X_init, dtype=float)
+        U_ref = np.array(U_init, dtype=float)
+        J_ref, violation_ref = self.penalized_cost(problem, disc, X_ref, U_ref)
+        eta = s.trust_radius_init
+        history: list[IterationRecord] = []
+        times: list[float] = []
+        relinearize = True
+        status: PlanStatus | None = None
+        message = ""
+        iteration = 0
+        while iteration < s.max_iterations and status is None:
+            iteration += 1
+            t0 = time.perf_counter()
+            if relinearize:
+                sub.set_reference(problem, X_ref, U_ref, disc.linearize(X_ref, U_ref))
+            sub.set_radius(problem, eta)
+            solution = sub.solve(s.solvers, s.backend)
+            if isinstance(solution, str):
+                times.append(time.perf_counter() - t0)
+                status, message = PlanStatus.SOLVER_ERROR, solution
+                break
+            J_new, violation_new = self.penalized_cost(problem, disc, solution.X, solution.U)
+            predicted = J_ref - solution.objective
+            actual = J_ref - J_new
+            small = predicted <= s.predicted_reduction_tolerance * (1.0 + abs(J_ref))
+            rho = actual / predicted if predicted > 0 else float("nan")
+            accepted = (not small) and rho >= s.rho0
+            step = max(
+                float(np.max(np.abs(solution.X - X_ref) / problem.state_scale)),
+                float(np.max(np.abs(solution.U - U_ref) / problem.control_scale)),
+            )
+            radius = eta
+            if small:
+                # the model cannot improve on the reference: a stationary point
+                status = (
+                    PlanStatus.CONVERGED
+                    if violation_ref <= s.feasibility_tolerance
+                    else PlanStatus.INFEASIBLE
+                )
+            elif accepted:
+                X_ref, U_ref, J_ref, violation_ref = solution.X, solution.U, J_new, violation_new
+                relinearize = True
+                if rho < s.rho1:
+                    eta = max(eta / s.shrink_factor, s.trust_radius_min)
+                elif rho >= s.rho2:
+                    eta = min(eta * s.growth_factor, s.trust_radius_max)
+                if step <= s.step_tolerance and violation_ref <= s.feasibility_tolerance:
+                    status = PlanStatus.CONVERGED
+            else:
+                relinearize = False
+                if eta <= s.trust_radius_min:
+                    status = (
+                        PlanStatus.CONVERGED
+                        if violation_ref <= s.feasibility_tolerance
+                        else PlanStatus.INFEASIBLE
+                    )
+                    message = "trust region collapsed"
+                eta = max(eta / s.shrink_factor, s.trust_radius_min)
+            times.append(time.perf_counter() - t0)
+            history.append(
+                IterationRecord(
+                    iteration=iteration,
+                    cost=J_ref,
+                    predicted_reduction=predicted,
+                    actual_reduction=actual,
+                    ratio=rho,
+                    trust_radius=radius,
+                    virtual_control_norm=float(np.abs(solution.V).sum()),
+                    slack_norm=solution.slack_norm,
+                    accepted=accepted,
+                    solve_time_s=times[-1],
+                    solver=solution.solver,
+                )
+            )
+        if status is None:
+            status = PlanStatus.MAX_ITERATIONS
+        if status is PlanStatus.INFEASIBLE and not message:
+            message = f"stationary at a point violating the constraints by {violation_ref:.3g}"
+        return SCvxOutcome(
+            status=status,
+            X=X_ref,
+            U=U_ref,
+            iterations=iteration,
+            history=history,
+            iteration_times_s=times,
+            solve_time_s=time.perf_counter() - start,
+            message=message,
+        )

@@ -1,0 +1,168 @@
+"""Exact discretisation of ``dx/dt = f(x, u)`` about a reference trajectory (FOH or ZOH).
+
+On a uniform grid ``t_k = k dt``, ``k = 0..N``, the control between nodes is
+either linear (first-order hold, FOH: ``u(t) = (1 - s) u_k + s u_{k+1}`` with
+``s = (t - t_k)/dt``) or constant (zero-order hold, ZOH: ``u(t) = u_k``). About a
+reference ``(X_ref, U_ref)`` the flow over interval ``k`` is linearised as::
+
+    x_{k+1} ~= A_k x_k + B_k u_k + C_k u_{k+1} + z_k
+
+with ``A_k = dx(t_{k+1})/dx_k``, ``B_k = dx(t_{k+1})/du_k``, ``C_k =
+dx(t_{k+1})/du_{k+1}`` (zero for ZOH) and ``z_k`` the affine remainder. The
+sensitivities come from the augmented variational system (forward sensitivity
+equations)::
+
+    dx/dt = f,   dPhi/dt = A(t) Phi,   dS_B/dt = A(t) S_B + B(t) lambda_B(t),
+    dS_C/dt = A(t) S_C + B(t) lambda_C(t)
+
+with ``Phi(0) = I``, ``S(0) = 0``, ``lambda_B = 1 - s`` and ``lambda_C = s``
+(FOH) or ``lambda_B = 1``, ``lambda_C = 0`` (ZOH), integrated by classical RK4
+with ``substeps`` steps per interval, vectorised over all ``N`` intervals at once.
+These matrices are what a TVLQR needs "from the same linearisation".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from trav_env.dynamics import VehicleModel
+
+__all__ = ["DiscreteLinearization", "Discretizer", "Hold"]
+
+Hold = Literal["foh", "zoh"]
+
+
+@dataclass(frozen=True)
+class DiscreteLinearization:
+    """Per-interval discrete linear model about a reference, for ``k = 0..N-1``.
+
+    Attributes:
+        A: ``dx_{k+1}/dx_k``, shape ``(N, n, n)``.
+        B: ``dx_{k+1}/du_k``, shape ``(N, n, m)``.
+        C: ``dx_{k+1}/du_{k+1}``, shape ``(N, n, m)`` (zeros for ZOH).
+        z: affine term, shape ``(N, n)``, so that ``x_{k+1} = A x_k + B u_k + C u_{k+1} + z``
+            holds exactly at the reference's propagated states.
+        propagated: the nonlinear flow of ``(X_ref[k], U_ref[k], U_ref[k+1])`` at ``t_{k+1}``,
+            shape ``(N, n)``.
+    """
+
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    C: NDArray[np.float64]
+    z: NDArray[np.float64]
+    propagated: NDArray[np.float64]
+
+
+class Discretizer:
+    """FOH (default) or ZOH discretisation of a :class:`~trav_env.dynamics.VehicleModel`.
+
+    Args:
+        model: continuous dynamics ``f`` and Jacobians.
+        dt: interval length in seconds (``tf / N``).
+        hold: ``"foh"`` (linear control between nodes) or ``"zoh"`` (piecewise constant).
+        substeps: RK4 steps per interval (default 10: the flow error of the Dubins car at
+            the paper's speeds is below 1e-9 m per interval).
+    """
+
+    def __init__(
+        self, model: VehicleModel, dt: float, hold: Hold = "foh", substeps: int = 10
+    ) -> None:
+        if hold not in ("foh", "zoh"):
+            raise ValueError(f"hold must be 'foh' or 'zoh', got {hold!r}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+            raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+        self.model = model
+        self.dt = float(dt)
+        self.hold: Hold = hold
+        self.substeps = int(substeps)
+
+    def _control(
+        self, u_start: NDArray[np.float64], u_end: NDArray[np.float64], s: float
+    ) -> NDArray[np.float64]:
+        if self.hold == "zoh":
+            return u_start
+        return (1.0 - s) * u_start + s * u_end
+
+    def _weights(self, s: float) -> tuple[float, float]:
+        return (1.0, 0.0) if self.hold == "zoh" else (1.0 - s, s)
+
+    def propagate(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Nonlinear flow from each node ``X[k]`` under the held controls, shape ``(N, n)``."""
+        x = np.array(X[:-1], dtype=float)
+        u0, u1 = U[:-1], U[1:]
+        h = self.dt / self.substeps
+        f = self.model.derivative
+        for i in range(self.substeps):
+            s0 = i / self.substeps
+            ua = self._control(u0, u1, s0)
+            um = self._control(u0, u1, s0 + 0.5 / self.substeps)
+            ub = self._control(u0, u1, s0 + 1.0 / self.substeps)
+            k1 = f(x, ua)
+            k2 = f(x + 0.5 * h * k1, um)
+            k3 = f(x + 0.5 * h * k2, um)
+            k4 = f(x + h * k3, ub)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return x
+
+    def defects(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Nonlinear defects ``X[k+1] - flow(X[k], U[k], U[k+1])``, shape ``(N, n)``."""
+        return np.asarray(X[1:], dtype=float) - self.propagate(X, U)
+
+    def linearize(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> DiscreteLinearization:
+        """Discrete matrices of every interval about ``(X, U)`` (shapes ``(N+1, n)``, ``(N+1, m)``)."""
+        X = np.asarray(X, dtype=float)
+        U = np.asarray(U, dtype=float)
+        num, n = X.shape[0] - 1, X.shape[1]
+        m = U.shape[1]
+        u0, u1 = U[:-1], U[1:]
+        h = self.dt / self.substeps
+
+        def rhs(
+            x: NDArray[np.float64],
+            phi: NDArray[np.float64],
+            sb: NDArray[np.float64],
+            sc: NDArray[np.float64],
+            s: float,
+        ) -> tuple[NDArray[np.float64], ...]:
+            u = self._control(u0, u1, s)
+            a, b = self.model.jacobians(x, u)
+            wb, wc = self._weights(s)
+            return (
+                self.model.derivative(x, u),
+                a @ phi,
+                a @ sb + wb * b,
+                a @ sc + wc * b,
+            )
+
+        state = (
+            X[:-1].copy(),
+            np.broadcast_to(np.eye(n), (num, n, n)).copy(),
+            np.zeros((num, n, m)),
+            np.zeros((num, n, m)),
+        )
+        for i in range(self.substeps):
+            s0 = i / self.substeps
+            sm = s0 + 0.5 / self.substeps
+            s1 = s0 + 1.0 / self.substeps
+            k1 = rhs(*state, s0)
+            k2 = rhs(*(y + 0.5 * h * k for y, k in zip(state, k1)), sm)
+            k3 = rhs(*(y + 0.5 * h * k for y, k in zip(state, k2)), sm)
+            k4 = rhs(*(y + h * k for y, k in zip(state, k3)), s1)
+            state = tuple(
+                y + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d)
+                for y, a, b, c, d in zip(state, k1, k2, k3, k4)
+            )
+        propagated, A, B, C = state
+        z = (
+            propagated
+            - np.einsum("kij,kj->ki", A, X[:-1])
+            - np.einsum("kij,kj->ki", B, u0)
+            - np.einsum("kij,kj->ki", C, u1)
+        )
+        return DiscreteLinearization(A=A, B=B, C=C, z=z, propagated=propagated)

@@ -1,0 +1,286 @@
+"""SCvx planner for the Dubins car on a traversability map: :class:`SCvxPlanner`."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from baselines.astar import astar_path
+from baselines.result import PlanResult
+from baselines.scvx.algorithm import SCvxSettings, SCvxSolver
+from baselines.scvx.discretization import Discretizer
+from baselines.scvx.traversability import (
+    TraversabilityProblem,
+    path_initial,
+    straight_line_initial,
+)
+from trav_env.maps import TraversabilityMap
+from trav_env.robot import RobotLimits
+from trav_env.spline import BSplineSurface
+
+__all__ = ["Init", "SCvxConfig", "SCvxPlanner", "robustness"]
+
+Init = Literal["astar", "straight"]
+
+
+@dataclass
+class SCvxConfig(SCvxSettings):
+    """All constants of the SCvx planner (the algorithm's of :class:`SCvxSettings` and these).
+
+    Attributes:
+        final_time: default ``tf`` in seconds (paper: 8 to 11). 8.0.
+        num_intervals: default ``N`` (paper: 40). 40.
+        epsilon: margin of (13)-(14) (paper: 0.05). 0.05.
+        slack_weight: L1 weight of the slacks of (13)-(14). 1e3.
+        init: initial trajectory, ``"astar"`` (grid A* path, cells above ``tau1 - epsilon``
+            forbidden) or ``"straight"`` (the paper's straight line). "astar".
+        astar_length_weight: A*'s cost per metre on top of ``T`` per metre. 1.0.
+        limits: the robot (speed and turn limits, ``K``, ``tau0``, ``tau1``).
+    """
+
+    final_time: float = 8.0
+    num_intervals: int = 40
+    epsilon: float = 0.05
+    slack_weight: float = 1e3
+    init: Init = "astar"
+    astar_length_weight: float = 1.0
+    limits: RobotLimits = field(default_factory=RobotLimits)
+
+    def validate(self) -> None:
+        super().validate()
+        if self.init not in ("astar", "straight"):
+            raise ValueError(f"init must be 'astar' or 'straight', got {self.init!r}")
+
+    def as_dict(self) -> dict[str, Any]:
+        values = super().as_dict()
+        values["limits"] = self.limits.as_dict()
+        return values
+
+
+class SCvxPlanner:
+    """Plans with SCvx on a :class:`~trav_env.spline.BSplineSurface`.
+
+    Args:
+        config: the constants (default :class:`SCvxConfig`).
+        **overrides: fields of :class:`SCvxConfig` replacing the config's.
+
+    One planner keeps its convex subproblems: plans of the same ``N`` reuse the one built
+    first (only parameter values change).
+    """
+
+    def __init__(self, config: SCvxConfig | None = None, **overrides: Any) -> None:
+        base = config if config is not None else SCvxConfig()
+        if "solvers" in overrides and isinstance(overrides["solvers"], str):
+            overrides["solvers"] = (overrides["solvers"],)
+        self.config = dataclasses.replace(base, **overrides)
+        self.config.validate()
+        self._solver = SCvxSolver(self.config)
+
+    def problem(
+        self,
+        spline: BSplineSurface,
+        start: ArrayLike,
+        goal: ArrayLike,
+        final_time: float | None = None,
+        num_intervals: int | None = None,
+    ) -> TraversabilityProblem:
+        """The validated problem (raises :class:`ValueError` on bad input)."""
+        c = self.config
+        return TraversabilityProblem(
+            spline,
+            start,
+            goal,
+            c.final_time if final_time is None else final_time,
+            c.num_intervals if num_intervals is None else num_intervals,
+            limits=c.limits,
+            epsilon=c.epsilon,
+            slack_weight=c.slack_weight,
+        )
+
+    def initial_guess(
+        self,
+        problem: TraversabilityProblem,
+        traversability_map: TraversabilityMap | None = None,
+        init: Init | None = None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The initial trajectory ``(X, U)`` of ``init`` (default the config's).
+
+        For ``"astar"`` without a map, the spline sampled at its nodes is searched.
+        """
+        init = self.config.init if init is None else init
+        args = (problem.start, problem.goal, problem.final_time, problem.num_intervals,
+                problem.limits)
+        if init == "straight":
+            X, U, _ = straight_line_initial(*args)
+        elif init == "astar":
+            grid = traversability_map if traversability_map is not None else _spline_map(problem.spline)
+            path = astar_path(grid, problem.start[:2], problem.goal[:2], problem.nta_bound,
+                              length_weight=self.config.astar_length_weight)
+            X, U, _ = path_initial(path, *args)
+        else:
+            raise ValueError(f"init must be 'astar' or 'straight', got {init!r}")
+        b = problem.bounds
+        X[:, 0] = np.clip(X[:, 0], b[0], b[1])
+        X[:, 1] = np.clip(X[:, 1], b[2], b[3])
+        return X, U
+
+    def plan(
+        self,
+        spline: BSplineSurface,
+        start: ArrayLike,
+        goal: ArrayLike,
+        *,
+        final_time: float | None = None,
+        num_intervals: int | None = None,
+        initial: tuple[ArrayLike, ArrayLike] | None = None,
+        traversability_map: TraversabilityMap | None = None,
+    ) -> PlanResult:
+        """Plan from ``start`` to ``goal`` (``(x, y, theta)``, metres and radians).
+
+        Args:
+            spline: the map ``T~``.
+            final_time: ``tf`` in seconds (default the config's).
+            num_intervals: ``N`` (default the config's).
+            initial: warm start ``(X (N+1, 3), U (N+1, 2))``, e.g. a previous plan; its
+                end headings set the goal's turn (``goal + 2 pi k``).
+            traversability_map: the grid searched by ``init="astar"`` (default: the spline
+                sampled at its nodes).
+
+        Raises:
+            ValueError: on bad input, before any solve. A subproblem the solvers cannot
+                solve ends in a status, not an exception.
+        """
+        t0 = time.perf_counter()
+        problem = self.problem(spline, start, goal, final_time, num_intervals)
+        num = problem.num_intervals
+        if initial is not None:
+            X0 = np.array(initial[0], dtype=float)
+            U0 = np.array(initial[1], dtype=float)
+            if X0.shape != (num + 1, 3) or U0.shape != (num + 1, 2) \
+                    or not (np.all(np.isfinite(X0)) and np.all(np.isfinite(U0))):
+                raise ValueError(
+                    f"initial must be finite arrays of shapes ({num + 1}, 3) and ({num + 1}, 2), "
+                    f"got {X0.shape} and {U0.shape}"
+                )
+            X0[0], X0[-1] = problem.start, problem.goal
+            X0[-1, 2] = problem.goal[2] + 2 * np.pi * round(
+                (float(initial[0][-1][2]) - problem.goal[2]) / (2 * np.pi))
+            U0[0] = U0[-1] = 0.0
+            init_name = "warm"
+        else:
+            X0, U0 = self.initial_guess(problem, traversability_map)
+            init_name = self.config.init
+        problem.goal = X0[-1].copy()
+        outcome = self._solver.solve(problem, X0, U0)
+        disc = Discretizer(problem.model, problem.final_time / num, self.config.hold,
+                           self.config.substeps)
+        margins = problem.margins(outcome.X, outcome.U)
+        defects = np.abs(disc.defects(outcome.X, outcome.U)).max(axis=1)
+        margins["dynamics"] = self.config.feasibility_tolerance - np.append(defects, 0.0)
+        boundary = np.full(num + 1, self.config.feasibility_tolerance)
+        boundary[0] -= np.abs(outcome.X[0] - problem.start).max() + np.abs(outcome.U[0]).max()
+        boundary[-1] -= np.abs(outcome.X[-1] - problem.goal).max() + np.abs(outcome.U[-1]).max()
+        margins["boundary"] = boundary
+        settings = {
+            **self.config.as_dict(),
+            **problem.settings(),
+            "init": init_name,
+            "message": outcome.message,
+            "map_bounds": list(spline.bounds),
+        }
+        return PlanResult(
+            status=outcome.status,
+            planner="scvx",
+            t=np.linspace(0.0, problem.final_time, num + 1),
+            X=outcome.X,
+            U=outcome.U,
+            cost=problem.cost(outcome.X, outcome.U),
+            iterations=outcome.iterations,
+            solve_time_s=time.perf_counter() - t0,
+            iteration_times_s=outcome.iteration_times_s,
+            history=outcome.history,
+            margins=margins,
+            initial_X=X0,
+            initial_U=U0,
+            settings=settings,
+        )
+
+
+def _spline_map(spline: BSplineSurface) -> TraversabilityMap:
+    gx, gy = np.meshgrid(spline.x, spline.y, indexing="ij")
+    return TraversabilityMap(np.clip(spline.value(gx, gy), 0.0, 1.0), spline.x, spline.y)
+
+
+
+def robustness(
+    num_scenarios: int = 100,
+    init: Init | None = None,
+    seed: int = 0,
+    *,
+    final_time: float = 8.0,
+    fit: str = "paper",
+    node_tolerance: float = 1e-6,
+    planner: SCvxPlanner | None = None,
+) -> dict[str, Any]:
+    """Plan on ``num_scenarios`` seeded random scenarios and count the successes.
+
+    Scenario ``i`` is :func:`trav_env.scenarios.random_scenario` of
+    ``numpy.random.default_rng([seed, i])``. A success is a ``converged`` plan whose every
+    per-node margin is at least ``-node_tolerance``. Exceptions are caught and counted
+    (there should be none).
+
+    Returns:
+        ``{"init", "num_scenarios", "successes", "success_rate", "statuses" (status ->
+        count), "exceptions" (list of messages), "median_iterations", "median_time_s",
+        "enters_nta" (successes whose dense true-terrain check enters the NTA)}``.
+    """
+    from collections import Counter
+
+    from trav_env.scenarios import random_scenario
+
+    if isinstance(num_scenarios, bool) or not isinstance(num_scenarios, int) or num_scenarios < 1:
+        raise ValueError(f"num_scenarios must be a positive integer, got {num_scenarios!r}")
+    planner = planner if planner is not None else SCvxPlanner()
+    init = planner.config.init if init is None else init
+    if init != planner.config.init:
+        planner = SCvxPlanner(planner.config, init=init)
+    statuses: Counter[str] = Counter()
+    exceptions: list[str] = []
+    iterations: list[int] = []
+    times: list[float] = []
+    successes = 0
+    enters = 0
+    for i in range(num_scenarios):
+        scenario = random_scenario(np.random.default_rng([seed, i]))
+        spline = BSplineSurface.from_map(scenario.map, fit=fit)
+        try:
+            result = planner.plan(spline, scenario.start, scenario.goal, final_time=final_time,
+                                  traversability_map=scenario.map)
+        except Exception as err:  # counted, not hidden: the figure reports every one
+            exceptions.append(f"{scenario.name}: {type(err).__name__}: {err}")
+            continue
+        statuses[result.status.value] += 1
+        iterations.append(result.iterations)
+        times.append(result.solve_time_s)
+        ok = result.converged and all(
+            float(np.min(m)) >= -node_tolerance for m in result.margins.values()
+        )
+        if ok:
+            successes += 1
+            enters += result.verify(scenario.terrain, planner.config.limits).enters_nta
+    return {
+        "init": init,
+        "num_scenarios": num_scenarios,
+        "successes": successes,
+        "success_rate": successes / num_scenarios,
+        "statuses": dict(statuses),
+        "exceptions": exceptions,
+        "median_iterations": float(np.median(iterations)) if iterations else float("nan"),
+        "median_time_s": float(np.median(times)) if times else float("nan"),
+        "enters_nta": enters,
+    }

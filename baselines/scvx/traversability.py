@@ -1,0 +1,324 @@
+"""The paper's problem (10) with the safety form (13)-(14): a Dubins car on a B-spline map.
+
+The map enters only through :class:`~trav_env.spline.BSplineSurface` values and
+gradients at the reference nodes. With ``T~`` the spline, ``(.)^p`` the reference
+(previous iterate) and ``epsilon`` the approximation margin of eq. (15):
+
+- cost ``sum_{k<N} u1_k^2 + u2_k^2 + T~(x_k, y_k)``, ``T~`` linearised about the reference;
+- (13) ``T~^p + dT~/dx^p (x - x^p) + dT~/dy^p (y - y^p) <= tau1 - epsilon + alpha_k``, ``alpha_k >= 0``;
+- (14) ``0 <= u1_k <= v^p_k + dv^p_k (T~_lin(x_k, y_k) - T~^p_k) + beta_k``, ``beta_k >= 0``, with
+  ``v^p_k = speed_limit(T~(x_k^p, y_k^p) + epsilon)`` and ``dv^p_k`` its slope in ``T``;
+- ``|u2_k| <= omega_max``, ``x_0 = start``, ``x_N = goal``, ``u_0 = u_N = 0``, box bounds
+  on ``x, y`` (the map's bounds).
+
+The slacks ``alpha`` and ``beta`` are penalised (L1, weight ``slack_weight``), so the
+subproblem is always feasible inside the trust region; at a converged plan they are
+zero and (13)-(14) hold with the plan's own map values. The speed-limit slack is an
+addition to the paper's (14): without it the subproblem is infeasible whenever the
+reference moves into ground with a lower limit than the trust region lets the speed
+follow. So is the first-order term ``dv^p_k (...)``: the paper keeps only the
+reference value ``v^p_k``; with it the model of the speed limit is exact to first
+order in the step, the penalised nonlinear cost agrees with the subproblem's to second
+order, and a converged plan satisfies (14) with its own map values. ``dv`` is a central difference of
+:meth:`RobotLimits.speed_limit` (step ``1e-6``), the one implementation of eq. (9).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from baselines.scvx.problem import SubproblemTerms
+from trav_env.dynamics import DubinsCar, VehicleModel
+from trav_env.robot import RobotLimits
+from trav_env.scenarios import check_endpoint
+from trav_env.spline import BSplineSurface
+
+__all__ = ["TraversabilityProblem", "path_initial", "straight_line_initial"]
+
+#: half-step in T of the central difference giving the slope of the speed limit
+_SLOPE_STEP = 1e-6
+
+
+class TraversabilityProblem:
+    """Problem (10) with (13)-(14) for :class:`~baselines.scvx.algorithm.SCvxSolver`.
+
+    Args:
+        spline: the map ``T~``.
+        start: ``(x, y, theta)`` in metres and radians.
+        goal: ``(x, y, theta)``; its heading is used as given (pass ``goal + 2 pi k`` to
+            choose the turn direction).
+        final_time: ``tf`` in seconds.
+        num_intervals: ``N >= 2``.
+        limits: the robot's speed and turn-rate limits and ``tau0``, ``tau1``, ``K``.
+        epsilon: margin of (13)-(14), in traversability units.
+        slack_weight: L1 weight of the slacks ``alpha``, ``beta`` (and of the nonlinear
+            violations in the penalised cost).
+        bounds: ``(x_min, x_max, y_min, y_max)`` in metres; default the spline's.
+
+    Raises:
+        ValueError: naming the bad value, for a start or goal out of bounds or with
+            ``T~ > tau1 - epsilon``, ``N < 2``, ``tf <= 0``, or a goal farther than
+            ``max_speed * tf``.
+    """
+
+    def __init__(
+        self,
+        spline: BSplineSurface,
+        start: ArrayLike,
+        goal: ArrayLike,
+        final_time: float,
+        num_intervals: int,
+        limits: RobotLimits | None = None,
+        epsilon: float = 0.05,
+        slack_weight: float = 1e3,
+        bounds: ArrayLike | None = None,
+    ) -> None:
+        self.limits = limits if limits is not None else RobotLimits()
+        if isinstance(num_intervals, bool) or not isinstance(num_intervals, (int, np.integer)) \
+                or num_intervals < 2:
+            raise ValueError(f"num_intervals (N) must be an integer >= 2, got {num_intervals!r}")
+        if not (isinstance(final_time, (int, float)) and math.isfinite(final_time)
+                and final_time > 0):
+            raise ValueError(f"final_time (tf) must be a positive number of seconds, got {final_time!r}")
+        if not (math.isfinite(epsilon) and 0 <= epsilon < self.limits.tau1):
+            raise ValueError(f"epsilon must lie in [0, tau1), got {epsilon!r}")
+        if not (math.isfinite(slack_weight) and slack_weight > 0):
+            raise ValueError(f"slack_weight must be positive, got {slack_weight!r}")
+        self.bounds = tuple(float(b) for b in (spline.bounds if bounds is None else bounds))
+        if len(self.bounds) != 4 or not (self.bounds[0] < self.bounds[1] and self.bounds[2] < self.bounds[3]):
+            raise ValueError(f"bounds must be (x_min, x_max, y_min, y_max), got {bounds!r}")
+        self.nta_bound = self.limits.tau1 - epsilon
+        self.start = self._check_endpoint(spline, start, "start")
+        self.goal = self._check_endpoint(spline, goal, "goal")
+        distance = float(np.hypot(*(self.goal[:2] - self.start[:2])))
+        if distance > self.limits.max_speed * final_time:
+            raise ValueError(
+                f"goal is {distance:.3g} m from start, farther than max_speed * tf = "
+                f"{self.limits.max_speed:.3g} m/s * {final_time:g} s"
+            )
+        self.spline = spline
+        self.final_time = float(final_time)
+        self.num_intervals = int(num_intervals)
+        self.epsilon = float(epsilon)
+        self.slack_weight = float(slack_weight)
+        self.model: VehicleModel = DubinsCar()
+        #: trust-region units: 1 m, 1 m, 1 rad; max_speed, omega_max
+        self.state_scale = np.array([1.0, 1.0, 1.0])
+        self.control_scale = np.array([self.limits.max_speed, self.limits.omega_max])
+
+    def _check_endpoint(self, spline: BSplineSurface, point: ArrayLike, label: str) -> NDArray[np.float64]:
+        p = check_endpoint(point, spline, self.bounds, self.limits.tau1, label)
+        t = spline.value_at(float(p[0]), float(p[1]))
+        if t > self.nta_bound:
+            raise ValueError(
+                f"{label} ({p[0]:g}, {p[1]:g}) violates the NTA margin (13): T~ = {t:.3f} > "
+                f"tau1 - epsilon = {self.nta_bound:g}"
+            )
+        return p
+
+    @property
+    def structure_key(self) -> tuple[Any, ...]:
+        return ("dubins-traversability", self.num_intervals, self.slack_weight)
+
+    # -- the convex subproblem ------------------------------------------------------------
+
+    def build(self, X: cp.Variable, U: cp.Variable) -> SubproblemTerms:
+        """Parameters, slacks, linearised cost and constraints (13)-(14) on ``X, U``."""
+        num = self.num_intervals
+        p = {
+            "start": cp.Parameter(3, name="start"),
+            "goal": cp.Parameter(3, name="goal"),
+            "lower": cp.Parameter(2, name="lower"),
+            "upper": cp.Parameter(2, name="upper"),
+            "omega_max": cp.Parameter(nonneg=True, name="omega_max"),
+            "nta_bound": cp.Parameter(name="nta_bound"),
+            "t_offset": cp.Parameter(num + 1, name="t_offset"),
+            "grad_x": cp.Parameter(num + 1, name="grad_x"),
+            "grad_y": cp.Parameter(num + 1, name="grad_y"),
+            "speed_offset": cp.Parameter(num + 1, name="speed_offset"),
+            "speed_grad_x": cp.Parameter(num + 1, name="speed_grad_x"),
+            "speed_grad_y": cp.Parameter(num + 1, name="speed_grad_y"),
+        }
+        alpha = cp.Variable(num + 1, name="alpha")
+        beta = cp.Variable(num + 1, name="beta")
+        # T~ linearised about the reference: t_offset + grad . (x, y)
+        t_lin = p["t_offset"] + cp.multiply(p["grad_x"], X[:, 0]) + cp.multiply(p["grad_y"], X[:, 1])
+        # the speed limit (14) linearised about the reference: speed_offset + grad . (x, y)
+        speed_lin = (
+            p["speed_offset"]
+            + cp.multiply(p["speed_grad_x"], X[:, 0])
+            + cp.multiply(p["speed_grad_y"], X[:, 1])
+        )
+        constraints = [
+            X[0] == p["start"],
+            X[num] == p["goal"],
+            U[0] == 0,
+            U[num] == 0,
+            X[:, 0] >= p["lower"][0],
+            X[:, 0] <= p["upper"][0],
+            X[:, 1] >= p["lower"][1],
+            X[:, 1] <= p["upper"][1],
+            U[:, 0] >= 0,
+            U[:, 1] <= p["omega_max"],
+            U[:, 1] >= -p["omega_max"],
+            t_lin <= p["nta_bound"] + alpha,  # (13)
+            U[:, 0] <= speed_lin + beta,  # (14)
+            alpha >= 0,
+            beta >= 0,
+        ]
+        slack = cp.sum(alpha) + cp.sum(beta)
+        cost = cp.sum_squares(U[:num]) + cp.sum(t_lin[:num])
+        return SubproblemTerms(
+            cost=cost,
+            penalty=self.slack_weight * slack,
+            constraints=constraints,
+            parameters=p,
+            slack=slack,
+        )
+
+    def assign(self, parameters: dict[str, cp.Parameter], X: NDArray[np.float64],
+               U: NDArray[np.float64]) -> None:
+        """Set the boundary data and the map's values and gradients at the reference ``X``."""
+        del U
+        t, gx, gy = self.spline.value_and_gradient(X[:, 0], X[:, 1])
+        b = self.bounds
+        parameters["start"].value = self.start
+        parameters["goal"].value = self.goal
+        parameters["lower"].value = np.array([b[0], b[2]])
+        parameters["upper"].value = np.array([b[1], b[3]])
+        parameters["omega_max"].value = self.limits.omega_max
+        parameters["nta_bound"].value = self.nta_bound
+        parameters["t_offset"].value = t - gx * X[:, 0] - gy * X[:, 1]
+        parameters["grad_x"].value = gx
+        parameters["grad_y"].value = gy
+        speed = self.limits.speed_limit(t + self.epsilon)
+        slope = (
+            self.limits.speed_limit(t + self.epsilon + _SLOPE_STEP)
+            - self.limits.speed_limit(t + self.epsilon - _SLOPE_STEP)
+        ) / (2.0 * _SLOPE_STEP)
+        parameters["speed_offset"].value = speed - slope * (gx * X[:, 0] + gy * X[:, 1])
+        parameters["speed_grad_x"].value = slope * gx
+        parameters["speed_grad_y"].value = slope * gy
+
+    # -- the nonlinear problem ------------------------------------------------------------
+
+    def cost(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> float:
+        """The paper's objective ``sum_{k<N} u1^2 + u2^2 + T~(x_k, y_k)``."""
+        num = self.num_intervals
+        t = self.spline.value(X[:num, 0], X[:num, 1])
+        return float(np.sum(U[:num] ** 2) + np.sum(t))
+
+    def _violations(
+        self, X: NDArray[np.float64], U: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per-node violations of (13) and (14) with the map's values at ``X`` itself."""
+        t = self.spline.value(X[:, 0], X[:, 1])
+        nta = np.maximum(t - self.nta_bound, 0.0)
+        speed = np.maximum(U[:, 0] - self.limits.speed_limit(t + self.epsilon), 0.0)
+        return nta, speed
+
+    def penalty(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> float:
+        """``slack_weight`` times the L1 violation of (13) and (14) at ``(X, U)``."""
+        nta, speed = self._violations(X, U)
+        return self.slack_weight * float(nta.sum() + speed.sum())
+
+    def violation(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> float:
+        """Largest violation of (13) or (14), both with the map's values at ``X``."""
+        nta, speed = self._violations(X, U)
+        return float(max(nta.max(), speed.max()))
+
+    def margins(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+        """Per-node margin of every inequality of (10) with (13)-(14), non-negative where it
+        holds, evaluated with the plan's own spline values (shapes ``(N + 1,)``)."""
+        t = self.spline.value(X[:, 0], X[:, 1])
+        b = self.bounds
+        return {
+            "nta": self.nta_bound - t,
+            "speed_limit": self.limits.speed_limit(t + self.epsilon) - U[:, 0],
+            "speed_nonnegative": U[:, 0].copy(),
+            "turn_rate": self.limits.omega_max - np.abs(U[:, 1]),
+            "x_bounds": np.minimum(X[:, 0] - b[0], b[1] - X[:, 0]),
+            "y_bounds": np.minimum(X[:, 1] - b[2], b[3] - X[:, 1]),
+        }
+
+    def settings(self) -> dict[str, Any]:
+        """The problem's parameters (JSON-able)."""
+        return {
+            "start": self.start.tolist(),
+            "goal": self.goal.tolist(),
+            "final_time": self.final_time,
+            "num_intervals": self.num_intervals,
+            "epsilon": self.epsilon,
+            "slack_weight": self.slack_weight,
+            "bounds": list(self.bounds),
+            "limits": self.limits.as_dict(),
+            "fit": self.spline.fit,
+        }
+
+
+def _nearest_turn(angle: float, reference: float) -> float:
+    """``angle + 2 pi k`` closest to ``reference``."""
+    return angle + 2.0 * math.pi * round((reference - angle) / (2.0 * math.pi))
+
+
+def _controls_for(headings: NDArray[np.float64], length: float, final_time: float,
+                  limits: RobotLimits) -> NDArray[np.float64]:
+    """Node controls: zero at both ends, constant speed covering ``length`` in ``tf`` (FOH
+    area), turn rates from the heading differences; clipped to the limits."""
+    num = headings.size - 1
+    dt = final_time / num
+    U = np.zeros((num + 1, 2))
+    U[1:num, 0] = min(length / (dt * (num - 1)), limits.max_speed)
+    rates = np.gradient(headings, dt)
+    U[1:num, 1] = np.clip(rates[1:num], -limits.omega_max, limits.omega_max)
+    return U
+
+
+def straight_line_initial(
+    start: NDArray[np.float64], goal: NDArray[np.float64], final_time: float, num_intervals: int,
+    limits: RobotLimits,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """The paper's initial trajectory: states interpolated linearly from start to goal.
+
+    Returns ``(X (N+1, 3), U (N+1, 2), goal_heading)`` where ``goal_heading`` is the goal's
+    heading shifted by ``2 pi k`` to the turn closest to the start heading.
+    """
+    goal_heading = _nearest_turn(float(goal[2]), float(start[2]))
+    s = np.linspace(0.0, 1.0, num_intervals + 1)[:, None]
+    end = np.array([goal[0], goal[1], goal_heading])
+    X = (1.0 - s) * start[None, :] + s * end[None, :]
+    length = float(np.hypot(*(goal[:2] - start[:2])))
+    return X, _controls_for(X[:, 2], length, final_time, limits), goal_heading
+
+
+def path_initial(
+    path: NDArray[np.float64], start: NDArray[np.float64], goal: NDArray[np.float64],
+    final_time: float, num_intervals: int, limits: RobotLimits,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """A waypoint path ``(K, 2)`` resampled to ``N + 1`` nodes by arc length, headings from its
+    tangent (start and goal headings at the ends), speeds from its length over ``tf``.
+
+    Returns ``(X, U, goal_heading)`` like :func:`straight_line_initial`, the goal heading
+    being the turn closest to the path's final tangent.
+    """
+    points = np.vstack([start[:2], np.asarray(path, dtype=float), goal[:2]])
+    seg = np.hypot(*np.diff(points, axis=0).T)
+    points = points[np.concatenate([[True], seg > 1e-12])]
+    if points.shape[0] < 2:
+        return straight_line_initial(start, goal, final_time, num_intervals, limits)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+    s = np.linspace(0.0, arc[-1], num_intervals + 1)
+    xy = np.column_stack([np.interp(s, arc, points[:, 0]), np.interp(s, arc, points[:, 1])])
+    tangent = np.gradient(xy, axis=0)
+    raw = np.arctan2(tangent[:, 1], tangent[:, 0])
+    headings = np.unwrap(raw)
+    headings += _nearest_turn(float(headings[0]), float(start[2])) - headings[0]
+    goal_heading = _nearest_turn(float(goal[2]), float(headings[-1]))
+    headings[0], headings[-1] = float(start[2]), goal_heading
+    X = np.column_stack([xy, headings])
+    return X, _controls_for(headings, float(arc[-1]), final_time, limits), goal_heading

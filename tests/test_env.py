@@ -1,0 +1,486 @@
+"""TravNav-v0: config, actions, physics, reward, observations, scenarios, reproducibility."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import trav_env  # noqa: F401
+from trav_env.dynamics import DubinsCar
+from trav_env.envs.config import TRAVNAV_SCHEMA, Option, default_config, make_config, positive_float
+from trav_env.maps import TraversabilityMap, bilinear
+from trav_env.scenarios import PAPER
+
+ENV_ID = "trav_env:TravNav-v0"
+
+
+def make(**config):
+    return gym.make(ENV_ID, **config).unwrapped
+
+
+def band_map(threshold_x: float = 2.0, half: float = 5.0, h: float = 0.2) -> TraversabilityMap:
+    """A map that is free (T = 0) for x < threshold_x and non-traversable (T = 1) beyond."""
+    x = np.arange(-half, half + h / 2, h)
+    values = np.where(x[:, None] >= threshold_x, 1.0, 0.0) * np.ones((1, x.size))
+    return TraversabilityMap(values, x, x.copy())
+
+
+# ---------------------------------------------------------------------------- config
+
+
+def test_defaults_are_the_papers():
+    c = default_config()
+    limits = PAPER["limits"]
+    assert c["scenario"] == "random"
+    assert (c["final_time"], c["num_intervals"]) == (8.0, 40)
+    assert c["max_speed"] == pytest.approx(20 / 3.6) and c["omega_max"] == pytest.approx(math.pi / 3)
+    assert (c["speed_gain"], c["tau0"], c["tau1"], c["epsilon"], c["h"], c["octaves"]) == (
+        limits.speed_gain, limits.tau0, limits.tau1, 0.05, 0.2, 4)
+    assert c["bounds"] == (-7.5, 7.5, -7.5, 7.5)
+    assert c["time_limit"] == 2 * c["final_time"]
+    env = make()
+    assert env.dt == pytest.approx(0.2) and env.final_time == 8.0
+    assert env.limits.tau1 == 0.9 and env.config == c
+
+
+def test_unknown_key_lists_valid_keys():
+    with pytest.raises(ValueError, match="unknown config key") as err:
+        make_config({"tau2": 1.0})
+    assert "tau1" in str(err.value) and "final_time" in str(err.value)
+    with pytest.raises(ValueError, match="unknown config key"):
+        gym.make(ENV_ID, max_sped=3.0)
+
+
+@pytest.mark.parametrize(
+    ("user", "key"),
+    [
+        ({"tau0": 0.9, "tau1": 0.9}, "tau0"),
+        ({"tau0": 0.95}, "tau0"),
+        ({"tau1": 1.5}, "tau1"),
+        ({"h": 0.0}, "h"),
+        ({"h": -0.2}, "h"),
+        ({"h": 0.7}, "h"),
+        ({"max_speed": -1.0}, "max_speed"),
+        ({"omega_max": 0.0}, "omega_max"),
+        ({"speed_gain": -5.0}, "speed_gain"),
+        ({"num_intervals": 0}, "num_intervals"),
+        ({"num_intervals": 2.5}, "num_intervals"),
+        ({"substeps": 0}, "substeps"),
+        ({"final_time": float("nan")}, "final_time"),
+        ({"scenario": "moon"}, "scenario"),
+        ({"obs_mode": "pixels"}, "obs_mode"),
+        ({"speed_limit_mode": "ignore"}, "speed_limit_mode"),
+        ({"fit": "cubic"}, "fit"),
+        ({"render_mode": "ansi"}, "render_mode"),
+        ({"patch_size": 0}, "patch_size"),
+        ({"goal_tolerance": 0.0}, "goal_tolerance"),
+        ({"time_limit": -1.0}, "time_limit"),
+        ({"bounds": (0, 1, 2)}, "bounds"),
+        ({"bounds": (1, 0, 0, 1)}, "bounds"),
+        ({"epsilon": 0.95}, "epsilon"),
+        ({"terrain_seeds": []}, "terrain_seeds"),
+        ({"terrain_seeds": [1, -2]}, "terrain_seeds"),
+        ({"terrain_seeds": [1.5]}, "terrain_seeds"),
+        ({"terrain_seeds": (5, 3)}, "terrain_seeds"),
+        ({"terrain_seeds": (1, 2, 3)}, "terrain_seeds"),
+        ({"terrain_seeds": "abc"}, "terrain_seeds"),
+        ({"w_control": -1.0}, "w_control"),
+    ],
+)
+@pytest.mark.filterwarnings("ignore:.*render_mode='ansi':UserWarning")
+def test_invalid_values_name_key(user, key):
+    with pytest.raises(ValueError, match=key):
+        make_config(user)
+    with pytest.raises(ValueError, match=key):
+        gym.make(ENV_ID, **user)
+
+
+def test_terrain_seed_forms():
+    assert make_config({"terrain_seeds": (3, 7)})["terrain_seeds"] == range(3, 7)
+    assert make_config({"terrain_seeds": range(2, 4)})["terrain_seeds"] == range(2, 4)
+    assert make_config({"terrain_seeds": [5, np.int64(9)]})["terrain_seeds"] == (5, 9)
+
+
+def test_schema_extension():
+    schema = TRAVNAV_SCHEMA.extend(
+        options={"lookahead": Option(1.5, "lookahead distance, m", positive_float)},
+        defaults={"time_limit": 20.0},
+    )
+    config = schema.make({"lookahead": 2.0})
+    assert config["lookahead"] == 2.0 and config["time_limit"] == 20.0
+    assert config["tau1"] == 0.9
+    with pytest.raises(ValueError, match="lookahead"):
+        schema.make({"lookahead": -1.0})
+    with pytest.raises(ValueError, match="tau0"):
+        schema.make({"tau0": 0.95})
+    with pytest.raises(ValueError, match="already exists"):
+        TRAVNAV_SCHEMA.extend(options={"h": Option(0.1, "", positive_float)})
+    with pytest.raises(ValueError, match="unknown option"):
+        TRAVNAV_SCHEMA.extend(defaults={"nope": 1})
+    assert "lookahead" not in default_config()
+    assert "tau1" in TRAVNAV_SCHEMA.describe()
+
+
+# ---------------------------------------------------------------------------- actions
+
+
+def test_action_rescaling_and_inverse():
+    env = make()
+    assert env.control_from_action(np.array([-1.0, -1.0], np.float32)) == (0.0, -env.limits.omega_max)
+    u1, u2 = env.control_from_action([1.0, 0.5])
+    assert u1 == pytest.approx(env.limits.max_speed) and u2 == pytest.approx(env.limits.omega_max / 2)
+    assert env.control_from_action([7.0, -3.0]) == env.control_from_action([1.0, -1.0])
+    rng = np.random.default_rng(0)
+    for a in rng.uniform(-1, 1, size=(20, 2)).astype(np.float32):
+        back = env.action_from_control(env.control_from_action(a))
+        assert back.dtype == np.float32
+        np.testing.assert_allclose(back, a, atol=1e-6)
+    np.testing.assert_array_equal(env.action_from_control([100.0, -100.0]), [1.0, -1.0])
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 0.0], [0.0, np.inf], [-np.inf, 0.0]])
+def test_non_finite_action_raises(bad):
+    env = make()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array(bad, dtype=np.float32))
+
+
+@pytest.mark.parametrize("bad", [[0.0], [0.0, 0.0, 0.0], [[0.0, 0.0]]])
+def test_wrong_action_shape_raises(bad):
+    env = make()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.array(bad, dtype=np.float32))
+
+
+def test_step_before_reset_raises():
+    with pytest.raises(RuntimeError, match="reset"):
+        make().step(np.zeros(2, np.float32))
+
+
+def test_out_of_box_actions_are_clipped():
+    a, b = make(scenario="paper"), make(scenario="paper")
+    a.reset(seed=1)
+    b.reset(seed=1)
+    for _ in range(5):
+        ra = a.step(np.array([3.0, -9.0], np.float32))
+        rb = b.step(np.array([1.0, -1.0], np.float32))
+        np.testing.assert_array_equal(ra[0], rb[0])
+        assert ra[1] == rb[1]
+
+
+# ---------------------------------------------------------------------------- physics and reward
+
+
+def _expected_speed_limit(config, t):
+    return config["max_speed"] / (1.0 + config["speed_gain"] * max(t - config["tau0"], 0.0))
+
+
+@pytest.mark.parametrize("mode", ["clip", "penalize"])
+def test_rollout_matches_independent_recomputation(mode):
+    """Speed limit on the true terrain, exact Dubins step, every reward term and the paper objective."""
+    env = make(scenario="paper", speed_limit_mode=mode, substeps=3)
+    c = env.config
+    env.reset(seed=0)
+    terrain, goal = env.scenario.terrain, env.scenario.goal
+    car = DubinsCar()
+    rng = np.random.default_rng(1)
+    objective_env = objective_ref = 0.0
+    steps = 0
+    for _ in range(60):
+        state = env.state
+        action = np.array([rng.uniform(-0.6, 1.0), rng.uniform(-1, 1)], np.float32)
+        _, reward, terminated, truncated, info = env.step(action)
+        steps += 1
+        t_node = float(terrain(np.array(state[0]), np.array(state[1])))
+        limit = _expected_speed_limit(c, t_node)
+        command = (float(action[0]) + 1.0) / 2.0 * c["max_speed"]
+        speed = min(command, limit) if mode == "clip" else command
+        turn = float(action[1]) * c["omega_max"]
+        assert info["speed_limit"] == pytest.approx(limit, rel=1e-12)
+        assert info["speed_excess"] == pytest.approx(max(command - limit, 0.0), abs=1e-12)
+        assert info["speed"] == pytest.approx(speed, rel=1e-12, abs=1e-12)
+        assert info["cost_control"] == pytest.approx(speed**2 + turn**2, rel=1e-12)
+        assert info["cost_traversability"] == pytest.approx(t_node, abs=1e-12)
+        assert info["spline_traversability"] == pytest.approx(
+            float(env.spline.value(state[0], state[1])), abs=1e-12)
+        if not terminated:
+            expected = car.step(state, [speed, turn], c["final_time"] / c["num_intervals"],
+                                method="rk4", substeps=200)
+            np.testing.assert_allclose(env.state, expected, atol=1e-9)
+        dt = c["final_time"] / c["num_intervals"]
+        stage = -(c["w_control"] * (speed**2 + turn**2) + c["w_traversability"] * t_node) * dt
+        excess = -c["w_speed_excess"] * max(command - limit, 0.0) * dt if mode == "penalize" else 0.0
+        progress = c["w_progress"] * (np.hypot(*(state[:2] - goal[:2]))
+                                      - np.hypot(*(env.state[:2] - goal[:2])))
+        terminal = -c["nta_penalty"] if info["nta"] else (
+            -c["out_of_bounds_penalty"] if info["out_of_bounds"] else 0.0)
+        bonus = c["success_bonus"] if info["is_success"] else 0.0
+        assert info["reward_stage"] == pytest.approx(stage, rel=1e-12)
+        assert info["reward_speed_excess"] == pytest.approx(excess, abs=1e-12)
+        assert info["reward_progress"] == pytest.approx(progress, rel=1e-9, abs=1e-12)
+        assert reward == pytest.approx(stage + excess + progress + terminal + bonus, rel=1e-9)
+        objective_env += info["cost_control"] + info["cost_traversability"]
+        objective_ref += speed**2 + turn**2 + t_node
+        if terminated or truncated:
+            break
+    assert steps > 5
+    assert objective_env == pytest.approx(objective_ref, rel=1e-12)
+
+
+def test_nta_terminates_with_penalty():
+    env = make()
+    env.reset(seed=0, options={"map": band_map(2.0), "start": (0.0, 0.0, 0.0), "goal": (-3, -3, 0)})
+    for _ in range(10):
+        _, reward, terminated, truncated, info = env.step(np.array([1.0, 0.0], np.float32))
+        if terminated:
+            break
+    assert terminated and info["nta"] and not info["out_of_bounds"] and not info["is_success"]
+    assert info["reward_terminal"] == -env.config["nta_penalty"]
+    assert env.scenario.terrain.value_at(*env.state[:2]) > env.limits.tau1
+    assert info["max_traversability"] > env.limits.tau1
+
+
+def test_leaving_bounds_terminates():
+    env = make()
+    env.reset(seed=0, options={"map": band_map(100.0), "start": (4.0, 0.0, 0.0), "goal": (-3, 0, 0)})
+    for _ in range(10):
+        _, _, terminated, _, info = env.step(np.array([1.0, 0.0], np.float32))
+        if terminated:
+            break
+    assert terminated and info["out_of_bounds"] and not info["nta"]
+    assert env.state[0] > 5.0
+    assert info["reward_terminal"] == -env.config["out_of_bounds_penalty"]
+
+
+def test_success_within_tolerance():
+    env = make(goal_tolerance=0.3)
+    env.reset(seed=0, options={"map": band_map(100.0), "start": (-3.0, 1.0, 0.0), "goal": (1, 1, 2)})
+    for _ in range(20):
+        _, reward, terminated, _, info = env.step(np.array([0.0, 0.0], np.float32))
+        if terminated:
+            break
+    assert terminated and info["is_success"]
+    assert info["distance_to_goal"] <= 0.3
+    assert info["reward_success"] == env.config["success_bonus"]
+
+
+def test_truncation_after_time_limit():
+    env = make(time_limit=3.0)
+    env.reset(seed=0, options={"map": band_map(100.0), "start": (0.0, 0.0, 0.0), "goal": (3, 3, 0)})
+    steps = 0
+    while True:
+        _, _, terminated, truncated, info = env.step(np.array([-1.0, 1.0], np.float32))
+        steps += 1
+        assert not terminated
+        if truncated:
+            break
+    assert steps == round(3.0 / env.dt) and info["time"] == pytest.approx(3.0)
+    assert env.time == pytest.approx(3.0)
+
+
+# ---------------------------------------------------------------------------- observations
+
+
+def test_vector_observation_content():
+    env = make(scenario="paper", patch_size=7, patch_spacing=0.7)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(3)
+    for _ in range(15):
+        x, y, theta = env.state
+        goal = env.scenario.goal
+        c, s = math.cos(theta), math.sin(theta)
+        dx, dy = goal[0] - x, goal[1] - y
+        ahead, left = c * dx + s * dy, -s * dx + c * dy
+        value, gx, gy = env.spline.value_and_gradient(x, y)
+        m = env.scenario.map
+        ticks = (np.arange(7) - 3) * 0.7
+        fa, fl = np.meshgrid(ticks, ticks, indexing="ij")
+        px, py = x + c * fa - s * fl, y + s * fa + c * fl
+        inside = (px >= m.x[0]) & (px <= m.x[-1]) & (py >= m.y[0]) & (py <= m.y[-1])
+        patch = np.where(inside, bilinear(m.values, m.x, m.y, px, py), 1.0)
+        t_true = env.scenario.terrain.value_at(x, y)
+        expected = np.concatenate([
+            [ahead, left, left / np.hypot(ahead, left), ahead / np.hypot(ahead, left),
+             _expected_speed_limit(env.config, t_true), value, gx, gy,
+             env.config["time_limit"] - env.time],
+            patch.ravel()])
+        np.testing.assert_allclose(obs, expected.astype(np.float32), rtol=1e-5, atol=1e-5)
+        obs, _, terminated, truncated, _ = env.step(rng.uniform(-0.5, 1, 2).astype(np.float32))
+        if terminated or truncated:
+            break
+
+
+@pytest.mark.parametrize("obs_mode", ["vector", "goal"])
+def test_observations_stay_in_space_over_long_rollouts(obs_mode):
+    env = gym.make(ENV_ID, obs_mode=obs_mode, terrain_seeds=(0, 50))
+    space = env.observation_space
+    bounded = space["observation"] if obs_mode == "goal" else space
+    assert np.all(np.isfinite(bounded.low)) and np.all(np.isfinite(bounded.high))
+    env.action_space.seed(0)
+    obs, _ = env.reset(seed=0)
+    episodes = 0
+    for _ in range(3000):
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        assert space.contains(obs)
+        if terminated or truncated:
+            episodes += 1
+            obs, _ = env.reset()
+            assert space.contains(obs)
+    assert episodes >= 10
+
+
+# ---------------------------------------------------------------------------- goal mode
+
+
+def test_goal_mode_compute_reward_batched_matches_steps():
+    env = make(obs_mode="goal", scenario="paper")
+    assert not hasattr(make(), "compute_reward")
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    achieved, desired, infos, rewards = [], [], [], []
+    for _ in range(40):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+        achieved.append(obs["achieved_goal"])
+        desired.append(obs["desired_goal"])
+        infos.append(info)
+        rewards.append(reward)
+        assert reward == env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        if terminated or truncated:
+            break
+    batch = env.compute_reward(np.array(achieved), np.array(desired), np.array(infos))
+    np.testing.assert_array_equal(batch, rewards)
+    # relabelled goals: independent recomputation
+    c = env.config
+    new_goals = rng.uniform(-7, 7, size=(len(infos), 2))
+    new_goals[-1] = achieved[-1]
+    relabelled = env.compute_reward(np.array(achieved), new_goals, np.array(infos))
+    for k, info in enumerate(infos):
+        before = np.hypot(*(np.array(info["previous_position"]) - new_goals[k]))
+        after = np.hypot(*(achieved[k] - new_goals[k]))
+        expected = (info["reward_stage"] + info["reward_speed_excess"] + info["reward_terminal"]
+                    + c["w_progress"] * (before - after)
+                    + (c["success_bonus"] if after <= c["goal_tolerance"] else 0.0))
+        assert relabelled[k] == pytest.approx(expected, rel=1e-12, abs=1e-12)
+    assert relabelled[-1] >= c["success_bonus"] - 10.0
+    with pytest.raises(ValueError, match="copy_info_dict"):
+        env.compute_reward(np.array(achieved), np.array(desired), [{} for _ in infos])
+
+
+# ---------------------------------------------------------------------------- scenarios
+
+
+def test_paper_scenario():
+    env = make(scenario="paper")
+    env.reset(seed=0)
+    np.testing.assert_array_equal(env.scenario.start, PAPER["start"])
+    np.testing.assert_array_equal(env.scenario.goal, PAPER["goal"])
+    assert env.scenario.name == "paper" and env.spline.fit == "paper"
+    np.testing.assert_array_equal(env.state, PAPER["start"])
+
+
+def test_random_scenarios_and_seed_splits():
+    env = make()
+    names = set()
+    for seed in range(4):
+        env.reset(seed=seed)
+        names.add(env.scenario.name)
+        assert np.hypot(*(env.scenario.start[:2] - env.scenario.goal[:2])) >= 8.0
+        assert env.scenario.terrain.value_at(*env.scenario.start[:2]) < env.limits.tau0
+    assert len(names) == 4
+    listed = make(terrain_seeds=[11, 12])
+    ranged = make(terrain_seeds=(100, 103))
+    for seed in range(6):
+        listed.reset(seed=seed)
+        ranged.reset(seed=seed)
+        assert listed.scenario.name in {"random-11", "random-12"}
+        assert int(ranged.scenario.name.split("-")[1]) in range(100, 103)
+
+
+def test_reset_with_user_map_and_terrain():
+    env = make()
+    m = band_map(3.0)
+    env.reset(seed=0, options={"map": m, "start": (0.0, 0.0, 0.5), "goal": (-2.0, 2.0, 0.0)})
+    assert env.scenario.map is m and env.spline.x.size == m.x.size
+    np.testing.assert_array_equal(env.state, [0.0, 0.0, 0.5])
+    terrain = m.terrain()
+    env.reset(options={"map": terrain, "start": (0.0, 0.0, 0.0), "goal": (-2.0, 2.0, 0.0)})
+    np.testing.assert_allclose(env.scenario.map.values, m.values)
+    env.reset(seed=0, options={"goal": (4.0, 5.0, 0.0)})
+    np.testing.assert_array_equal(env.scenario.goal, [4.0, 5.0, 0.0])
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        ({"map": "band", "start": (0, 0, 0), "goal": (1, 1, 0)}, "TraversabilityMap"),
+        ({"map": "MAP"}, "needs 'start' and 'goal'"),
+        ({"map": "MAP", "start": (4.0, 0, 0), "goal": (-2, 2, 0)}, "non-traversable"),
+        ({"map": "MAP", "start": (0, 0, 0), "goal": (9.0, 0, 0)}, "outside the map bounds"),
+        ({"map": "MAP", "start": (0, 0), "goal": (1, 1, 0)}, "start must be 3 finite"),
+        ({"map": "MAP", "start": (0, np.nan, 0), "goal": (1, 1, 0)}, "start must be 3 finite"),
+        ({"start": (20.0, 0.0, 0.0)}, "start"),
+        ({"target": (1, 1, 0)}, "unknown reset option"),
+    ],
+)
+def test_bad_reset_options_raise(options, match):
+    env = make(scenario="paper")
+    options = {k: (band_map(3.0) if v == "MAP" else v) for k, v in options.items()}
+    with pytest.raises(ValueError, match=match):
+        env.reset(seed=0, options=options)
+
+
+def test_custom_map_bounds_are_the_maps():
+    env = make()
+    env.reset(options={"map": band_map(100.0, half=3.0), "start": (1, 0, 0), "goal": (-2, 2, 0)})
+    np.testing.assert_allclose(env.scenario.map.bounds, (-3.0, 3.0, -3.0, 3.0))
+    for _ in range(5):
+        _, _, terminated, _, info = env.step(np.array([1.0, 0.0], np.float32))
+        if terminated:
+            break
+    assert info["out_of_bounds"] and 3.0 < env.state[0] < 4.5
+
+
+# ---------------------------------------------------------------------------- reproducibility
+
+
+@pytest.mark.parametrize("obs_mode", ["vector", "goal"])
+def test_same_seed_same_episode_bitwise(obs_mode):
+    envs = [gym.make(ENV_ID, obs_mode=obs_mode) for _ in range(2)]
+    traces = []
+    for env in envs:
+        env.action_space.seed(5)
+        obs, info = env.reset(seed=42)
+        trace = [obs, info]
+        for _ in range(200):
+            step = env.step(env.action_space.sample())
+            trace.append(step)
+            if step[2] or step[3]:
+                trace.append(env.reset())
+        traces.append(trace)
+    for a, b in zip(*traces):
+        assert repr(a) == repr(b)
+    other = gym.make(ENV_ID, obs_mode=obs_mode)
+    other.reset(seed=43)
+    envs[0].reset(seed=42)
+    assert other.unwrapped.scenario.name != envs[0].unwrapped.scenario.name
+
+
+def test_privileged_api():
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    u = env.unwrapped
+    from trav_env import BSplineSurface, RobotLimits, Scenario
+
+    assert isinstance(u.scenario, Scenario) and isinstance(u.spline, BSplineSurface)
+    assert isinstance(u.limits, RobotLimits) and isinstance(u.config, dict)
+    assert u.dt == pytest.approx(0.2) and u.final_time == 8.0 and u.time == 0.0
+    state = u.state
+    state[0] += 100.0
+    assert u.state[0] != state[0]
+    np.testing.assert_array_equal(u.state, u.scenario.start)
+    assert u.spline.x.size == u.scenario.map.x.size

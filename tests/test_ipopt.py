@@ -1,0 +1,261 @@
+"""The direct IPOPT baseline: CasADi twins of the core maths, a plan checked independently,
+bad input, and the planner benchmark command."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import casadi
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from baselines.ipopt import (
+    IpoptPlanner,
+    casadi_bspline,
+    casadi_dubins_derivative,
+    casadi_foh_step,
+)
+from baselines.result import PlanStatus
+from trav_env.dynamics import DubinsCar
+from trav_env.maps import TraversabilityMap
+from trav_env.robot import RobotLimits
+from trav_env.spline import BSplineSurface
+
+LIMITS = RobotLimits()
+EPSILON = 0.05
+
+
+HILL = (0.0, -0.15)
+
+
+def bump_map(centre=HILL, bounds=(-3.0, 3.0, -2.0, 2.0), h=0.2) -> TraversabilityMap:
+    """Flat ground with one non-traversable round hill (peak T = 1) at ``centre``."""
+    x = np.linspace(bounds[0], bounds[1], round((bounds[1] - bounds[0]) / h) + 1)
+    y = np.linspace(bounds[2], bounds[3], round((bounds[3] - bounds[2]) / h) + 1)
+    gx, gy = np.meshgrid(x, y, indexing="ij")
+    r2 = (gx - centre[0]) ** 2 + (gy - centre[1]) ** 2
+    return TraversabilityMap(0.05 + 0.95 * np.exp(-r2 / 0.8**2), x, y)
+
+
+START = np.array([-2.4, 0.0, 0.0])
+GOAL = np.array([2.4, 0.0, 0.0])
+FINAL_TIME = 3.0
+N = 15
+
+
+def foh_flow(x0, u_a, u_b, dt):
+    """Independent reference: the Dubins ODE under the linear control, by solve_ivp."""
+
+    def rhs(t, x):
+        u = u_a + (u_b - u_a) * t / dt
+        return [u[0] * math.cos(x[2]), u[0] * math.sin(x[2]), u[1]]
+
+    sol = solve_ivp(rhs, (0.0, dt), x0, method="DOP853", rtol=1e-12, atol=1e-12)
+    return sol.y[:, -1]
+
+
+# -- CasADi twins of the core -------------------------------------------------------------
+
+
+def test_casadi_dynamics_equal_dubins_car():
+    rng = np.random.default_rng(1)
+    states = rng.uniform(-4.0, 4.0, (50, 3))
+    controls = rng.uniform(-3.0, 6.0, (50, 2))
+    expected = DubinsCar().derivative(states, controls)
+    x = casadi.SX.sym("x", 3)
+    u = casadi.SX.sym("u", 2)
+    f = casadi.Function("f", [x, u], [casadi_dubins_derivative(x, u)])
+    got = np.array(f.map(50)(states.T, controls.T)).T
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-14)
+
+
+def test_foh_step_matches_exact_flow_and_scvx_discretisation():
+    from baselines.scvx import Discretizer
+
+    rng = np.random.default_rng(2)
+    dt = 0.2
+    step = casadi_foh_step(10)
+    X = rng.uniform(-2.0, 2.0, (9, 3))
+    U = np.column_stack([rng.uniform(0.0, 5.5, 9), rng.uniform(-1.0, 1.0, 9)])
+    got = np.array(step.map(8)(X[:-1].T, U[:-1].T, U[1:].T, dt)).T
+    exact = np.array([foh_flow(X[k], U[k], U[k + 1], dt) for k in range(8)])
+    # RK4 with 10 substeps of 0.02 s: flow error ~1e-8 m, far below the 1e-6 defect target
+    np.testing.assert_allclose(got, exact, rtol=0, atol=1e-7)
+    scvx = Discretizer(DubinsCar(), dt, "foh", 10).propagate(X, U)
+    np.testing.assert_allclose(got, scvx, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("fit", ["paper", "interpolate"])
+def test_casadi_bspline_equals_surface(fit):
+    rng = np.random.default_rng(3)
+    x = -1.3 + 0.25 * np.arange(14)
+    y = 0.7 + 0.25 * np.arange(11)
+    spline = BSplineSurface(rng.uniform(0.0, 1.0, (14, 11)), x, y, fit=fit)
+    function = casadi_bspline((14, 11))
+    point = casadi.MX.sym("point", 2)
+    coefficients = casadi.MX.sym("c", function.size1_in(1))
+    value = function(point, coefficients, [x[0], y[0]], spline.h)
+    evaluate = casadi.Function("S", [point, coefficients], [value, casadi.jacobian(value, point)])
+    b = spline.bounds
+    px = np.concatenate([rng.uniform(b[0], b[1], 200), [b[0], b[1], b[0], b[1]]])
+    py = np.concatenate([rng.uniform(b[2], b[3], 200), [b[2], b[2], b[3], b[3]]])
+    flat = spline.coefficients.ravel(order="F")
+    values, gradients = [], []
+    for xk, yk in zip(px, py, strict=True):
+        v, g = evaluate([xk, yk], flat)
+        values.append(float(v))
+        gradients.append(np.array(g).ravel())
+    gx, gy = spline.gradient(px, py)
+    np.testing.assert_allclose(values, spline.value(px, py), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(np.array(gradients), np.column_stack([gx, gy]), rtol=0, atol=1e-10)
+
+
+# -- a plan, checked independently --------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return IpoptPlanner(num_intervals=N, final_time=FINAL_TIME)
+
+
+@pytest.fixture(scope="module")
+def bump():
+    traversability_map = bump_map()
+    return traversability_map, BSplineSurface.from_map(traversability_map)
+
+
+def check_plan(result, spline, start, goal, tf):
+    """Every constraint of (10) with (13)-(14) at every node, recomputed independently."""
+    X, U = result.X, result.U
+    n = X.shape[0] - 1
+    dt = tf / n
+    np.testing.assert_allclose(result.t, np.linspace(0.0, tf, n + 1))
+    for k in range(n):
+        np.testing.assert_allclose(X[k + 1], foh_flow(X[k], U[k], U[k + 1], dt), atol=1e-6)
+    T = spline.to_scipy()(np.column_stack([X[:, 0], X[:, 1]]))
+    assert T.max() <= LIMITS.tau1 - EPSILON + 1e-7
+    excess = np.maximum(T + EPSILON - LIMITS.tau0, 0.0)
+    assert np.all(U[:, 0] <= LIMITS.max_speed / (1.0 + LIMITS.speed_gain * excess) + 1e-7)
+    assert np.all(U[:, 0] >= -1e-9)
+    assert np.all(np.abs(U[:, 1]) <= LIMITS.omega_max + 1e-9)
+    b = spline.bounds
+    assert np.all((X[:, 0] >= b[0] - 1e-9) & (X[:, 0] <= b[1] + 1e-9))
+    assert np.all((X[:, 1] >= b[2] - 1e-9) & (X[:, 1] <= b[3] + 1e-9))
+    np.testing.assert_allclose(X[0], start, atol=1e-9)
+    np.testing.assert_allclose(X[-1, :2], goal[:2], atol=1e-9)
+    turns = (X[-1, 2] - goal[2]) / (2.0 * math.pi)
+    assert abs(turns - round(turns)) < 1e-9
+    np.testing.assert_allclose(U[[0, -1]], 0.0, atol=1e-9)
+    cost = np.sum(U[:n] ** 2) + np.sum(T[:n])
+    assert result.cost == pytest.approx(cost, rel=1e-9)
+    return T
+
+
+@pytest.mark.parametrize("init", ["astar", "straight"])
+def test_plan_converges_and_satisfies_every_constraint(planner, bump, init):
+    traversability_map, spline = bump
+    # the straight line crosses the NTA: the constraints are not idle
+    line = np.linspace(START[:2], GOAL[:2], 50)
+    assert spline.value(line[:, 0], line[:, 1]).max() > LIMITS.tau1
+    run = IpoptPlanner(planner.config, init=init)
+    result = run.plan(spline, START, GOAL, traversability_map=traversability_map)
+    assert result.status is PlanStatus.CONVERGED, result.settings["ipopt_status"]
+    assert result.planner == "ipopt"
+    assert result.iterations > 0
+    assert result.X.shape == (N + 1, 3) and result.U.shape == (N + 1, 2)
+    T = check_plan(result, spline, START, GOAL, FINAL_TIME)
+    assert T.max() > LIMITS.tau0  # the plan drives through constrained ground near the hill
+    assert set(result.margins) >= {"nta", "speed_limit", "turn_rate", "dynamics", "boundary"}
+    for name, margin in result.margins.items():
+        assert margin.shape == (N + 1,)
+        assert margin.min() >= -1e-9, name
+
+
+def test_nlp_is_built_once_and_parameters_change_the_solution(planner, bump):
+    traversability_map, spline = bump
+    first = planner.plan(spline, START, GOAL, traversability_map=traversability_map)
+    moved_map = bump_map(centre=(0.3, 0.4))
+    moved = BSplineSurface.from_map(moved_map)
+    goal = np.array([2.4, -0.3, 0.5])
+    second = planner.plan(moved, START, goal, final_time=3.5, traversability_map=moved_map)
+    assert len(planner._transcriptions) == 1  # one NLP of this size, reused
+    assert second.converged
+    check_plan(second, moved, START, goal, 3.5)
+    fresh = IpoptPlanner(num_intervals=N).plan(
+        moved, START, goal, final_time=3.5, traversability_map=moved_map
+    )
+    np.testing.assert_allclose(second.X, fresh.X, atol=1e-6)
+    assert np.abs(second.X - first.X).max() > 0.1
+    # warm start from a previous plan: converges to the same plan
+    warm = planner.plan(moved, START, goal, final_time=3.5, initial=(second.X, second.U))
+    assert warm.settings["init"] == "warm"
+    np.testing.assert_allclose(warm.X, second.X, atol=1e-5)
+
+
+# -- bad input ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"start": [*HILL, 0.0]}, "start"),
+        ({"goal": [9.0, 0.0, 0.0]}, "goal"),
+        ({"num_intervals": 1}, "num_intervals"),
+        ({"final_time": 0.0}, "final_time"),
+        ({"final_time": 0.5}, "farther"),
+        ({"initial": (np.zeros((4, 3)), np.zeros((4, 2)))}, "initial"),
+    ],
+)
+def test_bad_input_raises_before_building(bump, kwargs, match):
+    _, spline = bump
+    planner = IpoptPlanner(num_intervals=N, final_time=FINAL_TIME)
+    args = {"start": START, "goal": GOAL, **kwargs}
+    start, goal = args.pop("start"), args.pop("goal")
+    with pytest.raises(ValueError, match=match):
+        planner.plan(spline, start, goal, **args)
+    assert not planner._transcriptions
+
+
+def test_bad_config_raises():
+    with pytest.raises(ValueError, match="substeps"):
+        IpoptPlanner(substeps=0)
+    with pytest.raises(ValueError, match="init"):
+        IpoptPlanner(init="zigzag")
+
+
+def test_missing_casadi_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "casadi", None)
+    with pytest.raises(ImportError, match=r"pip install trav-env\[ipopt\]"):
+        IpoptPlanner()
+
+
+# -- the benchmark command ------------------------------------------------------------------
+
+
+def test_bench_planner_prints_json(capsys):
+    from trav_env.cli import main
+
+    assert main(["bench", "planner", "--repeats", "1", "--robustness", "2", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    for name in ("scvx", "ipopt"):
+        entry = report[name]
+        assert {"cold_s", "warm_s", "iterations", "cost"} <= set(entry)
+        assert entry["cold_s"] > 0 and entry["warm_s"] > 0 and entry["iterations"] >= 1
+    assert report["ratio"] == pytest.approx(report["scvx"]["warm_s"] / report["ipopt"]["warm_s"])
+    gap = (report["scvx"]["cost"] - report["ipopt"]["cost"]) / report["ipopt"]["cost"]
+    assert report["cost_gap"] == pytest.approx(gap)
+    robustness = report["robustness"]
+    assert robustness["num_scenarios"] == 2
+    for init in ("straight", "astar"):
+        assert sum(robustness[init]["statuses"].values()) == 2
+        assert 0 <= robustness[init]["converged_feasible"] <= 2
+
+
+def test_bench_planner_rejects_bad_arguments(capsys):
+    from trav_env.cli import main
+
+    assert main(["bench", "planner", "--repeats", "0"]) == 2
+    assert "--repeats" in capsys.readouterr().err

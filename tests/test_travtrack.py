@@ -1,0 +1,168 @@
+"""TravTrack-v0: checkers, observation and reward against direct computations, config, cache."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import trav_env  # noqa: F401  (registers the environments)
+from baselines.expert import SCvxExpert
+from training.evaluation import run_episode
+from trav_env.envs.travtrack import TRAVTRACK_SCHEMA, TravTrackEnv
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("plans"))
+
+
+def make(cache_dir: str, **config) -> TravTrackEnv:
+    config.setdefault("scenario", "paper")
+    return TravTrackEnv(plan_cache_dir=cache_dir, **config)
+
+
+def body_frame(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """``points`` ``(K, 2)`` in the frame of ``pose`` = (x, y, theta): forward, left."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    d = points - pose[:2]
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=-1)
+
+
+def test_registered_and_made_through_gym(cache_dir):
+    env = gym.make("TravTrack-v0", scenario="paper", plan_cache_dir=cache_dir)
+    assert isinstance(env.unwrapped, TravTrackEnv)
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "config", [{"scenario": "paper"}, {"scenario": "random", "terrain_seeds": [3, 4]}]
+)
+def test_checkers_pass_without_warnings(cache_dir, config):
+    for check in (gym_check_env, sb3_check_env):
+        env = make(cache_dir, **config)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            warnings.filterwarnings("ignore", "Solution may be inaccurate", UserWarning)
+            check(env)
+        env.close()
+
+
+def test_observation_matches_the_reference(cache_dir):
+    env = make(cache_dir, preview_steps=3, preview_stride=2)
+    obs, info = env.reset(seed=0)
+    plan = env.reference
+    assert info["reference_status"] == plan.status.value
+    base = obs[: -5 - 9]
+    assert base.shape == (9 + env.config["patch_size"] ** 2,)
+    rng = np.random.default_rng(0)
+    for _ in range(7):
+        obs, *_ = env.step(rng.uniform([-0.2, -0.3], [0.4, 0.3]).astype(np.float32))
+    pose, time = env.state, env.time
+    k = round(time / env.dt)
+    assert time == pytest.approx(k * env.dt)  # on a node: no interpolation needed
+    track = obs[-5 - 9 :]
+    np.testing.assert_allclose(track[:2], body_frame(plan.X[k : k + 1, :2], pose)[0], atol=1e-5)
+    heading = (plan.X[k, 2] - pose[2] + math.pi) % (2 * math.pi) - math.pi
+    assert track[2] == pytest.approx(heading, abs=1e-5)
+    np.testing.assert_allclose(track[3:5], plan.U[k], atol=1e-5)
+    ahead = plan.X[[k + 2, k + 4, k + 6]]
+    preview = track[5:].reshape(3, 3)
+    np.testing.assert_allclose(preview[:, :2], body_frame(ahead[:, :2], pose), atol=1e-5)
+    expected = (ahead[:, 2] - pose[2] + math.pi) % (2 * math.pi) - math.pi
+    np.testing.assert_allclose(preview[:, 2], expected, atol=1e-5)
+    assert env.observation_space.contains(obs)
+
+
+def test_reward_penalises_tracking_error_and_effort(cache_dir):
+    env = make(cache_dir)
+    env.reset(seed=0)
+    c = env.config
+    _, reward, terminated, _, info = env.step(np.array([1.0, 1.0], dtype=np.float32))
+    assert not terminated
+    ref = env.reference.X[1]  # the step ends on node 1
+    pose = env.state
+    error = math.hypot(*(ref[:2] - pose[:2]))
+    heading = (ref[2] - pose[2] + math.pi) % (2 * math.pi) - math.pi
+    effort = info["speed"] ** 2 + info["turn_rate"] ** 2
+    expected = -(c["w_tracking"] * error**2 + c["w_heading"] * heading**2
+                 + c["w_effort"] * effort) * env.dt
+    assert reward == pytest.approx(expected, rel=1e-9)
+    assert info["tracking_error"] == pytest.approx(error)
+    assert error > 0.0 and effort > 0.0
+
+
+def test_nta_terminates_as_in_travnav(cache_dir):
+    env = make(cache_dir)
+    env.reset(seed=0)
+    for _ in range(200):
+        _, reward, terminated, truncated, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
+        if terminated or truncated:
+            break
+    assert terminated and (info["nta"] or info["out_of_bounds"])
+    assert info["reward_terminal"] < 0 and reward <= info["reward_terminal"] + 1e-12
+
+
+def test_expert_succeeds_by_tf_plus_grace(cache_dir):
+    env = make(cache_dir)
+    assert env.config["time_limit"] == pytest.approx(env.final_time + env.config["grace_time"])
+    agent = SCvxExpert()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        record = run_episode(agent, env, seed=0)
+    assert record.success and record.sim_time_s <= env.config["time_limit"] + 1e-9
+    assert agent.plan is env.reference  # the expert tracks the env's own reference
+    assert record.plan_deviation < 0.3
+
+
+def test_reproducible_with_a_seed(cache_dir):
+    runs = []
+    for _ in range(2):
+        env = make(cache_dir, scenario="random", terrain_seeds=[5])
+        obs, _ = env.reset(seed=11)
+        env.action_space.seed(3)
+        trace = [obs]
+        for _ in range(5):
+            obs, reward, *_ = env.step(env.action_space.sample())
+            trace.append(np.append(obs, reward))
+        runs.append(trace)
+    for a, b in zip(*runs):
+        assert a.tobytes() == b.tobytes()
+
+
+def test_reset_uses_the_plan_cache(cache_dir):
+    env = make(cache_dir)
+    env.reset(seed=0)
+    first = env.reference
+    env.reset(seed=1)
+    assert env.plan_cache.stats.memory_hits >= 1
+    fresh = make(cache_dir)  # a new env (a new process, in effect): read from disk
+    fresh.reset(seed=0)
+    assert fresh.plan_cache.stats.disk_hits == 1 and fresh.plan_cache.stats.misses == 0
+    assert fresh.reference.X.tobytes() == first.X.tobytes()
+
+
+def test_config_validation(cache_dir):
+    with pytest.raises(ValueError, match="unknown config key"):
+        make(cache_dir, preview=3)
+    with pytest.raises(ValueError, match="obs_mode"):
+        make(cache_dir, obs_mode="goal")
+    with pytest.raises(ValueError, match="time_limit"):
+        make(cache_dir, time_limit=9.0)  # < final_time 8 + grace 2
+    with pytest.raises(ValueError, match="w_tracking"):
+        make(cache_dir, w_tracking=-1.0)
+    with pytest.raises(ValueError, match="unknown SCvxConfig"):
+        make(cache_dir, planner={"iterations": 3})
+    with pytest.raises(ValueError, match="env's own keys"):
+        make(cache_dir, planner={"final_time": 3.0})
+    with pytest.raises(ValueError, match="preview_steps"):
+        make(cache_dir, preview_steps=0)
+    assert {"grace_time", "preview_steps", "plan_cache_dir"} <= set(TRAVTRACK_SCHEMA.options)
+    assert "grace_time" in TRAVTRACK_SCHEMA.describe()
+    with pytest.raises(RuntimeError, match="reset"):
+        make(cache_dir).step(np.zeros(2, dtype=np.float32))

@@ -1,0 +1,291 @@
+"""``TravTrack-v0``: follow the SCvx reference of the episode across a traversability map.
+
+The same car, terrain, physics, termination and scenarios as ``TravNav-v0``
+(:class:`~trav_env.envs.travnav.TravNavEnv` is the base class: nothing is duplicated),
+but at each reset the episode's reference is planned with SCvx
+(:class:`baselines.scvx.SCvxPlanner`, the env's limits, ``epsilon``, ``final_time`` and
+``num_intervals``) through the :class:`~trav_env.envs.plan_cache.PlanCache`, and the task
+is to follow it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import ArrayLike, NDArray
+
+from baselines.result import PlanResult, PlanStatus
+from trav_env.envs.config import (
+    TRAVNAV_SCHEMA,
+    ConfigSchema,
+    Option,
+    nonnegative_float,
+    positive_int,
+)
+from trav_env.envs.plan_cache import PlanCache, cached_plan
+from trav_env.envs.travnav import TravNavEnv
+
+__all__ = ["TRAVTRACK_SCHEMA", "TravTrackEnv"]
+
+
+def _optional_directory(value: Any) -> str | None:
+    if value is None:
+        return None
+    if not isinstance(value, str) and not hasattr(value, "__fspath__"):
+        raise ValueError("must be None or a directory path")
+    return str(value)
+
+
+def _flag(value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError("must be True or False")
+    return value
+
+
+def _planner_overrides(value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ValueError("must be a dict of SCvxConfig fields")
+    from baselines.scvx import SCvxConfig
+
+    known = {f for f in SCvxConfig.__dataclass_fields__}
+    reserved = {"limits", "epsilon", "final_time", "num_intervals"}
+    unknown = sorted(set(value) - known)
+    if unknown:
+        raise ValueError(f"unknown SCvxConfig field(s) {unknown}")
+    clash = sorted(set(value) & reserved)
+    if clash:
+        raise ValueError(f"{clash} come from the env's own keys; set those instead")
+    return dict(value)
+
+
+def _check_track(config: dict[str, Any]) -> None:
+    """TravTrack relations; runs before TravNav's so it can derive ``time_limit``."""
+    if config["obs_mode"] != "vector":
+        raise ValueError(
+            f"invalid config obs_mode={config['obs_mode']!r}: TravTrack-v0 has only 'vector'"
+        )
+    window = config["final_time"] + config["grace_time"]
+    if config["time_limit"] is None:
+        config["time_limit"] = window
+    elif config["time_limit"] < window - 1e-9:
+        raise ValueError(
+            f"invalid config time_limit={config['time_limit']!r}: shorter than final_time + "
+            f"grace_time = {window:g} s"
+        )
+
+
+_TRACK_OPTIONS = {
+    "grace_time": Option(
+        2.0,
+        "success window after tf, s; the episode is truncated at tf + grace_time",
+        nonnegative_float,
+    ),
+    "preview_steps": Option(5, "reference states previewed in the observation", positive_int),
+    "preview_stride": Option(1, "control periods between previewed states", positive_int),
+    "w_tracking": Option(1.0, "penalty per m^2 of position error, per second", nonnegative_float),
+    "w_heading": Option(0.5, "penalty per rad^2 of heading error, per second", nonnegative_float),
+    "w_effort": Option(
+        0.01, "penalty per (u1^2 + u2^2) of the applied controls, per second", nonnegative_float
+    ),
+    "plan_cache_dir": Option(
+        None,
+        "directory of the on-disk plan cache (None: "
+        "$TRAV_ENV_CACHE_DIR or ~/.cache/trav-env/plans)",
+        _optional_directory,
+    ),
+    "plan_cache_disk": Option(True, "keep plans on disk too (False: memory only)", _flag),
+    "planner": Option(
+        {},
+        "SCvxConfig overrides of the reference planner, e.g. {'max_iterations': 30}",
+        _planner_overrides,
+    ),
+}
+_base = TRAVNAV_SCHEMA.extend(options=_TRACK_OPTIONS)
+
+#: The configuration of ``TravTrack-v0``: every ``TravNav-v0`` key plus the tracking keys.
+#: ``time_limit`` defaults to ``final_time + grace_time``; ``obs_mode`` must be ``"vector"``.
+TRAVTRACK_SCHEMA = ConfigSchema(_base.options, checks=[_check_track, *TRAVNAV_SCHEMA.checks])
+
+#: Entries per previewed reference state: forward, left (m), heading difference (rad).
+_PREVIEW_WIDTH = 3
+#: Tracking entries before the preview.
+_TRACK_HEAD = 5
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class TravTrackEnv(TravNavEnv):
+    """Follow the episode's SCvx reference (the physics and scenarios of ``TravNav-v0``).
+
+    ## Observation space
+    ``Box(float32)``: the ``TravNav-v0`` vector observation (``9 + P*P`` entries, see
+    :class:`~trav_env.envs.travnav.TravNavEnv`) followed by
+
+    | entries        | meaning                                                   | bounds        |
+    |----------------|-----------------------------------------------------------|---------------|
+    | 0, 1           | reference position now, body frame (forward, left), m     | +- diagonal   |
+    | 2              | heading error ``wrap(theta_ref - theta)``, rad            | [-pi, pi]     |
+    | 3, 4           | reference controls now ``(u1_ref, u2_ref)``, m/s, rad/s   | actuator box  |
+    | 5 + 3j .. +2   | reference state ``(j + 1) * preview_stride`` periods      | +- diagonal,  |
+    |                | ahead, body frame: forward, left (m), heading diff (rad)  | [-pi, pi]     |
+
+    for ``j = 0 .. preview_steps - 1``. "Now" is the env's time; the reference is the
+    plan's nodes interpolated linearly (states) and by first-order hold (controls), held
+    at its last node after ``tf``.
+
+    ## Rewards
+    ``-(w_tracking |p - p_ref|^2 + w_heading dtheta^2 + w_effort (u1^2 + u2^2)) dt``
+    after the step, ``- nta_penalty`` on entering the NTA, ``- out_of_bounds_penalty``
+    on leaving the bounds, ``+ success_bonus`` on reaching the goal. ``info`` adds
+    ``tracking_error`` (m), ``heading_error`` (rad), ``reward_tracking``,
+    ``reward_heading``, ``reward_effort`` and ``reference_status`` to TravNav's keys.
+
+    ## Episode end
+    As ``TravNav-v0`` (NTA, out of bounds, goal within ``goal_tolerance``), truncated at
+    ``time_limit`` = ``final_time + grace_time`` by default: success means reaching the
+    goal within tolerance by ``tf + grace_time``.
+
+    ## Reference plans
+    Planned at reset with SCvx on the episode's spline over ``(final_time,
+    num_intervals)`` and cached per scenario (:class:`~trav_env.envs.plan_cache.PlanCache`,
+    keyed by the map, start, goal and planner settings; ``plan_cache_dir``,
+    ``plan_cache_disk``): a reset of a scenario seen before costs no planning. The plan
+    is :attr:`reference` on ``env.unwrapped`` (a :class:`~baselines.result.PlanResult`);
+    :meth:`reference_at` evaluates it at any time.
+
+    ## Arguments
+    ``gym.make("trav_env:TravTrack-v0", **config)``: every key of ``TravNav-v0`` and the
+    keys of :data:`TRAVTRACK_SCHEMA` (``print(TRAVTRACK_SCHEMA.describe())``).
+    """
+
+    config_schema: ConfigSchema = TRAVTRACK_SCHEMA
+
+    def __init__(self, render_mode: str | None = None, **config: Any) -> None:
+        super().__init__(render_mode=render_mode, **config)
+        c = self.config
+        b = c["bounds"]
+        reach = math.hypot(b[1] - b[0], b[3] - b[2])
+        limits = self.limits
+        track_low = [-reach, -reach, -math.pi, 0.0, -limits.omega_max]
+        track_high = [reach, reach, math.pi, limits.max_speed, limits.omega_max]
+        preview_low = [-reach, -reach, -math.pi] * c["preview_steps"]
+        preview_high = [reach, reach, math.pi] * c["preview_steps"]
+        base = self.observation_space
+        self._track_low = np.array(track_low + preview_low, dtype=np.float32)
+        self._track_high = np.array(track_high + preview_high, dtype=np.float32)
+        self.observation_space = spaces.Box(
+            np.concatenate([base.low, self._track_low]),
+            np.concatenate([base.high, self._track_high]),
+            dtype=np.float32,
+        )
+        self.plan_cache = PlanCache(c["plan_cache_dir"], disk=c["plan_cache_disk"])
+        self._planner: Any = None
+        #: The episode's reference plan (set by :meth:`reset`).
+        self.reference: PlanResult | None = None
+        self._preview_offsets = np.arange(1, c["preview_steps"] + 1) * c["preview_stride"] * self.dt
+
+    # ------------------------------------------------------------------ public API
+
+    @property
+    def planner(self) -> Any:
+        """The :class:`~baselines.scvx.SCvxPlanner` of the references (made on first use)."""
+        if self._planner is None:
+            from baselines.expert import planner_for_env
+
+            self._planner = planner_for_env(self, **self.config["planner"])
+        return self._planner
+
+    def reference_at(self, time: float | ArrayLike) -> tuple[NDArray[np.float64], ...]:
+        """Reference ``(states (..., 3), controls (..., 2))`` at ``time`` seconds.
+
+        States are interpolated linearly between nodes, controls by first-order hold;
+        both are held at the last node after ``tf`` (and at the first before 0).
+        """
+        if self.reference is None:
+            raise RuntimeError("call reset() before reference_at()")
+        plan = self.reference
+        t = np.clip(np.asarray(time, dtype=float), plan.t[0], plan.t[-1])
+        states = np.stack([np.interp(t, plan.t, plan.X[:, i]) for i in range(3)], axis=-1)
+        controls = np.stack([np.interp(t, plan.t, plan.U[:, i]) for i in range(2)], axis=-1)
+        return states, controls
+
+    # ------------------------------------------------------------------ gym API
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        observation, info = super().reset(seed=seed, options=options)
+        c = self.config
+        plan = cached_plan(
+            self.plan_cache,
+            self.planner,
+            self.scenario,
+            self.spline,
+            final_time=self.final_time,
+            num_intervals=c["num_intervals"],
+            fit=c["fit"],
+        )
+        if plan.status is PlanStatus.SOLVER_ERROR or not (
+            np.all(np.isfinite(plan.X)) and np.all(np.isfinite(plan.U))
+        ):
+            raise RuntimeError(
+                f"SCvx gave no usable reference for scenario {self.scenario.name!r} "
+                f"(status {plan.status.value})"
+            )
+        self.reference = plan
+        info = {**info, "reference_status": plan.status.value, "reference_cost": plan.cost}
+        return self._augment(observation), info
+
+    def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        if self.reference is None:
+            raise RuntimeError("call reset() before step()")
+        observation, _, terminated, truncated, info = super().step(action)
+        c = self.config
+        state = self.state
+        ref_state, _ = self.reference_at(self.time)
+        tracking_error = math.hypot(ref_state[0] - state[0], ref_state[1] - state[1])
+        heading_error = _wrap(float(ref_state[2] - state[2]))
+        effort = info["speed"] ** 2 + info["turn_rate"] ** 2
+        reward_tracking = -c["w_tracking"] * tracking_error**2 * self.dt
+        reward_heading = -c["w_heading"] * heading_error**2 * self.dt
+        reward_effort = -c["w_effort"] * effort * self.dt
+        reward = (
+            reward_tracking
+            + reward_heading
+            + reward_effort
+            + info["reward_terminal"]
+            + info["reward_success"]
+        )
+        info.update(
+            tracking_error=tracking_error,
+            heading_error=heading_error,
+            reward_tracking=reward_tracking,
+            reward_heading=reward_heading,
+            reward_effort=reward_effort,
+            reference_status=self.reference.status.value,
+        )
+        return self._augment(observation), float(reward), terminated, truncated, info
+
+    # ------------------------------------------------------------------ internals
+
+    def _augment(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
+        """TravNav's observation followed by the tracking entries (layout in the class doc)."""
+        x, y, theta = self.state
+        cos_t, sin_t = math.cos(theta), math.sin(theta)
+        times = np.concatenate([[self.time], self.time + self._preview_offsets])
+        states, controls = self.reference_at(times)
+        dx, dy = states[:, 0] - x, states[:, 1] - y
+        forward = cos_t * dx + sin_t * dy
+        left = -sin_t * dx + cos_t * dy
+        heading = (states[:, 2] - theta + math.pi) % (2.0 * math.pi) - math.pi
+        head = [forward[0], left[0], heading[0], controls[0, 0], controls[0, 1]]
+        preview = np.stack([forward[1:], left[1:], heading[1:]], axis=-1).ravel()
+        track = np.clip(
+            np.concatenate([head, preview]).astype(np.float32), self._track_low, self._track_high
+        )
+        return np.concatenate([observation, track])

@@ -1,0 +1,24 @@
+"""Registration of the trav-env environments with Gymnasium.
+
+Called on ``import trav_env``, so ``gym.make("trav_env:TravNav-v0")`` works in any
+process (the ``module:`` prefix imports ``trav_env`` first). The environments keep
+their own time budget (config ``time_limit``), so no ``max_episode_steps`` is set.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+__all__ = ["ENVIRONMENTS", "register_envs"]
+
+#: id -> entry point of every environment of the package.
+ENVIRONMENTS: dict[str, str] = {
+    "TravNav-v0": "trav_env.envs.travnav:TravNavEnv",
+}
+
+
+def register_envs() -> None:
+    """Register every id of :data:`ENVIRONMENTS` (idempotent)."""
+    for env_id, entry_point in ENVIRONMENTS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry_point)
