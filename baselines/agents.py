@@ -55,9 +55,11 @@ class Agent(abc.ABC):
 
     Attributes:
         name: a short label used in tables and plots.
+        reference_label: what :attr:`reference_path` is, for plot legends.
     """
 
     name: str = "agent"
+    reference_label: str = "reference path"
 
     def reset(self, env: gym.Env, info: dict[str, Any]) -> None:  # noqa: B027 (optional hook)
         """Called once per episode after ``env.reset``; ``info`` is what ``reset`` returned."""
@@ -120,8 +122,7 @@ class PrivilegedAgent(Agent):
     ) -> tuple[NDArray[np.float32], Any]:
         env = self.env
         control = self.control(np.asarray(env.state, dtype=float), float(env.time))
-        action = np.asarray(env.action_from_control(control), dtype=np.float32)
-        return np.clip(action, -1.0, 1.0), state
+        return np.asarray(env.action_from_control(control), dtype=np.float32), state
 
 
 class PolicyAgent(Agent):

@@ -23,7 +23,14 @@ __all__ = ["NEIGHBOURS", "astar_path", "edge_cost"]
 
 #: the 8 grid moves ``(di, dj)``
 NEIGHBOURS: tuple[tuple[int, int], ...] = (
-    (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1),
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (1, -1),
+    (-1, 1),
+    (-1, -1),
 )
 
 
@@ -32,7 +39,9 @@ def edge_cost(length: float, t_a: float, t_b: float, length_weight: float) -> fl
     return length * (length_weight + 0.5 * (t_a + t_b))
 
 
-def _nearest_node(traversability_map: TraversabilityMap, point: ArrayLike, label: str) -> tuple[int, int]:
+def _nearest_node(
+    traversability_map: TraversabilityMap, point: ArrayLike, label: str
+) -> tuple[int, int]:
     p = np.asarray(point, dtype=float)
     if p.shape != (2,) or not np.all(np.isfinite(p)):
         raise ValueError(f"{label} must be 2 finite numbers (x, y), got {point!r}")
@@ -40,9 +49,11 @@ def _nearest_node(traversability_map: TraversabilityMap, point: ArrayLike, label
     if not (b[0] <= p[0] <= b[1] and b[2] <= p[1] <= b[3]):
         raise ValueError(f"{label} ({p[0]:g}, {p[1]:g}) is outside the map bounds {b}")
     h = traversability_map.h
-    i = int(round((p[0] - b[0]) / h))
-    j = int(round((p[1] - b[2]) / h))
-    return min(max(i, 0), traversability_map.shape[0] - 1), min(max(j, 0), traversability_map.shape[1] - 1)
+    i = round((p[0] - b[0]) / h)
+    j = round((p[1] - b[2]) / h)
+    return min(max(i, 0), traversability_map.shape[0] - 1), min(
+        max(j, 0), traversability_map.shape[1] - 1
+    )
 
 
 def astar_path(
@@ -102,10 +113,13 @@ def astar_path(
             if new < best.get((a, b), math.inf):
                 best[(a, b)] = new
                 parent[(a, b)] = node
-                heapq.heappush(heap, (new + length_weight * h * math.hypot(a - gi, b - gj), new, (a, b)))
+                heapq.heappush(
+                    heap, (new + length_weight * h * math.hypot(a - gi, b - gj), new, (a, b))
+                )
     else:
         raise ValueError(
-            f"no path from {tuple(np.asarray(start_xy, float))} to {tuple(np.asarray(goal_xy, float))} "
+            f"no path from {tuple(np.asarray(start_xy, float))} to "
+            f"{tuple(np.asarray(goal_xy, float))} "
             f"through nodes with T <= {forbidden_above:g}"
         )
     nodes = [goal]

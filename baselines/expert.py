@@ -20,14 +20,11 @@ in one of three modes:
 - ``"openloop"``: replays the feed-forward only, to show why tracking matters.
 
 If the reset plan is not dynamically feasible (its largest defect exceeds
-``defect_tolerance``, as when SCvx stops at its iteration limit with virtual control left),
-it re-plans from each of ``fallback_inits`` (default the straight-line initial guess); if
-none is feasible (typically a start facing away from the way to go and a reversed goal
-heading: two half turns that ``tf`` leaves no time for), it first turns on the spot
-(``u1 = 0``) toward the direction of the initial guess and plans from the turned state
-over the time left, to the goal position with the guess's heading of arrival
-(``TravNav-v0`` succeeds on the position alone). The most feasible plan is kept. Plans
-are stored on the episode's clock (``plan.t`` starts at the period the plan starts).
+``defect_tolerance``, as when SCvx stops at its iteration limit with virtual control
+left), :class:`FallbackPlanner` re-plans: from the straight-line initial guess, then to
+the goal position with a relaxed goal heading, then after a turn on the spot. The most
+feasible plan is kept. Plans are stored on the episode's clock (``plan.t`` starts at the
+period the plan starts).
 In ``TravTrack-v0`` it tracks the env's own reference (``env.unwrapped.reference``)
 instead of planning.
 
@@ -54,7 +51,16 @@ from baselines.scvx.discretization import Discretizer
 from trav_env.dynamics import DubinsCar
 from trav_env.scenarios import Scenario
 
-__all__ = ["ExpertMode", "SCvxExpert", "TrackingWeights", "planner_for_env", "tvlqr_gains"]
+__all__ = [
+    "ExpertMode",
+    "FallbackPlanner",
+    "SCvxExpert",
+    "TrackingWeights",
+    "plan_defect",
+    "plan_discretizer",
+    "planner_for_env",
+    "tvlqr_gains",
+]
 
 ExpertMode = Literal["track", "mpc", "openloop"]
 
@@ -139,113 +145,79 @@ def planner_for_env(env: Any, **overrides: Any) -> SCvxPlanner:
     return SCvxPlanner(**settings)
 
 
-class SCvxExpert(PrivilegedAgent):
-    """Plans with SCvx at reset and tracks the plan (see the module doc).
+def plan_discretizer(plan: PlanResult) -> Discretizer:
+    """The discretisation SCvx used for ``plan`` (its hold and substeps, from its settings)."""
+    dt = float(plan.t[1] - plan.t[0])
+    hold = plan.settings.get("hold", "foh")
+    substeps = int(plan.settings.get("substeps", 10))
+    return Discretizer(DubinsCar(), dt, hold=hold, substeps=substeps)
+
+
+def plan_defect(plan: PlanResult) -> float:
+    """Largest dynamics defect of ``plan``, ``max_k |X_{k+1} - flow(X_k, U)|``, m or rad."""
+    defects = plan_discretizer(plan).defects(plan.X, plan.U)
+    return float(np.max(np.abs(defects))) if np.all(np.isfinite(defects)) else math.inf
+
+
+class FallbackPlanner:
+    """SCvx on an env's current scenario, with fallbacks when the plan is not drivable.
+
+    :meth:`plan` tries, keeping the plan of smallest dynamics defect (:func:`plan_defect`)
+    and stopping at the first within ``defect_tolerance``:
+
+    1. the planner's configured initial guess, then each of ``fallback_inits``;
+    2. the goal heading replaced by the first plan's initial guess's heading of arrival
+       (``TravNav-v0`` and ``TravTrack-v0`` succeed on the goal position alone, and a
+       reversed goal heading costs a half turn the horizon may not have);
+    3. with ``allow_turn``: that, from the start turned on the spot (``u1 = 0``, at up to
+       ``omega_max``) toward the guess 0.5 m ahead, over the time left after the turn.
+
+    Every method takes ``env``, an unwrapped TravNav/TravTrack env, and reads its public
+    API (scenario, spline, limits, config, dt, final_time). Planners are kept per env
+    limits, margin and horizon, so one instance serves many episodes.
 
     Args:
-        mode: ``"track"`` (TVLQR), ``"mpc"`` (TVLQR plus receding-horizon re-planning)
-            or ``"openloop"`` (feed-forward replay).
-        weights: the tracker's LQR weights.
-        replan_every: ``"mpc"`` re-plans every this many control periods.
-        min_replan_intervals: ``"mpc"`` stops re-planning when fewer intervals are left.
-        plan_cache: a :class:`~trav_env.envs.plan_cache.PlanCache` for the reset plan
-            (``None``: plan every episode).
-        fallback_inits: initial guesses (:class:`~baselines.scvx.SCvxConfig` ``init``) tried
-            in turn when the reset plan's dynamics defect exceeds ``defect_tolerance``.
+        fallback_inits: :class:`~baselines.scvx.SCvxConfig` ``init`` values of step 1.
         defect_tolerance: largest dynamics defect of an acceptable plan, m (or rad).
-        planner_overrides: extra settings for :func:`planner_for_env`.
+        plan_cache: a :class:`~trav_env.envs.plan_cache.PlanCache` for every attempt, or
+            ``None``.
+        overrides: fields of :class:`~baselines.scvx.SCvxConfig` for :func:`planner_for_env`.
     """
 
     def __init__(
         self,
-        mode: ExpertMode = "track",
-        weights: TrackingWeights | None = None,
-        replan_every: int = 5,
-        min_replan_intervals: int = 8,
-        plan_cache: Any = None,
         fallback_inits: tuple[str, ...] = ("straight",),
         defect_tolerance: float = 1e-3,
-        **planner_overrides: Any,
+        plan_cache: Any = None,
+        **overrides: Any,
     ) -> None:
-        super().__init__()
-        if mode not in ("track", "mpc", "openloop"):
-            raise ValueError(f"mode must be 'track', 'mpc' or 'openloop', got {mode!r}")
-        for label, value in (
-            ("replan_every", replan_every),
-            ("min_replan_intervals", min_replan_intervals),
-        ):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{label} must be a positive integer, got {value!r}")
         if not (math.isfinite(defect_tolerance) and defect_tolerance > 0):
             raise ValueError(f"defect_tolerance must be positive, got {defect_tolerance!r}")
-        self.mode: ExpertMode = mode
-        self.name = {"track": "scvx", "mpc": "scvx-mpc", "openloop": "scvx-openloop"}[mode]
-        self.weights = weights or TrackingWeights()
-        self.replan_every = replan_every
-        self.min_replan_intervals = min_replan_intervals
-        self.plan_cache = plan_cache
-        self.planner_overrides = planner_overrides
         self.fallback_inits = tuple(fallback_inits)
         self.defect_tolerance = float(defect_tolerance)
-        self._planners: dict[str | None, SCvxPlanner] = {}
-        self._planner_key: tuple[Any, ...] | None = None
-        self.plans: list[PlanResult] = []
-        self._approach = StraightToGoalAgent()
-        self._align_rate = 0.0
-        self._offset = 0  # env period index of the current plan's node 0
-        self._feedforward = np.zeros((0, 2))
-        self._gains = np.zeros((0, 2, 3))
+        self.plan_cache = plan_cache
+        self.overrides = overrides
+        self._planners: dict[tuple[Any, ...], SCvxPlanner] = {}
 
-    @property
-    def plan(self) -> PlanResult | None:
-        """The plan made at reset (the first of :attr:`plans`)."""
-        return self.plans[0] if self.plans else None
+    @staticmethod
+    def key_of(env: Any) -> tuple[Any, ...]:
+        """What the planners depend on: limits, margin, horizon."""
+        return (env.limits, env.config["epsilon"], env.final_time, env.config["num_intervals"])
 
-    @property
-    def current_plan(self) -> PlanResult | None:
-        """The plan being tracked (differs from :attr:`plan` after an ``"mpc"`` re-plan)."""
-        return self.plans[-1] if self.plans else None
-
-    def reset(self, env: gym.Env, info: dict[str, Any]) -> None:
-        super().reset(env, info)
-        self._approach.reset(env, info)
-        unwrapped = self.env
-        key = self._limits_of(unwrapped)
-        if key != self._planner_key:
-            self._planners = {}
-            self._planner_key = key
-        reference = getattr(unwrapped, "reference", None)  # TravTrack-v0's episode reference
-        if isinstance(reference, PlanResult):
-            first, offset = reference, 0
-        else:
-            first, offset = self._plan_episode()
-        # plans are kept on the episode's clock: node k of a plan starting at period p is at
-        # time (p + k) dt
-        first = dataclasses.replace(first, t=first.t + offset * float(self.env.dt))
-        self._align_rate = 0.0
-        if offset:
-            self._align_rate = float(first.X[0, 2] - self.env.scenario.start[2]) / (
-                offset * float(self.env.dt)
-            )
-        self.plans = [first]
-        self._use(first, offset=offset)
-
-    @property
-    def planner(self) -> SCvxPlanner:
-        """The planner of the current env (its limits, horizon and ``planner_overrides``)."""
-        return self._planner(None)
-
-    def _planner(self, init: str | None) -> SCvxPlanner:
-        if init not in self._planners:
-            overrides = dict(self.planner_overrides)
+    def planner(self, env: Any, init: str | None = None) -> SCvxPlanner:
+        """The planner of ``env`` with initial guess ``init`` (``None``: the configured one)."""
+        key = (*self.key_of(env), init)
+        if key not in self._planners:
+            overrides = dict(self.overrides)
             if init is not None:
                 overrides["init"] = init
-            self._planners[init] = planner_for_env(self.env, **overrides)
-        return self._planners[init]
+            self._planners[key] = planner_for_env(env, **overrides)
+        return self._planners[key]
 
-    def _solve(self, planner: SCvxPlanner, scenario: Scenario, periods_used: int = 0) -> PlanResult:
-        """SCvx's plan of ``scenario`` over the env's horizon less ``periods_used`` periods."""
-        env = self.env
+    def solve(
+        self, env: Any, planner: SCvxPlanner, scenario: Scenario, periods_used: int = 0
+    ) -> PlanResult:
+        """``planner``'s plan of ``scenario`` over the env's horizon less ``periods_used``."""
         num_intervals = int(env.config["num_intervals"]) - periods_used
         final_time = float(env.final_time) - periods_used * float(env.dt)
         if self.plan_cache is not None:
@@ -269,88 +241,178 @@ class SCvxExpert(PrivilegedAgent):
             traversability_map=scenario.map,
         )
 
-    def _plan_episode(self) -> tuple[PlanResult, int]:
-        """The reset plan and the period it starts at (see the module doc).
-
-        The configured initial guess first, then each of ``fallback_inits`` while the plan
-        is not dynamically feasible; then, if still infeasible, the relaxed problem of
-        :meth:`_relaxed_scenario`. The most feasible plan is kept.
-        """
-        scenario = self.env.scenario
+    def plan(self, env: Any, allow_turn: bool = True) -> tuple[PlanResult, int]:
+        """The most drivable plan of ``env``'s scenario and the control period it starts at
+        (0 unless turned)."""
+        scenario = env.scenario
         best: PlanResult | None = None
-        best_defect = math.inf
-        for init in (None, *self.fallback_inits):
-            plan = self._solve(self._planner(init), scenario)
-            defect = self.plan_defect(plan)
+        best_defect, best_offset = math.inf, 0
+        attempts: list[tuple[str | None, Scenario | None, int]] = [
+            (init, scenario, 0) for init in (None, *self.fallback_inits)
+        ]
+        attempts += [(None, None, 0)]  # relaxed goal heading, filled in from the first plan
+        if allow_turn:
+            attempts += [(None, None, -1)]  # relaxed goal heading and a turn on the spot
+        first: PlanResult | None = None
+        for init, problem, periods in attempts:
+            if problem is None:
+                assert first is not None
+                problem, turn = self.relaxed_scenario(env, first, turn=periods < 0)
+                periods = turn
+            try:
+                plan = self.solve(env, self.planner(env, init), problem, periods)
+            except ValueError:  # bad input: raise it; a fallback's (too little time): skip
+                if first is None:
+                    raise
+                continue
+            if first is None:
+                first = plan
+            defect = plan_defect(plan)
             if best is None or defect < best_defect:
-                best, best_defect = plan, defect
+                best, best_defect, best_offset = plan, defect, periods
             if best_defect <= self.defect_tolerance:
-                return best, 0
+                break
         assert best is not None
-        relaxed, periods = self._relaxed_scenario(best)
-        try:
-            plan = self._solve(self.planner, relaxed, periods)
-        except ValueError:  # e.g. too little time left for the distance
-            return best, 0
-        if self.plan_defect(plan) < best_defect:
-            return plan, periods
-        return best, 0
+        return best, best_offset
 
-    def _relaxed_scenario(self, plan: PlanResult) -> tuple[Scenario, int]:
-        """The scenario as the last fallback plans it, and the periods spent turning first.
-
-        The start is turned on the spot toward ``plan``'s initial guess 0.5 m ahead (at up
-        to ``omega_max``; the turn takes ``periods`` control periods), and the goal heading
-        becomes the guess's heading of arrival: ``TravNav-v0`` asks for the goal position
-        only, and a reversed goal heading costs a half turn the horizon may not have.
-        """
-        env = self.env
+    def relaxed_scenario(self, env: Any, plan: PlanResult, turn: bool) -> tuple[Scenario, int]:
+        """The scenario with the goal heading of arrival of ``plan``'s initial guess, and
+        (``turn``) the start turned toward it; also the control periods the turn takes."""
         scenario = env.scenario
         start = np.array(scenario.start, dtype=float)
         goal = np.array(scenario.goal, dtype=float)
         guess = plan.initial_X if plan.initial_X is not None else plan.X
-        ahead = np.flatnonzero(np.hypot(*(guess[:, :2] - start[:2]).T) > 0.5)
         behind = np.flatnonzero(np.hypot(*(guess[:, :2] - goal[:2]).T) > 0.5)
-        periods = 0
-        if ahead.size:
-            direction = guess[ahead[0], :2] - start[:2]
-            turn = float(wrap_angle(math.atan2(direction[1], direction[0]) - start[2]))
-            periods = math.ceil(abs(turn) / (env.limits.omega_max * float(env.dt)) - 1e-9)
-            if int(env.config["num_intervals"]) - periods < 4:
-                periods = 0
-            else:
-                start[2] += turn
         if behind.size:
             direction = goal[:2] - guess[behind[-1], :2]
             goal[2] = math.atan2(direction[1], direction[0])
+        periods = 0
+        ahead = np.flatnonzero(np.hypot(*(guess[:, :2] - start[:2]).T) > 0.5)
+        if turn and ahead.size:
+            direction = guess[ahead[0], :2] - start[:2]
+            angle = float(wrap_angle(math.atan2(direction[1], direction[0]) - start[2]))
+            periods = math.ceil(abs(angle) / (env.limits.omega_max * float(env.dt)) - 1e-9)
+            if int(env.config["num_intervals"]) - periods < 4:
+                periods = 0
+            else:
+                start[2] += angle
         return dataclasses.replace(scenario, start=start, goal=goal), periods
 
-    def plan_defect(self, plan: PlanResult) -> float:
-        """Largest dynamics defect of ``plan``, ``max_k |X_{k+1} - flow(X_k, U)|``, m or rad."""
-        config = self.planner.config
-        dt = float(plan.t[1] - plan.t[0])
-        discretizer = Discretizer(DubinsCar(), dt, hold=config.hold, substeps=config.substeps)
-        defects = discretizer.defects(plan.X, plan.U)
-        return float(np.max(np.abs(defects))) if np.all(np.isfinite(defects)) else math.inf
 
-    @staticmethod
-    def _limits_of(env: Any) -> tuple[Any, ...]:
-        return (env.limits, env.config["epsilon"], env.final_time, env.config["num_intervals"])
+class SCvxExpert(PrivilegedAgent):
+    """Plans with SCvx at reset and tracks the plan (see the module doc).
+
+    Args:
+        mode: ``"track"`` (TVLQR), ``"mpc"`` (TVLQR plus receding-horizon re-planning)
+            or ``"openloop"`` (feed-forward replay).
+        weights: the tracker's LQR weights.
+        replan_every: ``"mpc"`` re-plans every this many control periods.
+        min_replan_intervals: ``"mpc"`` stops re-planning when fewer intervals are left.
+        plan_cache: a :class:`~trav_env.envs.plan_cache.PlanCache` for the reset plan
+            (``None``: plan every episode).
+        fallback_inits: initial guesses (:class:`~baselines.scvx.SCvxConfig` ``init``) tried
+            in turn when the reset plan's dynamics defect exceeds ``defect_tolerance``.
+        defect_tolerance: largest dynamics defect of an acceptable plan, m (or rad).
+        replan_defect_tolerance: ``"mpc"`` keeps tracking the previous plan when a re-plan's
+            defect exceeds this, m (or rad). Looser than ``defect_tolerance``: a re-plan
+            starts from a moving state but SCvx imposes ``u_0 = 0`` (the paper's boundary
+            condition), so its warm start is never feasible and 40 iterations leave a few
+            centimetres of defect, which the tracker absorbs.
+        planner_overrides: extra settings for :func:`planner_for_env`.
+    """
+
+    reference_label = "SCvx plan"
+
+    def __init__(
+        self,
+        mode: ExpertMode = "track",
+        weights: TrackingWeights | None = None,
+        replan_every: int = 5,
+        min_replan_intervals: int = 8,
+        plan_cache: Any = None,
+        fallback_inits: tuple[str, ...] = ("straight",),
+        defect_tolerance: float = 1e-3,
+        replan_defect_tolerance: float = 0.05,
+        **planner_overrides: Any,
+    ) -> None:
+        super().__init__()
+        if mode not in ("track", "mpc", "openloop"):
+            raise ValueError(f"mode must be 'track', 'mpc' or 'openloop', got {mode!r}")
+        for label, value in (
+            ("replan_every", replan_every),
+            ("min_replan_intervals", min_replan_intervals),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{label} must be a positive integer, got {value!r}")
+        if not (math.isfinite(replan_defect_tolerance) and replan_defect_tolerance > 0):
+            raise ValueError(
+                f"replan_defect_tolerance must be positive, got {replan_defect_tolerance!r}"
+            )
+        self.mode: ExpertMode = mode
+        self.name = {"track": "scvx", "mpc": "scvx-mpc", "openloop": "scvx-openloop"}[mode]
+        self.weights = weights or TrackingWeights()
+        self.replan_every = replan_every
+        self.min_replan_intervals = min_replan_intervals
+        self.replan_defect_tolerance = float(replan_defect_tolerance)
+        #: The reset planner with its fallbacks.
+        self.planners = FallbackPlanner(
+            fallback_inits, defect_tolerance, plan_cache, **planner_overrides
+        )
+        self.plans: list[PlanResult] = []
+        self._approach = StraightToGoalAgent()
+        self._align_rate = 0.0
+        self._offset = 0  # env period index of the current plan's node 0
+        self._feedforward = np.zeros((0, 2))
+        self._gains = np.zeros((0, 2, 3))
+
+    @property
+    def plan(self) -> PlanResult | None:
+        """The plan made at reset (the first of :attr:`plans`)."""
+        return self.plans[0] if self.plans else None
+
+    @property
+    def current_plan(self) -> PlanResult | None:
+        """The plan being tracked (differs from :attr:`plan` after an ``"mpc"`` re-plan)."""
+        return self.plans[-1] if self.plans else None
+
+    def reset(self, env: gym.Env, info: dict[str, Any]) -> None:
+        super().reset(env, info)
+        self._approach.reset(env, info)
+        reference = getattr(self.env, "reference", None)  # TravTrack-v0's episode reference
+        if isinstance(reference, PlanResult):
+            first, offset = reference, 0
+        else:
+            first, offset = self.planners.plan(self.env, allow_turn=True)
+        # plans are kept on the episode's clock: node k of a plan starting at period p is at
+        # time (p + k) dt
+        first = dataclasses.replace(first, t=first.t + offset * float(self.env.dt))
+        self._align_rate = 0.0
+        if offset:
+            self._align_rate = float(first.X[0, 2] - self.env.scenario.start[2]) / (
+                offset * float(self.env.dt)
+            )
+        self.plans = [first]
+        self._use(first, offset=offset)
+
+    @property
+    def planner(self) -> SCvxPlanner:
+        """The planner of the current env (its limits, horizon and ``planner_overrides``)."""
+        return self.planners.planner(self.env)
+
+    def plan_defect(self, plan: PlanResult) -> float:
+        """:func:`plan_defect` of ``plan``."""
+        return plan_defect(plan)
 
     def _use(self, plan: PlanResult, offset: int) -> None:
         """Track ``plan`` from env period ``offset`` on: feed-forward and TVLQR gains."""
         if plan.status in (PlanStatus.SOLVER_ERROR,) or not np.all(np.isfinite(plan.X)):
             raise RuntimeError(f"SCvx returned no usable plan (status {plan.status.value})")
-        hold = self.planner.config.hold
-        substeps = self.planner.config.substeps
-        dt = float(plan.t[1] - plan.t[0])
-        linear = Discretizer(DubinsCar(), dt, hold=hold, substeps=substeps).linearize(
-            plan.X, plan.U
-        )
+        discretizer = plan_discretizer(plan)
+        linear = discretizer.linearize(plan.X, plan.U)
         q, r, q_final = self.weights.matrices()
         self._gains = tvlqr_gains(linear.A, linear.B + linear.C, q, r, q_final)
         self._feedforward = (
-            0.5 * (plan.U[:-1] + plan.U[1:]) if hold == "foh" else np.array(plan.U[:-1])
+            0.5 * (plan.U[:-1] + plan.U[1:]) if discretizer.hold == "foh" else np.array(plan.U[:-1])
         )
         self._offset = offset
 
@@ -369,7 +431,7 @@ class SCvxExpert(PrivilegedAgent):
             new = self.planner.plan(
                 env.spline,
                 X0[0],
-                env.scenario.goal,
+                plan.X[-1],  # the goal the current plan reaches (relaxed heading included)
                 final_time=remaining,
                 num_intervals=intervals,
                 initial=(X0, U0),
@@ -377,7 +439,8 @@ class SCvxExpert(PrivilegedAgent):
             )
         except (ValueError, RuntimeError):
             return  # keep tracking the previous plan
-        if new.status is PlanStatus.CONVERGED or new.status is PlanStatus.MAX_ITERATIONS:
+        usable = new.status in (PlanStatus.CONVERGED, PlanStatus.MAX_ITERATIONS)
+        if usable and self.plan_defect(new) <= self.replan_defect_tolerance:
             new = dataclasses.replace(new, t=new.t + period * float(env.dt))
             self.plans.append(new)
             self._use(new, offset=period)

@@ -325,9 +325,7 @@ class IpoptPlanner:
             epsilon=c.epsilon,
             limits=c.limits,
             init=c.init,
-            substeps=c.substeps,
             astar_length_weight=c.astar_length_weight,
-            feasibility_tolerance=c.feasibility_tolerance,
         )
         self._transcriptions: dict[tuple[int, int, int], _Transcription] = {}
 

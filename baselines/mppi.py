@@ -9,9 +9,12 @@ it on the terrain), and scores each rollout ``i``::
     S_i = sum_h [ w_c (u1^2 + u2^2) + w_T T~(x_h, y_h)             (the paper's stage cost)
                   + w_v max(u1_cmd - v_max(T~), 0)^2                (speed-limit excess)
                   + w_nta [T~(x_h, y_h) > tau1 - margin]            (NTA penalty)
-                  + w_g |p_h - goal| ]                              (progress)
+                  + w_g |p_h - goal|                                (progress)
+                  + w_h (1 - cos alpha_h) ]                         (facing the goal)
           + w_f |p_H - goal|                                        (terminal goal cost)
 
+with ``alpha_h`` the bearing of the goal in the body frame (the facing term lets the
+car turn on the spot toward the goal when driving forward is blocked, e.g. at the border).
 The new nominal sequence is the softmin average ``U + sum_i w_i eps_i`` with
 ``w_i ∝ exp(-(S_i - min S) / temperature)``; its first control is applied, the sequence
 is shifted by one period and the last control repeated.
@@ -49,6 +52,7 @@ class MPPIConfig:
         nta_penalty: ``w_nta``, per rollout node with ``T~ > tau1 - nta_margin``.
         nta_margin: safety margin below ``tau1`` (the paper's epsilon: 0.05).
         goal_weight: ``w_g``, per metre of distance to the goal at every node.
+        heading_weight: ``w_h``, per unit of ``1 - cos alpha`` at every node.
         terminal_goal_weight: ``w_f``, per metre of distance to the goal at the horizon.
         seed: seed of the sampling generator (reseeded at each episode for reproducibility).
     """
@@ -64,6 +68,7 @@ class MPPIConfig:
     nta_penalty: float = 1.0e4
     nta_margin: float = 0.05
     goal_weight: float = 10.0
+    heading_weight: float = 10.0
     terminal_goal_weight: float = 50.0
     seed: int = 0
 
@@ -83,6 +88,7 @@ class MPPIConfig:
             "nta_penalty",
             "nta_margin",
             "goal_weight",
+            "heading_weight",
             "terminal_goal_weight",
         ):
             value = getattr(self, name)
@@ -110,8 +116,7 @@ class MPPIAgent(PrivilegedAgent):
     def reset(self, env: gym.Env, info: dict[str, Any]) -> None:
         super().reset(env, info)
         self.rng = np.random.default_rng(self.config.seed)
-        self.nominal = np.zeros((self.config.horizon, 2))
-        self.nominal[:, 0] = 0.5 * self.env.limits.max_speed
+        self.nominal = np.zeros((self.config.horizon, 2))  # from rest, as the paper's u_0 = 0
 
     def rollout_costs(
         self, state: NDArray[np.float64], controls: NDArray[np.float64]
@@ -133,7 +138,13 @@ class MPPIAgent(PrivilegedAgent):
             cost += cfg.traversability_weight * traversability
             cost += cfg.speed_excess_weight * np.maximum(command[:, 0] - limit, 0.0) ** 2
             cost += cfg.nta_penalty * (traversability > limits.tau1 - cfg.nta_margin)
-            cost += cfg.goal_weight * np.hypot(states[:, 0] - goal[0], states[:, 1] - goal[1])
+            to_goal_x, to_goal_y = goal[0] - states[:, 0], goal[1] - states[:, 1]
+            distance = np.hypot(to_goal_x, to_goal_y)
+            cost += cfg.goal_weight * distance
+            facing = (np.cos(states[:, 2]) * to_goal_x + np.sin(states[:, 2]) * to_goal_y) / (
+                np.maximum(distance, 1e-9)
+            )
+            cost += cfg.heading_weight * (1.0 - facing)
             states = self.car.step(states, applied, env.dt)
             outside = (
                 (states[:, 0] < xmin)

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from baselines.result import PlanResult
-from trav_env.maps import TraversabilityMap
+from trav_env.maps import Terrain, TraversabilityMap
 from trav_env.robot import RobotLimits
 from trav_env.spline import BSplineSurface
 
@@ -37,8 +37,12 @@ def plot_figures(
     epsilon: float,
     directory: str | Path,
     prefix: str = "",
+    terrain: Terrain | None = None,
 ) -> list[Path]:
-    """Write ``fig2_trajectories.png`` .. ``fig5_u2.png`` into ``directory``; return their paths."""
+    """Write ``fig2_trajectories.png`` .. ``fig5_u2.png`` into ``directory``; return their paths.
+
+    With ``terrain``, Fig. 4 also shows the true ``T`` along the densely integrated path.
+    """
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     colors = plt.cm.viridis(np.linspace(0.0, 0.9, max(len(results), 1)))
@@ -49,56 +53,98 @@ def plot_figures(
     image = ax.imshow(
         traversability_map.values.T, origin="lower", extent=b, cmap="terrain", vmin=0, vmax=1
     )
-    ax.contour(traversability_map.x, traversability_map.y, traversability_map.values.T,
-               levels=[limits.tau1], colors="red", linewidths=1.0)
+    ax.contour(
+        traversability_map.x,
+        traversability_map.y,
+        traversability_map.values.T,
+        levels=[limits.tau1],
+        colors="red",
+        linewidths=1.0,
+    )
     drawn_initial = []
     for result in results:
         if result.initial_X is not None and not any(
             np.array_equal(result.initial_X[:, :2], d) for d in drawn_initial
         ):
-            ax.plot(result.initial_X[:, 0], result.initial_X[:, 1], "k--", lw=1.2,
-                    label="initial" if not drawn_initial else None)
+            ax.plot(
+                result.initial_X[:, 0],
+                result.initial_X[:, 1],
+                "k--",
+                lw=1.2,
+                label="initial" if not drawn_initial else None,
+            )
             drawn_initial.append(result.initial_X[:, :2])
-    for result, color in zip(results, colors):
-        ax.plot(result.X[:, 0], result.X[:, 1], "-o", color=color, ms=2.5, lw=1.5,
-                label=_label(result))
+    for result, color in zip(results, colors, strict=False):
+        ax.plot(
+            result.X[:, 0], result.X[:, 1], "-o", color=color, ms=2.5, lw=1.5, label=_label(result)
+        )
     if results:
         ax.plot(*results[0].X[0, :2], "g^", ms=9, label="start")
         ax.plot(*results[0].X[-1, :2], "r*", ms=11, label="goal")
-    ax.set(xlabel="x [m]", ylabel="y [m]", title="Fig. 2: trajectories (red: T = tau1)",
-           xlim=b[:2], ylim=b[2:])
+    ax.set(
+        xlabel="x [m]",
+        ylabel="y [m]",
+        title="Fig. 2: trajectories (red: T = tau1)",
+        xlim=b[:2],
+        ylim=b[2:],
+    )
     fig.colorbar(image, ax=ax, label="traversability T")
     ax.legend(fontsize=7, loc="upper left")
     paths.append(_save(fig, out / f"{prefix}fig2_trajectories.png"))
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for result, color in zip(results, colors):
+    for result, color in zip(results, colors, strict=False):
         t_nodes = spline.value(result.X[:, 0], result.X[:, 1])
         ax.plot(result.t, result.U[:, 0], "-o", color=color, ms=2.5, label=f"u1, {_label(result)}")
-        ax.plot(result.t, limits.speed_limit(t_nodes + epsilon), "--", color=color, lw=1.0,
-                label=f"limit (14), tf = {result.t[-1]:g} s")
+        ax.plot(
+            result.t,
+            limits.speed_limit(t_nodes + epsilon),
+            "--",
+            color=color,
+            lw=1.0,
+            label=f"limit (14), tf = {result.t[-1]:g} s",
+        )
     ax.set(xlabel="t [s]", ylabel="speed [m/s]", title="Fig. 3: u1 and its speed limit")
     ax.legend(fontsize=6, ncol=2)
     paths.append(_save(fig, out / f"{prefix}fig3_u1.png"))
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for result, color in zip(results, colors):
-        ax.plot(result.t, spline.value(result.X[:, 0], result.X[:, 1]), "-o", color=color,
-                ms=2.5, label=_label(result))
+    for result, color in zip(results, colors, strict=False):
+        ax.plot(
+            result.t,
+            spline.value(result.X[:, 0], result.X[:, 1]),
+            "o" if terrain is not None else "-o",
+            color=color,
+            ms=3,
+            label=f"T~ at nodes, {_label(result)}",
+        )
+        if terrain is not None:
+            times, states, _ = result.dense_trajectory()
+            ax.plot(times, terrain(states[:, 0], states[:, 1]), "-", color=color, lw=1.0)
     ax.axhline(limits.tau1, color="red", lw=1.0, label="tau1")
     ax.axhline(limits.tau1 - epsilon, color="red", ls="--", lw=1.0, label="tau1 - epsilon")
     ax.axhline(limits.tau0, color="orange", ls=":", lw=1.0, label="tau0")
-    ax.set(xlabel="t [s]", ylabel="T~ at the nodes", title="Fig. 4: traversability along the path",
-           ylim=(0, 1))
+    ax.set(
+        xlabel="t [s]",
+        ylabel="traversability",
+        title="Fig. 4: traversability along the path"
+        + (" (lines: true T between nodes)" if terrain is not None else ""),
+        ylim=(0, 1),
+    )
     ax.legend(fontsize=7)
     paths.append(_save(fig, out / f"{prefix}fig4_traversability.png"))
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for result, color in zip(results, colors):
+    for result, color in zip(results, colors, strict=False):
         ax.plot(result.t, result.U[:, 1], "-o", color=color, ms=2.5, label=_label(result))
     for sign in (1, -1):
-        ax.axhline(sign * limits.omega_max, color="red", ls="--", lw=1.0,
-                   label="+- omega_max" if sign > 0 else None)
+        ax.axhline(
+            sign * limits.omega_max,
+            color="red",
+            ls="--",
+            lw=1.0,
+            label="+- omega_max" if sign > 0 else None,
+        )
     ax.set(xlabel="t [s]", ylabel="u2 [rad/s]", title="Fig. 5: angular velocity u2")
     ax.legend(fontsize=7)
     paths.append(_save(fig, out / f"{prefix}fig5_u2.png"))

@@ -8,8 +8,9 @@ path point, bearing ``alpha`` in the body frame, the curvature is
 ``kappa = 2 sin(alpha) / lookahead`` and ``u2 = u1 kappa``. The speed ``u1`` is the
 smallest of
 
-- the speed limit of eq. (9) on the spline over the next ``preview`` metres of the path
-  (so it slows down before it enters constrained ground, not after),
+- the speed limit of eq. (9) on the spline plus the margin ``epsilon`` (as eq. (14)), at
+  the robot and over the next ``preview`` metres of the path (so it slows down before it
+  enters constrained ground, not after),
 - ``omega_max / |kappa|`` (so the turn rate is reachable),
 - ``arrival_gain * (path length left)`` (to stop on the goal).
 
@@ -58,11 +59,12 @@ class PurePursuitAgent(PrivilegedAgent):
         spacing: resampling step of the A* path, metres.
         preview: path length ahead over which the speed limit is taken, metres.
         arrival_gain: speed per metre of path left, 1/s.
-        margin: forbid map nodes above ``tau1 - margin`` in the search (``None``: the env's
-            ``epsilon``).
+        margin: forbid map nodes above ``tau1 - margin`` in the search and add it to ``T~``
+            in the speed limit (``None``: the env's ``epsilon``).
     """
 
     name = "astar-pp"
+    reference_label = "A* path"
 
     def __init__(
         self,
@@ -93,6 +95,7 @@ class PurePursuitAgent(PrivilegedAgent):
         self.path: NDArray[np.float64] = np.zeros((0, 2))
         self._arc: NDArray[np.float64] = np.zeros(0)
         self._limit_along: NDArray[np.float64] = np.zeros(0)
+        self._margin = 0.0
         self._closest = 0
 
     @property
@@ -116,7 +119,8 @@ class PurePursuitAgent(PrivilegedAgent):
         self.path = resample_path(self.waypoints, self.spacing)
         seg = np.hypot(*np.diff(self.path, axis=0).T) if len(self.path) > 1 else np.zeros(0)
         self._arc = np.concatenate([[0.0], np.cumsum(seg)])
-        traversability = unwrapped.spline.value(self.path[:, 0], self.path[:, 1])
+        self._margin = margin
+        traversability = unwrapped.spline.value(self.path[:, 0], self.path[:, 1]) + margin
         self._limit_along = np.asarray(unwrapped.limits.speed_limit(traversability), dtype=float)
         self._closest = 0
 
@@ -142,7 +146,7 @@ class PurePursuitAgent(PrivilegedAgent):
         curvature = 2.0 * math.sin(alpha) / max(distance, 1e-6)
         ahead = (self._arc >= s) & (self._arc <= s + self.preview)
         speed = min(
-            float(limits.speed_limit(env.spline.value_at(state[0], state[1]))),
+            float(limits.speed_limit(env.spline.value_at(state[0], state[1]) + self._margin)),
             float(self._limit_along[ahead].min()) if ahead.any() else limits.max_speed,
             limits.omega_max / max(abs(curvature), 1e-9),
             self.arrival_gain * max(self._arc[-1] - s, distance),

@@ -130,45 +130,60 @@ class PlanResult:
             "settings": self.settings,
         }
 
-    def verify(
-        self, terrain: Terrain, limits: RobotLimits, substeps: int = 20
-    ) -> VerificationReport:
-        """Integrate the plan's controls on the true ``terrain``, between nodes too.
+    def dense_trajectory(
+        self, substeps: int = 20
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """The plan's controls integrated densely from ``X[0]`` with the core's Dubins car.
 
         The controls are first-order hold (linear between nodes). Each interval is cut
-        into ``substeps`` pieces, each integrated by the core's exact Dubins step under
-        the control at the piece's midpoint (error O((dt / substeps)^2)); ``T`` and the
-        speed limit of eq. (9) are checked at every piece's end and midpoint, from ``X[0]``.
+        into ``substeps`` pieces, each integrated by the exact Dubins step under the
+        control at the piece's midpoint (error O((dt / substeps)^2)).
+
+        Returns:
+            ``(times (M,), states (M, 3), speeds (M,))`` at every piece's midpoint and end,
+            ``M = 2 * substeps * N + 1``; the nodes are every ``2 * substeps`` samples.
         """
         from trav_env.dynamics import DubinsCar
 
-        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        if (
+            isinstance(substeps, bool)
+            or not isinstance(substeps, (int, np.integer))
+            or substeps < 1
+        ):
             raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
         car = DubinsCar()
         state = np.array(self.X[0], dtype=float)
-        points = [state[:2].copy()]
-        speeds = [float(self.U[0, 0])]
-        node_states = [state.copy()]
+        times, states, speeds = [float(self.t[0])], [state.copy()], [float(self.U[0, 0])]
         for k in range(self.num_intervals):
             dt = (self.t[k + 1] - self.t[k]) / substeps
             for i in range(substeps):
+                for fraction in (0.5, 1.0):
+                    s = (i + fraction) / substeps
+                    speeds.append(float((1.0 - s) * self.U[k, 0] + s * self.U[k + 1, 0]))
+                    times.append(float(self.t[k] + s * (self.t[k + 1] - self.t[k])))
                 s_mid = (i + 0.5) / substeps
                 control = (1.0 - s_mid) * self.U[k] + s_mid * self.U[k + 1]
-                half = car.step(state, control, 0.5 * dt)
+                states.append(car.step(state, control, 0.5 * dt))
                 state = car.step(state, control, dt)
-                s_end = (i + 1.0) / substeps
-                points += [half[:2], state[:2].copy()]
-                speeds += [float(control[0]), float((1.0 - s_end) * self.U[k, 0] + s_end * self.U[k + 1, 0])]
-            node_states.append(state.copy())
-        xy = np.asarray(points)
-        values = np.asarray(terrain(xy[:, 0], xy[:, 1]), dtype=float)
-        excess = np.asarray(speeds) - np.asarray(limits.speed_limit(values))
-        nodes = np.asarray(node_states)
-        node_values = np.asarray(terrain(nodes[:, 0], nodes[:, 1]), dtype=float)
+                states.append(state.copy())
+        return np.asarray(times), np.asarray(states), np.asarray(speeds)
+
+    def verify(
+        self, terrain: Terrain, limits: RobotLimits, substeps: int = 20
+    ) -> VerificationReport:
+        """Check the plan on the true ``terrain``, between nodes too.
+
+        Integrates the controls with :meth:`dense_trajectory` and evaluates ``T`` and the
+        speed limit of eq. (9) at every sample (no margin epsilon: this is the real thing).
+        """
+        _, states, speeds = self.dense_trajectory(substeps)
+        values = np.asarray(terrain(states[:, 0], states[:, 1]), dtype=float)
+        excess = speeds - np.asarray(limits.speed_limit(values))
+        nodes = states[:: 2 * substeps]
         errors = np.hypot(*(nodes[:, :2] - self.X[:, :2]).T)
         return VerificationReport(
             max_traversability=float(values.max()),
-            max_traversability_nodes=float(node_values.max()),
+            max_traversability_nodes=float(values[:: 2 * substeps].max()),
             max_speed_excess=float(excess.max()),
             enters_nta=bool(values.max() > limits.tau1),
             max_state_error=float(errors.max()),

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_are
 
-import trav_env  # noqa: F401  (registers the environments)
+import trav_env  # registers the environments; DubinsCar
 from baselines.agents import Agent, PolicyAgent
 from baselines.expert import SCvxExpert, TrackingWeights, tvlqr_gains
 from baselines.heuristics import RandomAgent, StraightToGoalAgent, wrap_angle
@@ -131,10 +131,14 @@ def test_receding_horizon_replans_warm_started():
         warnings.simplefilter("ignore", UserWarning)
         record = run_episode(agent, env, seed=0)
     assert record.success and len(agent.plans) >= 2
-    for plan, previous in zip(agent.plans[1:], agent.plans[:-1]):
+    for plan, previous in zip(agent.plans[1:], agent.plans[:-1], strict=True):
         assert plan.settings["init"] == "warm"
         assert plan.num_intervals < previous.num_intervals
-        assert plan.t[-1] == pytest.approx(plan.num_intervals * env.unwrapped.dt)
+        # on the episode's clock: the re-plan starts now and still ends at tf
+        assert plan.t[-1] == pytest.approx(env.unwrapped.final_time)
+        start_period = round(plan.t[0] / env.unwrapped.dt)
+        assert start_period % 10 == 0 and start_period > 0
+        np.testing.assert_allclose(plan.X[0], record.path[start_period], atol=1e-9)
 
 
 def test_tvlqr_converges_to_the_infinite_horizon_gain():
@@ -190,6 +194,13 @@ def test_pure_pursuit_path_avoids_forbidden_nodes():
     assert steps.max() <= agent.spacing + 1e-9
 
 
+def test_pure_pursuit_respects_the_speed_limit():
+    """In ``penalize`` mode the env drives the command as given: no excess over eq. (9)."""
+    env = paper_env(speed_limit_mode="penalize")
+    record = run_episode(PurePursuitAgent(), env, seed=0)
+    assert record.success and record.max_speed_excess == 0.0
+
+
 def test_resample_path_keeps_the_ends_and_the_spacing():
     path = resample_path(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]), 0.3)
     np.testing.assert_array_equal(path[0], [0.0, 0.0])
@@ -213,7 +224,9 @@ def test_mppi_rollout_cost_matches_a_direct_computation():
     for speed, turn in controls[0]:
         t = u.spline.value_at(state[0], state[1])
         applied = min(speed, u.limits.speed_limit(t))
-        expected += applied**2 + turn**2 + t + 10.0 * math.hypot(*(state[:2] - goal))
+        distance = math.hypot(*(goal - state[:2]))
+        bearing = math.atan2(goal[1] - state[1], goal[0] - state[0]) - state[2]
+        expected += applied**2 + turn**2 + t + 10.0 * distance + 10.0 * (1 - math.cos(bearing))
         state = trav_env.DubinsCar().step(state, [applied, turn], u.dt)
     expected += 50.0 * math.hypot(*(state[:2] - goal))
     assert cost == pytest.approx(expected, rel=1e-12)
@@ -222,13 +235,18 @@ def test_mppi_rollout_cost_matches_a_direct_computation():
 def test_straight_agent_turns_toward_the_goal():
     env = paper_env()
     env.reset(seed=0)
-    agent = StraightToGoalAgent()
+    agent = StraightToGoalAgent(heading_gain=0.5, arrival_gain=1.5)
     agent.reset(env, {})
     u = env.unwrapped
-    speed, turn = agent.control(np.array([0.0, 0.0, 0.0]), 0.0)  # goal at bearing atan2(5, 4)
-    assert turn > 0 and 0 < speed
+    speed, turn = agent.control(np.array([0.0, 0.0, 0.0]), 0.0)  # goal (4, 5) from the origin
+    bearing = math.atan2(5.0, 4.0)
+    limit = u.limits.speed_limit(u.spline.value_at(0.0, 0.0))
+    assert turn == pytest.approx(0.5 * bearing)
+    assert speed == pytest.approx(min(limit, 1.5 * math.hypot(4.0, 5.0)) * math.cos(bearing))
+    speed, turn = agent.control(np.array([0.0, 0.0, math.pi]), 0.0)  # facing away
+    expected_turn = min(0.5 * (math.pi - bearing), u.limits.omega_max)
+    assert speed == 0.0 and turn == pytest.approx(-expected_turn)
     assert wrap_angle(3.5 * math.pi) == pytest.approx(-0.5 * math.pi)
-    assert u.limits.omega_max >= abs(turn)
 
 
 def test_bad_input():
@@ -238,7 +256,7 @@ def test_bad_input():
         SCvxExpert(mode="fly")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="replan_every"):
         SCvxExpert(replan_every=0)
-    with pytest.raises(ValueError, match="TrackingWeights.position"):
+    with pytest.raises(ValueError, match=r"TrackingWeights\.position"):
         TrackingWeights(position=-1.0)
     with pytest.raises(ValueError, match="unknown MPPI settings"):
         MPPIAgent(samples=3)

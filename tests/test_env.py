@@ -36,9 +36,17 @@ def test_defaults_are_the_papers():
     limits = PAPER["limits"]
     assert c["scenario"] == "random"
     assert (c["final_time"], c["num_intervals"]) == (8.0, 40)
-    assert c["max_speed"] == pytest.approx(20 / 3.6) and c["omega_max"] == pytest.approx(math.pi / 3)
+    assert c["max_speed"] == pytest.approx(20 / 3.6) and c["omega_max"] == pytest.approx(
+        math.pi / 3
+    )
     assert (c["speed_gain"], c["tau0"], c["tau1"], c["epsilon"], c["h"], c["octaves"]) == (
-        limits.speed_gain, limits.tau0, limits.tau1, 0.05, 0.2, 4)
+        limits.speed_gain,
+        limits.tau0,
+        limits.tau1,
+        0.05,
+        0.2,
+        4,
+    )
     assert c["bounds"] == (-7.5, 7.5, -7.5, 7.5)
     assert c["time_limit"] == 2 * c["final_time"]
     env = make()
@@ -101,7 +109,10 @@ def test_invalid_values_name_key(user, key):
 def test_terrain_seed_forms():
     assert make_config({"terrain_seeds": (3, 7)})["terrain_seeds"] == range(3, 7)
     assert make_config({"terrain_seeds": range(2, 4)})["terrain_seeds"] == range(2, 4)
-    assert make_config({"terrain_seeds": [5, np.int64(9)]})["terrain_seeds"] == (5, 9)
+    assert make_config({"terrain_seeds": [5, np.int64(9)]})["terrain_seeds"] == [5, 9]
+    for user in ({"terrain_seeds": [3, 9]}, {"terrain_seeds": (3, 9)}, {"h": 0.3, "tau0": 0.1}):
+        config = make_config(user)
+        assert make_config(config) == config  # a merged config is a valid input (round trip)
 
 
 def test_schema_extension():
@@ -129,9 +140,14 @@ def test_schema_extension():
 
 def test_action_rescaling_and_inverse():
     env = make()
-    assert env.control_from_action(np.array([-1.0, -1.0], np.float32)) == (0.0, -env.limits.omega_max)
+    assert env.control_from_action(np.array([-1.0, -1.0], np.float32)) == (
+        0.0,
+        -env.limits.omega_max,
+    )
     u1, u2 = env.control_from_action([1.0, 0.5])
-    assert u1 == pytest.approx(env.limits.max_speed) and u2 == pytest.approx(env.limits.omega_max / 2)
+    assert u1 == pytest.approx(env.limits.max_speed) and u2 == pytest.approx(
+        env.limits.omega_max / 2
+    )
     assert env.control_from_action([7.0, -3.0]) == env.control_from_action([1.0, -1.0])
     rng = np.random.default_rng(0)
     for a in rng.uniform(-1, 1, size=(20, 2)).astype(np.float32):
@@ -182,7 +198,7 @@ def _expected_speed_limit(config, t):
 
 @pytest.mark.parametrize("mode", ["clip", "penalize"])
 def test_rollout_matches_independent_recomputation(mode):
-    """Speed limit on the true terrain, exact Dubins step, every reward term and the paper objective."""
+    """Speed limit on the true terrain, Dubins step, every reward term, the paper objective."""
     env = make(scenario="paper", speed_limit_mode=mode, substeps=3)
     c = env.config
     env.reset(seed=0)
@@ -207,18 +223,30 @@ def test_rollout_matches_independent_recomputation(mode):
         assert info["cost_control"] == pytest.approx(speed**2 + turn**2, rel=1e-12)
         assert info["cost_traversability"] == pytest.approx(t_node, abs=1e-12)
         assert info["spline_traversability"] == pytest.approx(
-            float(env.spline.value(state[0], state[1])), abs=1e-12)
+            float(env.spline.value(state[0], state[1])), abs=1e-12
+        )
         if not terminated:
-            expected = car.step(state, [speed, turn], c["final_time"] / c["num_intervals"],
-                                method="rk4", substeps=200)
+            expected = car.step(
+                state,
+                [speed, turn],
+                c["final_time"] / c["num_intervals"],
+                method="rk4",
+                substeps=200,
+            )
             np.testing.assert_allclose(env.state, expected, atol=1e-9)
         dt = c["final_time"] / c["num_intervals"]
         stage = -(c["w_control"] * (speed**2 + turn**2) + c["w_traversability"] * t_node) * dt
-        excess = -c["w_speed_excess"] * max(command - limit, 0.0) * dt if mode == "penalize" else 0.0
-        progress = c["w_progress"] * (np.hypot(*(state[:2] - goal[:2]))
-                                      - np.hypot(*(env.state[:2] - goal[:2])))
-        terminal = -c["nta_penalty"] if info["nta"] else (
-            -c["out_of_bounds_penalty"] if info["out_of_bounds"] else 0.0)
+        excess = (
+            -c["w_speed_excess"] * max(command - limit, 0.0) * dt if mode == "penalize" else 0.0
+        )
+        progress = c["w_progress"] * (
+            np.hypot(*(state[:2] - goal[:2])) - np.hypot(*(env.state[:2] - goal[:2]))
+        )
+        terminal = (
+            -c["nta_penalty"]
+            if info["nta"]
+            else (-c["out_of_bounds_penalty"] if info["out_of_bounds"] else 0.0)
+        )
         bonus = c["success_bonus"] if info["is_success"] else 0.0
         assert info["reward_stage"] == pytest.approx(stage, rel=1e-12)
         assert info["reward_speed_excess"] == pytest.approx(excess, abs=1e-12)
@@ -236,7 +264,7 @@ def test_nta_terminates_with_penalty():
     env = make()
     env.reset(seed=0, options={"map": band_map(2.0), "start": (0.0, 0.0, 0.0), "goal": (-3, -3, 0)})
     for _ in range(10):
-        _, reward, terminated, truncated, info = env.step(np.array([1.0, 0.0], np.float32))
+        _, _, terminated, _, info = env.step(np.array([1.0, 0.0], np.float32))
         if terminated:
             break
     assert terminated and info["nta"] and not info["out_of_bounds"] and not info["is_success"]
@@ -245,9 +273,30 @@ def test_nta_terminates_with_penalty():
     assert info["max_traversability"] > env.limits.tau1
 
 
+def test_nta_is_checked_at_every_substep():
+    """A 0.44 m NTA strip is jumped over with one check per 1.1 m step, caught with four."""
+    x = np.arange(-5.0, 5.0 + 0.1, 0.2)
+    values = np.where(np.isin(np.round(x, 6), [0.8, 1.0, 1.2]), 1.0, 0.0)[:, None] * np.ones(x.size)
+    strip = TraversabilityMap(values, x, x.copy())
+    options = {"map": strip, "start": (-0.5, 0.0, 0.0), "goal": (-3.0, 3.0, 0.0)}
+    outcomes = {}
+    for substeps in (1, 4):
+        env = make(substeps=substeps)
+        env.reset(seed=0, options=options)
+        for _ in range(2):
+            _, _, terminated, _, info = env.step(np.array([1.0, 0.0], np.float32))
+            if terminated:
+                break
+        outcomes[substeps] = (info["nta"], env.state[0])
+    assert outcomes[1][0] is False and outcomes[1][1] > 1.22
+    assert outcomes[4][0] is True and 0.78 < outcomes[4][1] < 1.22
+
+
 def test_leaving_bounds_terminates():
     env = make()
-    env.reset(seed=0, options={"map": band_map(100.0), "start": (4.0, 0.0, 0.0), "goal": (-3, 0, 0)})
+    env.reset(
+        seed=0, options={"map": band_map(100.0), "start": (4.0, 0.0, 0.0), "goal": (-3, 0, 0)}
+    )
     for _ in range(10):
         _, _, terminated, _, info = env.step(np.array([1.0, 0.0], np.float32))
         if terminated:
@@ -259,9 +308,11 @@ def test_leaving_bounds_terminates():
 
 def test_success_within_tolerance():
     env = make(goal_tolerance=0.3)
-    env.reset(seed=0, options={"map": band_map(100.0), "start": (-3.0, 1.0, 0.0), "goal": (1, 1, 2)})
+    env.reset(
+        seed=0, options={"map": band_map(100.0), "start": (-3.0, 1.0, 0.0), "goal": (1, 1, 2)}
+    )
     for _ in range(20):
-        _, reward, terminated, _, info = env.step(np.array([0.0, 0.0], np.float32))
+        _, _, terminated, _, info = env.step(np.array([0.0, 0.0], np.float32))
         if terminated:
             break
     assert terminated and info["is_success"]
@@ -304,11 +355,22 @@ def test_vector_observation_content():
         inside = (px >= m.x[0]) & (px <= m.x[-1]) & (py >= m.y[0]) & (py <= m.y[-1])
         patch = np.where(inside, bilinear(m.values, m.x, m.y, px, py), 1.0)
         t_true = env.scenario.terrain.value_at(x, y)
-        expected = np.concatenate([
-            [ahead, left, left / np.hypot(ahead, left), ahead / np.hypot(ahead, left),
-             _expected_speed_limit(env.config, t_true), value, gx, gy,
-             env.config["time_limit"] - env.time],
-            patch.ravel()])
+        expected = np.concatenate(
+            [
+                [
+                    ahead,
+                    left,
+                    left / np.hypot(ahead, left),
+                    ahead / np.hypot(ahead, left),
+                    _expected_speed_limit(env.config, t_true),
+                    value,
+                    gx,
+                    gy,
+                    env.config["time_limit"] - env.time,
+                ],
+                patch.ravel(),
+            ]
+        )
         np.testing.assert_allclose(obs, expected.astype(np.float32), rtol=1e-5, atol=1e-5)
         obs, _, terminated, truncated, _ = env.step(rng.uniform(-0.5, 1, 2).astype(np.float32))
         if terminated or truncated:
@@ -344,7 +406,9 @@ def test_goal_mode_compute_reward_batched_matches_steps():
     rng = np.random.default_rng(0)
     achieved, desired, infos, rewards = [], [], [], []
     for _ in range(40):
-        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+        obs, reward, terminated, truncated, info = env.step(
+            rng.uniform(-1, 1, 2).astype(np.float32)
+        )
         achieved.append(obs["achieved_goal"])
         desired.append(obs["desired_goal"])
         infos.append(info)
@@ -362,11 +426,17 @@ def test_goal_mode_compute_reward_batched_matches_steps():
     for k, info in enumerate(infos):
         before = np.hypot(*(np.array(info["previous_position"]) - new_goals[k]))
         after = np.hypot(*(achieved[k] - new_goals[k]))
-        expected = (info["reward_stage"] + info["reward_speed_excess"] + info["reward_terminal"]
-                    + c["w_progress"] * (before - after)
-                    + (c["success_bonus"] if after <= c["goal_tolerance"] else 0.0))
+        expected = (
+            info["reward_stage"]
+            + info["reward_speed_excess"]
+            + info["reward_terminal"]
+            + c["w_progress"] * (before - after)
+            + (c["success_bonus"] if after <= c["goal_tolerance"] else 0.0)
+        )
         assert relabelled[k] == pytest.approx(expected, rel=1e-12, abs=1e-12)
-    assert relabelled[-1] >= c["success_bonus"] - 10.0
+    # the last goal is the achieved position itself: the relabelled step is a success
+    bonus_free = env.compute_reward(np.array(achieved[-1:]), new_goals[-1:] + 100.0, infos[-1:])
+    assert relabelled[-1] - bonus_free[0] >= c["success_bonus"]  # triangle inequality
     with pytest.raises(ValueError, match="copy_info_dict"):
         env.compute_reward(np.array(achieved), np.array(desired), [{} for _ in infos])
 
@@ -462,7 +532,7 @@ def test_same_seed_same_episode_bitwise(obs_mode):
             if step[2] or step[3]:
                 trace.append(env.reset())
         traces.append(trace)
-    for a, b in zip(*traces):
+    for a, b in zip(*traces, strict=True):
         assert repr(a) == repr(b)
     other = gym.make(ENV_ID, obs_mode=obs_mode)
     other.reset(seed=43)

@@ -1,4 +1,4 @@
-"""TravNav-v0 with the ecosystem: env checkers, spawned vector envs, rendering, video, SB3 HER, bench."""
+"""TravNav-v0 with the ecosystem: env checkers, spawned vector envs, rendering, SB3 HER, bench."""
 
 from __future__ import annotations
 
@@ -14,7 +14,22 @@ from trav_env import cli
 from trav_env.registration import ENVIRONMENTS
 
 ENV_ID = "trav_env:TravNav-v0"
-REGISTERED = sorted(ENVIRONMENTS)
+
+
+def _supported_modes(env_id: str) -> list[str]:
+    """The obs modes that the config schema of ``env_id`` accepts."""
+    env_class = gym.envs.registration.load_env_creator(ENVIRONMENTS[env_id])
+    modes = []
+    for mode in ("vector", "goal"):
+        try:
+            env_class.config_schema.make({"obs_mode": mode})
+        except ValueError:
+            continue
+        modes.append(mode)
+    return modes
+
+
+ID_MODES = [(env_id, mode) for env_id in sorted(ENVIRONMENTS) for mode in _supported_modes(env_id)]
 
 
 def test_every_package_env_is_registered():
@@ -23,8 +38,11 @@ def test_every_package_env_is_registered():
     assert gym.registry["TravNav-v0"].max_episode_steps is None
 
 
-@pytest.mark.parametrize("env_id", REGISTERED)
-@pytest.mark.parametrize("obs_mode", ["vector", "goal"])
+def test_travnav_offers_both_obs_modes():
+    assert ("TravNav-v0", "vector") in ID_MODES and ("TravNav-v0", "goal") in ID_MODES
+
+
+@pytest.mark.parametrize(("env_id", "obs_mode"), ID_MODES)
 def test_env_checkers_pass_without_warnings(env_id, obs_mode):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -79,15 +97,19 @@ def test_record_video_writes_a_file(tmp_path):
     pytest.importorskip("moviepy", reason="moviepy is a dev dependency (pyproject [dev])")
     from gymnasium.wrappers import RecordVideo
 
-    env = RecordVideo(gym.make(ENV_ID, render_mode="rgb_array", render_size=160, time_limit=2.0),
-                      str(tmp_path), episode_trigger=lambda episode: True, disable_logger=True)
+    env = RecordVideo(
+        gym.make(ENV_ID, render_mode="rgb_array", render_size=160, time_limit=2.0),
+        str(tmp_path / "videos"),
+        episode_trigger=lambda episode: True,
+        disable_logger=True,
+    )
     env.reset(seed=0)
     done = False
     while not done:
         _, _, terminated, truncated, _ = env.step(np.array([-0.5, 0.3], np.float32))
         done = terminated or truncated
     env.close()
-    videos = list(tmp_path.glob("*.mp4"))
+    videos = list((tmp_path / "videos").glob("*.mp4"))
     assert videos and videos[0].stat().st_size > 0
 
 
@@ -96,11 +118,20 @@ def test_sb3_sac_with_her_learns_a_few_steps():
 
     env = gym.make(ENV_ID, obs_mode="goal", patch_size=3)
     model = SAC(
-        "MultiInputPolicy", env, buffer_size=500, batch_size=16, learning_starts=50,
+        "MultiInputPolicy",
+        env,
+        buffer_size=500,
+        batch_size=16,
+        learning_starts=50,
         replay_buffer_class=HerReplayBuffer,
-        replay_buffer_kwargs={"n_sampled_goal": 2, "goal_selection_strategy": "future",
-                              "copy_info_dict": True},
-        policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu",
+        replay_buffer_kwargs={
+            "n_sampled_goal": 2,
+            "goal_selection_strategy": "future",
+            "copy_info_dict": True,
+        },
+        policy_kwargs={"net_arch": [16, 16]},
+        seed=0,
+        device="cpu",
     )
     model.learn(total_timesteps=200)
     assert model.num_timesteps == 200
@@ -108,11 +139,14 @@ def test_sb3_sac_with_her_learns_a_few_steps():
 
 
 def test_bench_env_json(capsys):
-    assert cli.main(["bench", "env", "--steps", "300", "--rounds", "1", "--resets", "3",
-                     "--json"]) == 0
+    assert (
+        cli.main(["bench", "env", "--steps", "300", "--rounds", "1", "--resets", "3", "--json"])
+        == 0
+    )
     figures = json.loads(capsys.readouterr().out)
     for key in ("travnav_steps_per_s", "pendulum_steps_per_s", "ratio", "reset_median_ms"):
         assert figures[key] > 0
     assert figures["ratio"] == pytest.approx(
-        figures["travnav_steps_per_s"] / figures["pendulum_steps_per_s"])
+        figures["travnav_steps_per_s"] / figures["pendulum_steps_per_s"]
+    )
     assert cli.main(["bench", "env", "--steps", "0"]) == 2

@@ -250,8 +250,9 @@ def test_bench_planner_prints_json(capsys):
     robustness = report["robustness"]
     assert robustness["num_scenarios"] == 2
     for init in ("straight", "astar"):
-        assert sum(robustness[init]["statuses"].values()) == 2
-        assert 0 <= robustness[init]["converged_feasible"] <= 2
+        counted = sum(robustness[init]["statuses"].values()) + len(robustness[init]["exceptions"])
+        assert counted == 2
+        assert 0 <= robustness[init]["successes"] <= 2
 
 
 def test_bench_planner_rejects_bad_arguments(capsys):

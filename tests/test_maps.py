@@ -19,7 +19,7 @@ from trav_env.maps import (
     RasterTerrain,
     Terrain,
     TraversabilityMap,
-    _atomic_write,
+    atomic_write,
     elevation_to_traversability,
     grid_axes,
 )
@@ -307,7 +307,7 @@ def test_save_is_atomic(small_map, tmp_path):
         raise RuntimeError("disk full")
 
     with pytest.raises(RuntimeError, match="disk full"):
-        _atomic_write(path, failing)
+        atomic_write(path, failing)
     assert path.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["map.npz", "taken.npz"]
 

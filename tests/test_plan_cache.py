@@ -194,9 +194,9 @@ def test_two_processes_writing_at_once_leave_a_valid_file(tmp_path):
         assert worker.exitcode == 0
     plan = PlanCache(tmp_path).get(key)
     assert plan is not None  # a whole file, from one writer or the other
-    assert any(
-        plan.X.tobytes() == make_plan(seed).X.tobytes() for seed in (0, 1)
-    ), "the file mixes the two writers"
+    assert any(plan.X.tobytes() == make_plan(seed).X.tobytes() for seed in (0, 1)), (
+        "the file mixes the two writers"
+    )
     assert not list(Path(tmp_path).glob("*.tmp"))  # no temporary file left behind
 
 

@@ -41,16 +41,20 @@ def test_registered_and_made_through_gym(cache_dir):
 
 
 @pytest.mark.parametrize(
-    "config", [{"scenario": "paper"}, {"scenario": "random", "terrain_seeds": [3, 4]}]
+    "config",
+    [
+        {"scenario": "paper"},
+        {"scenario": "paper", "obs_mode": "goal"},
+        {"scenario": "random", "terrain_seeds": [3, 4]},
+    ],
 )
 def test_checkers_pass_without_warnings(cache_dir, config):
-    for check in (gym_check_env, sb3_check_env):
-        env = make(cache_dir, **config)
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            warnings.filterwarnings("ignore", "Solution may be inaccurate", UserWarning)
-            check(env)
-        env.close()
+    config = {**config, "plan_cache_dir": cache_dir}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(gym.make("TravTrack-v0", **config).unwrapped)
+        gym_check_env(gym.make("TravTrack-v0", render_mode="rgb_array", **config).unwrapped)
+        sb3_check_env(gym.make("TravTrack-v0", **config).unwrapped, warn=True)
 
 
 def test_observation_matches_the_reference(cache_dir):
@@ -90,11 +94,39 @@ def test_reward_penalises_tracking_error_and_effort(cache_dir):
     error = math.hypot(*(ref[:2] - pose[:2]))
     heading = (ref[2] - pose[2] + math.pi) % (2 * math.pi) - math.pi
     effort = info["speed"] ** 2 + info["turn_rate"] ** 2
-    expected = -(c["w_tracking"] * error**2 + c["w_heading"] * heading**2
-                 + c["w_effort"] * effort) * env.dt
+    expected = (
+        -(c["w_tracking"] * error**2 + c["w_heading"] * heading**2 + c["w_effort"] * effort)
+        * env.dt
+    )
     assert reward == pytest.approx(expected, rel=1e-9)
     assert info["tracking_error"] == pytest.approx(error)
     assert error > 0.0 and effort > 0.0
+
+
+def test_goal_mode_reward_is_recomputed_for_any_goal(cache_dir):
+    env = make(cache_dir, obs_mode="goal")
+    obs, _ = env.reset(seed=0)
+    assert obs["observation"].shape == env.observation_space["observation"].shape
+    assert not hasattr(make(cache_dir), "compute_reward")  # only goal-mode envs (SB3's rule)
+    vector = make(cache_dir)
+    vector_obs, _ = vector.reset(seed=0)
+    achieved, desired, infos, rewards = [], [], [], []
+    for _ in range(4):
+        action = np.array([0.6, 0.1], dtype=np.float32)
+        obs, reward, *_, info = env.step(action)
+        vector_obs, vector_reward, *_ = vector.step(action)
+        assert reward == pytest.approx(vector_reward)  # same task, same reward
+        achieved.append(obs["achieved_goal"])
+        desired.append(obs["desired_goal"])
+        infos.append(info)
+        rewards.append(reward)
+    batch = env.compute_reward(np.array(achieved), np.array(desired), np.array(infos))
+    np.testing.assert_array_equal(batch, rewards)
+    # relabelled onto the achieved positions: every step earns the success bonus
+    relabelled = env.compute_reward(np.array(achieved), np.array(achieved), np.array(infos))
+    np.testing.assert_allclose(relabelled - batch, env.config["success_bonus"])
+    with pytest.raises(ValueError, match="step info"):
+        env.compute_reward(np.array(achieved), np.array(desired), [{} for _ in infos])
 
 
 def test_nta_terminates_as_in_travnav(cache_dir):
@@ -116,7 +148,7 @@ def test_expert_succeeds_by_tf_plus_grace(cache_dir):
         warnings.simplefilter("ignore", UserWarning)
         record = run_episode(agent, env, seed=0)
     assert record.success and record.sim_time_s <= env.config["time_limit"] + 1e-9
-    assert agent.plan is env.reference  # the expert tracks the env's own reference
+    assert agent.plan.X.tobytes() == env.reference.X.tobytes()  # tracks the env's reference
     assert record.plan_deviation < 0.3
 
 
@@ -131,7 +163,7 @@ def test_reproducible_with_a_seed(cache_dir):
             obs, reward, *_ = env.step(env.action_space.sample())
             trace.append(np.append(obs, reward))
         runs.append(trace)
-    for a, b in zip(*runs):
+    for a, b in zip(*runs, strict=True):
         assert a.tobytes() == b.tobytes()
 
 
@@ -151,7 +183,7 @@ def test_config_validation(cache_dir):
     with pytest.raises(ValueError, match="unknown config key"):
         make(cache_dir, preview=3)
     with pytest.raises(ValueError, match="obs_mode"):
-        make(cache_dir, obs_mode="goal")
+        make(cache_dir, obs_mode="dict")
     with pytest.raises(ValueError, match="time_limit"):
         make(cache_dir, time_limit=9.0)  # < final_time 8 + grace 2
     with pytest.raises(ValueError, match="w_tracking"):

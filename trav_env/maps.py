@@ -37,6 +37,7 @@ __all__ = [
     "Terrain",
     "TraversabilityMap",
     "elevation_to_traversability",
+    "atomic_write",
     "grid_axes",
     "validate_grid",
 ]
@@ -428,7 +429,7 @@ def elevation_to_traversability(
 _NPZ_KEYS = ("x", "y", "T")
 
 
-def _atomic_write(path: Path, write: Any) -> None:
+def atomic_write(path: Path, write: Any) -> None:
     """Write through a temporary file in the same folder, then rename: never half-written."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -524,7 +525,7 @@ class TraversabilityMap:
             "T": self.values,
             "params": np.array(json.dumps(dict(self.params))),
         }
-        _atomic_write(Path(path), lambda handle: np.savez(handle, **arrays))
+        atomic_write(Path(path), lambda handle: np.savez(handle, **arrays))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> TraversabilityMap:

@@ -14,6 +14,7 @@ __all__ = ["ENVIRONMENTS", "register_envs"]
 #: id -> entry point of every environment of the package.
 ENVIRONMENTS: dict[str, str] = {
     "TravNav-v0": "trav_env.envs.travnav:TravNavEnv",
+    "TravTrack-v0": "trav_env.envs.travtrack:TravTrackEnv",
 }
 
 

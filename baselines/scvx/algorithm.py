@@ -21,7 +21,8 @@ The algorithm knows nothing of cars or maps: it is handed an
    ``rho >= rho2``;
 4. stops (``converged``) when an accepted step changes the trajectory by at most
    ``step_tolerance`` (scaled, max norm) and lands on a feasible point (largest
-   nonlinear defect and non-convex violation at most ``feasibility_tolerance``), or
+   nonlinear defect at most ``defect_tolerance``, largest non-convex violation at most
+   ``constraint_tolerance``), or
    when the predicted reduction is at most ``predicted_reduction_tolerance * (1 + |J|)``
    (the reference is stationary for the model: ``converged`` if it is feasible, else
    ``infeasible``), or at ``max_iterations``.
@@ -36,6 +37,7 @@ trying each solver of ``solvers`` in turn.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
@@ -58,7 +60,7 @@ class SCvxSettings:
     """Constants of the SCvx algorithm, with their defaults.
 
     Attributes:
-        max_iterations: outer iterations before giving up (status ``max_iterations``). 40.
+        max_iterations: outer iterations before giving up (status ``max_iterations``). 60.
         virtual_control_weight: ``w_vc``, the L1 weight of the virtual control ``V`` in the
             subproblem and of the nonlinear defects in ``J``; must exceed the dynamics'
             multipliers for the penalty to be exact. 1e3.
@@ -68,14 +70,16 @@ class SCvxSettings:
         trust_radius_max: the trust region is not grown above this. 10.0.
         rho0: steps with ``rho < rho0`` are rejected. 0.0.
         rho1: accepted steps with ``rho < rho1`` shrink ``eta``. 0.25.
-        rho2: accepted steps with ``rho >= rho2`` grow ``eta``. 0.7.
+        rho2: accepted steps with ``rho >= rho2`` grow ``eta``. 0.9.
         shrink_factor: ``eta <- eta / shrink_factor`` on shrink. 2.0.
         growth_factor: ``eta <- eta * growth_factor`` on growth. 2.0.
         step_tolerance: stop when an accepted step moves no scaled state or control by more
-            than this. 1e-4.
+            than this, in the problem's scaled units (``state_scale``, ``control_scale``). 1e-3.
         predicted_reduction_tolerance: stop when ``J(ref) - L <= tol * (1 + |J(ref)|)``. 1e-8.
-        feasibility_tolerance: a stopped plan is ``converged`` if its largest nonlinear
-            defect and non-convex violation are at most this, else ``infeasible``. 1e-6.
+        defect_tolerance: largest nonlinear dynamics defect (state units) of a feasible
+            point. 1e-6.
+        constraint_tolerance: largest non-convex constraint violation of a feasible point
+            (the problem's units). 1e-6.
         hold: control interpolation of the discretisation, ``"foh"`` or ``"zoh"``. "foh".
         substeps: RK4 steps per interval of the discretisation. 10.
         solvers: convex solvers tried in order until one succeeds. ("CLARABEL", "ECOS").
@@ -83,19 +87,20 @@ class SCvxSettings:
             cvxpy) or ``"cvxpy"`` (``Problem.solve`` for every solver). "direct".
     """
 
-    max_iterations: int = 40
+    max_iterations: int = 60
     virtual_control_weight: float = 1e3
     trust_radius_init: float = 1.0
     trust_radius_min: float = 1e-6
     trust_radius_max: float = 10.0
     rho0: float = 0.0
     rho1: float = 0.25
-    rho2: float = 0.7
+    rho2: float = 0.9
     shrink_factor: float = 2.0
     growth_factor: float = 2.0
-    step_tolerance: float = 1e-4
+    step_tolerance: float = 1e-3
     predicted_reduction_tolerance: float = 1e-8
-    feasibility_tolerance: float = 1e-6
+    defect_tolerance: float = 1e-6
+    constraint_tolerance: float = 1e-6
     hold: Hold = "foh"
     substeps: int = 10
     solvers: tuple[str, ...] = ("CLARABEL", "ECOS")
@@ -103,12 +108,24 @@ class SCvxSettings:
 
     def validate(self) -> None:
         """Raise :class:`ValueError` naming the first inconsistent constant."""
-        if isinstance(self.max_iterations, bool) or int(self.max_iterations) != self.max_iterations \
-                or self.max_iterations < 1:
-            raise ValueError(f"max_iterations must be a positive integer, got {self.max_iterations!r}")
-        for name in ("virtual_control_weight", "trust_radius_init", "trust_radius_min",
-                     "trust_radius_max", "step_tolerance", "predicted_reduction_tolerance",
-                     "feasibility_tolerance"):
+        if (
+            isinstance(self.max_iterations, bool)
+            or int(self.max_iterations) != self.max_iterations
+            or self.max_iterations < 1
+        ):
+            raise ValueError(
+                f"max_iterations must be a positive integer, got {self.max_iterations!r}"
+            )
+        for name in (
+            "virtual_control_weight",
+            "trust_radius_init",
+            "trust_radius_min",
+            "trust_radius_max",
+            "step_tolerance",
+            "predicted_reduction_tolerance",
+            "defect_tolerance",
+            "constraint_tolerance",
+        ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
@@ -207,6 +224,9 @@ class _Subproblem:
             raise ValueError("the SCvx subproblem is not DPP: check the problem's build()")
         self._direct: dict[str, Any] | None = None
         self._clarabel_settings: Any = None
+        self._own_ids = {self.X.id, self.U.id, self.V.id}
+        self._clarabel: Any = None  # the Clarabel solver, updated in place between solves
+        self._pattern: tuple[NDArray[np.int32], ...] = ()
 
     def set_reference(
         self,
@@ -226,12 +246,18 @@ class _Subproblem:
 
     def set_radius(self, problem: SCPProblem, eta: float) -> None:
         num = problem.num_intervals
-        self.X_radius.value = np.broadcast_to(eta * problem.state_scale, (num + 1, problem.model.state_dim)).copy()
-        self.U_radius.value = np.broadcast_to(eta * problem.control_scale, (num + 1, problem.model.control_dim)).copy()
+        self.X_radius.value = np.broadcast_to(
+            eta * problem.state_scale, (num + 1, problem.model.state_dim)
+        ).copy()
+        self.U_radius.value = np.broadcast_to(
+            eta * problem.control_scale, (num + 1, problem.model.control_dim)
+        ).copy()
 
     # -- solving -------------------------------------------------------------------------
 
     def _solve_direct_clarabel(self) -> tuple[bool, float]:
+        """Clarabel on cvxpy's canonicalised data: ``apply_parameters`` and nothing else of
+        cvxpy's per-solve chain; the solution is written back into the variables."""
         import clarabel
         from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import dims_to_solver_cones
 
@@ -249,21 +275,41 @@ class _Subproblem:
             settings.verbose = False
             self._clarabel_settings = settings
         param_prog = self._direct["param_prog"]
-        # the formatted cone program: A x + s = b with s in the cones (cvxpy stores -A)
-        P, q, d, A, b = param_prog.apply_parameters(quad_obj=True)
-        solver = clarabel.DefaultSolver(
-            sp.triu(P).tocsc(), q, -A.tocsc(), b, self._direct["cones"], self._clarabel_settings
-        )
+        # the formatted cone program: A x + s = b with s in the cones (cvxpy stores -A);
+        # keep_zeros fixes the sparsity pattern, so the solver can be updated in place
+        P, q, d, A, b = param_prog.apply_parameters(quad_obj=True, keep_zeros=True)
+        P = sp.triu(P).tocsc()
+        A = (-A).tocsc()
+        pattern = (P.indptr, P.indices, A.indptr, A.indices)
+        solver = self._clarabel
+        if solver is not None and all(
+            np.array_equal(new, old) for new, old in zip(pattern, self._pattern, strict=True)
+        ):
+            solver.update(P=P.data, q=q, A=A.data, b=b)
+        else:
+            solver = clarabel.DefaultSolver(
+                P, q, A, b, self._direct["cones"], self._clarabel_settings
+            )
+            allowed = solver.is_data_update_allowed()
+            self._clarabel = solver if allowed else None
+            self._pattern = tuple(a.copy() for a in pattern)
         result = solver.solve()
         if str(result.status) not in ("Solved", "AlmostSolved"):
             return False, float("nan")
         x = np.asarray(result.x)
         for var, col in self._direct["columns"]:
-            var.value = x[col: col + var.size].reshape(var.shape, order="F")
+            value = x[col : col + var.size].reshape(var.shape, order="F")
+            if var.id in self._own_ids:
+                var._value = value  # our own variables: skip cvxpy's value validation
+            else:
+                var.value = value
         return True, float(result.obj_val + d)
 
     def _solve_cvxpy(self, solver: str) -> tuple[bool, float]:
-        self.problem.solve(solver=solver, warm_start=True)
+        with warnings.catch_warnings():
+            # an inaccurate solution is reported by the status, checked below
+            warnings.simplefilter("ignore", UserWarning)
+            self.problem.solve(solver=solver, warm_start=True)
         if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             return False, float("nan")
         return True, float(self.problem.value)
@@ -277,7 +323,7 @@ class _Subproblem:
                     ok, objective = self._solve_direct_clarabel()
                 else:
                     ok, objective = self._solve_cvxpy(name)
-            except (cp.error.SolverError, ValueError, ArithmeticError) as err:
+            except Exception as err:  # any solver failure: try the next one, never raise
                 failures.append(f"{name}: {err}")
                 continue
             if not ok or self.X.value is None:
@@ -317,15 +363,20 @@ class SCvxSolver:
 
     def penalized_cost(
         self, problem: SCPProblem, disc: Discretizer, X: NDArray[np.float64], U: NDArray[np.float64]
-    ) -> tuple[float, float]:
-        """``J(X, U)`` and the largest violation (nonlinear defect or non-convex constraint)."""
+    ) -> tuple[float, bool]:
+        """``J(X, U)`` and whether ``(X, U)`` is feasible within the tolerances."""
+        s = self.settings
         defects = np.abs(disc.defects(X, U))
         J = (
             problem.cost(X, U)
-            + self.settings.virtual_control_weight * float(defects.sum())
+            + s.virtual_control_weight * float(defects.sum())
             + problem.penalty(X, U)
         )
-        return J, max(float(defects.max()), problem.violation(X, U))
+        feasible = (
+            float(defects.max()) <= s.defect_tolerance
+            and problem.violation(X, U) <= s.constraint_tolerance
+        )
+        return J, feasible
 
     def solve(
         self, problem: SCPProblem, X_init: NDArray[np.float64], U_init: NDArray[np.float64]
@@ -334,11 +385,12 @@ class SCvxSolver:
         s = self.settings
         start = time.perf_counter()
         sub = self.subproblem(problem)
-        disc = Discretizer(problem.model, problem.final_time / problem.num_intervals, s.hold,
-                           s.substeps)
+        disc = Discretizer(
+            problem.model, problem.final_time / problem.num_intervals, s.hold, s.substeps
+        )
         X_ref = np.array(X_init, dtype=float)
         U_ref = np.array(U_init, dtype=float)
-        J_ref, violation_ref = self.penalized_cost(problem, disc, X_ref, U_ref)
+        J_ref, feasible_ref = self.penalized_cost(problem, disc, X_ref, U_ref)
         eta = s.trust_radius_init
         history: list[IterationRecord] = []
         times: list[float] = []
@@ -357,7 +409,7 @@ class SCvxSolver:
                 times.append(time.perf_counter() - t0)
                 status, message = PlanStatus.SOLVER_ERROR, solution
                 break
-            J_new, violation_new = self.penalized_cost(problem, disc, solution.X, solution.U)
+            J_new, feasible_new = self.penalized_cost(problem, disc, solution.X, solution.U)
             predicted = J_ref - solution.objective
             actual = J_ref - J_new
             small = predicted <= s.predicted_reduction_tolerance * (1.0 + abs(J_ref))
@@ -370,28 +422,20 @@ class SCvxSolver:
             radius = eta
             if small:
                 # the model cannot improve on the reference: a stationary point
-                status = (
-                    PlanStatus.CONVERGED
-                    if violation_ref <= s.feasibility_tolerance
-                    else PlanStatus.INFEASIBLE
-                )
+                status = PlanStatus.CONVERGED if feasible_ref else PlanStatus.INFEASIBLE
             elif accepted:
-                X_ref, U_ref, J_ref, violation_ref = solution.X, solution.U, J_new, violation_new
+                X_ref, U_ref, J_ref, feasible_ref = solution.X, solution.U, J_new, feasible_new
                 relinearize = True
                 if rho < s.rho1:
                     eta = max(eta / s.shrink_factor, s.trust_radius_min)
                 elif rho >= s.rho2:
                     eta = min(eta * s.growth_factor, s.trust_radius_max)
-                if step <= s.step_tolerance and violation_ref <= s.feasibility_tolerance:
+                if step <= s.step_tolerance and feasible_ref:
                     status = PlanStatus.CONVERGED
             else:
                 relinearize = False
                 if eta <= s.trust_radius_min:
-                    status = (
-                        PlanStatus.CONVERGED
-                        if violation_ref <= s.feasibility_tolerance
-                        else PlanStatus.INFEASIBLE
-                    )
+                    status = PlanStatus.CONVERGED if feasible_ref else PlanStatus.INFEASIBLE
                     message = "trust region collapsed"
                 eta = max(eta / s.shrink_factor, s.trust_radius_min)
             times.append(time.perf_counter() - t0)
@@ -413,7 +457,7 @@ class SCvxSolver:
         if status is None:
             status = PlanStatus.MAX_ITERATIONS
         if status is PlanStatus.INFEASIBLE and not message:
-            message = f"stationary at a point violating the constraints by {violation_ref:.3g}"
+            message = "stationary at a point violating the dynamics or the constraints"
         return SCvxOutcome(
             status=status,
             X=X_ref,

@@ -75,7 +75,11 @@ class Discretizer:
             raise ValueError(f"hold must be 'foh' or 'zoh', got {hold!r}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        if (
+            isinstance(substeps, bool)
+            or not isinstance(substeps, (int, np.integer))
+            or substeps < 1
+        ):
             raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
         self.model = model
         self.dt = float(dt)
@@ -115,7 +119,7 @@ class Discretizer:
         return np.asarray(X[1:], dtype=float) - self.propagate(X, U)
 
     def linearize(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> DiscreteLinearization:
-        """Discrete matrices of every interval about ``(X, U)`` (shapes ``(N+1, n)``, ``(N+1, m)``)."""
+        """Discrete matrices of every interval about ``(X (N+1, n), U (N+1, m))``."""
         X = np.asarray(X, dtype=float)
         U = np.asarray(U, dtype=float)
         num, n = X.shape[0] - 1, X.shape[1]
@@ -151,12 +155,12 @@ class Discretizer:
             sm = s0 + 0.5 / self.substeps
             s1 = s0 + 1.0 / self.substeps
             k1 = rhs(*state, s0)
-            k2 = rhs(*(y + 0.5 * h * k for y, k in zip(state, k1)), sm)
-            k3 = rhs(*(y + 0.5 * h * k for y, k in zip(state, k2)), sm)
-            k4 = rhs(*(y + h * k for y, k in zip(state, k3)), s1)
+            k2 = rhs(*(y + 0.5 * h * k for y, k in zip(state, k1, strict=True)), sm)
+            k3 = rhs(*(y + 0.5 * h * k for y, k in zip(state, k2, strict=True)), sm)
+            k4 = rhs(*(y + h * k for y, k in zip(state, k3, strict=True)), s1)
             state = tuple(
                 y + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d)
-                for y, a, b, c, d in zip(state, k1, k2, k3, k4)
+                for y, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
             )
         propagated, A, B, C = state
         z = (

@@ -23,7 +23,7 @@ from trav_env.maps import TraversabilityMap
 from trav_env.robot import RobotLimits
 from trav_env.spline import BSplineSurface
 
-__all__ = ["Init", "SCvxConfig", "SCvxPlanner", "robustness"]
+__all__ = ["Init", "SCvxConfig", "SCvxPlanner", "robustness", "travel_time_estimate"]
 
 Init = Literal["astar", "straight"]
 
@@ -110,18 +110,39 @@ class SCvxPlanner:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The initial trajectory ``(X, U)`` of ``init`` (default the config's).
 
-        For ``"astar"`` without a map, the spline sampled at its nodes is searched.
+        For ``"astar"`` without a map, the spline sampled at its nodes is searched; when
+        the grid has no path, the straight line is used.
         """
         init = self.config.init if init is None else init
-        args = (problem.start, problem.goal, problem.final_time, problem.num_intervals,
-                problem.limits)
+        args = (
+            problem.start,
+            problem.goal,
+            problem.final_time,
+            problem.num_intervals,
+            problem.limits,
+        )
         if init == "straight":
             X, U, _ = straight_line_initial(*args)
         elif init == "astar":
-            grid = traversability_map if traversability_map is not None else _spline_map(problem.spline)
-            path = astar_path(grid, problem.start[:2], problem.goal[:2], problem.nta_bound,
-                              length_weight=self.config.astar_length_weight)
-            X, U, _ = path_initial(path, *args)
+            grid = (
+                traversability_map
+                if traversability_map is not None
+                else _spline_map(problem.spline)
+            )
+            try:
+                path = astar_path(
+                    grid,
+                    problem.start[:2],
+                    problem.goal[:2],
+                    problem.nta_bound,
+                    length_weight=self.config.astar_length_weight,
+                )
+            except ValueError:
+                # no grid path (e.g. the start's nearest node is in the NTA margin): SCvx
+                # may still find one from the straight line
+                X, U, _ = straight_line_initial(*args)
+            else:
+                X, U, _ = path_initial(path, *args)
         else:
             raise ValueError(f"init must be 'astar' or 'straight', got {init!r}")
         b = problem.bounds
@@ -161,15 +182,19 @@ class SCvxPlanner:
         if initial is not None:
             X0 = np.array(initial[0], dtype=float)
             U0 = np.array(initial[1], dtype=float)
-            if X0.shape != (num + 1, 3) or U0.shape != (num + 1, 2) \
-                    or not (np.all(np.isfinite(X0)) and np.all(np.isfinite(U0))):
+            if (
+                X0.shape != (num + 1, 3)
+                or U0.shape != (num + 1, 2)
+                or not (np.all(np.isfinite(X0)) and np.all(np.isfinite(U0)))
+            ):
                 raise ValueError(
                     f"initial must be finite arrays of shapes ({num + 1}, 3) and ({num + 1}, 2), "
                     f"got {X0.shape} and {U0.shape}"
                 )
             X0[0], X0[-1] = problem.start, problem.goal
             X0[-1, 2] = problem.goal[2] + 2 * np.pi * round(
-                (float(initial[0][-1][2]) - problem.goal[2]) / (2 * np.pi))
+                (float(initial[0][-1][2]) - problem.goal[2]) / (2 * np.pi)
+            )
             U0[0] = U0[-1] = 0.0
             init_name = "warm"
         else:
@@ -177,12 +202,13 @@ class SCvxPlanner:
             init_name = self.config.init
         problem.goal = X0[-1].copy()
         outcome = self._solver.solve(problem, X0, U0)
-        disc = Discretizer(problem.model, problem.final_time / num, self.config.hold,
-                           self.config.substeps)
+        disc = Discretizer(
+            problem.model, problem.final_time / num, self.config.hold, self.config.substeps
+        )
         margins = problem.margins(outcome.X, outcome.U)
         defects = np.abs(disc.defects(outcome.X, outcome.U)).max(axis=1)
-        margins["dynamics"] = self.config.feasibility_tolerance - np.append(defects, 0.0)
-        boundary = np.full(num + 1, self.config.feasibility_tolerance)
+        margins["dynamics"] = self.config.defect_tolerance - np.append(defects, 0.0)
+        boundary = np.full(num + 1, self.config.defect_tolerance)
         boundary[0] -= np.abs(outcome.X[0] - problem.start).max() + np.abs(outcome.U[0]).max()
         boundary[-1] -= np.abs(outcome.X[-1] - problem.goal).max() + np.abs(outcome.U[-1]).max()
         margins["boundary"] = boundary
@@ -216,13 +242,38 @@ def _spline_map(spline: BSplineSurface) -> TraversabilityMap:
     return TraversabilityMap(np.clip(spline.value(gx, gy), 0.0, 1.0), spline.x, spline.y)
 
 
+def travel_time_estimate(
+    traversability_map: TraversabilityMap,
+    spline: BSplineSurface,
+    start: ArrayLike,
+    goal: ArrayLike,
+    limits: RobotLimits,
+    epsilon: float,
+) -> float:
+    """Seconds to drive the grid A* path at its speed limits (14), plus the turns on the spot
+    at both ends at ``omega_max``: a rough lower bound on a feasible ``tf``."""
+    start = np.asarray(start, dtype=float)
+    goal = np.asarray(goal, dtype=float)
+    path = astar_path(traversability_map, start[:2], goal[:2], limits.tau1 - epsilon)
+    steps = np.diff(path, axis=0)
+    lengths = np.hypot(steps[:, 0], steps[:, 1])
+    middle = 0.5 * (path[1:] + path[:-1])
+    speed = limits.speed_limit(spline.value(middle[:, 0], middle[:, 1]) + epsilon)
+    tangent = np.arctan2(steps[:, 1], steps[:, 0])
+
+    def turn(a: float, b: float) -> float:
+        return abs((a - b + np.pi) % (2 * np.pi) - np.pi)
+
+    turning = turn(float(tangent[0]), float(start[2])) + turn(float(goal[2]), float(tangent[-1]))
+    return float(np.sum(lengths / speed) + turning / limits.omega_max)
+
 
 def robustness(
     num_scenarios: int = 100,
     init: Init | None = None,
     seed: int = 0,
     *,
-    final_time: float = 8.0,
+    final_time: float | None = None,
     fit: str = "paper",
     node_tolerance: float = 1e-6,
     planner: SCvxPlanner | None = None,
@@ -232,12 +283,15 @@ def robustness(
     Scenario ``i`` is :func:`trav_env.scenarios.random_scenario` of
     ``numpy.random.default_rng([seed, i])``. A success is a ``converged`` plan whose every
     per-node margin is at least ``-node_tolerance``. Exceptions are caught and counted
-    (there should be none).
+    (there should be none). ``final_time`` is ``tf`` in seconds for every scenario, or
+    None for ``max(8, 1.5 * travel_time_estimate)`` per scenario: random start and goal
+    headings and detours around the NTA make a fixed ``tf = 8`` s infeasible for some.
 
     Returns:
         ``{"init", "num_scenarios", "successes", "success_rate", "statuses" (status ->
         count), "exceptions" (list of messages), "median_iterations", "median_time_s",
-        "enters_nta" (successes whose dense true-terrain check enters the NTA)}``.
+        "enters_nta" (successes whose dense true-terrain check enters the NTA),
+        "final_time_s", "median_final_time_s"}``.
     """
     from collections import Counter
 
@@ -253,14 +307,32 @@ def robustness(
     exceptions: list[str] = []
     iterations: list[int] = []
     times: list[float] = []
+    final_times: list[float] = []
     successes = 0
     enters = 0
     for i in range(num_scenarios):
         scenario = random_scenario(np.random.default_rng([seed, i]))
         spline = BSplineSurface.from_map(scenario.map, fit=fit)
         try:
-            result = planner.plan(spline, scenario.start, scenario.goal, final_time=final_time,
-                                  traversability_map=scenario.map)
+            tf = final_time
+            if tf is None:
+                estimate = travel_time_estimate(
+                    scenario.map,
+                    spline,
+                    scenario.start,
+                    scenario.goal,
+                    planner.config.limits,
+                    planner.config.epsilon,
+                )
+                tf = max(8.0, 1.5 * estimate)
+            final_times.append(tf)
+            result = planner.plan(
+                spline,
+                scenario.start,
+                scenario.goal,
+                final_time=tf,
+                traversability_map=scenario.map,
+            )
         except Exception as err:  # counted, not hidden: the figure reports every one
             exceptions.append(f"{scenario.name}: {type(err).__name__}: {err}")
             continue
@@ -283,4 +355,6 @@ def robustness(
         "median_iterations": float(np.median(iterations)) if iterations else float("nan"),
         "median_time_s": float(np.median(times)) if times else float("nan"),
         "enters_nta": enters,
+        "final_time_s": final_time,
+        "median_final_time_s": float(np.median(final_times)) if final_times else float("nan"),
     }

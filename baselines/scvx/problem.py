@@ -74,9 +74,10 @@ class SCPProblem(Protocol):
         """Create the problem's parameters, slacks, cost and constraints on ``X, U``."""
         ...
 
-    def assign(self, parameters: dict[str, cp.Parameter], X: NDArray[np.float64],
-               U: NDArray[np.float64]) -> None:
-        """Set ``parameters`` (from :meth:`build` of an equal-key problem) for reference ``(X, U)``."""
+    def assign(
+        self, parameters: dict[str, cp.Parameter], X: NDArray[np.float64], U: NDArray[np.float64]
+    ) -> None:
+        """Set ``parameters`` (from :meth:`build` of an equal-key problem) for the reference."""
         ...
 
     def cost(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> float:

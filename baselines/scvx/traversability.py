@@ -5,7 +5,8 @@ gradients at the reference nodes. With ``T~`` the spline, ``(.)^p`` the referenc
 (previous iterate) and ``epsilon`` the approximation margin of eq. (15):
 
 - cost ``sum_{k<N} u1_k^2 + u2_k^2 + T~(x_k, y_k)``, ``T~`` linearised about the reference;
-- (13) ``T~^p + dT~/dx^p (x - x^p) + dT~/dy^p (y - y^p) <= tau1 - epsilon + alpha_k``, ``alpha_k >= 0``;
+- (13) ``T~^p + dT~/dx^p (x - x^p) + dT~/dy^p (y - y^p) <= tau1 - epsilon + alpha_k``,
+  ``alpha_k >= 0``;
 - (14) ``0 <= u1_k <= v^p_k + dv^p_k (T~_lin(x_k, y_k) - T~^p_k) + beta_k``, ``beta_k >= 0``, with
   ``v^p_k = speed_limit(T~(x_k^p, y_k^p) + epsilon)`` and ``dv^p_k`` its slope in ``T``;
 - ``|u2_k| <= omega_max``, ``x_0 = start``, ``x_N = goal``, ``u_0 = u_N = 0``, box bounds
@@ -19,8 +20,9 @@ reference moves into ground with a lower limit than the trust region lets the sp
 follow. So is the first-order term ``dv^p_k (...)``: the paper keeps only the
 reference value ``v^p_k``; with it the model of the speed limit is exact to first
 order in the step, the penalised nonlinear cost agrees with the subproblem's to second
-order, and a converged plan satisfies (14) with its own map values. ``dv`` is a central difference of
-:meth:`RobotLimits.speed_limit` (step ``1e-6``), the one implementation of eq. (9).
+order, and a converged plan satisfies (14) with its own map values. ``dv`` is a central
+difference of :meth:`RobotLimits.speed_limit` (step ``1e-6``), the one implementation of
+eq. (9).
 """
 
 from __future__ import annotations
@@ -79,18 +81,26 @@ class TraversabilityProblem:
         bounds: ArrayLike | None = None,
     ) -> None:
         self.limits = limits if limits is not None else RobotLimits()
-        if isinstance(num_intervals, bool) or not isinstance(num_intervals, (int, np.integer)) \
-                or num_intervals < 2:
+        if (
+            isinstance(num_intervals, bool)
+            or not isinstance(num_intervals, (int, np.integer))
+            or num_intervals < 2
+        ):
             raise ValueError(f"num_intervals (N) must be an integer >= 2, got {num_intervals!r}")
-        if not (isinstance(final_time, (int, float)) and math.isfinite(final_time)
-                and final_time > 0):
-            raise ValueError(f"final_time (tf) must be a positive number of seconds, got {final_time!r}")
+        if not (
+            isinstance(final_time, (int, float)) and math.isfinite(final_time) and final_time > 0
+        ):
+            raise ValueError(
+                f"final_time (tf) must be a positive number of seconds, got {final_time!r}"
+            )
         if not (math.isfinite(epsilon) and 0 <= epsilon < self.limits.tau1):
             raise ValueError(f"epsilon must lie in [0, tau1), got {epsilon!r}")
         if not (math.isfinite(slack_weight) and slack_weight > 0):
             raise ValueError(f"slack_weight must be positive, got {slack_weight!r}")
         self.bounds = tuple(float(b) for b in (spline.bounds if bounds is None else bounds))
-        if len(self.bounds) != 4 or not (self.bounds[0] < self.bounds[1] and self.bounds[2] < self.bounds[3]):
+        if len(self.bounds) != 4 or not (
+            self.bounds[0] < self.bounds[1] and self.bounds[2] < self.bounds[3]
+        ):
             raise ValueError(f"bounds must be (x_min, x_max, y_min, y_max), got {bounds!r}")
         self.nta_bound = self.limits.tau1 - epsilon
         self.start = self._check_endpoint(spline, start, "start")
@@ -111,7 +121,9 @@ class TraversabilityProblem:
         self.state_scale = np.array([1.0, 1.0, 1.0])
         self.control_scale = np.array([self.limits.max_speed, self.limits.omega_max])
 
-    def _check_endpoint(self, spline: BSplineSurface, point: ArrayLike, label: str) -> NDArray[np.float64]:
+    def _check_endpoint(
+        self, spline: BSplineSurface, point: ArrayLike, label: str
+    ) -> NDArray[np.float64]:
         p = check_endpoint(point, spline, self.bounds, self.limits.tau1, label)
         t = spline.value_at(float(p[0]), float(p[1]))
         if t > self.nta_bound:
@@ -147,7 +159,9 @@ class TraversabilityProblem:
         alpha = cp.Variable(num + 1, name="alpha")
         beta = cp.Variable(num + 1, name="beta")
         # T~ linearised about the reference: t_offset + grad . (x, y)
-        t_lin = p["t_offset"] + cp.multiply(p["grad_x"], X[:, 0]) + cp.multiply(p["grad_y"], X[:, 1])
+        t_lin = (
+            p["t_offset"] + cp.multiply(p["grad_x"], X[:, 0]) + cp.multiply(p["grad_y"], X[:, 1])
+        )
         # the speed limit (14) linearised about the reference: speed_offset + grad . (x, y)
         speed_lin = (
             p["speed_offset"]
@@ -181,8 +195,9 @@ class TraversabilityProblem:
             slack=slack,
         )
 
-    def assign(self, parameters: dict[str, cp.Parameter], X: NDArray[np.float64],
-               U: NDArray[np.float64]) -> None:
+    def assign(
+        self, parameters: dict[str, cp.Parameter], X: NDArray[np.float64], U: NDArray[np.float64]
+    ) -> None:
         """Set the boundary data and the map's values and gradients at the reference ``X``."""
         del U
         t, gx, gy = self.spline.value_and_gradient(X[:, 0], X[:, 1])
@@ -232,7 +247,9 @@ class TraversabilityProblem:
         nta, speed = self._violations(X, U)
         return float(max(nta.max(), speed.max()))
 
-    def margins(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+    def margins(
+        self, X: NDArray[np.float64], U: NDArray[np.float64]
+    ) -> dict[str, NDArray[np.float64]]:
         """Per-node margin of every inequality of (10) with (13)-(14), non-negative where it
         holds, evaluated with the plan's own spline values (shapes ``(N + 1,)``)."""
         t = self.spline.value(X[:, 0], X[:, 1])
@@ -266,8 +283,9 @@ def _nearest_turn(angle: float, reference: float) -> float:
     return angle + 2.0 * math.pi * round((reference - angle) / (2.0 * math.pi))
 
 
-def _controls_for(headings: NDArray[np.float64], length: float, final_time: float,
-                  limits: RobotLimits) -> NDArray[np.float64]:
+def _controls_for(
+    headings: NDArray[np.float64], length: float, final_time: float, limits: RobotLimits
+) -> NDArray[np.float64]:
     """Node controls: zero at both ends, constant speed covering ``length`` in ``tf`` (FOH
     area), turn rates from the heading differences; clipped to the limits."""
     num = headings.size - 1
@@ -280,7 +298,10 @@ def _controls_for(headings: NDArray[np.float64], length: float, final_time: floa
 
 
 def straight_line_initial(
-    start: NDArray[np.float64], goal: NDArray[np.float64], final_time: float, num_intervals: int,
+    start: NDArray[np.float64],
+    goal: NDArray[np.float64],
+    final_time: float,
+    num_intervals: int,
     limits: RobotLimits,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """The paper's initial trajectory: states interpolated linearly from start to goal.
@@ -297,8 +318,12 @@ def straight_line_initial(
 
 
 def path_initial(
-    path: NDArray[np.float64], start: NDArray[np.float64], goal: NDArray[np.float64],
-    final_time: float, num_intervals: int, limits: RobotLimits,
+    path: NDArray[np.float64],
+    start: NDArray[np.float64],
+    goal: NDArray[np.float64],
+    final_time: float,
+    num_intervals: int,
+    limits: RobotLimits,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """A waypoint path ``(K, 2)`` resampled to ``N + 1`` nodes by arc length, headings from its
     tangent (start and goal headings at the ends), speeds from its length over ``tf``.

@@ -105,13 +105,21 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(figures, indent=2))
         return 0
-    print(f"TravNav-v0   {figures['travnav_steps_per_s']:10.0f} steps/s "
-          f"({1e6 / figures['travnav_steps_per_s']:.2f} us/step, resets excluded)")
-    print(f"Pendulum-v1  {figures['pendulum_steps_per_s']:10.0f} steps/s "
-          f"({1e6 / figures['pendulum_steps_per_s']:.2f} us/step)")
+    print(
+        f"TravNav-v0   {figures['travnav_steps_per_s']:10.0f} steps/s "
+        f"({1e6 / figures['travnav_steps_per_s']:.2f} us/step, resets excluded)"
+    )
+    print(
+        f"Pendulum-v1  {figures['pendulum_steps_per_s']:10.0f} steps/s "
+        f"({1e6 / figures['pendulum_steps_per_s']:.2f} us/step)"
+    )
     print(f"ratio TravNav/Pendulum = {figures['ratio']:.2f}   (target >= 1.0)")
-    print(f"with resets: TravNav {figures['travnav_steps_per_s_with_resets']:.0f} steps/s, "
-          f"Pendulum {figures['pendulum_steps_per_s_with_resets']:.0f} steps/s")
-    print(f"reset with a new random terrain: median {figures['reset_median_ms']:.1f} ms, "
-          f"max {figures['reset_max_ms']:.1f} ms   (target <= 25 ms)")
+    print(
+        f"with resets: TravNav {figures['travnav_steps_per_s_with_resets']:.0f} steps/s, "
+        f"Pendulum {figures['pendulum_steps_per_s_with_resets']:.0f} steps/s"
+    )
+    print(
+        f"reset with a new random terrain: median {figures['reset_median_ms']:.1f} ms, "
+        f"max {figures['reset_max_ms']:.1f} ms   (target <= 25 ms)"
+    )
     return 0

@@ -7,14 +7,14 @@ iterations and the cost; then ``ratio = scvx warm / ipopt warm`` and ``cost_gap 
 (scvx cost - ipopt cost) / ipopt cost``. Targets (issue 3): ratio <= 0.5, |cost_gap| <=
 2 %, SCvx iterations <= 15.
 
-Robustness: SCvx on ``--robustness`` seeded random scenarios
-(:func:`trav_env.scenarios.random_scenario` with seeds 0 .. N-1, TravNav-v0's
-generator), once per initialisation. The final time of a scenario at distance ``d``
-between start and goal is ``tf = 2 d / max_speed + 2 pi / omega_max``: twice the
-straight-line time at full speed plus the time of two half-turns in place (the
-headings are random). A plan counts if it is ``converged`` and every per-node margin
-is at least ``-feasibility_tolerance`` (1e-6); an exception is counted, never raised.
-Target: >= 95 % with the default initialisation.
+Robustness: :func:`baselines.scvx.robustness` for each initialisation ("straight",
+"astar") on ``--robustness`` seeded random scenarios of TravNav-v0's generator
+(:func:`trav_env.scenarios.random_scenario` of ``numpy.random.default_rng([0, i])``),
+all with tf = 10 s: start and goal are 8 to 18.4 m apart, so ``max_speed * tf`` =
+55.6 m is at least three times the distance, which leaves time for the two half-turns
+in place (3 s each at omega_max) that random headings can demand. A plan counts if
+it is ``converged`` and every per-node margin is at least -1e-6; an exception is
+counted, never raised. Target: >= 95 % with the default initialisation.
 
 ``--json`` prints one JSON object instead of the tables (the progress bar goes to
 stderr).
@@ -24,19 +24,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import statistics
 import sys
 import time
-from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 from tqdm import tqdm
 
-from trav_env.robot import RobotLimits
-from trav_env.scenarios import PAPER, Scenario, paper_scenario, random_scenario
+from trav_env.scenarios import PAPER, Scenario, paper_scenario
 from trav_env.spline import BSplineSurface
 
 #: final time of the paper scenario in the timing comparison, seconds
@@ -44,7 +40,9 @@ PAPER_FINAL_TIME = 8.0
 #: initialisations compared in the robustness figure
 INITS = ("straight", "astar")
 #: a node margin above -this counts as satisfied (SCvx's feasibility tolerance)
-MARGIN_TOLERANCE = 1e-6
+NODE_TOLERANCE = 1e-6
+#: final time of every robustness scenario, seconds (see the module docstring)
+ROBUSTNESS_FINAL_TIME = 10.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,12 +61,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="random scenarios of the robustness figure (default 100; 0 skips it)",
     )
-
-
-def robustness_final_time(scenario: Scenario, limits: RobotLimits) -> float:
-    """``tf = 2 d / max_speed + 2 pi / omega_max`` in seconds for a scenario at distance ``d``."""
-    distance = float(np.hypot(*(scenario.goal[:2] - scenario.start[:2])))
-    return 2.0 * distance / limits.max_speed + 2.0 * math.pi / limits.omega_max
 
 
 def _time_planner(
@@ -105,53 +97,36 @@ def _time_planner(
 
 
 def _robustness(num_scenarios: int) -> dict[str, Any]:
-    """SCvx's success count per initialisation on seeded random scenarios."""
-    from baselines.scvx import SCvxPlanner
+    """:func:`baselines.scvx.robustness` for each initialisation, with a progress bar."""
+    from baselines.scvx import SCvxPlanner, robustness
 
-    planners = {init: SCvxPlanner(init=init) for init in INITS}
-    limits = planners[INITS[0]].config.limits
-    outcomes: dict[str, dict[str, Any]] = {
-        init: {"ok": 0, "statuses": Counter(), "errors": [], "times": []} for init in INITS
-    }
-    for seed in tqdm(range(num_scenarios), desc="robustness", unit="scenario", file=sys.stderr):
-        scenario = random_scenario(seed)
-        spline = BSplineSurface.from_map(scenario.map)
-        final_time = robustness_final_time(scenario, limits)
-        for init, planner in planners.items():
-            record = outcomes[init]
-            t0 = time.perf_counter()
+    class ProgressPlanner(SCvxPlanner):
+        """An :class:`SCvxPlanner` that ticks the progress bar after each plan."""
+
+        def plan(self, *args: Any, **kwargs: Any) -> Any:
             try:
-                result = planner.plan(
-                    spline,
-                    scenario.start,
-                    scenario.goal,
-                    final_time=final_time,
-                    traversability_map=scenario.map,
-                )
-            except Exception as err:  # counted, never raised: the figure is about this
-                record["statuses"]["exception"] += 1
-                record["errors"].append(f"seed {seed}: {type(err).__name__}: {err}")
-                continue
-            record["times"].append(time.perf_counter() - t0)
-            record["statuses"][result.status.value] += 1
-            satisfied = all(float(m.min()) >= -MARGIN_TOLERANCE for m in result.margins.values())
-            record["ok"] += int(result.converged and satisfied)
-    return {
+                return super().plan(*args, **kwargs)
+            finally:
+                bar.update()
+
+    report: dict[str, Any] = {
         "num_scenarios": num_scenarios,
-        "seeds": f"0..{num_scenarios - 1}",
-        "final_time_rule": "tf = 2 d / max_speed + 2 pi / omega_max",
-        "margin_tolerance": MARGIN_TOLERANCE,
-        **{
-            init: {
-                "converged_feasible": record["ok"],
-                "rate": record["ok"] / num_scenarios if num_scenarios else float("nan"),
-                "statuses": dict(record["statuses"]),
-                "exceptions": record["errors"],
-                "median_time_s": statistics.median(record["times"]) if record["times"] else None,
-            }
-            for init, record in outcomes.items()
-        },
+        "scenarios": f"random_scenario(default_rng([0, i])), i = 0..{num_scenarios - 1}",
+        "final_time": ROBUSTNESS_FINAL_TIME,
+        "node_tolerance": NODE_TOLERANCE,
     }
+    with tqdm(
+        total=num_scenarios * len(INITS), desc="robustness", unit="plan", file=sys.stderr
+    ) as bar:
+        for init in INITS:
+            report[init] = robustness(
+                num_scenarios,
+                init,
+                final_time=ROBUSTNESS_FINAL_TIME,
+                node_tolerance=NODE_TOLERANCE,
+                planner=ProgressPlanner(init=init),
+            )
+    return report
 
 
 def _print_tables(report: dict[str, Any], repeats: int) -> None:
@@ -174,26 +149,35 @@ def _print_tables(report: dict[str, Any], repeats: int) -> None:
         f"cost gap (scvx - ipopt) / ipopt: {100 * report['cost_gap']:+.4f} %   (target within 2 %)"
     )
     print(f"scvx iterations: {report['scvx']['iterations']}   (target <= 15; paper: 15)")
-    rob = report.get("robustness")
+    rob = report["robustness"]
     if not rob:
         return
     print()
     print(
-        f"SCvx robustness: {rob['num_scenarios']} random scenarios (seeds {rob['seeds']}), "
-        f"{rob['final_time_rule']}"
+        f"SCvx robustness: {rob['num_scenarios']} random scenarios "
+        f"({rob['scenarios']}), tf = {rob['final_time']:g} s"
     )
-    print(f"{'init':<9} {'ok':>9} {'rate':>7} {'median (s)':>11}  statuses")
+    print(
+        f"{'init':<9} {'ok':>9} {'rate':>7} {'median it':>10} {'median (s)':>11} "
+        f"{'enters NTA':>10}  statuses"
+    )
     for init in INITS:
         r = rob[init]
-        median = f"{r['median_time_s']:.3f}" if r["median_time_s"] is not None else "-"
         statuses = ", ".join(f"{k} {v}" for k, v in sorted(r["statuses"].items()))
+        if r["exceptions"]:
+            statuses += f", exceptions {len(r['exceptions'])}"
         print(
-            f"{init:<9} {r['converged_feasible']:>4d}/{rob['num_scenarios']:<4d} "
-            f"{100 * r['rate']:>6.1f}% {median:>11}  {statuses}"
+            f"{init:<9} {r['successes']:>4d}/{rob['num_scenarios']:<4d} "
+            f"{100 * r['success_rate']:>6.1f}% {r['median_iterations']:>10.1f} "
+            f"{r['median_time_s']:>11.3f} {r['enters_nta']:>10d}  {statuses}"
         )
         for line in r["exceptions"][:5]:
             print(f"    {line}")
-    print("(ok = converged with every node margin >= -1e-6; target >= 95 % with the default init)")
+    print(
+        f"(ok = converged with every node margin >= -{rob['node_tolerance']:g}; enters NTA = ok "
+        "plans whose dense check on the true terrain enters T > tau1; target >= 95 % with "
+        "the default init)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -28,7 +28,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from trav_env.maps import Terrain, TraversabilityMap, _atomic_write
+from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap, atomic_write
 from trav_env.plotting import check_figure_path, map_figure, map_panel_figure, save_figure
 from trav_env.scenarios import PAPER, paper_scenario
 from trav_env.spline import BSplineSurface
@@ -49,7 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     source.add_argument("--seed", type=int, help=f"Perlin seed (default {DEFAULT_SEED})")
     source.add_argument(
-        "--scale", type=float, default=6.0, help="Perlin horizontal scale, metres (default 6)"
+        "--scale",
+        type=float,
+        default=DEFAULT_PERLIN_SCALE,
+        help=f"Perlin horizontal scale, metres (default {DEFAULT_PERLIN_SCALE:g})",
     )
     source.add_argument("--persistence", type=float, default=0.5, help="Perlin persistence")
     source.add_argument("--lacunarity", type=float, default=2.0, help="Perlin lacunarity")
@@ -190,7 +193,7 @@ def save_map_and_spline(
         "fit": np.array(surface.fit),
     }
     try:
-        _atomic_write(Path(path), lambda handle: np.savez(handle, **arrays))
+        atomic_write(Path(path), lambda handle: np.savez(handle, **arrays))
     except OSError as err:
         raise ValueError(f"cannot write {path}: {err}") from None
 

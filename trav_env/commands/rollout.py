@@ -72,12 +72,13 @@ def _config(args: argparse.Namespace) -> dict[str, Any]:
     return config
 
 
-def plot_rollout(record: Any, env: Any, path: Path) -> None:
-    """Write a PNG: the map, the NTA, the agent's reference, the driven path, start and goal."""
+def plot_rollout(record: Any, env: Any, path: Path, reference_label: str = "plan") -> None:
+    """Write a PNG: the map, the NTA, the driven path, the agent's reference, start and goal."""
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle
 
     unwrapped = env.unwrapped
+    env_id = env.spec.id if env.spec is not None else type(unwrapped).__name__
     scenario = unwrapped.scenario
     grid = scenario.map
     tau1 = unwrapped.limits.tau1
@@ -96,12 +97,12 @@ def plot_rollout(record: Any, env: Any, path: Path) -> None:
     fig.colorbar(image, ax=ax, label="traversability T")
     ax.contourf(grid.x, grid.y, grid.values.T, levels=[tau1, 1.0], colors="black", alpha=0.55)
     ax.contour(grid.x, grid.y, grid.values.T, levels=[tau1], colors="white", linewidths=0.8)
+    driven = record.path
+    ax.plot(driven[:, 0], driven[:, 1], "-", color="tab:red", lw=2.2, label="driven")
     if record.reference_path is not None:
         ref = record.reference_path
-        ax.plot(ref[:, 0], ref[:, 1], "--", color="white", lw=1.4, label="plan")
-        ax.plot(ref[:, 0], ref[:, 1], ".", color="white", ms=3)
-    driven = record.path
-    ax.plot(driven[:, 0], driven[:, 1], "-", color="tab:red", lw=2.0, label="driven")
+        ax.plot(ref[:, 0], ref[:, 1], "--", color="white", lw=1.2, label=reference_label)
+        ax.plot(ref[:, 0], ref[:, 1], ".", color="white", ms=2.5)
     start, goal = scenario.start, scenario.goal
     ax.plot(*start[:2], "o", color="tab:orange", ms=8, label="start")
     ax.plot(*goal[:2], "*", color="tab:orange", ms=14, label="goal")
@@ -120,7 +121,8 @@ def plot_rollout(record: Any, env: Any, path: Path) -> None:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(
-        f"{record.agent} on {record.scenario}, tf = {record.final_time:g} s: {record.outcome}\n"
+        f"{record.agent} in {env_id} on {record.scenario}, tf = {record.final_time:g} s: "
+        f"{record.outcome}\n"
         f"paper cost {record.cost:.1f}, {record.sim_time_s:.1f} s driven",
         fontsize=10,
     )
@@ -144,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         agent = make_agent(args.agent)
         record = run_episode(agent, env, seed=args.seed)
         if args.plot is not None:
-            plot_rollout(record, env, args.plot)
+            plot_rollout(record, env, args.plot, reference_label=agent.reference_label)
     finally:
         env.close()
     if args.json:

@@ -25,7 +25,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from trav_env.maps import Bounds, PerlinTerrain, Terrain, TraversabilityMap, grid_axes
+from trav_env.maps import (
+    DEFAULT_PERLIN_SCALE,
+    Bounds,
+    PerlinTerrain,
+    Terrain,
+    TraversabilityMap,
+    grid_axes,
+)
 from trav_env.scenarios import PAPER
 from trav_env.spline import BSplineSurface
 
@@ -110,7 +117,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="Perlin octaves, one sweep each (default 4)",
     )
     parser.add_argument("--seed", type=int, default=PAPER["seed"], help="Perlin seed (default 10)")
-    parser.add_argument("--scale", type=float, default=6.0, help="Perlin scale, metres (default 6)")
+    parser.add_argument(
+        "--scale",
+        type=float,
+        default=DEFAULT_PERLIN_SCALE,
+        help=f"Perlin scale, metres (default {DEFAULT_PERLIN_SCALE:g})",
+    )
     parser.add_argument(
         "--bounds",
         type=float,

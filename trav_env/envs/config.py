@@ -15,8 +15,7 @@ instead of copying it::
         checks=[check_reference_in_bounds],
     )
 
-Run ``python -c "from trav_env.envs.config import TRAVNAV_SCHEMA; print(TRAVNAV_SCHEMA.describe())"``
-for the table of keys.
+``TRAVNAV_SCHEMA.describe()`` prints the table of keys.
 """
 
 from __future__ import annotations
@@ -115,15 +114,18 @@ def _seed(value: Any) -> int:
     return int(value)
 
 
-def terrain_seeds_check(value: Any) -> range | tuple[int, ...]:
-    """``None``, a ``range``, a ``(low, high)`` tuple (the range ``[low, high)``) or a list of seeds."""
+def terrain_seeds_check(value: Any) -> range | list[int]:
+    """None, a ``range``, a ``(low, high)`` tuple (= ``range(low, high)``) or a list of seeds."""
     if isinstance(value, range):
         if len(value) == 0 or value.start < 0:
             raise ValueError("a range must be non-empty and non-negative")
         return value
     if isinstance(value, tuple):
         if len(value) != 2:
-            raise ValueError("a tuple must be (low, high), the seed range [low, high); use a list for explicit seeds")
+            raise ValueError(
+                "a tuple must be (low, high), the seed range [low, high); "
+                "use a list for explicit seeds"
+            )
         low, high = _seed(value[0]), _seed(value[1])
         if high <= low:
             raise ValueError("(low, high) needs low < high")
@@ -131,7 +133,7 @@ def terrain_seeds_check(value: Any) -> range | tuple[int, ...]:
     if isinstance(value, list):
         if not value:
             raise ValueError("a list of seeds must not be empty")
-        return tuple(_seed(v) for v in value)
+        return [_seed(v) for v in value]
     raise ValueError("must be None, a list of seeds, a (low, high) tuple or a range")
 
 
@@ -206,8 +208,10 @@ class ConfigSchema:
     def describe(self) -> str:
         """A plain-text table of the keys, defaults and docs."""
         width = max(len(k) for k in self.options)
-        lines = [f"{key:<{width}}  {option.default!r:<22}  {option.doc}"
-                 for key, option in self.options.items()]
+        lines = [
+            f"{key:<{width}}  {option.default!r:<22}  {option.doc}"
+            for key, option in self.options.items()
+        ]
         return "\n".join(lines)
 
 
@@ -219,7 +223,8 @@ def _check_relations(config: dict[str, Any]) -> None:
         )
     if not config["epsilon"] < config["tau1"]:
         raise ValueError(
-            f"invalid config epsilon={config['epsilon']!r}: the margin must be below tau1={config['tau1']!r}"
+            f"invalid config epsilon={config['epsilon']!r}: the margin must be below "
+            f"tau1={config['tau1']!r}"
         )
     if config["time_limit"] is None:
         config["time_limit"] = 2.0 * config["final_time"]
@@ -228,12 +233,13 @@ def _check_relations(config: dict[str, Any]) -> None:
         steps = extent / config["h"]
         if abs(steps - round(steps)) > 1e-6 * max(1.0, steps) or round(steps) < 4:
             raise ValueError(
-                f"invalid config h={config['h']!r}: the {axis} extent {extent:g} m of bounds must be "
-                f"a whole number (>= 4) of grid steps"
+                f"invalid config h={config['h']!r}: the {axis} extent {extent:g} m of bounds "
+                f"must be a whole number (>= 4) of grid steps"
             )
     if config["min_distance"] > math.hypot(b[1] - b[0], b[3] - b[2]):
         raise ValueError(
-            f"invalid config min_distance={config['min_distance']!r}: longer than the domain diagonal"
+            f"invalid config min_distance={config['min_distance']!r}: longer than the "
+            f"domain diagonal"
         )
 
 
@@ -243,59 +249,90 @@ _limits = PAPER["limits"]
 TRAVNAV_SCHEMA = ConfigSchema(
     {
         # scenario
-        "scenario": Option("random", "'random' (new terrain each reset) or 'paper' (sec. V map)",
-                           one_of("random", "paper")),
-        "bounds": Option(PAPER["bounds"], "domain (x_min, x_max, y_min, y_max) of random maps, m",
-                         bounds_check),
+        "scenario": Option(
+            "random",
+            "'random' (new terrain each reset) or 'paper' (sec. V map)",
+            one_of("random", "paper"),
+        ),
+        "bounds": Option(
+            PAPER["bounds"], "domain (x_min, x_max, y_min, y_max) of random maps, m", bounds_check
+        ),
         "h": Option(PAPER["h"], "map grid spacing h, m", positive_float),
         "octaves": Option(PAPER["octaves"], "Perlin octaves of random terrains", positive_int),
-        "terrain_scale": Option(DEFAULT_PERLIN_SCALE, "Perlin length scale of random terrains, m", positive_float),
-        "terrain_seeds": Option(None, "None (any seed), a list of seeds, or (low, high) = range",
-                                optional(terrain_seeds_check)),
-        "min_distance": Option(8.0, "least start-goal distance of random scenarios, m",
-                               nonnegative_float),
-        "border_margin": Option(1.0, "least distance of random start/goal to the border, m",
-                                nonnegative_float),
-        "fit": Option("paper", "B-spline fit of the perceived map: 'paper' or 'interpolate'",
-                      one_of("paper", "interpolate")),
+        "terrain_scale": Option(
+            DEFAULT_PERLIN_SCALE, "Perlin length scale of random terrains, m", positive_float
+        ),
+        "terrain_seeds": Option(
+            None,
+            "None (any seed), a list of seeds, or (low, high) = range",
+            optional(terrain_seeds_check),
+        ),
+        "min_distance": Option(
+            8.0, "least start-goal distance of random scenarios, m", nonnegative_float
+        ),
+        "border_margin": Option(
+            1.0, "least distance of random start/goal to the border, m", nonnegative_float
+        ),
+        "fit": Option(
+            "paper",
+            "B-spline fit of the perceived map: 'paper' or 'interpolate'",
+            one_of("paper", "interpolate"),
+        ),
         # robot and time
         "final_time": Option(8.0, "tf of the paper's problem, s", positive_float),
-        "num_intervals": Option(PAPER["num_intervals"], "N; control period dt = tf / N",
-                                positive_int),
-        "substeps": Option(2, "substeps per control period: resolution of the NTA, bounds and "
-                           "goal checks (the Dubins integration is exact)", positive_int),
+        "num_intervals": Option(
+            PAPER["num_intervals"], "N; control period dt = tf / N", positive_int
+        ),
+        "substeps": Option(
+            2,
+            "substeps per control period: resolution of the NTA, bounds and "
+            "goal checks (the Dubins integration is exact)",
+            positive_int,
+        ),
         "max_speed": Option(_limits.max_speed, "unconstrained top speed, m/s", positive_float),
         "omega_max": Option(_limits.omega_max, "largest |turn rate|, rad/s", positive_float),
         "speed_gain": Option(_limits.speed_gain, "K of eq. (9)", nonnegative_float),
         "tau0": Option(_limits.tau0, "T below which speed is unrestricted", unit_interval),
-        "tau1": Option(_limits.tau1, "T above which ground is non-traversable (NTA)", unit_interval),
-        "epsilon": Option(PAPER["epsilon"], "spline error margin (eq. 15); random maps connect "
-                          "start and goal below tau1 - epsilon", nonnegative_float),
-        "speed_limit_mode": Option("clip", "'clip' u1 to eq. (9) or 'penalize' the excess",
-                                   one_of("clip", "penalize")),
-        "goal_tolerance": Option(0.5, "success radius around the goal position, m",
-                                 positive_float),
-        "time_limit": Option(None, "episode time budget, s (None: 2 * final_time)",
-                             optional(positive_float)),
+        "tau1": Option(
+            _limits.tau1, "T above which ground is non-traversable (NTA)", unit_interval
+        ),
+        "epsilon": Option(
+            PAPER["epsilon"],
+            "spline error margin (eq. 15); random maps connect start and goal below tau1 - epsilon",
+            nonnegative_float,
+        ),
+        "speed_limit_mode": Option(
+            "clip", "'clip' u1 to eq. (9) or 'penalize' the excess", one_of("clip", "penalize")
+        ),
+        "goal_tolerance": Option(0.5, "success radius around the goal position, m", positive_float),
+        "time_limit": Option(
+            None, "episode time budget, s (None: 2 * final_time)", optional(positive_float)
+        ),
         # reward
-        "w_control": Option(0.05, "weight of (u1^2 + u2^2) dt in the stage cost",
-                            nonnegative_float),
+        "w_control": Option(
+            0.05, "weight of (u1^2 + u2^2) dt in the stage cost", nonnegative_float
+        ),
         "w_traversability": Option(1.0, "weight of T dt in the stage cost", nonnegative_float),
-        "w_progress": Option(1.0, "reward per metre of decrease of the goal distance",
-                             nonnegative_float),
+        "w_progress": Option(
+            1.0, "reward per metre of decrease of the goal distance", nonnegative_float
+        ),
         "success_bonus": Option(10.0, "reward on reaching the goal", nonnegative_float),
         "nta_penalty": Option(10.0, "penalty on entering the NTA", nonnegative_float),
         "out_of_bounds_penalty": Option(10.0, "penalty on leaving the bounds", nonnegative_float),
-        "w_speed_excess": Option(1.0, "penalize mode: penalty per (m/s over the limit) * s",
-                                 nonnegative_float),
+        "w_speed_excess": Option(
+            1.0, "penalize mode: penalty per (m/s over the limit) * s", nonnegative_float
+        ),
         # observation and rendering
-        "obs_mode": Option("vector", "'vector' (Box) or 'goal' (Dict for HER)",
-                           one_of("vector", "goal")),
-        "patch_size": Option(11, "egocentric map patch is patch_size x patch_size samples",
-                             positive_int),
-        "patch_spacing": Option(0.5, "spacing of the patch samples, m", positive_float),
-        "render_mode": Option(None, "None, 'rgb_array' or 'human'",
-                              one_of(None, "rgb_array", "human")),
+        "obs_mode": Option(
+            "vector", "'vector' (Box) or 'goal' (Dict for HER)", one_of("vector", "goal")
+        ),
+        "patch_size": Option(
+            9, "egocentric map patch is patch_size x patch_size samples", positive_int
+        ),
+        "patch_spacing": Option(0.6, "spacing of the patch samples, m", positive_float),
+        "render_mode": Option(
+            None, "None, 'rgb_array' or 'human'", one_of(None, "rgb_array", "human")
+        ),
         "render_size": Option(480, "side of rendered frames, pixels", positive_int),
     },
     checks=[_check_relations],
@@ -307,7 +344,8 @@ def default_config() -> dict[str, Any]:
     return TRAVNAV_SCHEMA.defaults()
 
 
-def make_config(user: Mapping[str, Any] | None = None,
-                schema: ConfigSchema = TRAVNAV_SCHEMA) -> dict[str, Any]:
+def make_config(
+    user: Mapping[str, Any] | None = None, schema: ConfigSchema = TRAVNAV_SCHEMA
+) -> dict[str, Any]:
     """Merge ``user`` over the defaults of ``schema`` and validate (see :class:`ConfigSchema`)."""
     return schema.make(user)

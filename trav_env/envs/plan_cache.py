@@ -308,9 +308,12 @@ def cached_plan(
     """SCvx's plan of ``scenario`` on ``spline`` for ``(final_time, num_intervals)``, cached.
 
     The key covers the map, start, goal, the planner's settings, ``final_time``,
-    ``num_intervals`` and the spline ``fit``.
+    ``num_intervals``, the spline ``fit`` and the package version (a new release replans).
     """
+    from trav_env import __version__
+
     settings = {
+        "version": __version__,
         "planner": planner_settings(planner),
         "final_time": float(final_time),
         "num_intervals": int(num_intervals),

@@ -41,20 +41,34 @@ class EpisodeRenderer:
         self.canvas = FigureCanvasAgg(self.figure)
         ax = self.axes = self.figure.add_axes((0.09, 0.07, 0.88, 0.88))
         ax.tick_params(labelsize=7)
-        self._image = ax.imshow(np.zeros((2, 2)), origin="lower", cmap="viridis", vmin=0.0,
-                                vmax=1.0, interpolation="nearest")
+        self._image = ax.imshow(
+            np.zeros((2, 2)),
+            origin="lower",
+            cmap="viridis",
+            vmin=0.0,
+            vmax=1.0,
+            interpolation="nearest",
+        )
         (self._start,) = ax.plot([], [], marker="o", color="white", markeredgecolor="black")
-        (self._goal,) = ax.plot([], [], marker="*", markersize=12, color="gold",
-                                markeredgecolor="black")
-        self._goal_disc = Circle((0.0, 0.0), goal_tolerance, facecolor="none", edgecolor="white",
-                                 linewidth=1.2)
+        (self._goal,) = ax.plot(
+            [], [], marker="*", markersize=12, color="gold", markeredgecolor="black"
+        )
+        self._goal_disc = Circle(
+            (0.0, 0.0), goal_tolerance, facecolor="none", edgecolor="white", linewidth=1.2
+        )
         ax.add_patch(self._goal_disc)
         self._title = ax.set_title("", fontsize=8)
         self._nta = None
         self._background = None
         self._path = Line2D([], [], color="white", linewidth=1.8, animated=True)
-        self._robot = Polygon(np.zeros((3, 2)), closed=True, facecolor="tab:red",
-                              edgecolor="black", linewidth=0.8, animated=True)
+        self._robot = Polygon(
+            np.zeros((3, 2)),
+            closed=True,
+            facecolor="tab:red",
+            edgecolor="black",
+            linewidth=0.8,
+            animated=True,
+        )
         ax.add_line(self._path)
         ax.add_patch(self._robot)
         self._robot_size = 0.5
@@ -72,8 +86,9 @@ class EpisodeRenderer:
             self._nta.remove()
             self._nta = None
         if m.values.min() < self.tau1 < m.values.max():
-            self._nta = ax.contour(m.x, m.y, m.values.T, levels=[self.tau1], colors="red",
-                                   linewidths=1.2)
+            self._nta = ax.contour(
+                m.x, m.y, m.values.T, levels=[self.tau1], colors="red", linewidths=1.2
+            )
         self._start.set_data([scenario.start[0]], [scenario.start[1]])
         self._goal.set_data([scenario.goal[0]], [scenario.goal[1]])
         self._goal_disc.set_center((float(scenario.goal[0]), float(scenario.goal[1])))
@@ -86,16 +101,20 @@ class EpisodeRenderer:
         self._background = self.canvas.copy_from_bbox(self.figure.bbox)
 
     def frame(self, path_x: list[float], path_y: list[float], theta: float) -> NDArray[np.uint8]:
-        """An RGB frame ``(size, size, 3)``: the cached map plus the path and the robot at its end."""
+        """An RGB frame ``(size, size, 3)``: the cached map, the path and the robot at its end."""
         if self._background is None:
             raise RuntimeError("start_episode must be called before frame")
         self.canvas.restore_region(self._background)
         self._path.set_data(path_x, path_y)
         x, y, r = path_x[-1], path_y[-1], self._robot_size
         c, s = math.cos(theta), math.sin(theta)
-        self._robot.set_xy([(x + r * c, y + r * s),
-                            (x - 0.6 * r * c - 0.5 * r * s, y - 0.6 * r * s + 0.5 * r * c),
-                            (x - 0.6 * r * c + 0.5 * r * s, y - 0.6 * r * s - 0.5 * r * c)])
+        self._robot.set_xy(
+            [
+                (x + r * c, y + r * s),
+                (x - 0.6 * r * c - 0.5 * r * s, y - 0.6 * r * s + 0.5 * r * c),
+                (x - 0.6 * r * c + 0.5 * r * s, y - 0.6 * r * s - 0.5 * r * c),
+            ]
+        )
         self.axes.draw_artist(self._path)
         self.axes.draw_artist(self._robot)
         return np.asarray(self.canvas.buffer_rgba())[:, :, :3].copy()

@@ -24,30 +24,27 @@ __all__ = ["TravNavEnv"]
 #: Observation entries before the map patch.
 _HEAD = 9
 #: Header of the packed episode buffer: n_obs, n_patch, coef rows, coef cols, map nx, map ny,
-#: spline x0, spline y0, spline 1/h.
-_HEADER = 9
+#: spline x0, spline y0, spline 1/h, goal x, goal y, goal mode (0 or 1).
+_HEADER = 12
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
 def _observe(
     out: NDArray[np.float32],
     packed: NDArray[np.float64],
     x: float,
     y: float,
     theta: float,
-    goal_x: float,
-    goal_y: float,
     speed_limit: float,
     time_left: float,
-    goal_mode: bool,
 ) -> float:
     """Fill the observation ``out`` (layout in :class:`TravNavEnv`); return ``S`` at the robot.
 
-    ``packed`` holds everything fixed during an episode (one array keeps the
-    call overhead low), laid out by :meth:`TravNavEnv._pack_episode`: the
-    header, the clip bounds ``low``/``high`` (n_obs each), the body-frame patch
-    offsets (n_patch, 2), a work space (5, n_patch), the spline coefficients and
-    the map values and axes.
+    ``packed`` holds everything fixed during an episode (one array and few
+    arguments keep numba's call overhead low), laid out by
+    :meth:`TravNavEnv._pack_episode`: the header, the clip bounds ``low`` and
+    ``high`` (n_obs each), the body-frame patch offsets (n_patch, 2), a work
+    space (5,), the spline coefficients and the map values and axes.
     """
     n_obs, n_patch = int(packed[0]), int(packed[1])
     ncx, ncy, nx, ny = int(packed[2]), int(packed[3]), int(packed[4]), int(packed[5])
@@ -57,8 +54,8 @@ def _observe(
     o += 2 * n_obs
     offsets = packed[o : o + 2 * n_patch].reshape((n_patch, 2))
     o += 2 * n_patch
-    work = packed[o : o + 5 * n_patch].reshape((5, n_patch))
-    o += 5 * n_patch
+    work = packed[o : o + 5]
+    o += 5
     coef = packed[o : o + ncx * ncy].reshape((ncx, ncy))
     o += ncx * ncy
     values = packed[o : o + nx * ny].reshape((nx, ny))
@@ -66,6 +63,7 @@ def _observe(
     map_x = packed[o : o + nx]
     map_y = packed[o + nx : o + nx + ny]
 
+    goal_x, goal_y, goal_mode = packed[9], packed[10], packed[11] != 0.0
     c, s = np.cos(theta), np.sin(theta)
     if goal_mode:
         out[0], out[1], out[2], out[3] = s, c, 0.0, 0.0
@@ -76,10 +74,12 @@ def _observe(
         out[0], out[1] = ahead, left
         out[2] = left / dist if dist > 0.0 else 0.0
         out[3] = ahead / dist if dist > 0.0 else 1.0
-    work[0, 0], work[1, 0] = x, y
-    _evaluate(coef, packed[6], packed[7], packed[8], work[0, :1], work[1, :1], 1, work[2:5, :1])
-    value = work[2, 0]
-    out[4], out[5], out[6], out[7], out[8] = speed_limit, value, work[3, 0], work[4, 0], time_left
+    work[0], work[1] = x, y
+    _evaluate(
+        coef, packed[6], packed[7], packed[8], work[0:1], work[1:2], 1, work[2:5].reshape((3, 1))
+    )
+    value = work[2]
+    out[4], out[5], out[6], out[7], out[8] = speed_limit, value, work[3], work[4], time_left
     # bilinear samples of the map (uniform grid) on the rotated patch; outside reads 1.0
     inv_h = 1.0 / (map_x[1] - map_x[0])
     for k in range(n_patch):
@@ -93,8 +93,9 @@ def _observe(
         i = min(int(u), nx - 2)
         j = min(int(v), ny - 2)
         tu, tv = u - i, v - j
-        out[_HEAD + k] = ((1.0 - tu) * ((1.0 - tv) * values[i, j] + tv * values[i, j + 1])
-                          + tu * ((1.0 - tv) * values[i + 1, j] + tv * values[i + 1, j + 1]))
+        out[_HEAD + k] = (1.0 - tu) * ((1.0 - tv) * values[i, j] + tv * values[i, j + 1]) + tu * (
+            (1.0 - tv) * values[i + 1, j] + tv * values[i + 1, j + 1]
+        )
     for k in range(n_obs):
         out[k] = min(max(out[k], low[k]), high[k])
     return value
@@ -119,15 +120,15 @@ class TravNavEnv(gym.Env):
     ``obs_mode="vector"``: ``Box(float32)`` of ``9 + P*P`` entries, finite bounds,
     every entry clipped into them:
 
-    | index | entry                                    | bounds              |
-    |-------|------------------------------------------|---------------------|
-    | 0, 1  | goal in the body frame (forward, left), m | +- domain diagonal |
-    | 2, 3  | sin, cos of the bearing to the goal        | [-1, 1]            |
-    | 4     | speed limit eq. (9) at the robot, m/s      | [0, max_speed]     |
-    | 5     | S (spline of the map) at the robot         | [0, 1]             |
-    | 6, 7  | dS/dx, dS/dy at the robot, 1/m             | +- 4 / h           |
-    | 8     | time left, s                               | [0, time_limit]    |
-    | 9 ... | map patch, P x P, row-major                | [0, 1]             |
+    | index | entry                                         | bounds             |
+    |-------|-----------------------------------------------|--------------------|
+    | 0, 1  | goal in the body frame (ahead, left), m       | +- domain diagonal |
+    | 2, 3  | sin, cos of the bearing to the goal           | [-1, 1]            |
+    | 4     | speed limit eq. (9) (true terrain), m/s       | [0, max_speed]     |
+    | 5     | S (spline of the map) at the robot            | [0, 1]             |
+    | 6, 7  | dS/dx, dS/dy at the robot, 1/m                | +- 4 / h           |
+    | 8     | time left, s                                  | [0, time_limit]    |
+    | 9 ... | map patch, P x P (default 9 x 9), row-major   | [0, 1]             |
 
     The patch samples the **map** bilinearly on a grid of ``P = patch_size``
     points per side, ``patch_spacing`` metres apart, centred on the robot and
@@ -151,7 +152,9 @@ class TravNavEnv(gym.Env):
     evaluated on the **true terrain** at the robot at the start of the period
     (the node ``x_k``, as in the paper's constraint (10)). ``speed_limit_mode=
     "clip"`` drives ``min(u1, limit)``; ``"penalize"`` drives the command and
-    charges the excess in the reward.
+    charges the excess in the reward. As the integration is exact, ``substeps``
+    (default 2: every 0.1 s, at most 0.56 m apart at top speed) only sets how
+    often the NTA, the bounds and the goal are checked along the arc.
 
     ## Rewards
     Per step, with ``(u1, u2)`` the applied controls and ``T_k`` the true terrain
@@ -171,7 +174,7 @@ class TravNavEnv(gym.Env):
     info["cost_traversability"])`` over its steps (with ``S``:
     ``spline_traversability``). Other keys: ``is_success``, ``nta``,
     ``out_of_bounds``, ``speed_limit`` (m/s, at the node), ``speed_excess``
-    (command over the limit, m/s), ``speed_command``, ``speed``, ``turn_rate``,
+    (command over the limit, m/s), ``speed`` and ``turn_rate`` (applied controls),
     ``traversability`` (true T at the new position), ``max_traversability`` (over
     the node and the substeps), ``distance_to_goal``, ``previous_position``,
     ``time``.
@@ -210,15 +213,22 @@ class TravNavEnv(gym.Env):
     (a window only if matplotlib has an interactive backend).
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 5}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 5}  # noqa: RUF012
     config_schema: ConfigSchema = TRAVNAV_SCHEMA
 
     def __init__(self, render_mode: str | None = None, **config: Any) -> None:
-        self.config: dict[str, Any] = self.config_schema.make({**config, "render_mode": render_mode})
+        self.config: dict[str, Any] = self.config_schema.make(
+            {**config, "render_mode": render_mode}
+        )
         c = self.config
         self.render_mode: str | None = c["render_mode"]
-        self.limits = RobotLimits(max_speed=c["max_speed"], omega_max=c["omega_max"],
-                                  speed_gain=c["speed_gain"], tau0=c["tau0"], tau1=c["tau1"])
+        self.limits = RobotLimits(
+            max_speed=c["max_speed"],
+            omega_max=c["omega_max"],
+            speed_gain=c["speed_gain"],
+            tau0=c["tau0"],
+            tau1=c["tau1"],
+        )
         self.final_time: float = c["final_time"]
         self.dt: float = c["final_time"] / c["num_intervals"]
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.dt}
@@ -232,21 +242,22 @@ class TravNavEnv(gym.Env):
         high = [reach, reach, 1.0, 1.0, c["max_speed"], 1.0, gradient, gradient, c["time_limit"]]
         self._low = np.array(low + [0.0] * patch**2, dtype=np.float32)
         self._high = np.array(high + [1.0] * patch**2, dtype=np.float32)
-        vector_space = spaces.Box(self._low, self._high, dtype=np.float32)
         self._goal_mode = c["obs_mode"] == "goal"
         if self._goal_mode:
             # only goal-mode envs have compute_reward: SB3 takes its presence for a GoalEnv
             self.compute_reward = self.goal_reward
-            self._low[:4] = -1.0
+            self._low[:4] = -1.0  # (sin theta, cos theta, 0, 0) instead of the goal entries
             self._high[:4] = 1.0
             position = spaces.Box(np.array([b[0], b[2]]), np.array([b[1], b[3]]), dtype=np.float64)
-            self.observation_space = spaces.Dict({
-                "observation": spaces.Box(self._low, self._high, dtype=np.float32),
-                "achieved_goal": position,
-                "desired_goal": position,
-            })
+            self.observation_space = spaces.Dict(
+                {
+                    "observation": spaces.Box(self._low, self._high, dtype=np.float32),
+                    "achieved_goal": position,
+                    "desired_goal": position,
+                }
+            )
         else:
-            self.observation_space = vector_space
+            self.observation_space = spaces.Box(self._low, self._high, dtype=np.float32)
         self._position_low = np.array([b[0], b[2]])
         self._position_high = np.array([b[1], b[3]])
 
@@ -262,9 +273,18 @@ class TravNavEnv(gym.Env):
         self._tau1 = c["tau1"]
         self._max_speed, self._omega_max = c["max_speed"], c["omega_max"]
         self._goal_tolerance = c["goal_tolerance"]
-        self._reward_weights = tuple(c[k] for k in (
-            "w_control", "w_traversability", "w_speed_excess", "w_progress", "success_bonus",
-            "nta_penalty", "out_of_bounds_penalty"))
+        self._reward_weights = tuple(
+            c[k]
+            for k in (
+                "w_control",
+                "w_traversability",
+                "w_speed_excess",
+                "w_progress",
+                "success_bonus",
+                "nta_penalty",
+                "out_of_bounds_penalty",
+            )
+        )
         self._paper: Scenario | None = None
         self._renderer = None
         self._window = None
@@ -299,7 +319,7 @@ class TravNavEnv(gym.Env):
         return 0.5 * (a_speed + 1.0) * self._max_speed, a_turn * self._omega_max
 
     def action_from_control(self, control: ArrayLike) -> NDArray[np.float32]:
-        """The action in ``[-1, 1]^2`` (float32) of ``(u1, u2)``; out-of-range controls are clipped."""
+        """The action in ``[-1, 1]^2`` (float32) of ``(u1, u2)``, clipped into the box."""
         u = np.asarray(control, dtype=float)
         if u.shape != (2,) or not np.all(np.isfinite(u)):
             raise ValueError(f"control must be 2 finite numbers (u1, u2), got {control!r}")
@@ -314,10 +334,10 @@ class TravNavEnv(gym.Env):
         super().reset(seed=seed)
         self.scenario = self._make_scenario(options or {})
         self.spline = BSplineSurface.from_map(self.scenario.map, fit=self.config["fit"])
-        self._pack_episode()
         start, goal = self.scenario.start, self.scenario.goal
         self._x, self._y, self._theta = float(start[0]), float(start[1]), float(start[2])
         self._goal_x, self._goal_y = float(goal[0]), float(goal[1])
+        self._pack_episode()
         self._bounds = self.scenario.map.bounds
         self._terrain_at = self.scenario.terrain.value_at
         self._traversability = self._terrain_at(self._x, self._y)
@@ -328,8 +348,12 @@ class TravNavEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.start_episode(self.scenario)
         observation = self._observation()
-        info = {"scenario": self.scenario.name, "speed_limit": self._speed_limit,
-                "traversability": self._traversability, "distance_to_goal": self._distance}
+        info = {
+            "scenario": self.scenario.name,
+            "speed_limit": self._speed_limit,
+            "traversability": self._traversability,
+            "distance_to_goal": self._distance,
+        }
         if self.render_mode == "human":
             self.render()
         return observation, info
@@ -339,7 +363,7 @@ class TravNavEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         speed_command, turn_rate = self.control_from_action(action)
         speed_limit, t_node, s_node = self._speed_limit, self._traversability, self._spline_value
-        speed_excess = max(speed_command - speed_limit, 0.0)
+        speed_excess = speed_command - speed_limit if speed_command > speed_limit else 0.0
         speed = speed_command - speed_excess if self._clip_speed else speed_command
 
         x0, y0, goal_x, goal_y = self._x, self._y, self._goal_x, self._goal_y
@@ -351,7 +375,7 @@ class TravNavEnv(gym.Env):
             x, y, theta = dubins_exact_step(x, y, theta, speed, turn_rate, substep_dt)
             substeps += 1
             t_here = terrain_at(x, y)
-            t_max = max(t_max, t_here)
+            t_max = t_here if t_here > t_max else t_max
             if not (x_lo <= x <= x_hi and y_lo <= y <= y_hi):
                 out_of_bounds = True
                 break
@@ -367,12 +391,12 @@ class TravNavEnv(gym.Env):
         distance = math.hypot(goal_x - x, goal_y - y)
 
         w_control, w_traversability, w_excess, w_progress, bonus, nta_penalty, oob_penalty = (
-            self._reward_weights)
+            self._reward_weights
+        )
         cost_control = speed * speed + turn_rate * turn_rate
         reward_stage = -(w_control * cost_control + w_traversability * t_node) * self.dt
         reward_excess = 0.0 if self._clip_speed else -w_excess * speed_excess * self.dt
         reward_terminal = -nta_penalty if nta else (-oob_penalty if out_of_bounds else 0.0)
-        reward_fixed = reward_stage + reward_excess + reward_terminal
         reward_progress = w_progress * (self._distance - distance)
         reward_success = bonus if success else 0.0
         self._distance = distance
@@ -381,23 +405,35 @@ class TravNavEnv(gym.Env):
 
         observation = self._observation()
         info = {
-            "is_success": success, "nta": nta, "out_of_bounds": out_of_bounds,
-            "speed_limit": speed_limit, "speed_excess": speed_excess,
-            "speed_command": speed_command, "speed": speed, "turn_rate": turn_rate,
-            "traversability": t_here, "max_traversability": t_max,
-            "cost_control": cost_control, "cost_traversability": t_node,
+            "is_success": success,
+            "nta": nta,
+            "out_of_bounds": out_of_bounds,
+            "speed_limit": speed_limit,
+            "speed_excess": speed_excess,
+            "speed": speed,
+            "turn_rate": turn_rate,
+            "traversability": t_here,
+            "max_traversability": t_max,
+            "cost_control": cost_control,
+            "cost_traversability": t_node,
             "spline_traversability": s_node,
-            "reward_stage": reward_stage, "reward_speed_excess": reward_excess,
-            "reward_terminal": reward_terminal, "reward_fixed": reward_fixed,
-            "reward_progress": reward_progress, "reward_success": reward_success,
-            "distance_to_goal": distance, "previous_position": (x0, y0),
+            "reward_stage": reward_stage,
+            "reward_speed_excess": reward_excess,
+            "reward_terminal": reward_terminal,
+            "reward_progress": reward_progress,
+            "reward_success": reward_success,
+            "distance_to_goal": distance,
+            "previous_position": (x0, y0),
             "time": self._substeps_done * self._substep_dt,
         }
         if self._goal_mode:
             reward = self.goal_reward(
-                observation["achieved_goal"], observation["desired_goal"], info)
+                observation["achieved_goal"], observation["desired_goal"], info
+            )
         else:
-            reward = reward_fixed + reward_progress + reward_success
+            reward = (
+                reward_stage + reward_excess + reward_terminal + reward_progress + reward_success
+            )
         if self.render_mode is not None:
             self._path_x.append(x)
             self._path_y.append(y)
@@ -411,20 +447,28 @@ class TravNavEnv(gym.Env):
         """The step reward for goal positions ``(..., 2)`` (metres), batched over leading axes.
 
         ``info`` is the step's info dict, or an array/sequence of them (one per
-        batch entry). The goal-free part (``reward_fixed``: stage cost,
-        speed-excess and terminal penalties) comes from ``info``; the progress from
+        batch entry). The goal-free terms (``reward_stage``, ``reward_speed_excess``,
+        ``reward_terminal``) come from ``info``; the progress from
         ``info["previous_position"]`` to ``achieved_goal`` and the success bonus are
         recomputed for ``desired_goal``.
         """
         achieved = np.asarray(achieved_goal, dtype=float)
         desired = np.asarray(desired_goal, dtype=float)
-        infos = [info] if isinstance(info, Mapping) else list(np.asarray(info, dtype=object).ravel())
+        infos = (
+            [info] if isinstance(info, Mapping) else list(np.asarray(info, dtype=object).ravel())
+        )
         try:
-            fixed = np.array([i["reward_fixed"] for i in infos], dtype=float)
+            fixed = np.array(
+                [
+                    (i["reward_stage"], i["reward_speed_excess"], i["reward_terminal"])
+                    for i in infos
+                ],
+                dtype=float,
+            )
             previous = np.array([i["previous_position"] for i in infos], dtype=float)
         except (KeyError, TypeError):
             raise ValueError(
-                "compute_reward needs the step info (keys 'reward_fixed', 'previous_position'); "
+                "compute_reward needs the step info (reward terms and 'previous_position'); "
                 "with SB3's HerReplayBuffer pass replay_buffer_kwargs={'copy_info_dict': True}"
             ) from None
         shape = np.broadcast_shapes(achieved.shape, desired.shape)[:-1]
@@ -432,8 +476,11 @@ class TravNavEnv(gym.Env):
         d_before = np.hypot(previous[..., 0] - desired[..., 0], previous[..., 1] - desired[..., 1])
         d_after = np.hypot(achieved[..., 0] - desired[..., 0], achieved[..., 1] - desired[..., 1])
         c = self.config
-        reward = (fixed.reshape(shape) + c["w_progress"] * (d_before - d_after)
-                  + np.where(d_after <= c["goal_tolerance"], c["success_bonus"], 0.0))
+        reward = (
+            (fixed[:, 0] + fixed[:, 1] + fixed[:, 2]).reshape(shape)
+            + c["w_progress"] * (d_before - d_after)
+            + np.where(d_after <= c["goal_tolerance"], c["success_bonus"], 0.0)
+        )
         return float(reward) if reward.ndim == 0 else reward
 
     def render(self) -> NDArray[np.uint8] | None:
@@ -445,8 +492,9 @@ class TravNavEnv(gym.Env):
         if self._renderer is None:
             from trav_env.envs.rendering import EpisodeRenderer
 
-            self._renderer = EpisodeRenderer(self.config["render_size"], self.limits.tau1,
-                                             self.config["goal_tolerance"])
+            self._renderer = EpisodeRenderer(
+                self.config["render_size"], self.limits.tau1, self.config["goal_tolerance"]
+            )
             self._renderer.start_episode(self.scenario)
         frame = self._renderer.frame(self._path_x, self._path_y, self._theta)
         if self.render_mode == "rgb_array":
@@ -470,25 +518,51 @@ class TravNavEnv(gym.Env):
         """Pack the episode's fixed arrays for :func:`_observe` (layout in its docstring)."""
         coef = self.spline.coefficients
         m = self.scenario.map
-        header = [self._low.size, self._patch_offsets.shape[0], *coef.shape, *m.shape,
-                  self.spline.x[0], self.spline.y[0], 1.0 / self.spline.h]
-        self._packed = np.concatenate([
-            np.array(header, dtype=float), self._low, self._high, self._patch_offsets.ravel(),
-            np.zeros(5 * self._patch_offsets.shape[0]), coef.ravel(), m.values.ravel(), m.x, m.y,
-        ])
+        header = [
+            self._low.size,
+            self._patch_offsets.shape[0],
+            *coef.shape,
+            *m.shape,
+            self.spline.x[0],
+            self.spline.y[0],
+            1.0 / self.spline.h,
+            self._goal_x,
+            self._goal_y,
+            float(self._goal_mode),
+        ]
+        self._packed = np.concatenate(
+            [
+                np.array(header, dtype=float),
+                self._low,
+                self._high,
+                self._patch_offsets.ravel(),
+                np.zeros(5),
+                coef.ravel(),
+                m.values.ravel(),
+                m.x,
+                m.y,
+            ]
+        )
 
     def _observation(self) -> Any:
         time_left = (self._substep_budget - self._substeps_done) * self._substep_dt
-        self._spline_value = _observe(self._obs, self._packed, self._x, self._y, self._theta,
-                                      self._goal_x, self._goal_y, self._speed_limit, time_left,
-                                      self._goal_mode)
+        self._spline_value = _observe(
+            self._obs,
+            self._packed,
+            self._x,
+            self._y,
+            self._theta,
+            self._speed_limit,
+            time_left,
+        )
         if not self._goal_mode:
             return self._obs.copy()
         return {
             "observation": self._obs.copy(),
             "achieved_goal": np.clip((self._x, self._y), self._position_low, self._position_high),
-            "desired_goal": np.clip((self._goal_x, self._goal_y), self._position_low,
-                                    self._position_high),
+            "desired_goal": np.clip(
+                (self._goal_x, self._goal_y), self._position_low, self._position_high
+            ),
         }
 
     def _make_scenario(self, options: Mapping[str, Any]) -> Scenario:
@@ -512,7 +586,9 @@ class TravNavEnv(gym.Env):
         if "start" not in options and "goal" not in options:
             return base
         bounds, tau1 = base.map.bounds, self.limits.tau1
-        start = check_endpoint(options.get("start", base.start), base.terrain, bounds, tau1, "start")
+        start = check_endpoint(
+            options.get("start", base.start), base.terrain, bounds, tau1, "start"
+        )
         goal = check_endpoint(options.get("goal", base.goal), base.terrain, bounds, tau1, "goal")
         return Scenario(base.terrain, base.map, start, goal, base.name)
 
@@ -529,9 +605,17 @@ class TravNavEnv(gym.Env):
     def _random_scenario(self) -> Scenario:
         c = self.config
         seeds = c["terrain_seeds"]
-        kwargs = dict(bounds=c["bounds"], h=c["h"], octaves=c["octaves"], scale=c["terrain_scale"],
-                      tau0=c["tau0"], tau1=c["tau1"], epsilon=c["epsilon"],
-                      min_distance=c["min_distance"], border_margin=c["border_margin"])
+        kwargs = dict(
+            bounds=c["bounds"],
+            h=c["h"],
+            octaves=c["octaves"],
+            scale=c["terrain_scale"],
+            tau0=c["tau0"],
+            tau1=c["tau1"],
+            epsilon=c["epsilon"],
+            min_distance=c["min_distance"],
+            border_margin=c["border_margin"],
+        )
         if seeds is None:
             return random_scenario(self.np_random, **kwargs)
         tried = []
@@ -541,5 +625,7 @@ class TravNavEnv(gym.Env):
                 return random_scenario(self.np_random, terrain_seed=terrain_seed, **kwargs)
             except RuntimeError:
                 tried.append(terrain_seed)
-        raise RuntimeError(f"terrain seeds {sorted(set(tried))} give no solvable start/goal pair; "
-                           f"relax min_distance, tau0 or border_margin")
+        raise RuntimeError(
+            f"terrain seeds {sorted(set(tried))} give no solvable start/goal pair; "
+            f"relax min_distance, tau0 or border_margin"
+        )

@@ -25,7 +25,7 @@ from trav_env.envs.config import (
     nonnegative_float,
     positive_int,
 )
-from trav_env.envs.plan_cache import PlanCache, cached_plan
+from trav_env.envs.plan_cache import PlanCache
 from trav_env.envs.travnav import TravNavEnv
 
 __all__ = ["TRAVTRACK_SCHEMA", "TravTrackEnv"]
@@ -63,10 +63,6 @@ def _planner_overrides(value: Any) -> dict[str, Any]:
 
 def _check_track(config: dict[str, Any]) -> None:
     """TravTrack relations; runs before TravNav's so it can derive ``time_limit``."""
-    if config["obs_mode"] != "vector":
-        raise ValueError(
-            f"invalid config obs_mode={config['obs_mode']!r}: TravTrack-v0 has only 'vector'"
-        )
     window = config["final_time"] + config["grace_time"]
     if config["time_limit"] is None:
         config["time_limit"] = window
@@ -106,13 +102,23 @@ _TRACK_OPTIONS = {
 _base = TRAVNAV_SCHEMA.extend(options=_TRACK_OPTIONS)
 
 #: The configuration of ``TravTrack-v0``: every ``TravNav-v0`` key plus the tracking keys.
-#: ``time_limit`` defaults to ``final_time + grace_time``; ``obs_mode`` must be ``"vector"``.
+#: ``time_limit`` defaults to ``final_time + grace_time``.
 TRAVTRACK_SCHEMA = ConfigSchema(_base.options, checks=[_check_track, *TRAVNAV_SCHEMA.checks])
 
 #: Entries per previewed reference state: forward, left (m), heading difference (rad).
 _PREVIEW_WIDTH = 3
 #: Tracking entries before the preview.
 _TRACK_HEAD = 5
+
+
+def _goal_free_reward(info: dict[str, Any]) -> float:
+    """The reward terms that do not depend on the goal: tracking, heading, effort, terminal."""
+    return (
+        info["reward_tracking"]
+        + info["reward_heading"]
+        + info["reward_effort"]
+        + info["reward_terminal"]
+    )
 
 
 def _wrap(angle: float) -> float:
@@ -128,7 +134,8 @@ class TravTrackEnv(TravNavEnv):
 
     | entries        | meaning                                                   | bounds        |
     |----------------|-----------------------------------------------------------|---------------|
-    | 0, 1           | reference position now, body frame (forward, left), m     | +- diagonal   |
+    | 0, 1           | tracking error: reference position now relative to the    | +- diagonal   |
+    |                | robot, body frame (forward, left), m                      |               |
     | 2              | heading error ``wrap(theta_ref - theta)``, rad            | [-pi, pi]     |
     | 3, 4           | reference controls now ``(u1_ref, u2_ref)``, m/s, rad/s   | actuator box  |
     | 5 + 3j .. +2   | reference state ``(j + 1) * preview_stride`` periods      | +- diagonal,  |
@@ -136,14 +143,20 @@ class TravTrackEnv(TravNavEnv):
 
     for ``j = 0 .. preview_steps - 1``. "Now" is the env's time; the reference is the
     plan's nodes interpolated linearly (states) and by first-order hold (controls), held
-    at its last node after ``tf``.
+    at its last node after ``tf``. With ``obs_mode="goal"`` this vector is the
+    ``observation`` entry of TravNav's goal ``Dict`` (``achieved_goal`` and
+    ``desired_goal`` are positions), and ``compute_reward``
+    (:meth:`tracking_goal_reward`) recomputes the success bonus for any goal, for HER.
 
     ## Rewards
     ``-(w_tracking |p - p_ref|^2 + w_heading dtheta^2 + w_effort (u1^2 + u2^2)) dt``
     after the step, ``- nta_penalty`` on entering the NTA, ``- out_of_bounds_penalty``
     on leaving the bounds, ``+ success_bonus`` on reaching the goal. ``info`` adds
     ``tracking_error`` (m), ``heading_error`` (rad), ``reward_tracking``,
-    ``reward_heading``, ``reward_effort`` and ``reference_status`` to TravNav's keys.
+    ``reward_heading``, ``reward_effort`` and ``reference_status`` to TravNav's keys;
+    ``reset``'s ``info`` adds ``reference_status``, ``reference_cost`` (the paper's cost of
+    the plan on the spline) and ``reference_defect`` (its largest dynamics defect, m: a
+    plan SCvx stopped at its iteration limit may not be exactly drivable).
 
     ## Episode end
     As ``TravNav-v0`` (NTA, out of bounds, goal within ``goal_tolerance``), truncated at
@@ -152,9 +165,12 @@ class TravTrackEnv(TravNavEnv):
 
     ## Reference plans
     Planned at reset with SCvx on the episode's spline over ``(final_time,
-    num_intervals)`` and cached per scenario (:class:`~trav_env.envs.plan_cache.PlanCache`,
-    keyed by the map, start, goal and planner settings; ``plan_cache_dir``,
-    ``plan_cache_disk``): a reset of a scenario seen before costs no planning. The plan
+    num_intervals)``, with the expert's fallbacks when SCvx leaves a plan that is not
+    drivable (:class:`~baselines.expert.FallbackPlanner`: another initial guess, then a
+    relaxed goal heading; no turn on the spot, so the reference starts at ``t = 0``), and
+    cached per scenario (:class:`~trav_env.envs.plan_cache.PlanCache`, keyed by the map,
+    start, goal and planner settings; ``plan_cache_dir``, ``plan_cache_disk``): a reset
+    of a scenario seen before costs no planning. The plan
     is :attr:`reference` on ``env.unwrapped`` (a :class:`~baselines.result.PlanResult`);
     :meth:`reference_at` evaluates it at any time.
 
@@ -175,16 +191,29 @@ class TravTrackEnv(TravNavEnv):
         track_high = [reach, reach, math.pi, limits.max_speed, limits.omega_max]
         preview_low = [-reach, -reach, -math.pi] * c["preview_steps"]
         preview_high = [reach, reach, math.pi] * c["preview_steps"]
-        base = self.observation_space
         self._track_low = np.array(track_low + preview_low, dtype=np.float32)
         self._track_high = np.array(track_high + preview_high, dtype=np.float32)
-        self.observation_space = spaces.Box(
-            np.concatenate([base.low, self._track_low]),
-            np.concatenate([base.high, self._track_high]),
+        self._goal_conditioned = isinstance(self.observation_space, spaces.Dict)
+        base = self.observation_space
+        vector = base["observation"] if self._goal_conditioned else base
+        augmented = spaces.Box(
+            np.concatenate([vector.low, self._track_low]),
+            np.concatenate([vector.high, self._track_high]),
             dtype=np.float32,
         )
+        if self._goal_conditioned:
+            self.compute_reward = self.tracking_goal_reward  # TravNav's goal_reward is not ours
+            self.observation_space = spaces.Dict(
+                {
+                    "observation": augmented,
+                    "achieved_goal": base["achieved_goal"],
+                    "desired_goal": base["desired_goal"],
+                }
+            )
+        else:
+            self.observation_space = augmented
         self.plan_cache = PlanCache(c["plan_cache_dir"], disk=c["plan_cache_disk"])
-        self._planner: Any = None
+        self._planners: Any = None
         #: The episode's reference plan (set by :meth:`reset`).
         self.reference: PlanResult | None = None
         self._preview_offsets = np.arange(1, c["preview_steps"] + 1) * c["preview_stride"] * self.dt
@@ -192,13 +221,13 @@ class TravTrackEnv(TravNavEnv):
     # ------------------------------------------------------------------ public API
 
     @property
-    def planner(self) -> Any:
-        """The :class:`~baselines.scvx.SCvxPlanner` of the references (made on first use)."""
-        if self._planner is None:
-            from baselines.expert import planner_for_env
+    def planners(self) -> Any:
+        """The :class:`~baselines.expert.FallbackPlanner` of the references (made on first use)."""
+        if self._planners is None:
+            from baselines.expert import FallbackPlanner
 
-            self._planner = planner_for_env(self, **self.config["planner"])
-        return self._planner
+            self._planners = FallbackPlanner(plan_cache=self.plan_cache, **self.config["planner"])
+        return self._planners
 
     def reference_at(self, time: float | ArrayLike) -> tuple[NDArray[np.float64], ...]:
         """Reference ``(states (..., 3), controls (..., 2))`` at ``time`` seconds.
@@ -220,16 +249,7 @@ class TravTrackEnv(TravNavEnv):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         observation, info = super().reset(seed=seed, options=options)
-        c = self.config
-        plan = cached_plan(
-            self.plan_cache,
-            self.planner,
-            self.scenario,
-            self.spline,
-            final_time=self.final_time,
-            num_intervals=c["num_intervals"],
-            fit=c["fit"],
-        )
+        plan, _ = self.planners.plan(self, allow_turn=False)
         if plan.status is PlanStatus.SOLVER_ERROR or not (
             np.all(np.isfinite(plan.X)) and np.all(np.isfinite(plan.U))
         ):
@@ -237,8 +257,15 @@ class TravTrackEnv(TravNavEnv):
                 f"SCvx gave no usable reference for scenario {self.scenario.name!r} "
                 f"(status {plan.status.value})"
             )
+        from baselines.expert import plan_defect
+
         self.reference = plan
-        info = {**info, "reference_status": plan.status.value, "reference_cost": plan.cost}
+        info = {
+            **info,
+            "reference_status": plan.status.value,
+            "reference_cost": plan.cost,
+            "reference_defect": plan_defect(plan),
+        }
         return self._augment(observation), info
 
     def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -254,13 +281,6 @@ class TravTrackEnv(TravNavEnv):
         reward_tracking = -c["w_tracking"] * tracking_error**2 * self.dt
         reward_heading = -c["w_heading"] * heading_error**2 * self.dt
         reward_effort = -c["w_effort"] * effort * self.dt
-        reward = (
-            reward_tracking
-            + reward_heading
-            + reward_effort
-            + info["reward_terminal"]
-            + info["reward_success"]
-        )
         info.update(
             tracking_error=tracking_error,
             heading_error=heading_error,
@@ -269,12 +289,54 @@ class TravTrackEnv(TravNavEnv):
             reward_effort=reward_effort,
             reference_status=self.reference.status.value,
         )
-        return self._augment(observation), float(reward), terminated, truncated, info
+        if self._goal_conditioned:
+            reward = float(
+                self.tracking_goal_reward(
+                    observation["achieved_goal"], observation["desired_goal"], info
+                )
+            )
+        else:
+            reward = _goal_free_reward(info) + info["reward_success"]
+        return self._augment(observation), reward, terminated, truncated, info
+
+    def tracking_goal_reward(
+        self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any
+    ) -> float | NDArray[np.float64]:
+        """The step reward for goal positions ``(..., 2)`` (metres), batched over leading axes.
+
+        ``compute_reward`` of ``obs_mode="goal"`` (for HER). The tracking, heading, effort
+        and terminal terms come from the step ``info`` (one dict, or an array of them);
+        the success bonus is recomputed for ``desired_goal``.
+        """
+        achieved = np.asarray(achieved_goal, dtype=float)
+        desired = np.asarray(desired_goal, dtype=float)
+        infos = [info] if isinstance(info, dict) else list(np.asarray(info, dtype=object).ravel())
+        try:
+            fixed = np.array([_goal_free_reward(i) for i in infos], dtype=float)
+        except (KeyError, TypeError):
+            raise ValueError(
+                "compute_reward needs the step info (the reward terms); with SB3's "
+                "HerReplayBuffer pass replay_buffer_kwargs={'copy_info_dict': True}"
+            ) from None
+        shape = np.broadcast_shapes(achieved.shape, desired.shape)[:-1]
+        distance = np.hypot(achieved[..., 0] - desired[..., 0], achieved[..., 1] - desired[..., 1])
+        c = self.config
+        reward = fixed.reshape(shape) + np.where(
+            distance <= c["goal_tolerance"], c["success_bonus"], 0.0
+        )
+        return float(reward) if reward.ndim == 0 else reward
 
     # ------------------------------------------------------------------ internals
 
-    def _augment(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
+    def _augment(self, observation: Any) -> Any:
         """TravNav's observation followed by the tracking entries (layout in the class doc)."""
+        if self._goal_conditioned:
+            vector = observation["observation"]
+            return {**observation, "observation": np.concatenate([vector, self._tracking()])}
+        return np.concatenate([observation, self._tracking()])
+
+    def _tracking(self) -> NDArray[np.float32]:
+        """The tracking entries of the observation (layout in the class doc)."""
         x, y, theta = self.state
         cos_t, sin_t = math.cos(theta), math.sin(theta)
         times = np.concatenate([[self.time], self.time + self._preview_offsets])
@@ -285,7 +347,6 @@ class TravTrackEnv(TravNavEnv):
         heading = (states[:, 2] - theta + math.pi) % (2.0 * math.pi) - math.pi
         head = [forward[0], left[0], heading[0], controls[0, 0], controls[0, 1]]
         preview = np.stack([forward[1:], left[1:], heading[1:]], axis=-1).ravel()
-        track = np.clip(
+        return np.clip(
             np.concatenate([head, preview]).astype(np.float32), self._track_low, self._track_high
         )
-        return np.concatenate([observation, track])

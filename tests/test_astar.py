@@ -1,0 +1,103 @@
+"""Grid A* against a brute-force Dijkstra on independently built graphs."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
+
+from baselines.astar import astar_path
+from trav_env.maps import TraversabilityMap
+
+
+def _grid_map(values: np.ndarray, h: float = 0.5) -> TraversabilityMap:
+    nx, ny = values.shape
+    return TraversabilityMap(values, np.arange(nx) * h, np.arange(ny) * h)
+
+
+def _brute_force_cost(
+    values: np.ndarray, h: float, limit: float, start, goal, weight: float
+) -> float:
+    """Dijkstra on the 8-connected graph (no corner cutting), built here from scratch."""
+    nx, ny = values.shape
+    free = values <= limit
+    rows, cols, costs = [], [], []
+    for i in range(nx):
+        for j in range(ny):
+            if not free[i, j]:
+                continue
+            for di in (-1, 0, 1):
+                for dj in (-1, 0, 1):
+                    a, b = i + di, j + dj
+                    if (di, dj) == (0, 0) or not (0 <= a < nx and 0 <= b < ny) or not free[a, b]:
+                        continue
+                    if di != 0 and dj != 0 and not (free[a, j] and free[i, b]):
+                        continue
+                    length = h * math.sqrt(di * di + dj * dj)
+                    rows.append(i * ny + j)
+                    cols.append(a * ny + b)
+                    costs.append(length * (weight + 0.5 * (values[i, j] + values[a, b])))
+    graph = sp.csr_array((costs, (rows, cols)), shape=(nx * ny, nx * ny))
+    dist = dijkstra(graph, indices=start[0] * ny + start[1])
+    return float(dist[goal[0] * ny + goal[1]])
+
+
+def _path_cost(path: np.ndarray, tmap: TraversabilityMap, weight: float) -> float:
+    idx = np.rint((path - [tmap.x[0], tmap.y[0]]) / tmap.h).astype(int)
+    total = 0.0
+    for (i, j), (a, b) in itertools.pairwise(idx):
+        assert max(abs(a - i), abs(b - j)) == 1, "consecutive waypoints must be grid neighbours"
+        length = tmap.h * math.hypot(a - i, b - j)
+        total += length * (weight + 0.5 * (tmap.values[i, j] + tmap.values[a, b]))
+    return total
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("weight", [1.0, 0.2])
+def test_astar_is_optimal_on_random_grids(seed: int, weight: float) -> None:
+    rng = np.random.default_rng(seed)
+    values = rng.uniform(0.0, 1.0, size=(9, 11))
+    values[0, 0] = values[-1, -1] = 0.1
+    limit = 0.8
+    tmap = _grid_map(values)
+    expected = _brute_force_cost(values, tmap.h, limit, (0, 0), (8, 10), weight)
+    if not np.isfinite(expected):
+        with pytest.raises(ValueError, match="no path"):
+            astar_path(tmap, (0.0, 0.0), (4.0, 5.0), limit, length_weight=weight)
+        return
+    path = astar_path(tmap, (0.0, 0.0), (4.0, 5.0), limit, length_weight=weight)
+    assert np.allclose(path[0], (0.0, 0.0)) and np.allclose(path[-1], (4.0, 5.0))
+    idx = np.rint(path / tmap.h).astype(int)
+    assert np.all(values[idx[:, 0], idx[:, 1]] <= limit)
+    assert _path_cost(path, tmap, weight) == pytest.approx(expected, rel=1e-12)
+
+
+def test_astar_goes_around_a_wall_without_cutting_corners() -> None:
+    values = np.zeros((7, 7))
+    values[3, :6] = 1.0  # a wall with a gap at j = 6
+    values[2, 5] = 1.0  # corner-cutting through (2,6)-(3,5)... must not happen
+    tmap = _grid_map(values, h=1.0)
+    path = astar_path(tmap, (0.0, 0.0), (6.0, 0.0), 0.5)
+    idx = np.rint(path).astype(int)
+    assert np.all(values[idx[:, 0], idx[:, 1]] <= 0.5)
+    assert any(j == 6 for _, j in idx), "the only way through is the gap"
+    expected = _brute_force_cost(values, 1.0, 0.5, (0, 0), (6, 0), 1.0)
+    assert _path_cost(path, tmap, 1.0) == pytest.approx(expected)
+
+
+def test_astar_errors() -> None:
+    values = np.zeros((5, 5))
+    values[2, :] = 1.0
+    tmap = _grid_map(values, h=1.0)
+    with pytest.raises(ValueError, match="no path"):
+        astar_path(tmap, (0.0, 0.0), (4.0, 4.0), 0.5)
+    with pytest.raises(ValueError, match="forbidden_above"):
+        astar_path(tmap, (2.0, 1.0), (4.0, 4.0), 0.5)
+    with pytest.raises(ValueError, match="outside the map bounds"):
+        astar_path(tmap, (-3.0, 0.0), (4.0, 4.0), 0.5)
+    with pytest.raises(ValueError, match="length_weight"):
+        astar_path(tmap, (0.0, 0.0), (1.0, 1.0), 0.5, length_weight=0.0)

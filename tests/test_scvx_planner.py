@@ -1,0 +1,203 @@
+"""SCvx on the paper's scenario, checked independently (solve_ivp, scipy's NdBSpline, eq. (9))."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from baselines.result import PlanStatus
+from baselines.scvx import SCvxConfig, SCvxPlanner
+from baselines.scvx.discretization import Discretizer
+from trav_env.dynamics import DubinsCar
+from trav_env.scenarios import PAPER, paper_scenario
+from trav_env.spline import BSplineSurface
+
+EPSILON = PAPER["epsilon"]
+LIMITS = PAPER["limits"]
+TOL = 1e-6
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return paper_scenario()
+
+
+@pytest.fixture(scope="module")
+def spline(scenario):
+    return BSplineSurface.from_map(scenario.map)
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return SCvxPlanner()
+
+
+@pytest.fixture(scope="module")
+def paper_plans(planner, scenario, spline):
+    return {
+        tf: planner.plan(
+            spline, scenario.start, scenario.goal, final_time=tf, traversability_map=scenario.map
+        )
+        for tf in PAPER["final_times"]
+    }
+
+
+def _flow_defects(result) -> np.ndarray:
+    """Integrate each interval under the FOH controls with scipy, from the plan's node."""
+    t, X, U = result.t, result.X, result.U
+
+    def rhs(time, state, k):
+        s = (time - t[k]) / (t[k + 1] - t[k])
+        u1, u2 = (1.0 - s) * U[k] + s * U[k + 1]
+        return [u1 * math.cos(state[2]), u1 * math.sin(state[2]), u2]
+
+    out = np.empty((result.num_intervals, 3))
+    for k in range(result.num_intervals):
+        sol = solve_ivp(
+            rhs, (t[k], t[k + 1]), X[k], args=(k,), rtol=1e-12, atol=1e-13, method="DOP853"
+        )
+        out[k] = sol.y[:, -1] - X[k + 1]
+    return out
+
+
+def _speed_limit(traversability: np.ndarray) -> np.ndarray:
+    """Eq. (9) written out here, independently of RobotLimits."""
+    excess = np.maximum(traversability - LIMITS.tau0, 0.0)
+    return LIMITS.max_speed / (1.0 + LIMITS.speed_gain * excess)
+
+
+@pytest.mark.parametrize("tf", PAPER["final_times"])
+def test_paper_plans_converge_and_satisfy_every_constraint(tf, paper_plans, scenario, spline):
+    result = paper_plans[tf]
+    assert result.status is PlanStatus.CONVERGED, result.settings.get("message")
+    X, U = result.X, result.U
+    assert X.shape == (41, 3) and U.shape == (41, 2)
+    assert np.allclose(result.t, np.linspace(0.0, tf, 41))
+    # dynamics: independent fine integration of the FOH controls
+    assert np.abs(_flow_defects(result)).max() < 1e-6
+    # map values from scipy's NdBSpline of the same coefficients
+    t_nodes = spline.to_scipy()(X[:, :2])
+    assert np.all(t_nodes <= LIMITS.tau1 - EPSILON + TOL)  # (13) with alpha = 0
+    assert np.all(U[:, 0] <= _speed_limit(t_nodes + EPSILON) + TOL)  # (14)
+    assert np.all(U[:, 0] >= -TOL)
+    assert np.all(np.abs(U[:, 1]) <= LIMITS.omega_max + TOL)
+    b = PAPER["bounds"]
+    assert np.all((X[:, 0] >= b[0] - TOL) & (X[:, 0] <= b[1] + TOL))
+    assert np.all((X[:, 1] >= b[2] - TOL) & (X[:, 1] <= b[3] + TOL))
+    assert np.allclose(X[0], scenario.start, atol=TOL)
+    assert np.allclose(X[-1, :2], scenario.goal[:2], atol=TOL)
+    assert math.cos(X[-1, 2] - scenario.goal[2]) == pytest.approx(1.0, abs=1e-12)
+    assert np.allclose(U[0], 0.0, atol=TOL) and np.allclose(U[-1], 0.0, atol=TOL)
+    # the reported cost is the paper's objective, recomputed here
+    expected = float(np.sum(U[:-1] ** 2) + np.sum(t_nodes[:-1]))
+    assert result.cost == pytest.approx(expected, rel=1e-9)
+    # the planner's own margins agree with this independent check
+    assert all(float(np.min(m)) >= -TOL for m in result.margins.values())
+    assert len(result.history) == result.iterations == len(result.iteration_times_s)
+
+
+def test_verify_integrates_on_the_true_terrain(paper_plans, scenario):
+    result = paper_plans[8.0]
+    report = result.verify(scenario.terrain, LIMITS, substeps=20)
+    # the dense integration follows the plan's nodes
+    assert report.max_state_error < 1e-4
+    # the true terrain along the continuous path, sampled here independently at the nodes
+    node_values = scenario.terrain(result.X[:, 0], result.X[:, 1])
+    assert report.max_traversability >= node_values.max() - 1e-3
+    assert report.enters_nta == (report.max_traversability > LIMITS.tau1)
+    assert report.samples == 2 * 20 * result.num_intervals + 1
+    with pytest.raises(ValueError, match="substeps"):
+        result.verify(scenario.terrain, LIMITS, substeps=0)
+
+
+def test_subproblem_is_dpp_and_cached_per_size(scenario, spline):
+    planner = SCvxPlanner(max_iterations=2)
+    for tf in (9.0, 10.0):
+        planner.plan(spline, scenario.start, scenario.goal, final_time=tf)
+    cache = planner._solver._cache
+    assert len(cache) == 1
+    (sub,) = cache.values()
+    assert sub.problem.is_dpp()
+    planner.plan(spline, scenario.start, scenario.goal, final_time=9.0, num_intervals=20)
+    assert len(cache) == 2
+
+
+def test_direct_clarabel_matches_cvxpy(scenario, spline):
+    planner = SCvxPlanner()
+    problem = planner.problem(spline, scenario.start, scenario.goal, 9.0, 40)
+    X, U = planner.initial_guess(problem, scenario.map)
+    sub = planner._solver.subproblem(problem)
+    disc = Discretizer(problem.model, problem.final_time / 40)
+    sub.set_reference(problem, X, U, disc.linearize(X, U))
+    sub.set_radius(problem, 0.3)
+    direct = sub.solve(("CLARABEL",), "direct")
+    through_cvxpy = sub.solve(("CLARABEL",), "cvxpy")
+    assert direct.objective == pytest.approx(through_cvxpy.objective, rel=1e-6)
+    assert np.allclose(direct.X, through_cvxpy.X, atol=1e-5)
+    assert np.allclose(direct.U, through_cvxpy.U, atol=1e-5)
+
+
+def test_solver_fallback_and_failure_end_in_a_result(scenario, spline):
+    fallback = SCvxPlanner(solvers=("NOT_A_SOLVER", "CLARABEL"), max_iterations=3)
+    result = fallback.plan(spline, scenario.start, scenario.goal, final_time=9.0)
+    assert result.status is PlanStatus.MAX_ITERATIONS
+    assert all(h.solver == "CLARABEL" for h in result.history)
+    failing = SCvxPlanner(solvers=("NOT_A_SOLVER",), backend="cvxpy")
+    result = failing.plan(spline, scenario.start, scenario.goal, final_time=9.0)
+    assert result.status is PlanStatus.SOLVER_ERROR
+    assert "NOT_A_SOLVER" in result.settings["message"]
+
+
+@pytest.mark.parametrize("overrides", [{"solvers": ("ECOS",)}, {"hold": "zoh"}])
+def test_ecos_and_zoh_are_selectable(overrides, scenario, spline):
+    result = SCvxPlanner(**overrides).plan(spline, scenario.start, scenario.goal, final_time=10.0)
+    assert result.converged, result.settings.get("message")
+    hold = overrides.get("hold", "foh")
+    defects = Discretizer(DubinsCar(), 10.0 / 40, hold).defects(result.X, result.U)
+    assert np.abs(defects).max() < 1e-6
+    assert all(h.solver == overrides.get("solvers", ("CLARABEL",))[0] for h in result.history)
+
+
+def test_warm_start_from_a_plan(paper_plans, planner, scenario, spline):
+    previous = paper_plans[9.0]
+    result = planner.plan(
+        spline, scenario.start, scenario.goal, final_time=9.0, initial=(previous.X, previous.U)
+    )
+    assert result.converged
+    assert result.iterations <= 3
+    assert result.cost == pytest.approx(previous.cost, rel=1e-4)
+    assert result.settings["init"] == "warm"
+
+
+def test_bad_input_raises_before_any_solve(scenario, spline):
+    planner = SCvxPlanner()
+    values = scenario.map.values
+    i, j = np.unravel_index(np.argmax(values), values.shape)
+    in_nta = (scenario.map.x[i], scenario.map.y[j], 0.0)
+    cases = [
+        ({"start": in_nta}, "non-traversable|NTA margin"),
+        ({"goal": in_nta}, "non-traversable|NTA margin"),
+        ({"start": (9.0, 0.0, 0.0)}, "outside the map bounds"),
+        ({"goal": (0.0, -8.0, 0.0)}, "outside the map bounds"),
+        ({"num_intervals": 1}, "num_intervals"),
+        ({"final_time": 0.0}, "final_time"),
+        ({"final_time": -2.0}, "final_time"),
+        ({"final_time": 2.0}, "farther than max_speed"),
+        ({"initial": (np.zeros((3, 3)), np.zeros((3, 2)))}, "initial"),
+    ]
+    for kwargs, message in cases:
+        args = {"start": scenario.start, "goal": scenario.goal, **kwargs}
+        start, goal = args.pop("start"), args.pop("goal")
+        with pytest.raises(ValueError, match=message):
+            planner.plan(spline, start, goal, **args)
+    assert planner._solver._cache == {}, "no subproblem is built for bad input"
+    with pytest.raises(ValueError, match="init"):
+        SCvxPlanner(init="bogus")
+    with pytest.raises(ValueError, match="rho0 <= rho1 <= rho2"):
+        SCvxPlanner(rho1=0.9, rho2=0.5)
+    with pytest.raises(TypeError):
+        SCvxPlanner(not_a_field=1)
+    assert SCvxConfig().as_dict()["limits"]["tau1"] == LIMITS.tau1
