@@ -23,9 +23,9 @@ If the reset plan is not dynamically feasible (its largest defect exceeds
 ``defect_tolerance``, as when SCvx stops at its iteration limit with virtual control
 left), :class:`FallbackPlanner` re-plans: from the straight-line initial guess, then to
 the goal position with a relaxed goal heading, then after a turn on the spot. The most
-feasible plan is kept. Plans are stored on the episode's clock (``plan.t`` starts at the
-period the plan starts).
-In ``TravTrack-v0`` it tracks the env's own reference (``env.unwrapped.reference``)
+feasible plan is kept. Plans are on the episode's clock (``plan.t`` starts at the period
+the plan starts: 0 for the reset plan). In ``TravTrack-v0`` it tracks the env's own
+reference (``env.unwrapped.reference``, made by the same :class:`FallbackPlanner`)
 instead of planning.
 
 After the plan's last node (or if the goal is not reached by then) it approaches the
@@ -169,8 +169,10 @@ class FallbackPlanner:
     2. the goal heading replaced by the first plan's initial guess's heading of arrival
        (``TravNav-v0`` and ``TravTrack-v0`` succeed on the goal position alone, and a
        reversed goal heading costs a half turn the horizon may not have);
-    3. with ``allow_turn``: that, from the start turned on the spot (``u1 = 0``, at up to
-       ``omega_max``) toward the guess 0.5 m ahead, over the time left after the turn.
+    3. with ``allow_turn``: that, after a turn on the spot toward the guess 0.5 m ahead
+       (:meth:`relaxed_plan`).
+
+    Whatever the attempt, the plan covers ``[0, tf]`` with the env's ``N`` intervals.
 
     Every method takes ``env``, an unwrapped TravNav/TravTrack env, and reads its public
     API (scenario, spline, limits, config, dt, final_time). Planners are kept per env
@@ -241,26 +243,25 @@ class FallbackPlanner:
             traversability_map=scenario.map,
         )
 
-    def plan(self, env: Any, allow_turn: bool = True) -> tuple[PlanResult, int]:
-        """The most drivable plan of ``env``'s scenario and the control period it starts at
-        (0 unless turned)."""
+    def plan(self, env: Any, allow_turn: bool = True) -> PlanResult:
+        """The most drivable plan of ``env``'s scenario, on ``[0, tf]`` with ``N`` intervals."""
         scenario = env.scenario
         best: PlanResult | None = None
-        best_defect, best_offset = math.inf, 0
-        attempts: list[tuple[str | None, Scenario | None, int]] = [
-            (init, scenario, 0) for init in (None, *self.fallback_inits)
+        best_defect = math.inf
+        attempts: list[tuple[str | None, bool | None]] = [
+            (init, None) for init in (None, *self.fallback_inits)
         ]
-        attempts += [(None, None, 0)]  # relaxed goal heading, filled in from the first plan
+        attempts.append((None, False))  # relaxed goal heading
         if allow_turn:
-            attempts += [(None, None, -1)]  # relaxed goal heading and a turn on the spot
+            attempts.append((None, True))  # relaxed goal heading after a turn on the spot
         first: PlanResult | None = None
-        for init, problem, periods in attempts:
-            if problem is None:
-                assert first is not None
-                problem, turn = self.relaxed_scenario(env, first, turn=periods < 0)
-                periods = turn
+        for init, turn in attempts:
             try:
-                plan = self.solve(env, self.planner(env, init), problem, periods)
+                if turn is None:
+                    plan = self.solve(env, self.planner(env, init), scenario)
+                else:
+                    assert first is not None
+                    plan = self.relaxed_plan(env, first, turn)
             except ValueError:  # bad input: raise it; a fallback's (too little time): skip
                 if first is None:
                     raise
@@ -269,15 +270,22 @@ class FallbackPlanner:
                 first = plan
             defect = plan_defect(plan)
             if best is None or defect < best_defect:
-                best, best_defect, best_offset = plan, defect, periods
+                best, best_defect = plan, defect
             if best_defect <= self.defect_tolerance:
                 break
         assert best is not None
-        return best, best_offset
+        return best
 
-    def relaxed_scenario(self, env: Any, plan: PlanResult, turn: bool) -> tuple[Scenario, int]:
-        """The scenario with the goal heading of arrival of ``plan``'s initial guess, and
-        (``turn``) the start turned toward it; also the control periods the turn takes."""
+    def relaxed_plan(self, env: Any, plan: PlanResult, turn: bool) -> PlanResult:
+        """Plan to the goal position with ``plan``'s initial guess's heading of arrival, and
+        (``turn``) first turn on the spot toward the guess 0.5 m ahead.
+
+        The turn is a first-order-hold segment of ``m`` periods at ``u1 = 0`` whose turn
+        rate ramps from 0 to ``r`` over the first period, holds ``r <= omega_max`` and
+        ramps back to 0 over the last (so it joins the SCvx plan, which starts at rest,
+        with no defect); SCvx plans the remaining ``N - m`` intervals from the turned state.
+        The result covers ``[0, tf]`` with ``N`` intervals like any plan.
+        """
         scenario = env.scenario
         start = np.array(scenario.start, dtype=float)
         goal = np.array(scenario.goal, dtype=float)
@@ -286,17 +294,45 @@ class FallbackPlanner:
         if behind.size:
             direction = goal[:2] - guess[behind[-1], :2]
             goal[2] = math.atan2(direction[1], direction[0])
-        periods = 0
+        dt = float(env.dt)
+        num = int(env.config["num_intervals"])
+        periods, angle = 0, 0.0
         ahead = np.flatnonzero(np.hypot(*(guess[:, :2] - start[:2]).T) > 0.5)
         if turn and ahead.size:
             direction = guess[ahead[0], :2] - start[:2]
             angle = float(wrap_angle(math.atan2(direction[1], direction[0]) - start[2]))
-            periods = math.ceil(abs(angle) / (env.limits.omega_max * float(env.dt)) - 1e-9)
-            if int(env.config["num_intervals"]) - periods < 4:
-                periods = 0
-            else:
-                start[2] += angle
-        return dataclasses.replace(scenario, start=start, goal=goal), periods
+            periods = math.ceil(abs(angle) / (env.limits.omega_max * dt) - 1e-9) + 1
+            if periods < 2 or num - periods < 4:
+                raise ValueError(f"no time for a turn of {angle:.2f} rad on the spot")
+        turned = dataclasses.replace(scenario, start=start + np.array([0.0, 0.0, angle]), goal=goal)
+        planner = self.planner(env)
+        rest = self.solve(env, planner, turned, periods)
+        if periods == 0:
+            return rest
+        rate = angle / ((periods - 1) * dt)
+        turn_rates = np.full(periods, rate)
+        turn_rates[0] = 0.0
+        headings = start[2] + dt * np.concatenate(
+            [[0.0], np.cumsum(0.5 * (turn_rates[:-1] + turn_rates[1:]))]
+        )
+        X_turn = np.column_stack([np.full(periods, start[0]), np.full(periods, start[1]), headings])
+        U_turn = np.column_stack([np.zeros(periods), turn_rates])
+        X = np.vstack([X_turn, rest.X])
+        U = np.vstack([U_turn, rest.U])
+        problem = planner.problem(env.spline, X[0], X[-1], float(env.final_time), num)
+        margins = problem.margins(X, U)
+        combined = dataclasses.replace(
+            rest,
+            t=np.linspace(0.0, float(env.final_time), num + 1),
+            X=X,
+            U=U,
+            cost=problem.cost(X, U),
+            margins=margins,
+            initial_X=None if rest.initial_X is None else np.vstack([X_turn, rest.initial_X]),
+            initial_U=None if rest.initial_U is None else np.vstack([U_turn, rest.initial_U]),
+            settings={**rest.settings, "turn_periods": periods, "turn_angle": angle},
+        )
+        return combined
 
 
 class SCvxExpert(PrivilegedAgent):
@@ -314,10 +350,10 @@ class SCvxExpert(PrivilegedAgent):
             in turn when the reset plan's dynamics defect exceeds ``defect_tolerance``.
         defect_tolerance: largest dynamics defect of an acceptable plan, m (or rad).
         replan_defect_tolerance: ``"mpc"`` keeps tracking the previous plan when a re-plan's
-            defect exceeds this, m (or rad). Looser than ``defect_tolerance``: a re-plan
-            starts from a moving state but SCvx imposes ``u_0 = 0`` (the paper's boundary
-            condition), so its warm start is never feasible and 40 iterations leave a few
-            centimetres of defect, which the tracker absorbs.
+            defect exceeds this, m (or rad), or a node of it has ``T~ > tau1``. Looser than
+            ``defect_tolerance``: a re-plan starts from a moving state but SCvx imposes
+            ``u_0 = 0`` (the paper's boundary condition), so its warm start is never
+            feasible and SCvx leaves a few centimetres of defect, which the tracker absorbs.
         planner_overrides: extra settings for :func:`planner_for_env`.
     """
 
@@ -360,7 +396,6 @@ class SCvxExpert(PrivilegedAgent):
         )
         self.plans: list[PlanResult] = []
         self._approach = StraightToGoalAgent()
-        self._align_rate = 0.0
         self._offset = 0  # env period index of the current plan's node 0
         self._feedforward = np.zeros((0, 2))
         self._gains = np.zeros((0, 2, 3))
@@ -380,19 +415,11 @@ class SCvxExpert(PrivilegedAgent):
         self._approach.reset(env, info)
         reference = getattr(self.env, "reference", None)  # TravTrack-v0's episode reference
         if isinstance(reference, PlanResult):
-            first, offset = reference, 0
+            first = reference
         else:
-            first, offset = self.planners.plan(self.env, allow_turn=True)
-        # plans are kept on the episode's clock: node k of a plan starting at period p is at
-        # time (p + k) dt
-        first = dataclasses.replace(first, t=first.t + offset * float(self.env.dt))
-        self._align_rate = 0.0
-        if offset:
-            self._align_rate = float(first.X[0, 2] - self.env.scenario.start[2]) / (
-                offset * float(self.env.dt)
-            )
+            first = self.planners.plan(self.env, allow_turn=True)
         self.plans = [first]
-        self._use(first, offset=offset)
+        self._use(first, offset=0)
 
     @property
     def planner(self) -> SCvxPlanner:
@@ -439,8 +466,14 @@ class SCvxExpert(PrivilegedAgent):
             )
         except (ValueError, RuntimeError):
             return  # keep tracking the previous plan
-        usable = new.status in (PlanStatus.CONVERGED, PlanStatus.MAX_ITERATIONS)
-        if usable and self.plan_defect(new) <= self.replan_defect_tolerance:
+        # judged on what tracking needs, not on SCvx's status: drivable and clear of the NTA
+        usable = (
+            new.status is not PlanStatus.SOLVER_ERROR
+            and np.all(np.isfinite(new.X))
+            and self.plan_defect(new) <= self.replan_defect_tolerance
+            and float(np.max(env.spline.value(new.X[:, 0], new.X[:, 1]))) <= env.limits.tau1
+        )
+        if usable:
             new = dataclasses.replace(new, t=new.t + period * float(env.dt))
             self.plans.append(new)
             self._use(new, offset=period)
@@ -459,8 +492,6 @@ class SCvxExpert(PrivilegedAgent):
             self._replan(state, period)
         local = period - self._offset
         plan = self.current_plan
-        if local < 0:  # turning on the spot toward the plan's start heading
-            return np.array([0.0, self._align_rate])
         if plan is None or local >= plan.num_intervals:
             return self._approach.control(state, time)
         control = np.array(self._feedforward[local])

@@ -9,15 +9,17 @@ it on the terrain), and scores each rollout ``i``::
     S_i = sum_h [ w_c (u1^2 + u2^2) + w_T T~(x_h, y_h)             (the paper's stage cost)
                   + w_v max(u1_cmd - v_max(T~), 0)^2                (speed-limit excess)
                   + w_nta [T~(x_h, y_h) > tau1 - margin]            (NTA penalty)
+                  + w_nta [p_{h+1} outside the bounds]
                   + w_g |p_h - goal|                                (progress)
                   + w_h (1 - cos alpha_h) ]                         (facing the goal)
-          + w_f |p_H - goal|                                        (terminal goal cost)
+          + w_f |p_H - goal| + w_nta [T~(p_H) > tau1 - margin]      (terminal cost)
 
 with ``alpha_h`` the bearing of the goal in the body frame (the facing term lets the
 car turn on the spot toward the goal when driving forward is blocked, e.g. at the border).
-The new nominal sequence is the softmin average ``U + sum_i w_i eps_i`` with
-``w_i ∝ exp(-(S_i - min S) / temperature)``; its first control is applied, the sequence
-is shifted by one period and the last control repeated.
+The new nominal sequence is the softmin average ``sum_i w_i U_i`` of the sampled
+sequences (clipped to the actuator box) with ``w_i ∝ exp(-(S_i - min S) / temperature)``;
+its first control is applied, the sequence is shifted by one period and the last control
+repeated.
 """
 
 from __future__ import annotations

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
+
 import matplotlib
 import pytest
 
 matplotlib.use("Agg")
+# plans cached by TravTrack-v0 and the expert go to a throw-away folder, never to ~/.cache
+os.environ.setdefault("TRAV_ENV_CACHE_DIR", tempfile.mkdtemp(prefix="trav-env-test-cache-"))
 
 
 @pytest.fixture(scope="session")

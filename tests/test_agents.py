@@ -12,7 +12,13 @@ from scipy.linalg import solve_discrete_are
 
 import trav_env  # registers the environments; DubinsCar
 from baselines.agents import Agent, PolicyAgent
-from baselines.expert import SCvxExpert, TrackingWeights, tvlqr_gains
+from baselines.expert import (
+    FallbackPlanner,
+    SCvxExpert,
+    TrackingWeights,
+    plan_discretizer,
+    tvlqr_gains,
+)
 from baselines.heuristics import RandomAgent, StraightToGoalAgent, wrap_angle
 from baselines.mppi import MPPIAgent, MPPIConfig
 from baselines.pure_pursuit import PurePursuitAgent, resample_path
@@ -139,6 +145,30 @@ def test_receding_horizon_replans_warm_started():
         start_period = round(plan.t[0] / env.unwrapped.dt)
         assert start_period % 10 == 0 and start_period > 0
         np.testing.assert_allclose(plan.X[0], record.path[start_period], atol=1e-9)
+
+
+def test_fallback_turn_on_the_spot_joins_the_plan_without_defect():
+    env = paper_env(final_time=11.0)
+    env.reset(seed=0, options={"start": [-4.0, -7.0, math.pi]})  # facing away from the goal
+    u = env.unwrapped
+    planner = FallbackPlanner()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        first = planner.solve(u, planner.planner(u), u.scenario)
+        plan = planner.relaxed_plan(u, first, turn=True)
+    periods, angle = plan.settings["turn_periods"], plan.settings["turn_angle"]
+    num = u.config["num_intervals"]
+    assert plan.X.shape == (num + 1, 3) and plan.t[-1] == pytest.approx(u.final_time)
+    assert 2 <= periods < num and abs(angle) > 0.5 * math.pi
+    turn = slice(0, periods + 1)
+    start = np.tile(u.scenario.start[:2], (periods + 1, 1))
+    np.testing.assert_allclose(plan.X[turn, :2], start, atol=1e-9)
+    np.testing.assert_allclose(plan.U[turn, 0], 0.0, atol=1e-9)
+    np.testing.assert_allclose(plan.U[[0, periods], 1], 0.0, atol=1e-9)  # at rest at both ends
+    assert np.abs(plan.U[:, 1]).max() <= u.limits.omega_max + 1e-12
+    assert plan.X[periods, 2] == pytest.approx(math.pi + angle)
+    defects = plan_discretizer(plan).defects(plan.X, plan.U)
+    np.testing.assert_allclose(defects[:periods], 0.0, atol=1e-9)  # the turn is exact
 
 
 def test_tvlqr_converges_to_the_infinite_horizon_gain():

@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from baselines.result import PlanStatus
-from baselines.scvx import SCvxConfig, SCvxPlanner
+from baselines.scvx import SCvxConfig, SCvxPlanner, set_parameter
 from baselines.scvx.discretization import Discretizer
 from trav_env.dynamics import DubinsCar
 from trav_env.scenarios import PAPER, paper_scenario
@@ -99,6 +99,68 @@ def test_paper_plans_converge_and_satisfy_every_constraint(tf, paper_plans, scen
     assert len(result.history) == result.iterations == len(result.iteration_times_s)
 
 
+def test_paper_plans_stop_as_documented(paper_plans, planner):
+    c = planner.config
+    # issue 3's target, the paper's 15 iterations at tf = 8 s
+    assert paper_plans[8.0].iterations <= 15
+    for result in paper_plans.values():
+        last, before = result.history[-1], result.history[-2]
+        assert last.accepted
+        # the last step was predicted to gain at most the tolerance (relative to the cost
+        # at its reference): what stops these plans (the other rule, a step of at most
+        # step_tolerance, needs a far smaller predicted gain)
+        assert last.predicted_reduction <= c.predicted_reduction_tolerance * (1 + before.cost)
+        assert last.virtual_control_norm < 1e-6 and last.slack_norm < 1e-6
+
+
+def _speed_of_position(spline, x, y):
+    """(x, y) -> eq. (9) at T~ + epsilon, with scipy's NdBSpline for T~."""
+    return _speed_limit(spline.to_scipy()(np.column_stack([x, y])) + EPSILON)
+
+
+def test_subproblem_curvatures_match_finite_differences(paper_plans, scenario, spline):
+    """The convex curvature terms of the cost and of (14), against finite-difference
+    Hessians of scipy's spline and of eq. (9) written out here."""
+    import cvxpy as cp
+
+    planner = SCvxPlanner()
+    problem = planner.problem(spline, scenario.start, scenario.goal, 8.0, 40)
+    X, U = paper_plans[8.0].X, paper_plans[8.0].U
+    p = problem.build(cp.Variable((41, 3)), cp.Variable((41, 2))).parameters
+    problem.assign(p, X, U)
+    h = 1e-4
+    x, y = X[:, 0], X[:, 1]
+
+    def hessian(f):
+        fxx = (f(x + h, y) - 2 * f(x, y) + f(x - h, y)) / h**2
+        fyy = (f(x, y + h) - 2 * f(x, y) + f(x, y - h)) / h**2
+        fxy = (f(x + h, y + h) - f(x + h, y - h) - f(x - h, y + h) + f(x - h, y - h)) / (4 * h**2)
+        return np.stack([np.stack([fxx, fxy], -1), np.stack([fxy, fyy], -1)], -2)
+
+    # (14): c_k = max(0, -lambda_min) of the speed limit's Hessian, away from its kink
+    level = spline.to_scipy()(X[:, :2]) + EPSILON
+    away = np.abs(level - LIMITS.tau0) > 0.02
+    assert away.sum() > 10
+    expected = np.maximum(
+        -np.linalg.eigvalsh(hessian(lambda a, b: _speed_of_position(spline, a, b)))[:, 0], 0.0
+    )
+    c = 2.0 * p["speed_curvature"].value ** 2
+    assert np.allclose(c[away], expected[away], rtol=1e-3, atol=1e-3)
+    assert np.all(c[level < LIMITS.tau0 - 0.02] == 0.0)  # flat limit, no curvature
+    # cost: sum_i (r_i . d)^2 = 1/2 d^T H+ d with H+ the PSD part of T~'s Hessian
+    values, vectors = np.linalg.eigh(
+        hessian(lambda a, b: spline.to_scipy()(np.column_stack([a, b])))
+    )
+    psd = np.einsum("kij,kj,klj->kil", vectors, np.maximum(values, 0.0), vectors)
+    d = np.random.default_rng(0).normal(size=(41, 2))
+    model = sum(
+        (p[f"cost_curvature_{i}_x"].value * d[:, 0] + p[f"cost_curvature_{i}_y"].value * d[:, 1])
+        ** 2
+        for i in range(2)
+    )
+    assert np.allclose(model, 0.5 * np.einsum("ki,kij,kj->k", d, psd, d), rtol=1e-4, atol=1e-6)
+
+
 def test_verify_integrates_on_the_true_terrain(paper_plans, scenario):
     result = paper_plans[8.0]
     report = result.verify(scenario.terrain, LIMITS, substeps=20)
@@ -138,6 +200,11 @@ def test_direct_clarabel_matches_cvxpy(scenario, spline):
     assert direct.objective == pytest.approx(through_cvxpy.objective, rel=1e-6)
     assert np.allclose(direct.X, through_cvxpy.X, atol=1e-5)
     assert np.allclose(direct.U, through_cvxpy.U, atol=1e-5)
+    # the dynamics multipliers read from Clarabel's duals are cvxpy's dual values
+    assert direct.multipliers.shape == (40, 3)
+    assert np.allclose(direct.multipliers, through_cvxpy.multipliers, rtol=1e-4, atol=1e-3)
+    with pytest.raises(ValueError, match="shape"):
+        set_parameter(sub.X_ref, np.zeros((3, 3)))
 
 
 def test_solver_fallback_and_failure_end_in_a_result(scenario, spline):
@@ -161,14 +228,20 @@ def test_ecos_and_zoh_are_selectable(overrides, scenario, spline):
     assert all(h.solver == overrides.get("solvers", ("CLARABEL",))[0] for h in result.history)
 
 
-def test_warm_start_from_a_plan(paper_plans, planner, scenario, spline):
-    previous = paper_plans[9.0]
+@pytest.mark.parametrize("tf", [8.0, 9.0])
+def test_warm_start_from_a_plan(tf, paper_plans, planner, scenario, spline):
+    previous = paper_plans[tf]
     result = planner.plan(
-        spline, scenario.start, scenario.goal, final_time=9.0, initial=(previous.X, previous.U)
+        spline, scenario.start, scenario.goal, final_time=tf, initial=(previous.X, previous.U)
     )
     assert result.converged
     assert result.iterations <= 3
+    assert result.history[0].trust_radius == planner.config.warm_start_trust_radius
+    # the same plan: a converged plan is a fixed point to the tolerances
     assert result.cost == pytest.approx(previous.cost, rel=1e-4)
+    assert np.abs(result.X - previous.X).max() < 1e-2
+    assert np.abs(result.U - previous.U).max() < 1e-2
+    assert all(float(np.min(m)) >= -TOL for m in result.margins.values())
     assert result.settings["init"] == "warm"
 
 
@@ -198,6 +271,10 @@ def test_bad_input_raises_before_any_solve(scenario, spline):
         SCvxPlanner(init="bogus")
     with pytest.raises(ValueError, match="rho0 <= rho1 <= rho2"):
         SCvxPlanner(rho1=0.9, rho2=0.5)
+    with pytest.raises(ValueError, match="warm_start_trust_radius"):
+        SCvxPlanner(warm_start_trust_radius=5.0)
+    with pytest.raises(ValueError, match="merit_weight_factor"):
+        SCvxPlanner(merit_weight_factor=0.5)
     with pytest.raises(TypeError):
         SCvxPlanner(not_a_field=1)
     assert SCvxConfig().as_dict()["limits"]["tau1"] == LIMITS.tau1

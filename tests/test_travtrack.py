@@ -109,13 +109,15 @@ def test_goal_mode_reward_is_recomputed_for_any_goal(cache_dir):
     assert obs["observation"].shape == env.observation_space["observation"].shape
     assert not hasattr(make(cache_dir), "compute_reward")  # only goal-mode envs (SB3's rule)
     vector = make(cache_dir)
-    vector_obs, _ = vector.reset(seed=0)
+    vector.reset(seed=0)
     achieved, desired, infos, rewards = [], [], [], []
     for _ in range(4):
         action = np.array([0.6, 0.1], dtype=np.float32)
         obs, reward, *_, info = env.step(action)
         vector_obs, vector_reward, *_ = vector.step(action)
         assert reward == pytest.approx(vector_reward)  # same task, same reward
+        tracking = 5 + 3 * env.config["preview_steps"]  # the same tracking entries in both
+        np.testing.assert_array_equal(obs["observation"][-tracking:], vector_obs[-tracking:])
         achieved.append(obs["achieved_goal"])
         desired.append(obs["desired_goal"])
         infos.append(info)

@@ -36,8 +36,8 @@ __all__ = [
     "RasterTerrain",
     "Terrain",
     "TraversabilityMap",
-    "elevation_to_traversability",
     "atomic_write",
+    "elevation_to_traversability",
     "grid_axes",
     "validate_grid",
 ]

@@ -11,7 +11,7 @@
 from baselines.scvx.algorithm import SCvxOutcome, SCvxSettings, SCvxSolver
 from baselines.scvx.discretization import DiscreteLinearization, Discretizer
 from baselines.scvx.planner import SCvxConfig, SCvxPlanner, robustness
-from baselines.scvx.problem import SCPProblem, SubproblemTerms
+from baselines.scvx.problem import SCPProblem, SubproblemTerms, set_parameter
 from baselines.scvx.traversability import TraversabilityProblem
 
 __all__ = [
@@ -26,4 +26,5 @@ __all__ = [
     "SubproblemTerms",
     "TraversabilityProblem",
     "robustness",
+    "set_parameter",
 ]

@@ -15,17 +15,31 @@ The algorithm knows nothing of cars or maps: it is handed an
 
    (a box trust region of radius ``eta`` in scaled units);
 3. compares the actual reduction of the penalised nonlinear cost
-   ``J = cost + w_vc ||defects||_1 + penalty`` with the reduction ``J(ref) - L``
-   predicted by the subproblem: ``rho = actual / predicted``. The step is rejected
-   if ``rho < rho0``, and the trust region shrinks if ``rho < rho1`` and grows if
+   ``J = cost + w ||defects||_1 + penalty`` with the reduction ``J(ref) - L``
+   predicted by the subproblem: ``rho = actual / predicted``. The merit weight ``w`` of
+   the defects is ``min(w_vc, merit_weight_factor * max |lambda|)``, ``lambda`` the
+   subproblem's multipliers of its dynamics (``L`` is re-weighted alike): any weight
+   above ``max |lambda|`` makes the penalty exact, and a weight far above it (``w_vc``
+   must be large for the *subproblem* to be exact from any reference) turns the
+   second-order defects of a good step into a rejection (the Maratos effect). The step
+   is rejected if ``rho < rho0``, and the trust region shrinks if ``rho < rho1`` (to
+   ``min(eta, |step|) / shrink_factor``: a step that stopped short of the boundary
+   shrinks it at once, rather than being recomputed unchanged) and grows if
    ``rho >= rho2``;
-4. stops (``converged``) when an accepted step changes the trajectory by at most
-   ``step_tolerance`` (scaled, max norm) and lands on a feasible point (largest
+4. stops with ``converged`` when an accepted step lands on a *feasible* point (largest
    nonlinear defect at most ``defect_tolerance``, largest non-convex violation at most
-   ``constraint_tolerance``), or
-   when the predicted reduction is at most ``predicted_reduction_tolerance * (1 + |J|)``
-   (the reference is stationary for the model: ``converged`` if it is feasible, else
-   ``infeasible``), or at ``max_iterations``.
+   ``constraint_tolerance``) and either moved the trajectory by at most
+   ``step_tolerance`` (scaled, max norm) or was predicted to gain at most
+   ``predicted_reduction_tolerance * (1 + |J|)``: a feasible plan that the convex model
+   cannot improve by more than that fraction of its cost (Mao et al.'s test on the
+   predicted reduction, made relative). A step predicted to gain that little from an
+   infeasible point is accepted, and the radius capped at the step that brings its
+   second-order defects and violations to a quarter of their tolerances
+   (``step / (2 sqrt(excess))``), so the next iterate is feasible. A rejected step from a
+   feasible reference predicted to gain that little also ends in ``converged`` (the
+   reference is returned). A predicted reduction at most ``stall_tolerance * (1 + |J|)``
+   ends the plan (``infeasible`` if the reference is not feasible), and so does a
+   collapsed trust region; else ``max_iterations``.
 
 The subproblem is built once per (structure key, hold, weights) and cached in the
 :class:`SCvxSolver`; it is DPP, and is solved by Clarabel directly from cvxpy's
@@ -48,7 +62,7 @@ from numpy.typing import NDArray
 
 from baselines.result import IterationRecord, PlanStatus
 from baselines.scvx.discretization import DiscreteLinearization, Discretizer, Hold
-from baselines.scvx.problem import SCPProblem, SubproblemTerms
+from baselines.scvx.problem import SCPProblem, SubproblemTerms, set_parameter
 
 __all__ = ["SCvxOutcome", "SCvxSettings", "SCvxSolver", "SubproblemSolution"]
 
@@ -67,15 +81,27 @@ class SCvxSettings:
         trust_radius_init: initial radius ``eta`` (scaled units). 1.0.
         trust_radius_min: the trust region is not shrunk below this; reaching it ends the
             plan (the reference is as good as the model can make it). 1e-6.
-        trust_radius_max: the trust region is not grown above this. 10.0.
+        trust_radius_max: the trust region is not grown above this. 1.0 (one
+            characteristic magnitude of every state and control; on the paper's problem
+            larger radii were only ever rejected, each rejection costing an iteration).
         rho0: steps with ``rho < rho0`` are rejected. 0.0.
         rho1: accepted steps with ``rho < rho1`` shrink ``eta``. 0.25.
         rho2: accepted steps with ``rho >= rho2`` grow ``eta``. 0.9.
-        shrink_factor: ``eta <- eta / shrink_factor`` on shrink. 2.0.
+        shrink_factor: ``eta <- min(eta, |step|) / shrink_factor`` on shrink. 2.0.
         growth_factor: ``eta <- eta * growth_factor`` on growth. 2.0.
-        step_tolerance: stop when an accepted step moves no scaled state or control by more
-            than this, in the problem's scaled units (``state_scale``, ``control_scale``). 1e-3.
-        predicted_reduction_tolerance: stop when ``J(ref) - L <= tol * (1 + |J(ref)|)``. 1e-8.
+        step_tolerance: ``converged`` when an accepted step to a feasible point moves no
+            scaled state or control by more than this (the problem's ``state_scale``,
+            ``control_scale`` units). 1e-3.
+        predicted_reduction_tolerance: ``converged`` when an accepted step to a feasible
+            point was predicted to reduce ``J`` by at most ``tol * (1 + |J(ref)|)``. 1e-3:
+            on the paper's scenario the converged costs are then within 0.2 % of the
+            fixed point that tighter tolerances reach (tf = 9 s: 144.48 against 144.19;
+            tf = 8, 10, 11 s: within 0.03 %), and every constraint holds to the
+            tolerances below.
+        stall_tolerance: a predicted reduction at most ``tol * (1 + |J(ref)|)`` ends the
+            plan, ``infeasible`` if the reference is not feasible. 1e-10.
+        merit_weight_factor: the defects' weight in the ratio test is
+            ``min(w_vc, factor * max |lambda|)`` (None: always ``w_vc``). 2.0.
         defect_tolerance: largest nonlinear dynamics defect (state units) of a feasible
             point. 1e-6.
         constraint_tolerance: largest non-convex constraint violation of a feasible point
@@ -91,14 +117,16 @@ class SCvxSettings:
     virtual_control_weight: float = 1e3
     trust_radius_init: float = 1.0
     trust_radius_min: float = 1e-6
-    trust_radius_max: float = 10.0
+    trust_radius_max: float = 1.0
     rho0: float = 0.0
     rho1: float = 0.25
     rho2: float = 0.9
     shrink_factor: float = 2.0
     growth_factor: float = 2.0
     step_tolerance: float = 1e-3
-    predicted_reduction_tolerance: float = 1e-8
+    predicted_reduction_tolerance: float = 1e-3
+    stall_tolerance: float = 1e-10
+    merit_weight_factor: float | None = 2.0
     defect_tolerance: float = 1e-6
     constraint_tolerance: float = 1e-6
     hold: Hold = "foh"
@@ -123,6 +151,7 @@ class SCvxSettings:
             "trust_radius_max",
             "step_tolerance",
             "predicted_reduction_tolerance",
+            "stall_tolerance",
             "defect_tolerance",
             "constraint_tolerance",
         ):
@@ -143,6 +172,9 @@ class SCvxSettings:
                 f"shrink_factor and growth_factor must exceed 1, got {self.shrink_factor!r}, "
                 f"{self.growth_factor!r}"
             )
+        factor = self.merit_weight_factor
+        if factor is not None and not (np.isfinite(factor) and factor >= 1.0):
+            raise ValueError(f"merit_weight_factor must be None or at least 1, got {factor!r}")
         if self.hold not in ("foh", "zoh"):
             raise ValueError(f"hold must be 'foh' or 'zoh', got {self.hold!r}")
         if not self.solvers:
@@ -156,7 +188,8 @@ class SCvxSettings:
 
 @dataclass
 class SubproblemSolution:
-    """A solved convex subproblem: its trajectory, virtual control and objective ``L``."""
+    """A solved convex subproblem: its trajectory, virtual control, objective ``L`` and the
+    multipliers ``(N, n)`` of its dynamics constraints."""
 
     X: NDArray[np.float64]
     U: NDArray[np.float64]
@@ -164,6 +197,7 @@ class SubproblemSolution:
     objective: float
     slack_norm: float
     solver: str
+    multipliers: NDArray[np.float64] | None = None
 
 
 @dataclass
@@ -227,6 +261,8 @@ class _Subproblem:
         self._own_ids = {self.X.id, self.U.id, self.V.id}
         self._clarabel: Any = None  # the Clarabel solver, updated in place between solves
         self._pattern: tuple[NDArray[np.int32], ...] = ()
+        self._dynamics = dynamics
+        self._multipliers: NDArray[np.float64] | None = None
 
     def set_reference(
         self,
@@ -236,22 +272,20 @@ class _Subproblem:
         lin: DiscreteLinearization,
     ) -> None:
         num = lin.A.shape[0]
-        self.A.value = lin.A.reshape(num, -1)
-        self.B.value = lin.B.reshape(num, -1)
-        self.C.value = lin.C.reshape(num, -1)
-        self.z.value = lin.z
-        self.X_ref.value = X
-        self.U_ref.value = U
+        set_parameter(self.A, lin.A.reshape(num, -1))
+        set_parameter(self.B, lin.B.reshape(num, -1))
+        set_parameter(self.C, lin.C.reshape(num, -1))
+        set_parameter(self.z, lin.z)
+        set_parameter(self.X_ref, X)
+        set_parameter(self.U_ref, U)
         problem.assign(self.terms.parameters, X, U)
 
     def set_radius(self, problem: SCPProblem, eta: float) -> None:
         num = problem.num_intervals
-        self.X_radius.value = np.broadcast_to(
-            eta * problem.state_scale, (num + 1, problem.model.state_dim)
-        ).copy()
-        self.U_radius.value = np.broadcast_to(
-            eta * problem.control_scale, (num + 1, problem.model.control_dim)
-        ).copy()
+        # eta >= trust_radius_min > 0 and positive scales: the radii are non-negative
+        n, m = problem.model.state_dim, problem.model.control_dim
+        set_parameter(self.X_radius, np.broadcast_to(eta * problem.state_scale, (num + 1, n)))
+        set_parameter(self.U_radius, np.broadcast_to(eta * problem.control_scale, (num + 1, m)))
 
     # -- solving -------------------------------------------------------------------------
 
@@ -303,6 +337,17 @@ class _Subproblem:
                 var._value = value  # our own variables: skip cvxpy's value validation
             else:
                 var.value = value
+        rows = self._direct.get("dynamics_rows")
+        if rows is None:
+            offsets, start = {}, 0
+            for con in param_prog.constraints:
+                offsets[con.id] = start
+                start += con.size
+            rows = [offsets[con.id] for con in self._dynamics]
+            self._direct["dynamics_rows"] = rows
+        z = np.asarray(result.z)
+        num = self.V.shape[0]
+        self._multipliers = np.column_stack([z[r : r + num] for r in rows])
         return True, float(result.obj_val + d)
 
     def _solve_cvxpy(self, solver: str) -> tuple[bool, float]:
@@ -312,6 +357,7 @@ class _Subproblem:
             self.problem.solve(solver=solver, warm_start=True)
         if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             return False, float("nan")
+        self._multipliers = np.column_stack([con.dual_value for con in self._dynamics])
         return True, float(self.problem.value)
 
     def solve(self, solvers: tuple[str, ...], backend: Backend) -> SubproblemSolution | str:
@@ -337,6 +383,7 @@ class _Subproblem:
                 objective=objective,
                 slack_norm=float(slack.value) if slack is not None else 0.0,
                 solver=name,
+                multipliers=self._multipliers,
             )
         return "; ".join(failures)
 
@@ -365,23 +412,42 @@ class SCvxSolver:
         self, problem: SCPProblem, disc: Discretizer, X: NDArray[np.float64], U: NDArray[np.float64]
     ) -> tuple[float, bool]:
         """``J(X, U)`` and whether ``(X, U)`` is feasible within the tolerances."""
+        J, _, excess = self._penalized_cost(problem, disc, X, U)
+        return J, excess <= 1.0
+
+    def _penalized_cost(
+        self,
+        problem: SCPProblem,
+        disc: Discretizer,
+        X: NDArray[np.float64],
+        U: NDArray[np.float64],
+        weight: float | None = None,
+    ) -> tuple[float, float, float]:
+        """``J(X, U)`` with defect weight ``weight`` (default ``w_vc``), the L1 norm of the
+        defects, and the infeasibility relative to the tolerances: the larger of the
+        largest defect over ``defect_tolerance`` and the largest violation over
+        ``constraint_tolerance`` (at most 1 when feasible)."""
         s = self.settings
+        weight = s.virtual_control_weight if weight is None else weight
         defects = np.abs(disc.defects(X, U))
-        J = (
-            problem.cost(X, U)
-            + s.virtual_control_weight * float(defects.sum())
-            + problem.penalty(X, U)
+        defect_norm = float(defects.sum())
+        J = problem.cost(X, U) + weight * defect_norm + problem.penalty(X, U)
+        excess = max(
+            float(defects.max()) / s.defect_tolerance,
+            problem.violation(X, U) / s.constraint_tolerance,
         )
-        feasible = (
-            float(defects.max()) <= s.defect_tolerance
-            and problem.violation(X, U) <= s.constraint_tolerance
-        )
-        return J, feasible
+        return J, defect_norm, excess
 
     def solve(
-        self, problem: SCPProblem, X_init: NDArray[np.float64], U_init: NDArray[np.float64]
+        self,
+        problem: SCPProblem,
+        X_init: NDArray[np.float64],
+        U_init: NDArray[np.float64],
+        trust_radius: float | None = None,
     ) -> SCvxOutcome:
-        """Algorithm 1 from ``(X_init, U_init)`` (shapes ``(N+1, n)``, ``(N+1, m)``)."""
+        """Algorithm 1 from ``(X_init, U_init)`` (shapes ``(N+1, n)``, ``(N+1, m)``), with the
+        initial radius ``trust_radius`` (default ``trust_radius_init``), clipped to
+        ``[trust_radius_min, trust_radius_max]``."""
         s = self.settings
         start = time.perf_counter()
         sub = self.subproblem(problem)
@@ -390,8 +456,10 @@ class SCvxSolver:
         )
         X_ref = np.array(X_init, dtype=float)
         U_ref = np.array(U_init, dtype=float)
-        J_ref, feasible_ref = self.penalized_cost(problem, disc, X_ref, U_ref)
-        eta = s.trust_radius_init
+        J_ref, defect_ref, excess = self._penalized_cost(problem, disc, X_ref, U_ref)
+        feasible_ref = excess <= 1.0
+        eta = s.trust_radius_init if trust_radius is None else float(trust_radius)
+        eta = min(max(eta, s.trust_radius_min), s.trust_radius_max)
         history: list[IterationRecord] = []
         times: list[float] = []
         relinearize = True
@@ -409,35 +477,53 @@ class SCvxSolver:
                 times.append(time.perf_counter() - t0)
                 status, message = PlanStatus.SOLVER_ERROR, solution
                 break
-            J_new, feasible_new = self.penalized_cost(problem, disc, solution.X, solution.U)
-            predicted = J_ref - solution.objective
-            actual = J_ref - J_new
-            small = predicted <= s.predicted_reduction_tolerance * (1.0 + abs(J_ref))
+            w = s.virtual_control_weight
+            merit = w
+            if s.merit_weight_factor is not None and solution.multipliers is not None:
+                merit = min(w, s.merit_weight_factor * float(np.abs(solution.multipliers).max()))
+            J_new, defect_new, excess = self._penalized_cost(
+                problem, disc, solution.X, solution.U, merit
+            )
+            feasible_new = excess <= 1.0
+            J_merit_ref = J_ref - (w - merit) * defect_ref
+            model = solution.objective - (w - merit) * float(np.abs(solution.V).sum())
+            predicted = J_merit_ref - model
+            actual = J_merit_ref - J_new
+            J_new += (w - merit) * defect_new
+            scale = 1.0 + abs(J_ref)
+            small = predicted <= s.predicted_reduction_tolerance * scale
+            stalled = predicted <= s.stall_tolerance * scale
             rho = actual / predicted if predicted > 0 else float("nan")
-            accepted = (not small) and rho >= s.rho0
+            accepted = (not stalled) and rho >= s.rho0
             step = max(
                 float(np.max(np.abs(solution.X - X_ref) / problem.state_scale)),
                 float(np.max(np.abs(solution.U - U_ref) / problem.control_scale)),
             )
             radius = eta
-            if small:
-                # the model cannot improve on the reference: a stationary point
-                status = PlanStatus.CONVERGED if feasible_ref else PlanStatus.INFEASIBLE
-            elif accepted:
+            if accepted:
                 X_ref, U_ref, J_ref, feasible_ref = solution.X, solution.U, J_new, feasible_new
+                defect_ref = defect_new
                 relinearize = True
                 if rho < s.rho1:
-                    eta = max(eta / s.shrink_factor, s.trust_radius_min)
+                    eta = max(min(eta, step) / s.shrink_factor, s.trust_radius_min)
                 elif rho >= s.rho2:
                     eta = min(eta * s.growth_factor, s.trust_radius_max)
-                if step <= s.step_tolerance and feasible_ref:
+                if feasible_ref and (small or step <= s.step_tolerance):
                     status = PlanStatus.CONVERGED
+                elif small:
+                    # near-stationary but not yet feasible: the defects and violations are
+                    # second order in the step, so cap the radius at the step that brings
+                    # them to a quarter of their tolerances
+                    eta = max(min(eta, 0.5 * step / np.sqrt(excess)), s.trust_radius_min)
+            elif stalled or (small and feasible_ref):
+                # the model cannot improve on the reference: a stationary point
+                status = PlanStatus.CONVERGED if feasible_ref else PlanStatus.INFEASIBLE
             else:
                 relinearize = False
                 if eta <= s.trust_radius_min:
                     status = PlanStatus.CONVERGED if feasible_ref else PlanStatus.INFEASIBLE
                     message = "trust region collapsed"
-                eta = max(eta / s.shrink_factor, s.trust_radius_min)
+                eta = max(min(eta, step) / s.shrink_factor, s.trust_radius_min)
             times.append(time.perf_counter() - t0)
             history.append(
                 IterationRecord(

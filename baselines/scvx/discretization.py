@@ -128,41 +128,35 @@ class Discretizer:
         h = self.dt / self.substeps
 
         def rhs(
-            x: NDArray[np.float64],
-            phi: NDArray[np.float64],
-            sb: NDArray[np.float64],
-            sc: NDArray[np.float64],
-            s: float,
-        ) -> tuple[NDArray[np.float64], ...]:
+            x: NDArray[np.float64], sens: NDArray[np.float64], s: float
+        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+            # sens = [Phi | S_B | S_C], shape (N, n, n + 2m): one batched product per call
             u = self._control(u0, u1, s)
             a, b = self.model.jacobians(x, u)
             wb, wc = self._weights(s)
-            return (
-                self.model.derivative(x, u),
-                a @ phi,
-                a @ sb + wb * b,
-                a @ sc + wc * b,
-            )
+            d_sens = a @ sens
+            d_sens[:, :, n : n + m] += wb * b
+            if wc:
+                d_sens[:, :, n + m :] += wc * b
+            return self.model.derivative(x, u), d_sens
 
-        state = (
-            X[:-1].copy(),
-            np.broadcast_to(np.eye(n), (num, n, n)).copy(),
-            np.zeros((num, n, m)),
-            np.zeros((num, n, m)),
-        )
+        x = X[:-1].copy()
+        sens = np.zeros((num, n, n + 2 * m))
+        sens[:, :, :n] = np.eye(n)
         for i in range(self.substeps):
             s0 = i / self.substeps
             sm = s0 + 0.5 / self.substeps
             s1 = s0 + 1.0 / self.substeps
-            k1 = rhs(*state, s0)
-            k2 = rhs(*(y + 0.5 * h * k for y, k in zip(state, k1, strict=True)), sm)
-            k3 = rhs(*(y + 0.5 * h * k for y, k in zip(state, k2, strict=True)), sm)
-            k4 = rhs(*(y + h * k for y, k in zip(state, k3, strict=True)), s1)
-            state = tuple(
-                y + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d)
-                for y, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
-            )
-        propagated, A, B, C = state
+            f1, g1 = rhs(x, sens, s0)
+            f2, g2 = rhs(x + 0.5 * h * f1, sens + 0.5 * h * g1, sm)
+            f3, g3 = rhs(x + 0.5 * h * f2, sens + 0.5 * h * g2, sm)
+            f4, g4 = rhs(x + h * f3, sens + h * g3, s1)
+            x = x + (h / 6.0) * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
+            sens = sens + (h / 6.0) * (g1 + 2.0 * g2 + 2.0 * g3 + g4)
+        propagated = x
+        A = np.ascontiguousarray(sens[:, :, :n])
+        B = np.ascontiguousarray(sens[:, :, n : n + m])
+        C = np.ascontiguousarray(sens[:, :, n + m :])
         z = (
             propagated
             - np.einsum("kij,kj->ki", A, X[:-1])

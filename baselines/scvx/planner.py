@@ -32,6 +32,17 @@ Init = Literal["astar", "straight"]
 class SCvxConfig(SCvxSettings):
     """All constants of the SCvx planner (the algorithm's of :class:`SCvxSettings` and these).
 
+    What ``converged`` guarantees, with the defaults: at every node the nonlinear dynamics
+    defect (exact FOH flow) is at most ``defect_tolerance`` = 1e-6 and (13), (14) hold with
+    the plan's own map values to ``constraint_tolerance`` = 1e-6 (the convex constraints
+    -- bounds, turn rate, boundary conditions -- hold to the solver's accuracy), and the
+    plan is a fixed point of the iteration to ``predicted_reduction_tolerance`` = 1e-3: the
+    convex model about it predicts less than 0.1 % improvement of the cost (re-planning
+    from it returns it in one iteration). It is a local optimum: from the default A*
+    initial trajectory the paper's tf = 8 s ends at 192.72, 4 % above the 184.79 that
+    IPOPT finds from the same initial trajectory in another basin (SCvx started there
+    stays there).
+
     Attributes:
         final_time: default ``tf`` in seconds (paper: 8 to 11). 8.0.
         num_intervals: default ``N`` (paper: 40). 40.
@@ -40,6 +51,10 @@ class SCvxConfig(SCvxSettings):
         init: initial trajectory, ``"astar"`` (grid A* path, cells above ``tau1 - epsilon``
             forbidden) or ``"straight"`` (the paper's straight line). "astar".
         astar_length_weight: A*'s cost per metre on top of ``T`` per metre. 1.0.
+        warm_start_trust_radius: initial trust radius (scaled units, like
+            ``trust_radius_init``) of a plan warm-started with ``initial``: a previous plan
+            is already close to a solution, and a small first step keeps the re-plan near
+            it (a radius of 1 lets the first subproblem move every node by a metre). 0.2.
         limits: the robot (speed and turn limits, ``K``, ``tau0``, ``tau1``).
     """
 
@@ -49,10 +64,17 @@ class SCvxConfig(SCvxSettings):
     slack_weight: float = 1e3
     init: Init = "astar"
     astar_length_weight: float = 1.0
+    warm_start_trust_radius: float = 0.2
     limits: RobotLimits = field(default_factory=RobotLimits)
 
     def validate(self) -> None:
         super().validate()
+        radius = self.warm_start_trust_radius
+        if not (np.isfinite(radius) and self.trust_radius_min <= radius <= self.trust_radius_max):
+            raise ValueError(
+                "warm_start_trust_radius must lie in [trust_radius_min, trust_radius_max], "
+                f"got {radius!r}"
+            )
         if self.init not in ("astar", "straight"):
             raise ValueError(f"init must be 'astar' or 'straight', got {self.init!r}")
 
@@ -145,9 +167,6 @@ class SCvxPlanner:
                 X, U, _ = path_initial(path, *args)
         else:
             raise ValueError(f"init must be 'astar' or 'straight', got {init!r}")
-        b = problem.bounds
-        X[:, 0] = np.clip(X[:, 0], b[0], b[1])
-        X[:, 1] = np.clip(X[:, 1], b[2], b[3])
         return X, U
 
     def plan(
@@ -197,11 +216,20 @@ class SCvxPlanner:
             )
             U0[0] = U0[-1] = 0.0
             init_name = "warm"
+            radius = self.config.warm_start_trust_radius
         else:
             X0, U0 = self.initial_guess(problem, traversability_map)
             init_name = self.config.init
+            radius = self.config.trust_radius_init
+        # the reference must satisfy the convex constraints, or the trust region around it
+        # may exclude them all
+        b = problem.bounds
+        X0[:, 0] = np.clip(X0[:, 0], b[0], b[1])
+        X0[:, 1] = np.clip(X0[:, 1], b[2], b[3])
+        U0[:, 0] = np.maximum(U0[:, 0], 0.0)
+        U0[:, 1] = np.clip(U0[:, 1], -problem.limits.omega_max, problem.limits.omega_max)
         problem.goal = X0[-1].copy()
-        outcome = self._solver.solve(problem, X0, U0)
+        outcome = self._solver.solve(problem, X0, U0, trust_radius=radius)
         disc = Discretizer(
             problem.model, problem.final_time / num, self.config.hold, self.config.substeps
         )

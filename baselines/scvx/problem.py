@@ -24,7 +24,23 @@ from numpy.typing import NDArray
 
 from trav_env.dynamics import VehicleModel
 
-__all__ = ["SCPProblem", "SubproblemTerms"]
+__all__ = ["SCPProblem", "SubproblemTerms", "set_parameter"]
+
+
+def set_parameter(parameter: cp.Parameter, value: Any) -> None:
+    """``parameter.value = value`` without cvxpy's per-assignment validation (tens of
+    microseconds each, a fifth of an iteration over the planner's parameters): only the
+    shape is checked. The caller guarantees the sign of a ``nonneg`` parameter.
+
+    Raises:
+        ValueError: if ``value`` does not have the parameter's shape.
+    """
+    array = np.asarray(value, dtype=float)
+    if array.shape != parameter.shape:
+        raise ValueError(
+            f"parameter {parameter.name()!r} has shape {parameter.shape}, got {array.shape}"
+        )
+    parameter._value = array
 
 
 @dataclass

@@ -4,11 +4,16 @@ The map enters only through :class:`~trav_env.spline.BSplineSurface` values and
 gradients at the reference nodes. With ``T~`` the spline, ``(.)^p`` the reference
 (previous iterate) and ``epsilon`` the approximation margin of eq. (15):
 
-- cost ``sum_{k<N} u1_k^2 + u2_k^2 + T~(x_k, y_k)``, ``T~`` linearised about the reference;
+- cost ``sum_{k<N} u1_k^2 + u2_k^2 + T~(x_k, y_k)``, ``T~`` linearised about the reference
+  plus ``1/2 d_k^T H+_k d_k``, ``d_k = (x_k - x_k^p, y_k - y_k^p)`` and ``H+_k`` the
+  positive semidefinite part of ``T~``'s Hessian at the reference (its negative
+  eigenvalues set to zero): the convex part of the second-order model of the cost;
 - (13) ``T~^p + dT~/dx^p (x - x^p) + dT~/dy^p (y - y^p) <= tau1 - epsilon + alpha_k``,
   ``alpha_k >= 0``;
-- (14) ``0 <= u1_k <= v^p_k + dv^p_k (T~_lin(x_k, y_k) - T~^p_k) + beta_k``, ``beta_k >= 0``, with
-  ``v^p_k = speed_limit(T~(x_k^p, y_k^p) + epsilon)`` and ``dv^p_k`` its slope in ``T``;
+- (14) ``0 <= u1_k <= v^p_k + dv^p_k (T~_lin(x_k, y_k) - T~^p_k) - c_k / 2 |d_k|^2 + beta_k``,
+  ``beta_k >= 0``, with ``v^p_k = speed_limit(T~(x_k^p, y_k^p) + epsilon)``, ``dv^p_k`` its
+  slope in ``T`` and ``c_k`` the most negative curvature (sign flipped, 0 if none) of
+  ``(x, y) -> speed_limit(T~(x, y) + epsilon)`` at the reference;
 - ``|u2_k| <= omega_max``, ``x_0 = start``, ``x_N = goal``, ``u_0 = u_N = 0``, box bounds
   on ``x, y`` (the map's bounds).
 
@@ -19,10 +24,17 @@ addition to the paper's (14): without it the subproblem is infeasible whenever t
 reference moves into ground with a lower limit than the trust region lets the speed
 follow. So is the first-order term ``dv^p_k (...)``: the paper keeps only the
 reference value ``v^p_k``; with it the model of the speed limit is exact to first
-order in the step, the penalised nonlinear cost agrees with the subproblem's to second
-order, and a converged plan satisfies (14) with its own map values. ``dv`` is a central
-difference of :meth:`RobotLimits.speed_limit` (step ``1e-6``), the one implementation of
-eq. (9).
+order in the step and a converged plan satisfies (14) with its own map values. So is the
+curvature term ``- c_k / 2 |d_k|^2``: it makes the linearised (14) a convex *restriction*
+of the true one to second order (a step that satisfies it satisfies (14) up to the
+change of curvature across the step). Without it a step along a speed-limited stretch
+violates (14) by ``~ c eta^2`` at every node riding its limit, the L1 penalty of that
+violation outweighs the step's gain, and the trust region must shrink until
+``eta ~ 1e-3`` before a plan is feasible to 1e-6 (28 iterations on the paper's tf = 8 s,
+against 15 with it). Both terms vanish at the reference, so the fixed points (converged
+plans) are those of the paper's linearisation. ``dv`` and the curvature come from
+central differences of :meth:`RobotLimits.speed_limit` (the one implementation of eq.
+(9)) and from :meth:`BSplineSurface.hessian`.
 """
 
 from __future__ import annotations
@@ -34,7 +46,7 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.scvx.problem import SubproblemTerms
+from baselines.scvx.problem import SubproblemTerms, set_parameter
 from trav_env.dynamics import DubinsCar, VehicleModel
 from trav_env.robot import RobotLimits
 from trav_env.scenarios import check_endpoint
@@ -44,6 +56,8 @@ __all__ = ["TraversabilityProblem", "path_initial", "straight_line_initial"]
 
 #: half-step in T of the central difference giving the slope of the speed limit
 _SLOPE_STEP = 1e-6
+#: step in T of the central differences giving the curvature of the speed limit
+_CURVATURE_STEP = 1e-4
 
 
 class TraversabilityProblem:
@@ -152,9 +166,18 @@ class TraversabilityProblem:
             "t_offset": cp.Parameter(num + 1, name="t_offset"),
             "grad_x": cp.Parameter(num + 1, name="grad_x"),
             "grad_y": cp.Parameter(num + 1, name="grad_y"),
+            # the convex part of T~'s Hessian: 1/2 d^T H+ d = sum_i (r_i . (x, y) - r_i . x^p)^2
+            **{
+                f"cost_curvature_{i}_{c}": cp.Parameter(num + 1, name=f"cost_curvature_{i}_{c}")
+                for i in range(2)
+                for c in ("x", "y", "offset")
+            },
             "speed_offset": cp.Parameter(num + 1, name="speed_offset"),
             "speed_grad_x": cp.Parameter(num + 1, name="speed_grad_x"),
             "speed_grad_y": cp.Parameter(num + 1, name="speed_grad_y"),
+            "speed_curvature": cp.Parameter(num + 1, nonneg=True, name="speed_curvature"),
+            "speed_curvature_x": cp.Parameter(num + 1, name="speed_curvature_x"),
+            "speed_curvature_y": cp.Parameter(num + 1, name="speed_curvature_y"),
         }
         alpha = cp.Variable(num + 1, name="alpha")
         beta = cp.Variable(num + 1, name="beta")
@@ -163,10 +186,14 @@ class TraversabilityProblem:
             p["t_offset"] + cp.multiply(p["grad_x"], X[:, 0]) + cp.multiply(p["grad_y"], X[:, 1])
         )
         # the speed limit (14) linearised about the reference: speed_offset + grad . (x, y)
+        # minus half its negative curvature times the squared step, a convex restriction:
+        # (r_k x - r_k x^p)^2 + (r_k y - r_k y^p)^2 with r_k = sqrt(c_k / 2)
         speed_lin = (
             p["speed_offset"]
             + cp.multiply(p["speed_grad_x"], X[:, 0])
             + cp.multiply(p["speed_grad_y"], X[:, 1])
+            - cp.square(cp.multiply(p["speed_curvature"], X[:, 0]) - p["speed_curvature_x"])
+            - cp.square(cp.multiply(p["speed_curvature"], X[:, 1]) - p["speed_curvature_y"])
         )
         constraints = [
             X[0] == p["start"],
@@ -186,7 +213,15 @@ class TraversabilityProblem:
             beta >= 0,
         ]
         slack = cp.sum(alpha) + cp.sum(beta)
-        cost = cp.sum_squares(U[:num]) + cp.sum(t_lin[:num])
+        curvature = sum(
+            cp.sum_squares(
+                cp.multiply(p[f"cost_curvature_{i}_x"][:num], X[:num, 0])
+                + cp.multiply(p[f"cost_curvature_{i}_y"][:num], X[:num, 1])
+                - p[f"cost_curvature_{i}_offset"][:num]
+            )
+            for i in range(2)
+        )
+        cost = cp.sum_squares(U[:num]) + cp.sum(t_lin[:num]) + curvature
         return SubproblemTerms(
             cost=cost,
             penalty=self.slack_weight * slack,
@@ -198,27 +233,73 @@ class TraversabilityProblem:
     def assign(
         self, parameters: dict[str, cp.Parameter], X: NDArray[np.float64], U: NDArray[np.float64]
     ) -> None:
-        """Set the boundary data and the map's values and gradients at the reference ``X``."""
+        """Set the boundary data and the map's values, gradients and curvatures at the
+        reference ``X``."""
         del U
         t, gx, gy = self.spline.value_and_gradient(X[:, 0], X[:, 1])
         b = self.bounds
-        parameters["start"].value = self.start
-        parameters["goal"].value = self.goal
-        parameters["lower"].value = np.array([b[0], b[2]])
-        parameters["upper"].value = np.array([b[1], b[3]])
-        parameters["omega_max"].value = self.limits.omega_max
-        parameters["nta_bound"].value = self.nta_bound
-        parameters["t_offset"].value = t - gx * X[:, 0] - gy * X[:, 1]
-        parameters["grad_x"].value = gx
-        parameters["grad_y"].value = gy
+        set_parameter(parameters["start"], self.start)
+        set_parameter(parameters["goal"], self.goal)
+        set_parameter(parameters["lower"], np.array([b[0], b[2]]))
+        set_parameter(parameters["upper"], np.array([b[1], b[3]]))
+        set_parameter(parameters["omega_max"], self.limits.omega_max)
+        set_parameter(parameters["nta_bound"], self.nta_bound)
+        set_parameter(parameters["t_offset"], t - gx * X[:, 0] - gy * X[:, 1])
+        set_parameter(parameters["grad_x"], gx)
+        set_parameter(parameters["grad_y"], gy)
         speed = self.limits.speed_limit(t + self.epsilon)
         slope = (
             self.limits.speed_limit(t + self.epsilon + _SLOPE_STEP)
             - self.limits.speed_limit(t + self.epsilon - _SLOPE_STEP)
         ) / (2.0 * _SLOPE_STEP)
-        parameters["speed_offset"].value = speed - slope * (gx * X[:, 0] + gy * X[:, 1])
-        parameters["speed_grad_x"].value = slope * gx
-        parameters["speed_grad_y"].value = slope * gy
+        set_parameter(parameters["speed_offset"], speed - slope * (gx * X[:, 0] + gy * X[:, 1]))
+        set_parameter(parameters["speed_grad_x"], slope * gx)
+        set_parameter(parameters["speed_grad_y"], slope * gy)
+        hxx, hxy, hyy = self.spline.hessian(X[:, 0], X[:, 1])
+        hessian = np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)
+        eigenvalues, eigenvectors = np.linalg.eigh(hessian)
+        for i in range(2):
+            r = np.sqrt(0.5 * np.maximum(eigenvalues[:, i], 0.0))[:, None] * eigenvectors[:, :, i]
+            set_parameter(parameters[f"cost_curvature_{i}_x"], r[:, 0])
+            set_parameter(parameters[f"cost_curvature_{i}_y"], r[:, 1])
+            set_parameter(
+                parameters[f"cost_curvature_{i}_offset"], r[:, 0] * X[:, 0] + r[:, 1] * X[:, 1]
+            )
+        # non-negative, as the nonneg parameter requires
+        root = np.sqrt(0.5 * self._speed_curvature(t, gx, gy, hxx, hxy, hyy))
+        set_parameter(parameters["speed_curvature"], root)
+        set_parameter(parameters["speed_curvature_x"], root * X[:, 0])
+        set_parameter(parameters["speed_curvature_y"], root * X[:, 1])
+
+    def _speed_curvature(
+        self,
+        t: NDArray[np.float64],
+        gx: NDArray[np.float64],
+        gy: NDArray[np.float64],
+        hxx: NDArray[np.float64],
+        hxy: NDArray[np.float64],
+        hyy: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """``c_k = max(0, -lambda_min)`` of the Hessian in ``(x, y)`` of
+        ``v(T~(x, y) + epsilon)``, ``v'' grad T grad T^T + v' H_T``, from ``T~``'s value,
+        gradient and Hessian at each reference node; 1/(m s).
+
+        ``v'`` and ``v''`` are central differences of :meth:`RobotLimits.speed_limit` on its
+        decreasing branch (both zero where ``T~ + epsilon <= tau0``, where the limit is flat).
+        """
+        level = t + self.epsilon
+        on_branch = level > self.limits.tau0
+        at = np.maximum(level, self.limits.tau0 + 2.0 * _CURVATURE_STEP)
+        v_minus, v_mid, v_plus = (
+            self.limits.speed_limit(at + d) for d in (-_CURVATURE_STEP, 0.0, _CURVATURE_STEP)
+        )
+        first = np.where(on_branch, (v_plus - v_minus) / (2.0 * _CURVATURE_STEP), 0.0)
+        second = np.where(on_branch, (v_plus - 2.0 * v_mid + v_minus) / _CURVATURE_STEP**2, 0.0)
+        a = second * gx * gx + first * hxx
+        b = second * gx * gy + first * hxy
+        c = second * gy * gy + first * hyy
+        lowest = 0.5 * (a + c) - np.sqrt(0.25 * (a - c) ** 2 + b * b)
+        return np.maximum(-lowest, 0.0)
 
     # -- the nonlinear problem ------------------------------------------------------------
 

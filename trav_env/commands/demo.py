@@ -24,7 +24,9 @@ DEFAULT_AGENTS = ("scvx", "scvx-openloop", "astar-pp", "mppi", "straight", "rand
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from baselines.registry import AGENTS
 
-    parser.add_argument("--out", type=Path, default=Path("out"), help="figure folder (default out/)")
+    parser.add_argument(
+        "--out", type=Path, default=Path("out"), help="figure folder (default out/)"
+    )
     parser.add_argument(
         "--agents",
         nargs="+",
@@ -41,10 +43,10 @@ def run(args: argparse.Namespace) -> int:
 
     import trav_env  # noqa: F401  (registers the environments)
     from baselines.registry import make_agent
+    from training.evaluation import run_episode
     from trav_env.maps import TraversabilityMap
     from trav_env.plotting import draw_map, map_panel_figure, save_figure
     from trav_env.scenarios import PAPER
-    from training.evaluation import run_episode
 
     if not (math.isfinite(args.tf) and args.tf > 0):
         raise ValueError(f"--tf must be a positive number of seconds, got {args.tf!r}")
@@ -54,7 +56,9 @@ def run(args: argparse.Namespace) -> int:
     octaves = range(1, 7)
     maps = [TraversabilityMap.perlin(octaves=o, seed=PAPER["seed"])[0] for o in octaves]
     panel = args.out / "maps.png"
-    save_figure(map_panel_figure(maps, [f"octaves {o}, seed {PAPER['seed']}" for o in octaves]), panel)
+    save_figure(
+        map_panel_figure(maps, [f"octaves {o}, seed {PAPER['seed']}" for o in octaves]), panel
+    )
     print(f"example maps: {panel}")
 
     env = gym.make("trav_env:TravNav-v0", scenario="paper", final_time=args.tf)
@@ -84,11 +88,19 @@ def run(args: argparse.Namespace) -> int:
 
     fig = Figure(figsize=(7.2, 6.2), layout="constrained")
     ax = fig.add_subplot()
-    image = draw_map(ax, scenario.map, tau1, scenario.start, scenario.goal,
-                     title=f"TravNav-v0, paper scenario, tf = {args.tf:g} s")
+    image = draw_map(
+        ax,
+        scenario.map,
+        tau1,
+        scenario.start,
+        scenario.goal,
+        title=f"TravNav-v0, paper scenario, tf = {args.tf:g} s",
+    )
     fig.colorbar(image, ax=ax, label="traversability T")
     for record in records:
-        ax.plot(record.path[:, 0], record.path[:, 1], lw=1.8, label=f"{record.agent}: {record.outcome}")
+        ax.plot(
+            record.path[:, 0], record.path[:, 1], lw=1.8, label=f"{record.agent}: {record.outcome}"
+        )
     ax.legend(loc="upper left", fontsize="small", framealpha=0.8)
     paths = args.out / "rollouts.png"
     save_figure(fig, paths)

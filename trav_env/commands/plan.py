@@ -88,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
         overrides["solvers"] = (first, *(s for s in SCvxConfig().solvers if s != first))
     planner = SCvxPlanner(**overrides)
     limits = planner.config.limits
+    for tf in args.tf:  # every bad input is reported before any solve
+        planner.problem(spline, scenario.start, scenario.goal, tf, args.num_intervals)
     results, rows = [], []
     header = (
         f"{'tf [s]':>6}  {'status':<14} {'iters':>5}  {'time [s]':>8}  {'cost':>9}  "

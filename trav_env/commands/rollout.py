@@ -8,7 +8,8 @@ Examples::
     trav-env rollout --agent mppi --env TravTrack-v0 --json
 
 The outcome is one of success, nta (entered the non-traversable area), out_of_bounds or
-timeout. The paper's cost is ``sum_k u1_k^2 + u2_k^2 + T_k`` over the driven steps.
+timeout. The paper's cost is ``sum_k u1_k^2 + u2_k^2 + T(x_k)`` over the driven steps,
+with ``T`` the true terrain at the nodes (and, as a planner computes it, with the spline).
 ``--plot`` draws the driven path over the map, with the agent's plan (or waypoints).
 """
 
@@ -166,8 +167,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"outcome      {record.outcome}: {record.reason}")
         print(
             f"paper cost   {record.cost:.3f}  (controls {record.cost_control:.3f}, "
-            f"traversability {record.cost_traversability:.3f})"
+            f"traversability {record.cost_traversability:.3f}); on the spline "
+            f"{record.cost_on_spline:.3f}"
         )
+        if not math.isnan(record.plan_deviation):
+            print(f"plan gap     {record.plan_deviation:.3f} m (largest distance to the plan)")
         print(f"steps        {record.steps} ({record.sim_time_s:.2f} s simulated)")
         print(f"goal error   {record.final_goal_distance:.3f} m")
         print(f"max T        {record.max_traversability:.3f}")

@@ -167,7 +167,7 @@ class TravTrackEnv(TravNavEnv):
     Planned at reset with SCvx on the episode's spline over ``(final_time,
     num_intervals)``, with the expert's fallbacks when SCvx leaves a plan that is not
     drivable (:class:`~baselines.expert.FallbackPlanner`: another initial guess, then a
-    relaxed goal heading; no turn on the spot, so the reference starts at ``t = 0``), and
+    relaxed goal heading, then a turn on the spot first), and
     cached per scenario (:class:`~trav_env.envs.plan_cache.PlanCache`, keyed by the map,
     start, goal and planner settings; ``plan_cache_dir``, ``plan_cache_disk``): a reset
     of a scenario seen before costs no planning. The plan
@@ -249,7 +249,7 @@ class TravTrackEnv(TravNavEnv):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         observation, info = super().reset(seed=seed, options=options)
-        plan, _ = self.planners.plan(self, allow_turn=False)
+        plan = self.planners.plan(self)
         if plan.status is PlanStatus.SOLVER_ERROR or not (
             np.all(np.isfinite(plan.X)) and np.all(np.isfinite(plan.U))
         ):
