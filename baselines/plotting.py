@@ -1,4 +1,4 @@
-"""Figures 2-5 of the paper for a set of plans on one map (matplotlib, Agg backend).
+"""Figures 2-5 of the paper for a set of plans on one map (off-screen matplotlib figures).
 
 - Fig. 2: the trajectories on the map, the initial trajectory in black;
 - Fig. 3: ``u1`` against its speed limit (14) along each plan;
@@ -12,13 +12,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
 from baselines.result import PlanResult
 from trav_env.maps import Terrain, TraversabilityMap
+from trav_env.plotting import map_axes, map_legend, new_axes, save_figure
 from trav_env.robot import RobotLimits
 from trav_env.spline import BSplineSurface
 
@@ -45,21 +44,19 @@ def plot_figures(
     """
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
-    colors = plt.cm.viridis(np.linspace(0.0, 0.9, max(len(results), 1)))
+    colors = matplotlib.colormaps["plasma"](np.linspace(0.0, 0.8, max(len(results), 1)))
     paths = []
 
-    fig, ax = plt.subplots(figsize=(6.4, 5.6))
-    b = traversability_map.bounds
-    image = ax.imshow(
-        traversability_map.values.T, origin="lower", extent=b, cmap="terrain", vmin=0, vmax=1
-    )
-    ax.contour(
-        traversability_map.x,
-        traversability_map.y,
-        traversability_map.values.T,
-        levels=[limits.tau1],
-        colors="red",
-        linewidths=1.0,
+    start = goal = None
+    if results:
+        start, goal = results[0].X[0], results[0].X[-1]
+    fig, ax = map_axes(
+        traversability_map,
+        limits.tau1,
+        start,
+        goal,
+        title="Fig. 2: trajectories",
+        figsize=(6.4, 5.6),
     )
     drawn_initial = []
     for result in results:
@@ -78,21 +75,10 @@ def plot_figures(
         ax.plot(
             result.X[:, 0], result.X[:, 1], "-o", color=color, ms=2.5, lw=1.5, label=_label(result)
         )
-    if results:
-        ax.plot(*results[0].X[0, :2], "g^", ms=9, label="start")
-        ax.plot(*results[0].X[-1, :2], "r*", ms=11, label="goal")
-    ax.set(
-        xlabel="x [m]",
-        ylabel="y [m]",
-        title="Fig. 2: trajectories (red: T = tau1)",
-        xlim=b[:2],
-        ylim=b[2:],
-    )
-    fig.colorbar(image, ax=ax, label="traversability T")
-    ax.legend(fontsize=7, loc="upper left")
+    map_legend(ax, limits.tau1, fontsize=7)
     paths.append(_save(fig, out / f"{prefix}fig2_trajectories.png"))
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = new_axes((6.4, 4.0))
     for result, color in zip(results, colors, strict=False):
         t_nodes = spline.value(result.X[:, 0], result.X[:, 1])
         ax.plot(result.t, result.U[:, 0], "-o", color=color, ms=2.5, label=f"u1, {_label(result)}")
@@ -108,7 +94,7 @@ def plot_figures(
     ax.legend(fontsize=6, ncol=2)
     paths.append(_save(fig, out / f"{prefix}fig3_u1.png"))
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = new_axes((6.4, 4.0))
     for result, color in zip(results, colors, strict=False):
         ax.plot(
             result.t,
@@ -134,7 +120,7 @@ def plot_figures(
     ax.legend(fontsize=7)
     paths.append(_save(fig, out / f"{prefix}fig4_traversability.png"))
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = new_axes((6.4, 4.0))
     for result, color in zip(results, colors, strict=False):
         ax.plot(result.t, result.U[:, 1], "-o", color=color, ms=2.5, label=_label(result))
     for sign in (1, -1):
@@ -151,8 +137,6 @@ def plot_figures(
     return paths
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _save(fig: Figure, path: Path) -> Path:
+    save_figure(fig, path, dpi=110)
     return path

@@ -247,6 +247,9 @@ def test_bench_planner_prints_json(capsys):
     assert report["ratio"] == pytest.approx(report["scvx"]["warm_s"] / report["ipopt"]["warm_s"])
     gap = (report["scvx"]["cost"] - report["ipopt"]["cost"]) / report["ipopt"]["cost"]
     assert report["cost_gap"] == pytest.approx(gap)
+    polished = report["ipopt_from_scvx"]
+    gap = (report["scvx"]["cost"] - polished["cost"]) / polished["cost"]
+    assert polished["cost_gap"] == pytest.approx(gap)
     robustness = report["robustness"]
     assert robustness["num_scenarios"] == 2
     for init in ("straight", "astar"):

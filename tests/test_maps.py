@@ -20,6 +20,7 @@ from trav_env.maps import (
     Terrain,
     TraversabilityMap,
     atomic_write,
+    bilinear_at,
     elevation_to_traversability,
     grid_axes,
 )
@@ -143,6 +144,24 @@ def test_raster_terrain_matches_regular_grid_interpolator():
     gx, gy = np.meshgrid(x, y, indexing="ij")
     np.testing.assert_allclose(terrain(gx, gy), values, atol=1e-15)
     assert terrain.bounds == (x[0], x[-1], y[0], y[-1])
+
+
+def test_bilinear_at_matches_regular_grid_interpolator_on_a_uniform_grid():
+    rng = np.random.default_rng(6)
+    h, x0, y0 = 0.3, -1.2, 0.4
+    values = rng.uniform(0, 1, (11, 8))
+    x, y = x0 + h * np.arange(11), y0 + h * np.arange(8)
+    reference = RegularGridInterpolator((x, y), values, method="linear")
+    points = np.column_stack(
+        [rng.uniform(x[0] - 1, x[-1] + 1, 500), rng.uniform(y[0] - 1, y[-1] + 1, 500)]
+    )
+    points = np.vstack([points, [[x[-1], y[-1]], [x[0], y[-1]], [x[3], y[5]]]])  # nodes
+    clipped = np.column_stack(
+        [np.clip(points[:, 0], x[0], x[-1]), np.clip(points[:, 1], y[0], y[-1])]
+    )
+    expected = reference(clipped)
+    for (px, py), want in zip(points, expected, strict=True):
+        assert bilinear_at(values, x0, y0, 1.0 / h, px, py) == pytest.approx(want, abs=1e-14)
 
 
 def test_map_terrain_is_bilinear():

@@ -27,7 +27,9 @@ def _add(subparsers: argparse._SubParsersAction, name: str, module_name: str) ->
     module = importlib.import_module(f"trav_env.commands.{module_name}")
     summary = (module.__doc__ or "").strip().splitlines()[0] if module.__doc__ else ""
     parser = subparsers.add_parser(
-        name, help=summary, description=module.__doc__,
+        name,
+        help=summary,
+        description=module.__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     module.add_arguments(parser)

@@ -19,10 +19,10 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, BinaryIO, Literal, Protocol, runtime_checkable
 
 import noise
 import numba
@@ -37,6 +37,8 @@ __all__ = [
     "Terrain",
     "TraversabilityMap",
     "atomic_write",
+    "bilinear",
+    "bilinear_at",
     "elevation_to_traversability",
     "grid_axes",
     "validate_grid",
@@ -139,6 +141,30 @@ def validate_grid(
 
 
 @numba.njit(cache=True)
+def bilinear_at(
+    values: NDArray[np.float64], x0: float, y0: float, inv_h: float, px: float, py: float
+) -> float:
+    """Bilinear interpolation of a uniform grid at one point (numba scalar kernel).
+
+    ``values[i, j]`` (shape ``(nx, ny)``, both >= 2) is the value at
+    ``(x0 + i h, y0 + j h)`` with ``h = 1 / inv_h`` metres; a point outside the
+    grid takes the value of the nearest border point. The single implementation
+    of bilinear interpolation: :func:`bilinear` (any axes) and numba code such as
+    an environment's observation kernel call it.
+    """
+    nx, ny = values.shape
+    u = min(max((px - x0) * inv_h, 0.0), nx - 1.0)
+    v = min(max((py - y0) * inv_h, 0.0), ny - 1.0)
+    i = min(int(u), nx - 2)
+    j = min(int(v), ny - 2)
+    tu = u - i
+    tv = v - j
+    return (1.0 - tu) * ((1.0 - tv) * values[i, j] + tv * values[i, j + 1]) + tu * (
+        (1.0 - tv) * values[i + 1, j] + tv * values[i + 1, j + 1]
+    )
+
+
+@numba.njit(cache=True)
 def _bilinear(
     values: NDArray[np.float64],
     x: NDArray[np.float64],
@@ -147,7 +173,12 @@ def _bilinear(
     py: NDArray[np.float64],
     out: NDArray[np.float64],
 ) -> None:
-    """Bilinear interpolation of ``values`` on axes ``x, y``; points clamped to the raster."""
+    """Bilinear interpolation of ``values`` on axes ``x, y``; points clamped to the raster.
+
+    Each point is mapped to fractional index coordinates (cell ``i`` plus the
+    fraction of the way across it, per axis), where the grid is uniform with unit
+    spacing, and interpolated there by :func:`bilinear_at`.
+    """
     nx = x.shape[0]
     ny = y.shape[0]
     for k in range(px.shape[0]):
@@ -157,12 +188,7 @@ def _bilinear(
         j = min(max(np.searchsorted(y, v, side="right") - 1, 0), ny - 2)
         tu = (u - x[i]) / (x[i + 1] - x[i])
         tv = (v - y[j]) / (y[j + 1] - y[j])
-        out[k] = (
-            (1.0 - tu) * (1.0 - tv) * values[i, j]
-            + tu * (1.0 - tv) * values[i + 1, j]
-            + (1.0 - tu) * tv * values[i, j + 1]
-            + tu * tv * values[i + 1, j + 1]
-        )
+        out[k] = bilinear_at(values, 0.0, 0.0, 1.0, i + tu, j + tv)
 
 
 def bilinear(
@@ -429,13 +455,20 @@ def elevation_to_traversability(
 _NPZ_KEYS = ("x", "y", "T")
 
 
-def atomic_write(path: Path, write: Any) -> None:
-    """Write through a temporary file in the same folder, then rename: never half-written."""
+def atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> None:
+    """Write ``path`` with ``write(handle)`` (a binary file), never leaving it half-written.
+
+    The data go to a temporary file in the same folder, flushed to disk, which then
+    replaces ``path`` (:func:`os.replace`); readers see the old file or the new one.
+    The folder is created if needed; on any error the temporary file is removed.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as handle:
             write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -23,11 +23,25 @@ if TYPE_CHECKING:
 
     from trav_env.maps import TraversabilityMap
 
-__all__ = ["check_figure_path", "draw_map", "map_figure", "map_panel_figure", "save_figure"]
+__all__ = [
+    "check_figure_path",
+    "draw_map",
+    "map_axes",
+    "map_figure",
+    "map_legend",
+    "map_panel_figure",
+    "new_axes",
+    "save_figure",
+]
 
 #: Colour map of traversability: light = free ground (T = 0), dark = non-traversable (T = 1).
 CMAP = "viridis_r"
 NTA_COLOR = "red"
+#: Opacity of the NTA fill of :func:`draw_map`.
+NTA_ALPHA = 0.35
+#: Face colour of the start and goal markers (black edge).
+MARKER_COLOR = "white"
+COLORBAR_LABEL = "traversability T"
 
 
 def draw_map(
@@ -37,12 +51,22 @@ def draw_map(
     start: ArrayLike | None = None,
     goal: ArrayLike | None = None,
     title: str | None = None,
+    *,
+    shade_nta: bool = True,
+    goal_tolerance: float | None = None,
 ) -> AxesImage:
     """Draw ``traversability_map`` on ``ax``; returns the image (for a colorbar).
 
-    ``tau1`` draws the boundary of the non-traversable area ``T > tau1`` (None: no
-    contour); ``start`` and ``goal`` (``(x, y, ...)`` in metres) are marked when given.
+    The one way the package draws a map: ``values[i, j]`` as the cell centred on
+    ``(x[i], y[j])``, colour map :data:`CMAP` over ``[0, 1]``, axes limited to the
+    map's bounds. ``tau1`` draws the boundary of the non-traversable area
+    ``T > tau1`` in :data:`NTA_COLOR` (None: none) and, with ``shade_nta``, fills
+    that area with it, translucent. ``start`` and ``goal`` (``(x, y, ...)`` in
+    metres) are marked when given, and ``goal_tolerance`` (metres) draws the disc
+    of the goal.
     """
+    from matplotlib.patches import Circle
+
     m = traversability_map
     x0, x1, y0, y1 = m.bounds
     half = 0.5 * m.h
@@ -56,6 +80,8 @@ def draw_map(
         interpolation="nearest",
     )
     if tau1 is not None and m.values.min() <= tau1 < m.values.max():
+        if shade_nta:
+            ax.contourf(m.x, m.y, m.values.T, levels=[tau1, 1.0], colors=NTA_COLOR, alpha=NTA_ALPHA)
         ax.contour(m.x, m.y, m.values.T, levels=[tau1], colors=NTA_COLOR, linewidths=1.2)
     for point, marker, label in ((start, "o", "start"), (goal, "*", "goal")):
         if point is not None:
@@ -64,11 +90,24 @@ def draw_map(
                 p[0],
                 p[1],
                 marker,
-                color="white",
+                color=MARKER_COLOR,
                 markeredgecolor="black",
                 markersize=11 if marker == "*" else 8,
                 label=label,
+                zorder=3,
             )
+    if goal is not None and goal_tolerance is not None:
+        p = np.asarray(goal, dtype=float)
+        ax.add_patch(
+            Circle(
+                (float(p[0]), float(p[1])),
+                goal_tolerance,
+                facecolor="none",
+                edgecolor="black",
+                linewidth=1.0,
+                zorder=3,
+            )
+        )
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
@@ -79,6 +118,55 @@ def draw_map(
     return image
 
 
+def map_legend(ax: Axes, tau1: float | None, **legend_kwargs: Any) -> None:
+    """The legend of ``ax``'s labelled artists plus, when ``tau1`` is given, the NTA."""
+    from matplotlib.patches import Patch
+
+    handles, _ = ax.get_legend_handles_labels()
+    if tau1 is not None:
+        handles.append(
+            Patch(
+                facecolor=NTA_COLOR,
+                edgecolor=NTA_COLOR,
+                alpha=NTA_ALPHA,
+                label=f"NTA T > {tau1:g}",
+            )
+        )
+    if handles:
+        options = {"loc": "upper left", "fontsize": "small", "framealpha": 0.8, **legend_kwargs}
+        ax.legend(handles=handles, **options)
+
+
+def new_axes(figsize: tuple[float, float] = (6.4, 4.0)) -> tuple[Figure, Axes]:
+    """A new off-screen figure (constrained layout, no pyplot) with one axes."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig, fig.add_subplot()
+
+
+def map_axes(
+    traversability_map: TraversabilityMap,
+    tau1: float | None = 0.9,
+    start: ArrayLike | None = None,
+    goal: ArrayLike | None = None,
+    title: str | None = None,
+    *,
+    goal_tolerance: float | None = None,
+    figsize: tuple[float, float] = (6.4, 5.4),
+) -> tuple[Figure, Axes]:
+    """A new figure with the map (:func:`draw_map`) and its colorbar; returns it and the axes.
+
+    Draw paths on the axes, then call :func:`map_legend`.
+    """
+    fig, ax = new_axes(figsize)
+    image = draw_map(
+        ax, traversability_map, tau1, start, goal, title, goal_tolerance=goal_tolerance
+    )
+    fig.colorbar(image, ax=ax, label=COLORBAR_LABEL)
+    return fig, ax
+
+
 def map_figure(
     traversability_map: TraversabilityMap,
     tau1: float | None = 0.9,
@@ -86,19 +174,9 @@ def map_figure(
     goal: ArrayLike | None = None,
     title: str | None = None,
 ) -> Figure:
-    """One map with a colorbar and, when ``tau1`` is given, the NTA contour in the legend."""
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-
-    fig = Figure(figsize=(6.4, 5.4), layout="constrained")
-    ax = fig.add_subplot()
-    image = draw_map(ax, traversability_map, tau1, start, goal, title)
-    fig.colorbar(image, ax=ax, label="traversability T")
-    handles, _ = ax.get_legend_handles_labels()
-    if tau1 is not None:
-        handles.append(Line2D([], [], color=NTA_COLOR, label=f"NTA boundary T = {tau1:g}"))
-    if handles:
-        ax.legend(handles=handles, loc="upper left", fontsize="small", framealpha=0.8)
+    """One map with a colorbar and, when ``tau1`` is given, the NTA in the legend."""
+    fig, ax = map_axes(traversability_map, tau1, start, goal, title)
+    map_legend(ax, tau1)
     return fig
 
 
@@ -122,7 +200,7 @@ def map_panel_figure(
         image = draw_map(ax, m, tau1, title=title)
     for ax in axes.flat[len(maps) :]:
         ax.set_axis_off()
-    fig.colorbar(image, ax=axes, label="traversability T", shrink=0.9)
+    fig.colorbar(image, ax=axes, label=COLORBAR_LABEL, shrink=0.9)
     return fig
 
 

@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 
     from trav_env.maps import Terrain, TraversabilityMap
 
-__all__ = ["BASIS_MATRIX", "BSplineSurface", "Fit", "SplineErrorReport"]
+__all__ = ["BASIS_MATRIX", "BSplineSurface", "Fit", "SplineErrorReport", "evaluate_kernel"]
 
 Fit = Literal["paper", "interpolate"]
 
@@ -58,7 +58,7 @@ BASIS_MATRIX: NDArray[np.float64] = (
 
 
 @numba.njit(cache=True, fastmath=True)
-def _evaluate(
+def evaluate_kernel(
     coef: NDArray[np.float64],
     x0: float,
     y0: float,
@@ -68,10 +68,22 @@ def _evaluate(
     order: int,
     out: NDArray[np.float64],
 ) -> None:
-    """Evaluate at points ``(px[k], py[k])`` into ``out[:, k]`` (points must be finite).
+    """Evaluate the surface of ``coef`` at points ``(px[k], py[k])`` into ``out[:, k]``.
 
-    Rows of ``out``: value; then d/dx, d/dy if ``order >= 1``; then d2/dx2,
-    d2/dxdy, d2/dy2 if ``order >= 2``.
+    The single implementation of the cubic B-spline surface (eq. (6)) behind every
+    :class:`BSplineSurface` method; numba code (e.g. an environment's step kernel) may
+    call it directly with :attr:`BSplineSurface.coefficients` and the surface's grid.
+
+    Args:
+        coef: padded control points, shape ``(nx + 2, ny + 2)`` (``BSplineSurface.coefficients``).
+        x0, y0: coordinates of the first map node, metres.
+        inv_h: ``1 / h``, the inverse node spacing, 1/m.
+        px, py: point coordinates, metres, shape ``(K,)``, finite (not checked). Points
+            outside the grid use the polynomial of the nearest border cell.
+        order: 0 (value), 1 (and gradient) or 2 (and Hessian).
+        out: filled in place, shape ``(1, K)``, ``(3, K)`` or ``(6, K)`` at least: rows
+            ``T``; then ``dT/dx, dT/dy`` (1/m) if ``order >= 1``; then ``d2T/dx2,
+            d2T/dxdy, d2T/dy2`` (1/m^2) if ``order >= 2``.
     """
     nx = coef.shape[0] - 2
     ny = coef.shape[1] - 2
@@ -136,7 +148,7 @@ def _value_and_gradient_scalar(
     px = np.array([x])
     py = np.array([y])
     out = np.empty((3, 1))
-    _evaluate(coef, x0, y0, inv_h, px, py, 1, out)
+    evaluate_kernel(coef, x0, y0, inv_h, px, py, 1, out)
     return out[0, 0], out[1, 0], out[2, 0]
 
 
@@ -257,7 +269,7 @@ class BSplineSurface:
         if not (np.all(np.isfinite(px)) and np.all(np.isfinite(py))):
             raise ValueError("spline evaluation points must be finite (got NaN or inf)")
         out = np.empty((1 + 2 * order + (order == 2), px.size))
-        _evaluate(self.coefficients, self._x0, self._y0, self._inv_h, px, py, order, out)
+        evaluate_kernel(self.coefficients, self._x0, self._y0, self._inv_h, px, py, order, out)
         return tuple(row.reshape(shape) for row in out)
 
     def value(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:

@@ -5,16 +5,20 @@ same run: the cold time (a new planner's first plan, building its problem includ
 the warm time (median of ``--repeats`` further plans with the problem built), the
 iterations and the cost; then ``ratio = scvx warm / ipopt warm`` and ``cost_gap =
 (scvx cost - ipopt cost) / ipopt cost``. Targets (issue 3): ratio <= 0.5, |cost_gap| <=
-2 %, SCvx iterations <= 15.
+2 %, SCvx iterations <= 15. Both planners start from SCvx's default initialisation;
+as the problem is non-convex they may stop at different local optima, so IPOPT is also
+started from SCvx's plan (``ipopt_from_scvx``): a cost gap near 0 there says SCvx's
+plan is a local optimum of the NLP and the first gap is a matter of basins.
 
 Robustness: :func:`baselines.scvx.robustness` for each initialisation ("straight",
 "astar") on ``--robustness`` seeded random scenarios of TravNav-v0's generator
 (:func:`trav_env.scenarios.random_scenario` of ``numpy.random.default_rng([0, i])``),
-all with tf = 10 s: start and goal are 8 to 18.4 m apart, so ``max_speed * tf`` =
-55.6 m is at least three times the distance, which leaves time for the two half-turns
-in place (3 s each at omega_max) that random headings can demand. A plan counts if
-it is ``converged`` and every per-node margin is at least -1e-6; an exception is
-counted, never raised. Target: >= 95 % with the default initialisation.
+with that function's per-scenario final time ``tf = max(8 s, 1.5 x
+travel_time_estimate)`` (the grid A* path driven at its speed limits plus the turns on
+the spot at both ends): random headings and detours make a fixed ``tf`` infeasible for
+some scenarios. A plan counts if it is ``converged`` and every per-node margin is at
+least -1e-6; an exception is counted, never raised. Target: >= 95 % with the default
+initialisation.
 
 ``--json`` prints one JSON object instead of the tables (the progress bar goes to
 stderr).
@@ -41,8 +45,6 @@ PAPER_FINAL_TIME = 8.0
 INITS = ("straight", "astar")
 #: a node margin above -this counts as satisfied (SCvx's feasibility tolerance)
 NODE_TOLERANCE = 1e-6
-#: final time of every robustness scenario, seconds (see the module docstring)
-ROBUSTNESS_FINAL_TIME = 10.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,19 +65,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _plan(planner: Any, scenario: Scenario, spline: BSplineSurface, **kwargs: Any) -> Any:
+    return planner.plan(
+        spline,
+        scenario.start,
+        scenario.goal,
+        final_time=PAPER_FINAL_TIME,
+        traversability_map=scenario.map,
+        **kwargs,
+    )
+
+
+def _summary(result: Any) -> dict[str, Any]:
+    return {
+        "iterations": result.iterations,
+        "cost": result.cost,
+        "status": result.status.value,
+        "min_margin": min(float(m.min()) for m in result.margins.values()),
+    }
+
+
 def _time_planner(
     make_planner: Callable[[], Any], scenario: Scenario, spline: BSplineSurface, repeats: int
-) -> dict[str, Any]:
-    """Cold and warm (median) times, iterations, cost and status of one planner."""
+) -> tuple[dict[str, Any], Any]:
+    """Cold and warm (median) times, iterations, cost and status of one planner; and its plan."""
 
     def plan(planner: Any) -> Any:
-        return planner.plan(
-            spline,
-            scenario.start,
-            scenario.goal,
-            final_time=PAPER_FINAL_TIME,
-            traversability_map=scenario.map,
-        )
+        return _plan(planner, scenario, spline)
 
     t0 = time.perf_counter()
     planner = make_planner()
@@ -86,14 +102,7 @@ def _time_planner(
         t0 = time.perf_counter()
         result = plan(planner)
         warm.append(time.perf_counter() - t0)
-    return {
-        "cold_s": cold,
-        "warm_s": statistics.median(warm),
-        "iterations": result.iterations,
-        "cost": result.cost,
-        "status": result.status.value,
-        "min_margin": min(float(m.min()) for m in result.margins.values()),
-    }
+    return {"cold_s": cold, "warm_s": statistics.median(warm), **_summary(result)}, result
 
 
 def _robustness(num_scenarios: int) -> dict[str, Any]:
@@ -112,7 +121,7 @@ def _robustness(num_scenarios: int) -> dict[str, Any]:
     report: dict[str, Any] = {
         "num_scenarios": num_scenarios,
         "scenarios": f"random_scenario(default_rng([0, i])), i = 0..{num_scenarios - 1}",
-        "final_time": ROBUSTNESS_FINAL_TIME,
+        "final_time": "max(8 s, 1.5 x travel_time_estimate) per scenario",
         "node_tolerance": NODE_TOLERANCE,
     }
     with tqdm(
@@ -122,7 +131,7 @@ def _robustness(num_scenarios: int) -> dict[str, Any]:
             report[init] = robustness(
                 num_scenarios,
                 init,
-                final_time=ROBUSTNESS_FINAL_TIME,
+                final_time=None,
                 node_tolerance=NODE_TOLERANCE,
                 planner=ProgressPlanner(init=init),
             )
@@ -149,17 +158,23 @@ def _print_tables(report: dict[str, Any], repeats: int) -> None:
         f"cost gap (scvx - ipopt) / ipopt: {100 * report['cost_gap']:+.4f} %   (target within 2 %)"
     )
     print(f"scvx iterations: {report['scvx']['iterations']}   (target <= 15; paper: 15)")
+    polished = report["ipopt_from_scvx"]
+    print(
+        f"ipopt started from the scvx plan: {polished['status']} in {polished['iterations']} "
+        f"iterations, cost {polished['cost']:.6f} (scvx {100 * polished['cost_gap']:+.4f} %: "
+        "near 0 when scvx stopped at a local optimum of the NLP)"
+    )
     rob = report["robustness"]
     if not rob:
         return
     print()
     print(
         f"SCvx robustness: {rob['num_scenarios']} random scenarios "
-        f"({rob['scenarios']}), tf = {rob['final_time']:g} s"
+        f"({rob['scenarios']}), tf = {rob['final_time']}"
     )
     print(
         f"{'init':<9} {'ok':>9} {'rate':>7} {'median it':>10} {'median (s)':>11} "
-        f"{'enters NTA':>10}  statuses"
+        f"{'median tf':>10} {'enters NTA':>10}  statuses"
     )
     for init in INITS:
         r = rob[init]
@@ -169,7 +184,8 @@ def _print_tables(report: dict[str, Any], repeats: int) -> None:
         print(
             f"{init:<9} {r['successes']:>4d}/{rob['num_scenarios']:<4d} "
             f"{100 * r['success_rate']:>6.1f}% {r['median_iterations']:>10.1f} "
-            f"{r['median_time_s']:>11.3f} {r['enters_nta']:>10d}  {statuses}"
+            f"{r['median_time_s']:>11.3f} {r['median_final_time_s']:>10.2f} "
+            f"{r['enters_nta']:>10d}  {statuses}"
         )
         for line in r["exceptions"][:5]:
             print(f"    {line}")
@@ -192,13 +208,21 @@ def run(args: argparse.Namespace) -> int:
     spline = BSplineSurface.from_map(scenario.map)
     spline.value_and_gradient(scenario.start[:2], scenario.goal[:2])  # load numba kernels
     init = SCvxConfig().init  # both planners start from SCvx's default initialisation
-    scvx = _time_planner(lambda: SCvxPlanner(init=init), scenario, spline, args.repeats)
-    ipopt = _time_planner(lambda: IpoptPlanner(init=init), scenario, spline, args.repeats)
+    scvx, scvx_plan = _time_planner(lambda: SCvxPlanner(init=init), scenario, spline, args.repeats)
+    ipopt, _ = _time_planner(lambda: IpoptPlanner(init=init), scenario, spline, args.repeats)
+    # IPOPT started from SCvx's plan: is SCvx's plan a local optimum of the NLP?
+    polished = _summary(
+        _plan(IpoptPlanner(init=init), scenario, spline, initial=(scvx_plan.X, scvx_plan.U))
+    )
     report: dict[str, Any] = {
         "scvx": scvx,
         "ipopt": ipopt,
         "ratio": scvx["warm_s"] / ipopt["warm_s"],
         "cost_gap": (scvx["cost"] - ipopt["cost"]) / abs(ipopt["cost"]),
+        "ipopt_from_scvx": {
+            **polished,
+            "cost_gap": (scvx["cost"] - polished["cost"]) / abs(polished["cost"]),
+        },
         "scenario": {
             "name": "paper",
             "final_time": PAPER_FINAL_TIME,

@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from baselines.registry import make_agent
     from training.evaluation import run_episode
     from trav_env.maps import TraversabilityMap
-    from trav_env.plotting import draw_map, map_panel_figure, save_figure
+    from trav_env.plotting import map_axes, map_legend, map_panel_figure, save_figure
     from trav_env.scenarios import PAPER
 
     if not (math.isfinite(args.tf) and args.tf > 0):
@@ -84,24 +84,19 @@ def run(args: argparse.Namespace) -> int:
     finally:
         env.close()
 
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7.2, 6.2), layout="constrained")
-    ax = fig.add_subplot()
-    image = draw_map(
-        ax,
+    fig, ax = map_axes(
         scenario.map,
         tau1,
         scenario.start,
         scenario.goal,
         title=f"TravNav-v0, paper scenario, tf = {args.tf:g} s",
+        figsize=(7.2, 6.2),
     )
-    fig.colorbar(image, ax=ax, label="traversability T")
     for record in records:
         ax.plot(
             record.path[:, 0], record.path[:, 1], lw=1.8, label=f"{record.agent}: {record.outcome}"
         )
-    ax.legend(loc="upper left", fontsize="small", framealpha=0.8)
+    map_legend(ax, tau1)
     paths = args.out / "rollouts.png"
     save_figure(fig, paths)
     print(f"\ndriven paths: {paths}")

@@ -75,61 +75,34 @@ def _config(args: argparse.Namespace) -> dict[str, Any]:
 
 def plot_rollout(record: Any, env: Any, path: Path, reference_label: str = "plan") -> None:
     """Write a PNG: the map, the NTA, the driven path, the agent's reference, start and goal."""
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Circle
+    from trav_env.plotting import map_axes, map_legend, save_figure
 
     unwrapped = env.unwrapped
     env_id = env.spec.id if env.spec is not None else type(unwrapped).__name__
     scenario = unwrapped.scenario
-    grid = scenario.map
     tau1 = unwrapped.limits.tau1
-    fig = Figure(figsize=(6.4, 5.6), dpi=110)
-    ax = fig.add_subplot()
-    b = grid.bounds
-    image = ax.imshow(
-        grid.values.T,
-        origin="lower",
-        extent=b,
-        cmap="viridis",
-        vmin=0.0,
-        vmax=1.0,
-        interpolation="nearest",
+    fig, ax = map_axes(
+        scenario.map,
+        tau1,
+        scenario.start,
+        scenario.goal,
+        goal_tolerance=float(unwrapped.config["goal_tolerance"]),
+        figsize=(6.4, 5.6),
     )
-    fig.colorbar(image, ax=ax, label="traversability T")
-    ax.contourf(grid.x, grid.y, grid.values.T, levels=[tau1, 1.0], colors="black", alpha=0.55)
-    ax.contour(grid.x, grid.y, grid.values.T, levels=[tau1], colors="white", linewidths=0.8)
-    driven = record.path
-    ax.plot(driven[:, 0], driven[:, 1], "-", color="tab:red", lw=2.2, label="driven")
-    if record.reference_path is not None:
-        ref = record.reference_path
-        ax.plot(ref[:, 0], ref[:, 1], "--", color="white", lw=1.2, label=reference_label)
-        ax.plot(ref[:, 0], ref[:, 1], ".", color="white", ms=2.5)
-    start, goal = scenario.start, scenario.goal
-    ax.plot(*start[:2], "o", color="tab:orange", ms=8, label="start")
-    ax.plot(*goal[:2], "*", color="tab:orange", ms=14, label="goal")
-    ax.add_patch(
-        Circle(
-            goal[:2],
-            float(unwrapped.config["goal_tolerance"]),
-            fill=False,
-            color="tab:orange",
-            lw=1.0,
-        )
-    )
-    ax.set_xlim(b[0], b[1])
-    ax.set_ylim(b[2], b[3])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
     ax.set_title(
         f"{record.agent} in {env_id} on {record.scenario}, tf = {record.final_time:g} s: "
         f"{record.outcome}\n"
         f"paper cost {record.cost:.1f}, {record.sim_time_s:.1f} s driven",
         fontsize=10,
     )
-    ax.legend(loc="upper left", fontsize=8, framealpha=0.7)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    driven = record.path
+    ax.plot(driven[:, 0], driven[:, 1], "-", color="tab:red", lw=2.2, label="driven")
+    if record.reference_path is not None:
+        ref = record.reference_path
+        ax.plot(ref[:, 0], ref[:, 1], "--", color="black", lw=1.2, label=reference_label)
+        ax.plot(ref[:, 0], ref[:, 1], ".", color="black", ms=2.5)
+    map_legend(ax, tau1, fontsize=8)
+    save_figure(fig, path, dpi=110)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -3,9 +3,9 @@
 A plan is keyed by :func:`plan_key`: a SHA-256 of the map's values and axes, the start,
 the goal and the planner's settings (everything the plan depends on). :class:`PlanCache`
 looks a key up in memory, then on disk; on a miss it plans, and writes the plan to
-``<directory>/<key>.npz`` atomically (a temporary file in the same folder, then
-``os.replace``), under a :class:`filelock.FileLock` so that two processes that miss the
-same key at once plan it once. A file that cannot be read back (corrupt, truncated,
+``<directory>/<key>.npz`` atomically (:func:`trav_env.maps.atomic_write`), under a
+:class:`filelock.FileLock` so that two processes that miss the same key at once plan it
+once. A file that cannot be read back (corrupt, truncated,
 from another version) counts as a miss: the plan is recomputed and the file rewritten,
 never an exception.
 
@@ -19,7 +19,6 @@ import copy
 import hashlib
 import json
 import os
-import tempfile
 import zipfile
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
@@ -32,7 +31,7 @@ from filelock import FileLock
 from numpy.typing import ArrayLike
 
 from baselines.result import IterationRecord, PlanResult, PlanStatus
-from trav_env.maps import TraversabilityMap
+from trav_env.maps import TraversabilityMap, atomic_write
 
 __all__ = [
     "CacheStats",
@@ -219,19 +218,8 @@ class PlanCache:
             return None
 
     def _write(self, key: str, plan: PlanResult) -> None:
-        path = self.path(key)
-        path.parent.mkdir(parents=True, exist_ok=True)
         arrays = _to_arrays(plan)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{key}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                np.savez(handle, **arrays)
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write(self.path(key), lambda handle: np.savez(handle, **arrays))
 
     def get(self, key: str) -> PlanResult | None:
         """The cached plan of ``key`` (memory, then disk), or ``None``."""

@@ -1,9 +1,10 @@
 """Matplotlib rendering of a navigation episode: map, NTA, path, robot and goal.
 
 Frames are drawn off-screen with the Agg canvas (no display needed). The static
-part (the map and its NTA contour, start and goal) is drawn once per episode and
-cached as a bitmap; each frame restores it and redraws only the path and the
-robot (blitting), so a frame costs a few milliseconds.
+part (the map with its NTA, start and goal, drawn by :func:`trav_env.plotting.draw_map`
+like every map of the package) is drawn once per episode and cached as a bitmap;
+each frame restores it and redraws only the path and the robot (blitting), so a
+frame costs a few milliseconds.
 """
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle, Polygon
+from matplotlib.patches import Polygon
 from numpy.typing import NDArray
 
+from trav_env.plotting import draw_map
 from trav_env.scenarios import Scenario
 
 __all__ = ["EpisodeRenderer", "HumanWindow"]
@@ -29,7 +31,7 @@ class EpisodeRenderer:
 
     Args:
         size: side of the square frame, pixels.
-        tau1: the NTA threshold drawn as a contour.
+        tau1: the NTA threshold, shaded and outlined on the map.
         goal_tolerance: radius of the goal disc, metres.
     """
 
@@ -39,28 +41,12 @@ class EpisodeRenderer:
         self.goal_tolerance = goal_tolerance
         self.figure = Figure(figsize=(size / 100.0, size / 100.0), dpi=100)
         self.canvas = FigureCanvasAgg(self.figure)
-        ax = self.axes = self.figure.add_axes((0.09, 0.07, 0.88, 0.88))
+        ax = self.axes = self.figure.add_axes((0.11, 0.09, 0.86, 0.85))
         ax.tick_params(labelsize=7)
-        self._image = ax.imshow(
-            np.zeros((2, 2)),
-            origin="lower",
-            cmap="viridis",
-            vmin=0.0,
-            vmax=1.0,
-            interpolation="nearest",
-        )
-        (self._start,) = ax.plot([], [], marker="o", color="white", markeredgecolor="black")
-        (self._goal,) = ax.plot(
-            [], [], marker="*", markersize=12, color="gold", markeredgecolor="black"
-        )
-        self._goal_disc = Circle(
-            (0.0, 0.0), goal_tolerance, facecolor="none", edgecolor="white", linewidth=1.2
-        )
-        ax.add_patch(self._goal_disc)
-        self._title = ax.set_title("", fontsize=8)
-        self._nta = None
+        ax.xaxis.label.set_fontsize(7)
+        ax.yaxis.label.set_fontsize(7)
         self._background = None
-        self._path = Line2D([], [], color="white", linewidth=1.8, animated=True)
+        self._path = Line2D([], [], color="tab:red", linewidth=1.8, animated=True)
         self._robot = Polygon(
             np.zeros((3, 2)),
             closed=True,
@@ -69,34 +55,30 @@ class EpisodeRenderer:
             linewidth=0.8,
             animated=True,
         )
-        ax.add_line(self._path)
-        ax.add_patch(self._robot)
         self._robot_size = 0.5
 
     def start_episode(self, scenario: Scenario) -> None:
-        """Draw the static layer of ``scenario`` (map, NTA contour, start, goal) and cache it.
+        """Draw the static layer of ``scenario`` (map, NTA, start, goal) and cache it.
 
-        The map is drawn with ``values[i, j]`` at ``(x[i], y[j])``: transposed, origin lower.
+        The map is drawn by :func:`trav_env.plotting.draw_map`, as in every figure
+        of the package; the path and the robot are animated artists drawn per frame.
         """
         ax, m = self.axes, scenario.map
-        half = 0.5 * m.h
-        self._image.set_data(m.values.T)
-        self._image.set_extent((m.x[0] - half, m.x[-1] + half, m.y[0] - half, m.y[-1] + half))
-        if self._nta is not None:
-            self._nta.remove()
-            self._nta = None
-        if m.values.min() < self.tau1 < m.values.max():
-            self._nta = ax.contour(
-                m.x, m.y, m.values.T, levels=[self.tau1], colors="red", linewidths=1.2
-            )
-        self._start.set_data([scenario.start[0]], [scenario.start[1]])
-        self._goal.set_data([scenario.goal[0]], [scenario.goal[1]])
-        self._goal_disc.set_center((float(scenario.goal[0]), float(scenario.goal[1])))
-        self._title.set_text(f"{scenario.name}   (red: NTA, T > {self.tau1:g})")
-        ax.set_xlim(m.x[0], m.x[-1])
-        ax.set_ylim(m.y[0], m.y[-1])
-        ax.set_aspect("equal")
-        self._robot_size = 0.035 * max(m.x[-1] - m.x[0], m.y[-1] - m.y[0])
+        for artist in [*ax.images, *ax.collections, *ax.lines, *ax.patches]:
+            artist.remove()  # the previous episode's layer (cheaper than ax.clear())
+        draw_map(
+            ax,
+            m,
+            self.tau1,
+            scenario.start,
+            scenario.goal,
+            goal_tolerance=self.goal_tolerance,
+        )
+        ax.set_title(f"{scenario.name}   (red: NTA, T > {self.tau1:g})", fontsize=8)
+        ax.add_line(self._path)
+        ax.add_patch(self._robot)
+        x0, x1, y0, y1 = m.bounds
+        self._robot_size = 0.035 * max(x1 - x0, y1 - y0)
         self.canvas.draw()
         self._background = self.canvas.copy_from_bbox(self.figure.bbox)
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -14,10 +14,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from trav_env.dynamics import dubins_exact_step
 from trav_env.envs.config import TRAVNAV_SCHEMA, ConfigSchema
-from trav_env.maps import Terrain, TraversabilityMap
+from trav_env.maps import Terrain, TraversabilityMap, bilinear_at
 from trav_env.robot import RobotLimits
 from trav_env.scenarios import Scenario, check_endpoint, paper_scenario, random_scenario
-from trav_env.spline import BSplineSurface, _evaluate
+from trav_env.spline import BSplineSurface, evaluate_kernel
 
 __all__ = ["TravNavEnv"]
 
@@ -75,7 +75,7 @@ def _observe(
         out[2] = left / dist if dist > 0.0 else 0.0
         out[3] = ahead / dist if dist > 0.0 else 1.0
     work[0], work[1] = x, y
-    _evaluate(
+    evaluate_kernel(
         coef, packed[6], packed[7], packed[8], work[0:1], work[1:2], 1, work[2:5].reshape((3, 1))
     )
     value = work[2]
@@ -85,20 +85,41 @@ def _observe(
     for k in range(n_patch):
         px = x + c * offsets[k, 0] - s * offsets[k, 1]
         py = y + s * offsets[k, 0] + c * offsets[k, 1]
-        if not (map_x[0] <= px <= map_x[nx - 1] and map_y[0] <= py <= map_y[ny - 1]):
+        if map_x[0] <= px <= map_x[nx - 1] and map_y[0] <= py <= map_y[ny - 1]:
+            out[_HEAD + k] = bilinear_at(values, map_x[0], map_y[0], inv_h, px, py)
+        else:
             out[_HEAD + k] = 1.0
-            continue
-        u = (px - map_x[0]) * inv_h
-        v = (py - map_y[0]) * inv_h
-        i = min(int(u), nx - 2)
-        j = min(int(v), ny - 2)
-        tu, tv = u - i, v - j
-        out[_HEAD + k] = (1.0 - tu) * ((1.0 - tv) * values[i, j] + tv * values[i, j + 1]) + tu * (
-            (1.0 - tv) * values[i + 1, j] + tv * values[i + 1, j + 1]
-        )
     for k in range(n_obs):
         out[k] = min(max(out[k], low[k]), high[k])
     return value
+
+
+def goal_distance(
+    achieved: NDArray[np.float64], desired: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Distances in metres between positions ``(..., 2)`` (broadcast over leading axes)."""
+    return np.hypot(achieved[..., 0] - desired[..., 0], achieved[..., 1] - desired[..., 1])
+
+
+def read_step_infos(
+    info: Mapping[str, Any] | Sequence[Mapping[str, Any]],
+    read: Callable[[Mapping[str, Any]], Any],
+    needs: str,
+) -> NDArray[np.float64]:
+    """``read(i)`` for each step info ``i`` of a ``compute_reward`` call, as a float array.
+
+    ``info`` is one info dict or an array/sequence of them (an HER batch); row ``k``
+    of the result is ``read`` of the ``k``-th. ValueError, naming ``needs``, when an
+    info lacks what ``read`` takes from it.
+    """
+    infos = [info] if isinstance(info, Mapping) else list(np.asarray(info, dtype=object).ravel())
+    try:
+        return np.array([read(i) for i in infos], dtype=float)
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"compute_reward needs the step info ({needs}); with SB3's HerReplayBuffer pass "
+            "replay_buffer_kwargs={'copy_info_dict': True}"
+        ) from None
 
 
 class TravNavEnv(gym.Env):
@@ -454,34 +475,28 @@ class TravNavEnv(gym.Env):
         """
         achieved = np.asarray(achieved_goal, dtype=float)
         desired = np.asarray(desired_goal, dtype=float)
-        infos = (
-            [info] if isinstance(info, Mapping) else list(np.asarray(info, dtype=object).ravel())
+        rows = read_step_infos(
+            info,
+            lambda i: (
+                i["reward_stage"] + i["reward_speed_excess"] + i["reward_terminal"],
+                *i["previous_position"],
+            ),
+            "reward terms and 'previous_position'",
         )
-        try:
-            fixed = np.array(
-                [
-                    (i["reward_stage"], i["reward_speed_excess"], i["reward_terminal"])
-                    for i in infos
-                ],
-                dtype=float,
-            )
-            previous = np.array([i["previous_position"] for i in infos], dtype=float)
-        except (KeyError, TypeError):
-            raise ValueError(
-                "compute_reward needs the step info (reward terms and 'previous_position'); "
-                "with SB3's HerReplayBuffer pass replay_buffer_kwargs={'copy_info_dict': True}"
-            ) from None
         shape = np.broadcast_shapes(achieved.shape, desired.shape)[:-1]
-        previous = previous.reshape(*shape, 2)
-        d_before = np.hypot(previous[..., 0] - desired[..., 0], previous[..., 1] - desired[..., 1])
-        d_after = np.hypot(achieved[..., 0] - desired[..., 0], achieved[..., 1] - desired[..., 1])
-        c = self.config
+        previous = rows[:, 1:].reshape(*shape, 2)
+        d_after = goal_distance(achieved, desired)
         reward = (
-            (fixed[:, 0] + fixed[:, 1] + fixed[:, 2]).reshape(shape)
-            + c["w_progress"] * (d_before - d_after)
-            + np.where(d_after <= c["goal_tolerance"], c["success_bonus"], 0.0)
+            rows[:, 0].reshape(shape)
+            + self.config["w_progress"] * (goal_distance(previous, desired) - d_after)
+            + self._success_bonus(d_after)
         )
         return float(reward) if reward.ndim == 0 else reward
+
+    def _success_bonus(self, distance: ArrayLike) -> NDArray[np.float64]:
+        """The success bonus at distances to the goal ``distance`` (metres), any shape."""
+        c = self.config
+        return np.where(np.asarray(distance) <= c["goal_tolerance"], c["success_bonus"], 0.0)
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode is None:

@@ -11,6 +11,7 @@ is to follow it.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,7 @@ from trav_env.envs.config import (
     positive_int,
 )
 from trav_env.envs.plan_cache import PlanCache
-from trav_env.envs.travnav import TravNavEnv
+from trav_env.envs.travnav import TravNavEnv, goal_distance, read_step_infos
 
 __all__ = ["TRAVTRACK_SCHEMA", "TravTrackEnv"]
 
@@ -111,7 +112,7 @@ _PREVIEW_WIDTH = 3
 _TRACK_HEAD = 5
 
 
-def _goal_free_reward(info: dict[str, Any]) -> float:
+def _goal_free_reward(info: Mapping[str, Any]) -> float:
     """The reward terms that do not depend on the goal: tracking, heading, effort, terminal."""
     return (
         info["reward_tracking"]
@@ -310,20 +311,9 @@ class TravTrackEnv(TravNavEnv):
         """
         achieved = np.asarray(achieved_goal, dtype=float)
         desired = np.asarray(desired_goal, dtype=float)
-        infos = [info] if isinstance(info, dict) else list(np.asarray(info, dtype=object).ravel())
-        try:
-            fixed = np.array([_goal_free_reward(i) for i in infos], dtype=float)
-        except (KeyError, TypeError):
-            raise ValueError(
-                "compute_reward needs the step info (the reward terms); with SB3's "
-                "HerReplayBuffer pass replay_buffer_kwargs={'copy_info_dict': True}"
-            ) from None
+        fixed = read_step_infos(info, _goal_free_reward, "the reward terms")
         shape = np.broadcast_shapes(achieved.shape, desired.shape)[:-1]
-        distance = np.hypot(achieved[..., 0] - desired[..., 0], achieved[..., 1] - desired[..., 1])
-        c = self.config
-        reward = fixed.reshape(shape) + np.where(
-            distance <= c["goal_tolerance"], c["success_bonus"], 0.0
-        )
+        reward = fixed.reshape(shape) + self._success_bonus(goal_distance(achieved, desired))
         return float(reward) if reward.ndim == 0 else reward
 
     # ------------------------------------------------------------------ internals
