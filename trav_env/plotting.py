@@ -41,6 +41,7 @@ NTA_COLOR = "red"
 NTA_ALPHA = 0.35
 #: Face colour of the start and goal markers (black edge).
 MARKER_COLOR = "white"
+#: Label of the colorbar of a map.
 COLORBAR_LABEL = "traversability T"
 
 
