@@ -16,7 +16,10 @@ in one of three modes:
   not know: substeps, the true terrain instead of the spline, speed clipping.
 - ``"mpc"``: as ``"track"``, and every ``replan_every`` periods it re-plans from the
   current state over the time left (``N - k`` intervals), warm-started from the tail of
-  the previous plan, then tracks the new plan.
+  the previous plan and starting with the control the previous plan applies at that
+  instant (SCvx's ``initial_control``, in place of the paper's ``u_0 = 0``, which no
+  moving car satisfies), then tracks the new plan if SCvx converged (else it keeps the
+  previous one).
 - ``"openloop"``: replays the feed-forward only, to show why tracking matters.
 
 If the reset plan is not dynamically feasible (its largest defect exceeds
@@ -349,11 +352,6 @@ class SCvxExpert(PrivilegedAgent):
         fallback_inits: initial guesses (:class:`~baselines.scvx.SCvxConfig` ``init``) tried
             in turn when the reset plan's dynamics defect exceeds ``defect_tolerance``.
         defect_tolerance: largest dynamics defect of an acceptable plan, m (or rad).
-        replan_defect_tolerance: ``"mpc"`` keeps tracking the previous plan when a re-plan's
-            defect exceeds this, m (or rad), or a node of it has ``T~ > tau1``. Looser than
-            ``defect_tolerance``: a re-plan starts from a moving state but SCvx imposes
-            ``u_0 = 0`` (the paper's boundary condition), so its warm start is never
-            feasible and SCvx leaves a few centimetres of defect, which the tracker absorbs.
         planner_overrides: extra settings for :func:`planner_for_env`.
     """
 
@@ -368,7 +366,6 @@ class SCvxExpert(PrivilegedAgent):
         plan_cache: Any = None,
         fallback_inits: tuple[str, ...] = ("straight",),
         defect_tolerance: float = 1e-3,
-        replan_defect_tolerance: float = 0.05,
         **planner_overrides: Any,
     ) -> None:
         super().__init__()
@@ -380,21 +377,18 @@ class SCvxExpert(PrivilegedAgent):
         ):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{label} must be a positive integer, got {value!r}")
-        if not (math.isfinite(replan_defect_tolerance) and replan_defect_tolerance > 0):
-            raise ValueError(
-                f"replan_defect_tolerance must be positive, got {replan_defect_tolerance!r}"
-            )
         self.mode: ExpertMode = mode
         self.name = {"track": "scvx", "mpc": "scvx-mpc", "openloop": "scvx-openloop"}[mode]
         self.weights = weights or TrackingWeights()
         self.replan_every = replan_every
         self.min_replan_intervals = min_replan_intervals
-        self.replan_defect_tolerance = float(replan_defect_tolerance)
         #: The reset planner with its fallbacks.
         self.planners = FallbackPlanner(
             fallback_inits, defect_tolerance, plan_cache, **planner_overrides
         )
         self.plans: list[PlanResult] = []
+        #: Every ``"mpc"`` re-plan of the episode, tracked or not (on the episode's clock).
+        self.replans: list[PlanResult] = []
         self._approach = StraightToGoalAgent()
         self._offset = 0  # env period index of the current plan's node 0
         self._feedforward = np.zeros((0, 2))
@@ -419,6 +413,7 @@ class SCvxExpert(PrivilegedAgent):
         else:
             first = self.planners.plan(self.env, allow_turn=True)
         self.plans = [first]
+        self.replans = []
         self._use(first, offset=0)
 
     @property
@@ -443,8 +438,24 @@ class SCvxExpert(PrivilegedAgent):
         )
         self._offset = offset
 
+    def replan_control(self, state: NDArray[np.float64], period: int) -> NDArray[np.float64]:
+        """The control ``(u1, u2)`` a re-plan at env period ``period`` starts with: the
+        current plan's node control at that instant, clipped to the turn-rate limit and to
+        the speed limit (14) of the planner at ``state`` (so that it is feasible there),
+        m/s and rad/s."""
+        plan = self.current_plan
+        assert plan is not None
+        control = np.array(plan.U[period - self._offset], dtype=float)
+        limits, epsilon = self.env.limits, self.planner.config.epsilon
+        traversability = self.env.spline.value_at(float(state[0]), float(state[1]))
+        speed_limit = float(limits.speed_limit(traversability + epsilon))
+        control[0] = float(np.clip(control[0], 0.0, speed_limit))
+        control[1] = float(np.clip(control[1], -limits.omega_max, limits.omega_max))
+        return control
+
     def _replan(self, state: NDArray[np.float64], period: int) -> None:
-        """Re-plan from ``state`` at env period ``period``, warm-started from the current plan."""
+        """Re-plan from ``state`` at env period ``period``, warm-started from the current plan
+        and starting with :meth:`replan_control`; the new plan is tracked if SCvx converged."""
         env, plan = self.env, self.current_plan
         assert plan is not None
         local = period - self._offset
@@ -463,18 +474,14 @@ class SCvxExpert(PrivilegedAgent):
                 num_intervals=intervals,
                 initial=(X0, U0),
                 traversability_map=env.scenario.map,
+                initial_control=self.replan_control(state, period),
             )
         except (ValueError, RuntimeError):
             return  # keep tracking the previous plan
-        # judged on what tracking needs, not on SCvx's status: drivable and clear of the NTA
-        usable = (
-            new.status is not PlanStatus.SOLVER_ERROR
-            and np.all(np.isfinite(new.X))
-            and self.plan_defect(new) <= self.replan_defect_tolerance
-            and float(np.max(env.spline.value(new.X[:, 0], new.X[:, 1]))) <= env.limits.tau1
-        )
-        if usable:
-            new = dataclasses.replace(new, t=new.t + period * float(env.dt))
+        new = dataclasses.replace(new, t=new.t + period * float(env.dt))
+        self.replans.append(new)
+        # converged: dynamically feasible, (13)-(14) hold at its nodes, a local optimum
+        if new.converged:
             self.plans.append(new)
             self._use(new, offset=period)
 

@@ -145,6 +145,50 @@ def test_receding_horizon_replans_warm_started():
         start_period = round(plan.t[0] / env.unwrapped.dt)
         assert start_period % 10 == 0 and start_period > 0
         np.testing.assert_allclose(plan.X[0], record.path[start_period], atol=1e-9)
+        # a tracked re-plan is a converged one
+        assert plan.converged
+
+
+def _speed_limit_at(env, position) -> float:
+    """Eq. (9) at the spline value plus epsilon, written out here (scipy's NdBSpline)."""
+    unwrapped = env.unwrapped
+    limits = unwrapped.limits
+    level = float(unwrapped.spline.to_scipy()(np.asarray(position)[None, :2])[0])
+    level += unwrapped.config["epsilon"]
+    return limits.max_speed / (1.0 + limits.speed_gain * max(level - limits.tau0, 0.0))
+
+
+@pytest.mark.parametrize("final_time", [8.0, 9.0, 10.0, 11.0])
+def test_mpc_replans_continue_the_applied_control_and_converge(final_time):
+    """Every re-plan starts with the control the tracked plan applies at that instant
+    (capped by the speed limit at the car's state), and SCvx converges on (nearly) all of
+    them: with the paper's u_0 = 0 a moving car's re-plan is a different problem, which
+    SCvx ends as infeasible at tf = 8 s."""
+    env = paper_env(final_time=final_time)
+    agent = SCvxExpert(mode="mpc", replan_every=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        record = run_episode(agent, env, seed=0)
+    assert record.success, f"{record.outcome} ({record.reason})"
+    assert record.max_traversability <= env.unwrapped.limits.tau1
+    replans = agent.replans
+    assert len(replans) >= 4
+    converged = [plan for plan in replans if plan.converged]
+    assert len(converged) >= 0.75 * len(replans), [plan.status.value for plan in replans]
+    # the tracked plans are the reset plan and exactly the converged re-plans
+    assert len(agent.plans) == 1 + len(converged)
+    assert all(a is b for a, b in zip(agent.plans[1:], converged, strict=True))
+    dt = env.unwrapped.dt
+    for plan in replans:
+        period = round(plan.t[0] / dt)
+        tracked = [p for p in agent.plans if p.t[0] < plan.t[0] - 1e-9][-1]
+        applied = tracked.U[period - round(tracked.t[0] / dt)]
+        speed = min(applied[0], _speed_limit_at(env, record.path[period]))
+        np.testing.assert_allclose(plan.U[0], [speed, applied[1]], atol=1e-6)
+        np.testing.assert_allclose(plan.X[0], record.path[period], atol=1e-9)
+    for plan in converged:
+        assert plan.margins["boundary"].min() >= -1e-9
+        assert all(float(np.min(m)) >= -1e-6 for m in plan.margins.values())
 
 
 def test_fallback_turn_on_the_spot_joins_the_plan_without_defect():

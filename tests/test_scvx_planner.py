@@ -69,16 +69,12 @@ def _speed_limit(traversability: np.ndarray) -> np.ndarray:
     return LIMITS.max_speed / (1.0 + LIMITS.speed_gain * excess)
 
 
-@pytest.mark.parametrize("tf", PAPER["final_times"])
-def test_paper_plans_converge_and_satisfy_every_constraint(tf, paper_plans, scenario, spline):
-    result = paper_plans[tf]
-    assert result.status is PlanStatus.CONVERGED, result.settings.get("message")
+def _check_node_constraints(result, spline) -> np.ndarray:
+    """Dynamics (scipy integration), (13), (14), signs, turn rate and bounds at every node;
+    returns the map values at the nodes (scipy's NdBSpline of the same coefficients)."""
     X, U = result.X, result.U
-    assert X.shape == (41, 3) and U.shape == (41, 2)
-    assert np.allclose(result.t, np.linspace(0.0, tf, 41))
     # dynamics: independent fine integration of the FOH controls
     assert np.abs(_flow_defects(result)).max() < 1e-6
-    # map values from scipy's NdBSpline of the same coefficients
     t_nodes = spline.to_scipy()(X[:, :2])
     assert np.all(t_nodes <= LIMITS.tau1 - EPSILON + TOL)  # (13) with alpha = 0
     assert np.all(U[:, 0] <= _speed_limit(t_nodes + EPSILON) + TOL)  # (14)
@@ -87,6 +83,19 @@ def test_paper_plans_converge_and_satisfy_every_constraint(tf, paper_plans, scen
     b = PAPER["bounds"]
     assert np.all((X[:, 0] >= b[0] - TOL) & (X[:, 0] <= b[1] + TOL))
     assert np.all((X[:, 1] >= b[2] - TOL) & (X[:, 1] <= b[3] + TOL))
+    # the planner's own margins agree with this independent check
+    assert all(float(np.min(m)) >= -TOL for m in result.margins.values())
+    return t_nodes
+
+
+@pytest.mark.parametrize("tf", PAPER["final_times"])
+def test_paper_plans_converge_and_satisfy_every_constraint(tf, paper_plans, scenario, spline):
+    result = paper_plans[tf]
+    assert result.status is PlanStatus.CONVERGED, result.settings.get("message")
+    X, U = result.X, result.U
+    assert X.shape == (41, 3) and U.shape == (41, 2)
+    assert np.allclose(result.t, np.linspace(0.0, tf, 41))
+    t_nodes = _check_node_constraints(result, spline)
     assert np.allclose(X[0], scenario.start, atol=TOL)
     assert np.allclose(X[-1, :2], scenario.goal[:2], atol=TOL)
     assert math.cos(X[-1, 2] - scenario.goal[2]) == pytest.approx(1.0, abs=1e-12)
@@ -94,8 +103,6 @@ def test_paper_plans_converge_and_satisfy_every_constraint(tf, paper_plans, scen
     # the reported cost is the paper's objective, recomputed here
     expected = float(np.sum(U[:-1] ** 2) + np.sum(t_nodes[:-1]))
     assert result.cost == pytest.approx(expected, rel=1e-9)
-    # the planner's own margins agree with this independent check
-    assert all(float(np.min(m)) >= -TOL for m in result.margins.values())
     assert len(result.history) == result.iterations == len(result.iteration_times_s)
 
 
@@ -187,9 +194,10 @@ def test_subproblem_is_dpp_and_cached_per_size(scenario, spline):
     assert len(cache) == 2
 
 
-def test_direct_clarabel_matches_cvxpy(scenario, spline):
+@pytest.mark.parametrize("initial_control", [None, (1.5, -0.4)])
+def test_direct_clarabel_matches_cvxpy(initial_control, scenario, spline):
     planner = SCvxPlanner()
-    problem = planner.problem(spline, scenario.start, scenario.goal, 9.0, 40)
+    problem = planner.problem(spline, scenario.start, scenario.goal, 9.0, 40, initial_control)
     X, U = planner.initial_guess(problem, scenario.map)
     sub = planner._solver.subproblem(problem)
     disc = Discretizer(problem.model, problem.final_time / 40)
@@ -200,6 +208,8 @@ def test_direct_clarabel_matches_cvxpy(scenario, spline):
     assert direct.objective == pytest.approx(through_cvxpy.objective, rel=1e-6)
     assert np.allclose(direct.X, through_cvxpy.X, atol=1e-5)
     assert np.allclose(direct.U, through_cvxpy.U, atol=1e-5)
+    expected_control = np.zeros(2) if initial_control is None else np.array(initial_control)
+    assert np.allclose(direct.U[0], expected_control, atol=1e-7)
     # the dynamics multipliers read from Clarabel's duals are cvxpy's dual values
     assert direct.multipliers.shape == (40, 3)
     assert np.allclose(direct.multipliers, through_cvxpy.multipliers, rtol=1e-4, atol=1e-3)
@@ -260,6 +270,12 @@ def test_bad_input_raises_before_any_solve(scenario, spline):
         ({"final_time": -2.0}, "final_time"),
         ({"final_time": 2.0}, "farther than max_speed"),
         ({"initial": (np.zeros((3, 3)), np.zeros((3, 2)))}, "initial"),
+        ({"initial_control": (math.nan, 0.0)}, "initial_control"),
+        ({"initial_control": (-0.1, 0.0)}, "initial_control speed"),
+        ({"initial_control": (LIMITS.max_speed + 0.1, 0.0)}, "initial_control speed"),
+        ({"initial_control": (1.0, -LIMITS.omega_max - 0.1)}, "initial_control turn rate"),
+        ({"initial_control": (1.0, 0.0, 0.0)}, "initial_control"),
+        ({"initial_control": "fast"}, "initial_control"),
     ]
     for kwargs, message in cases:
         args = {"start": scenario.start, "goal": scenario.goal, **kwargs}
@@ -278,3 +294,77 @@ def test_bad_input_raises_before_any_solve(scenario, spline):
     with pytest.raises(TypeError):
         SCvxPlanner(not_a_field=1)
     assert SCvxConfig().as_dict()["limits"]["tau1"] == LIMITS.tau1
+
+
+def test_plan_with_an_initial_control(planner, scenario, spline):
+    """A plan starting with a given control: it converges, starts with exactly that
+    control and satisfies every node constraint (independent check)."""
+    control = np.array([0.5, -1.0])  # slower than the speed limit (14) at the start
+    assert control[0] < _speed_limit(spline.to_scipy()(scenario.start[:2]) + EPSILON)
+    result = planner.plan(
+        spline,
+        scenario.start,
+        scenario.goal,
+        final_time=9.0,
+        traversability_map=scenario.map,
+        initial_control=control,
+    )
+    assert result.converged, result.settings.get("message")
+    assert np.allclose(result.U[0], control, atol=TOL)
+    assert np.allclose(result.U[-1], 0.0, atol=TOL)
+    assert np.allclose(result.X[0], scenario.start, atol=TOL)
+    assert np.allclose(result.X[-1, :2], scenario.goal[:2], atol=TOL)
+    _check_node_constraints(result, spline)
+    assert result.settings["initial_control"] == control.tolist()
+    # the boundary margin measures U[0] against the initial control, not against zero
+    assert result.margins["boundary"][0] >= planner.config.defect_tolerance - TOL
+    # one subproblem for plans with and without an initial control
+    assert len(planner._solver._cache) == 1
+
+
+def test_default_initial_control_is_the_papers_zero(planner, paper_plans, scenario, spline):
+    explicit = planner.plan(
+        spline,
+        scenario.start,
+        scenario.goal,
+        final_time=11.0,
+        traversability_map=scenario.map,
+        initial_control=(0.0, 0.0),
+    )
+    default = paper_plans[11.0]
+    assert explicit.iterations == default.iterations
+    np.testing.assert_array_equal(explicit.X, default.X)
+    np.testing.assert_array_equal(explicit.U, default.U)
+    assert default.settings["initial_control"] == [0.0, 0.0]
+
+
+@pytest.mark.parametrize("warm", [True, False])
+def test_mid_course_replan_reproduces_the_tail(warm, paper_plans, planner, spline, scenario):
+    """Re-planning from node k of a converged plan with initial_control = U[k] is the plan's
+    own tail problem (same cost, same end conditions): warm-started from the tail it
+    returns the tail at once; from the A* initial guess it converges to it closely."""
+    tf, k = 8.0, 10
+    plan = paper_plans[tf]
+    tail_X, tail_U = plan.X[k:], plan.U[k:]
+    result = planner.plan(
+        spline,
+        plan.X[k],
+        plan.X[-1],
+        final_time=tf - plan.t[k],
+        num_intervals=plan.num_intervals - k,
+        initial=(tail_X, tail_U) if warm else None,
+        traversability_map=scenario.map,
+        initial_control=plan.U[k],
+    )
+    assert result.converged, result.settings.get("message")
+    assert np.allclose(result.U[0], plan.U[k], atol=TOL)
+    _check_node_constraints(result, spline)
+    tail_cost = float(np.sum(tail_U[:-1] ** 2) + np.sum(spline.to_scipy()(tail_X[:-1, :2])))
+    if warm:
+        assert result.iterations == 1
+        assert np.abs(result.X - tail_X).max() < 1e-6
+        assert np.abs(result.U - tail_U).max() < 1e-6
+    else:
+        assert np.abs(result.X - tail_X).max() < 0.03
+        assert np.abs(result.U - tail_U).max() < 0.1
+    assert result.cost == pytest.approx(tail_cost, rel=1e-3)

@@ -110,6 +110,7 @@ class SCvxPlanner:
         goal: ArrayLike,
         final_time: float | None = None,
         num_intervals: int | None = None,
+        initial_control: ArrayLike | None = None,
     ) -> TraversabilityProblem:
         """The validated problem (raises :class:`ValueError` on bad input)."""
         c = self.config
@@ -122,6 +123,7 @@ class SCvxPlanner:
             limits=c.limits,
             epsilon=c.epsilon,
             slack_weight=c.slack_weight,
+            initial_control=initial_control,
         )
 
     def initial_guess(
@@ -133,7 +135,8 @@ class SCvxPlanner:
         """The initial trajectory ``(X, U)`` of ``init`` (default the config's).
 
         For ``"astar"`` without a map, the spline sampled at its nodes is searched; when
-        the grid has no path, the straight line is used.
+        the grid has no path, the straight line is used. The controls are the problem's at
+        both ends (``initial_control`` at node 0, zero at node N).
         """
         init = self.config.init if init is None else init
         args = (
@@ -167,6 +170,7 @@ class SCvxPlanner:
                 X, U, _ = path_initial(path, *args)
         else:
             raise ValueError(f"init must be 'astar' or 'straight', got {init!r}")
+        U[0] = problem.initial_control
         return X, U
 
     def plan(
@@ -179,6 +183,7 @@ class SCvxPlanner:
         num_intervals: int | None = None,
         initial: tuple[ArrayLike, ArrayLike] | None = None,
         traversability_map: TraversabilityMap | None = None,
+        initial_control: ArrayLike | None = None,
     ) -> PlanResult:
         """Plan from ``start`` to ``goal`` (``(x, y, theta)``, metres and radians).
 
@@ -190,13 +195,17 @@ class SCvxPlanner:
                 end headings set the goal's turn (``goal + 2 pi k``).
             traversability_map: the grid searched by ``init="astar"`` (default: the spline
                 sampled at its nodes).
+            initial_control: ``(u1, u2)`` imposed at node 0, m/s and rad/s (default
+                ``(0, 0)``, the paper's ``u_0 = 0``): the control a moving car is applying
+                when it re-plans, so that the plan continues its motion. Must satisfy
+                ``0 <= u1 <= max_speed``, ``|u2| <= omega_max``.
 
         Raises:
             ValueError: on bad input, before any solve. A subproblem the solvers cannot
                 solve ends in a status, not an exception.
         """
         t0 = time.perf_counter()
-        problem = self.problem(spline, start, goal, final_time, num_intervals)
+        problem = self.problem(spline, start, goal, final_time, num_intervals, initial_control)
         num = problem.num_intervals
         if initial is not None:
             X0 = np.array(initial[0], dtype=float)
@@ -214,7 +223,7 @@ class SCvxPlanner:
             X0[-1, 2] = problem.goal[2] + 2 * np.pi * round(
                 (float(initial[0][-1][2]) - problem.goal[2]) / (2 * np.pi)
             )
-            U0[0] = U0[-1] = 0.0
+            U0[0], U0[-1] = problem.initial_control, 0.0
             init_name = "warm"
             radius = self.config.warm_start_trust_radius
         else:
@@ -237,7 +246,10 @@ class SCvxPlanner:
         defects = np.abs(disc.defects(outcome.X, outcome.U)).max(axis=1)
         margins["dynamics"] = self.config.defect_tolerance - np.append(defects, 0.0)
         boundary = np.full(num + 1, self.config.defect_tolerance)
-        boundary[0] -= np.abs(outcome.X[0] - problem.start).max() + np.abs(outcome.U[0]).max()
+        boundary[0] -= (
+            np.abs(outcome.X[0] - problem.start).max()
+            + np.abs(outcome.U[0] - problem.initial_control).max()
+        )
         boundary[-1] -= np.abs(outcome.X[-1] - problem.goal).max() + np.abs(outcome.U[-1]).max()
         margins["boundary"] = boundary
         settings = {

@@ -14,8 +14,9 @@ gradients at the reference nodes. With ``T~`` the spline, ``(.)^p`` the referenc
   ``beta_k >= 0``, with ``v^p_k = speed_limit(T~(x_k^p, y_k^p) + epsilon)``, ``dv^p_k`` its
   slope in ``T`` and ``c_k`` the most negative curvature (sign flipped, 0 if none) of
   ``(x, y) -> speed_limit(T~(x, y) + epsilon)`` at the reference;
-- ``|u2_k| <= omega_max``, ``x_0 = start``, ``x_N = goal``, ``u_0 = u_N = 0``, box bounds
-  on ``x, y`` (the map's bounds).
+- ``|u2_k| <= omega_max``, ``x_0 = start``, ``x_N = goal``, ``u_0 = initial_control``
+  (the paper's ``u_0 = 0`` by default; a re-plan from a moving car passes the control it
+  is applying), ``u_N = 0``, box bounds on ``x, y`` (the map's bounds).
 
 The slacks ``alpha`` and ``beta`` are penalised (L1, weight ``slack_weight``), so the
 subproblem is always feasible inside the trust region; at a converged plan they are
@@ -75,11 +76,15 @@ class TraversabilityProblem:
         slack_weight: L1 weight of the slacks ``alpha``, ``beta`` (and of the nonlinear
             violations in the penalised cost).
         bounds: ``(x_min, x_max, y_min, y_max)`` in metres; default the spline's.
+        initial_control: ``(u1, u2)`` at node 0, m/s and rad/s; default ``(0, 0)``, the
+            paper's boundary condition. A parameter of the subproblem either way, so
+            problems with and without it share one built subproblem.
 
     Raises:
         ValueError: naming the bad value, for a start or goal out of bounds or with
-            ``T~ > tau1 - epsilon``, ``N < 2``, ``tf <= 0``, or a goal farther than
-            ``max_speed * tf``.
+            ``T~ > tau1 - epsilon``, ``N < 2``, ``tf <= 0``, a goal farther than
+            ``max_speed * tf``, or an ``initial_control`` that is not finite or outside
+            ``0 <= u1 <= max_speed``, ``|u2| <= omega_max``.
     """
 
     def __init__(
@@ -93,8 +98,10 @@ class TraversabilityProblem:
         epsilon: float = 0.05,
         slack_weight: float = 1e3,
         bounds: ArrayLike | None = None,
+        initial_control: ArrayLike | None = None,
     ) -> None:
         self.limits = limits if limits is not None else RobotLimits()
+        self.initial_control = self._check_initial_control(initial_control)
         if (
             isinstance(num_intervals, bool)
             or not isinstance(num_intervals, (int, np.integer))
@@ -135,6 +142,27 @@ class TraversabilityProblem:
         self.state_scale = np.array([1.0, 1.0, 1.0])
         self.control_scale = np.array([self.limits.max_speed, self.limits.omega_max])
 
+    def _check_initial_control(self, control: ArrayLike | None) -> NDArray[np.float64]:
+        if control is None:
+            return np.zeros(2)
+        try:
+            u = np.array(control, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"initial_control must be (u1, u2) numbers, got {control!r}") from None
+        if u.shape != (2,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"initial_control must be finite (u1, u2), got {control!r}")
+        if not (0.0 <= u[0] <= self.limits.max_speed):
+            raise ValueError(
+                f"initial_control speed u1 = {u[0]:g} m/s must lie in [0, max_speed = "
+                f"{self.limits.max_speed:g}]"
+            )
+        if not abs(u[1]) <= self.limits.omega_max:
+            raise ValueError(
+                f"initial_control turn rate u2 = {u[1]:g} rad/s exceeds omega_max = "
+                f"{self.limits.omega_max:g}"
+            )
+        return u
+
     def _check_endpoint(
         self, spline: BSplineSurface, point: ArrayLike, label: str
     ) -> NDArray[np.float64]:
@@ -159,6 +187,7 @@ class TraversabilityProblem:
         p = {
             "start": cp.Parameter(3, name="start"),
             "goal": cp.Parameter(3, name="goal"),
+            "initial_control": cp.Parameter(2, name="initial_control"),
             "lower": cp.Parameter(2, name="lower"),
             "upper": cp.Parameter(2, name="upper"),
             "omega_max": cp.Parameter(nonneg=True, name="omega_max"),
@@ -198,7 +227,7 @@ class TraversabilityProblem:
         constraints = [
             X[0] == p["start"],
             X[num] == p["goal"],
-            U[0] == 0,
+            U[0] == p["initial_control"],
             U[num] == 0,
             X[:, 0] >= p["lower"][0],
             X[:, 0] <= p["upper"][0],
@@ -240,6 +269,7 @@ class TraversabilityProblem:
         b = self.bounds
         set_parameter(parameters["start"], self.start)
         set_parameter(parameters["goal"], self.goal)
+        set_parameter(parameters["initial_control"], self.initial_control)
         set_parameter(parameters["lower"], np.array([b[0], b[2]]))
         set_parameter(parameters["upper"], np.array([b[1], b[3]]))
         set_parameter(parameters["omega_max"], self.limits.omega_max)
@@ -349,6 +379,7 @@ class TraversabilityProblem:
         return {
             "start": self.start.tolist(),
             "goal": self.goal.tolist(),
+            "initial_control": self.initial_control.tolist(),
             "final_time": self.final_time,
             "num_intervals": self.num_intervals,
             "epsilon": self.epsilon,
