@@ -1,25 +1,28 @@
-"""Grid A* on a traversability map: 8-connected, cost = integral of ``(length_weight + T) ds``.
+"""Least-cost 8-connected grid path, cost = integral of ``(length_weight + T) ds``.
 
 Nodes are the map's grid nodes ``(x[i], y[j])``; a node with ``T > forbidden_above``
 is forbidden. Moves go to the 8 neighbours; a diagonal move also needs both
 orthogonal neighbours it passes between to be free (no corner cutting through
 forbidden ground). The cost of a move of length ``l`` between nodes ``a`` and ``b``
-is ``l * (length_weight + (T_a + T_b) / 2)`` (trapezoidal rule), so the heuristic
-``length_weight * euclidean distance`` is admissible and consistent and A* returns
-a minimum-cost path of this graph.
+is ``l * (length_weight + (T_a + T_b) / 2)`` (trapezoidal rule). The graph is built
+with vectorised numpy as a :mod:`scipy.sparse` matrix and searched with
+:func:`scipy.sparse.csgraph.dijkstra`, which returns a minimum-cost path of this graph
+(the same cost A* with the admissible heuristic ``length_weight * distance`` finds;
+among equal-cost paths the one returned may differ).
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
+from scipy.sparse.csgraph import dijkstra
 
 from trav_env.maps import TraversabilityMap
 
-__all__ = ["NEIGHBOURS", "astar_path", "edge_cost"]
+__all__ = ["NEIGHBOURS", "astar_path", "edge_cost", "grid_graph"]
 
 #: the 8 grid moves ``(di, dj)``
 NEIGHBOURS: tuple[tuple[int, int], ...] = (
@@ -34,9 +37,46 @@ NEIGHBOURS: tuple[tuple[int, int], ...] = (
 )
 
 
-def edge_cost(length: float, t_a: float, t_b: float, length_weight: float) -> float:
-    """Cost of a move of ``length`` metres between nodes of traversability ``t_a`` and ``t_b``."""
+def edge_cost(length: ArrayLike, t_a: ArrayLike, t_b: ArrayLike, length_weight: float) -> ArrayLike:
+    """Cost of moves of ``length`` metres between nodes of traversability ``t_a`` and ``t_b``
+    (floats or broadcasting arrays)."""
     return length * (length_weight + 0.5 * (t_a + t_b))
+
+
+def grid_graph(
+    values: NDArray[np.float64], h: float, free: NDArray[np.bool_], length_weight: float
+) -> sp.csr_array:
+    """Directed 8-connected graph of the free nodes of a grid, shape ``(nx * ny, nx * ny)``.
+
+    Node ``(i, j)`` is index ``i * ny + j``; ``values`` and ``free`` have shape ``(nx, ny)``,
+    ``h`` is the node spacing in metres. An edge joins two free neighbours (a diagonal one
+    only if both orthogonal nodes it passes between are free) with weight :func:`edge_cost`.
+    The CSR arrays are built directly, each row's neighbours in increasing index order.
+    """
+    nx, ny = values.shape
+    padded_free = np.zeros((nx + 2, ny + 2), dtype=bool)
+    padded_free[1:-1, 1:-1] = free
+    padded_values = np.zeros((nx + 2, ny + 2))
+    padded_values[1:-1, 1:-1] = values
+    moves = sorted(NEIGHBOURS)  # increasing target index di * ny + dj
+
+    def shifted(padded: NDArray, di: int, dj: int) -> NDArray:
+        return padded[1 + di : nx + 1 + di, 1 + dj : ny + 1 + dj]
+
+    node = np.arange(nx * ny, dtype=np.int32).reshape(nx, ny)
+    allowed = np.empty((nx, ny, len(moves)), dtype=bool)
+    target = np.empty((nx, ny, len(moves)), dtype=np.int32)
+    cost = np.empty((nx, ny, len(moves)))
+    for k, (di, dj) in enumerate(moves):
+        allowed[..., k] = free & shifted(padded_free, di, dj)
+        if di and dj:
+            allowed[..., k] &= shifted(padded_free, di, 0) & shifted(padded_free, 0, dj)
+        target[..., k] = node + (di * ny + dj)
+        length = h * math.hypot(di, dj)
+        cost[..., k] = edge_cost(length, values, shifted(padded_values, di, dj), length_weight)
+    indptr = np.zeros(nx * ny + 1, dtype=np.int32)
+    np.cumsum(allowed.sum(axis=2).ravel(), out=indptr[1:])
+    return sp.csr_array((cost[allowed], target[allowed], indptr), shape=(nx * ny, nx * ny))
 
 
 def _nearest_node(
@@ -77,7 +117,7 @@ def astar_path(
     if not (math.isfinite(length_weight) and length_weight > 0):
         raise ValueError(f"length_weight must be positive, got {length_weight!r}")
     values = traversability_map.values
-    nx, ny = values.shape
+    ny = values.shape[1]
     free = values <= forbidden_above
     si, sj = _nearest_node(traversability_map, start_xy, "start")
     gi, gj = _nearest_node(traversability_map, goal_xy, "goal")
@@ -87,47 +127,20 @@ def astar_path(
                 f"{label} node ({i}, {j}) has T = {values[i, j]:.3f} > forbidden_above = "
                 f"{forbidden_above:g}"
             )
-    h = traversability_map.h
-    vals = values.tolist()
-    ok = free.tolist()
-    goal = (gi, gj)
-    best = {(si, sj): 0.0}
-    parent: dict[tuple[int, int], tuple[int, int]] = {}
-    heap = [(length_weight * h * math.hypot(si - gi, sj - gj), 0.0, (si, sj))]
-    closed: set[tuple[int, int]] = set()
-    while heap:
-        _, g, node = heapq.heappop(heap)
-        if node in closed:
-            continue
-        if node == goal:
-            break
-        closed.add(node)
-        i, j = node
-        for di, dj in NEIGHBOURS:
-            a, b = i + di, j + dj
-            if not (0 <= a < nx and 0 <= b < ny) or not ok[a][b] or (a, b) in closed:
-                continue
-            if di and dj and not (ok[i + di][j] and ok[i][j + dj]):
-                continue
-            new = g + edge_cost(h * math.hypot(di, dj), vals[i][j], vals[a][b], length_weight)
-            if new < best.get((a, b), math.inf):
-                best[(a, b)] = new
-                parent[(a, b)] = node
-                heapq.heappush(
-                    heap, (new + length_weight * h * math.hypot(a - gi, b - gj), new, (a, b))
-                )
-    else:
+    graph = grid_graph(values, traversability_map.h, free, length_weight)
+    start, goal = si * ny + sj, gi * ny + gj
+    distance, predecessor = dijkstra(graph, indices=start, return_predecessors=True)
+    if not np.isfinite(distance[goal]):
         raise ValueError(
             f"no path from {tuple(np.asarray(start_xy, float))} to "
             f"{tuple(np.asarray(goal_xy, float))} "
             f"through nodes with T <= {forbidden_above:g}"
         )
     nodes = [goal]
-    while nodes[-1] != (si, sj):
-        nodes.append(parent[nodes[-1]])
-    nodes.reverse()
-    idx = np.array(nodes)
-    path = np.column_stack([traversability_map.x[idx[:, 0]], traversability_map.y[idx[:, 1]]])
+    while nodes[-1] != start:
+        nodes.append(int(predecessor[nodes[-1]]))
+    idx = np.array(nodes[::-1])
+    path = np.column_stack([traversability_map.x[idx // ny], traversability_map.y[idx % ny]])
     path[0] = np.asarray(start_xy, dtype=float)
     path[-1] = np.asarray(goal_xy, dtype=float)
     return path

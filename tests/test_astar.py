@@ -1,4 +1,4 @@
-"""Grid A* against a brute-force Dijkstra on independently built graphs."""
+"""Grid path search against a brute-force Dijkstra on an independently built graph."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-from baselines.astar import astar_path
+from baselines.astar import astar_path, grid_graph
 from trav_env.maps import TraversabilityMap
 
 
@@ -19,10 +19,8 @@ def _grid_map(values: np.ndarray, h: float = 0.5) -> TraversabilityMap:
     return TraversabilityMap(values, np.arange(nx) * h, np.arange(ny) * h)
 
 
-def _brute_force_cost(
-    values: np.ndarray, h: float, limit: float, start, goal, weight: float
-) -> float:
-    """Dijkstra on the 8-connected graph (no corner cutting), built here from scratch."""
+def _brute_force_graph(values: np.ndarray, h: float, limit: float, weight: float) -> sp.csr_array:
+    """The 8-connected graph (no corner cutting), built here from scratch with loops."""
     nx, ny = values.shape
     free = values <= limit
     rows, cols, costs = [], [], []
@@ -41,7 +39,15 @@ def _brute_force_cost(
                     rows.append(i * ny + j)
                     cols.append(a * ny + b)
                     costs.append(length * (weight + 0.5 * (values[i, j] + values[a, b])))
-    graph = sp.csr_array((costs, (rows, cols)), shape=(nx * ny, nx * ny))
+    return sp.csr_array((costs, (rows, cols)), shape=(nx * ny, nx * ny))
+
+
+def _brute_force_cost(
+    values: np.ndarray, h: float, limit: float, start, goal, weight: float
+) -> float:
+    """Least cost from ``start`` to ``goal`` (grid indices) by Dijkstra on the brute-force graph."""
+    ny = values.shape[1]
+    graph = _brute_force_graph(values, h, limit, weight)
     dist = dijkstra(graph, indices=start[0] * ny + start[1])
     return float(dist[goal[0] * ny + goal[1]])
 
@@ -76,6 +82,32 @@ def test_astar_is_optimal_on_random_grids(seed: int, weight: float) -> None:
     assert _path_cost(path, tmap, weight) == pytest.approx(expected, rel=1e-12)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_grid_graph_equals_brute_force_graph(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    values = rng.uniform(0.0, 1.0, size=(7, 10))
+    free = values <= 0.7
+    graph = grid_graph(values, 0.3, free, 0.5)
+    expected = _brute_force_graph(values, 0.3, 0.7, 0.5)
+    assert graph.shape == expected.shape
+    assert graph.nnz == expected.nnz
+    assert np.allclose(graph.toarray(), expected.toarray(), rtol=1e-15, atol=0.0)
+
+
+def test_astar_on_a_rectangular_map_between_interior_points() -> None:
+    rng = np.random.default_rng(11)
+    values = rng.uniform(0.0, 1.0, size=(30, 17))
+    values[4, 3] = values[25, 12] = 0.0
+    tmap = TraversabilityMap(values, np.linspace(-2.0, 2.35, 30), np.linspace(1.0, 3.4, 17))
+    start, goal = (tmap.x[4] + 0.04, tmap.y[3] - 0.05), (tmap.x[25] - 0.06, tmap.y[12] + 0.03)
+    path = astar_path(tmap, start, goal, 0.9)
+    assert np.allclose(path[0], start) and np.allclose(path[-1], goal)
+    nodes = np.column_stack([tmap.x[[4, 25]], tmap.y[[3, 12]]])
+    inner = np.vstack([nodes[0], path[1:-1], nodes[1]])
+    expected = _brute_force_cost(values, tmap.h, 0.9, (4, 3), (25, 12), 1.0)
+    assert _path_cost(inner, tmap, 1.0) == pytest.approx(expected, rel=1e-12)
+
+
 def test_astar_goes_around_a_wall_without_cutting_corners() -> None:
     values = np.zeros((7, 7))
     values[3, :6] = 1.0  # a wall with a gap at j = 6
@@ -101,3 +133,11 @@ def test_astar_errors() -> None:
         astar_path(tmap, (-3.0, 0.0), (4.0, 4.0), 0.5)
     with pytest.raises(ValueError, match="length_weight"):
         astar_path(tmap, (0.0, 0.0), (1.0, 1.0), 0.5, length_weight=0.0)
+    with pytest.raises(ValueError, match="goal must be 2 finite numbers"):
+        astar_path(tmap, (0.0, 0.0), (1.0, np.nan), 0.5)
+
+
+def test_astar_start_and_goal_on_the_same_node() -> None:
+    tmap = _grid_map(np.zeros((4, 4)), h=1.0)
+    path = astar_path(tmap, (1.1, 0.9), (0.9, 1.2), 0.5)
+    assert path.shape == (1, 2) and np.allclose(path[0], (0.9, 1.2))
