@@ -98,6 +98,43 @@ def test_derivative():
     )
 
 
+def test_derivative_and_jacobians_equal_the_closed_form_over_broadcast_shapes():
+    rng = np.random.default_rng(5)
+    states = rng.uniform(-4, 4, (6, 1, 3))
+    controls = rng.uniform(-2, 5, (7, 2))
+    theta = np.broadcast_to(states[..., 2], (6, 7))
+    speed = np.broadcast_to(controls[:, 0], (6, 7))
+    f = CAR.derivative(states, controls)
+    np.testing.assert_allclose(f[..., 0], speed * np.cos(theta), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(f[..., 1], speed * np.sin(theta), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(f[..., 2], np.broadcast_to(controls[:, 1], (6, 7)), atol=0)
+    a, b = CAR.jacobians(states, controls)
+    expected_a = np.zeros((6, 7, 3, 3))
+    expected_a[..., 0, 2], expected_a[..., 1, 2] = -speed * np.sin(theta), speed * np.cos(theta)
+    expected_b = np.zeros((6, 7, 3, 2))
+    expected_b[..., 0, 0], expected_b[..., 1, 0] = np.cos(theta), np.sin(theta)
+    expected_b[..., 2, 1] = 1.0
+    np.testing.assert_allclose(a, expected_a, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(b, expected_b, rtol=0, atol=1e-14)
+    # a single state and control give unbatched shapes
+    assert CAR.derivative(np.zeros(3), [1.0, 0.0]).shape == (3,)
+    assert [m.shape for m in CAR.jacobians(np.zeros(3), [1.0, 0.0])] == [(3, 3), (3, 2)]
+
+
+@pytest.mark.parametrize("control", CONTROLS)
+def test_held_flow_under_zoh_is_the_exact_step(control):
+    # with the control held constant the RK4 flow of the fast path converges to the exact arc
+    rng = np.random.default_rng(3)
+    states = rng.uniform(-2, 2, (4, 3))
+    controls = np.tile(control, (4, 1)).astype(float)
+    flow, sens = CAR.held_flow(states, controls, 0.4, 200, "zoh", sensitivities=False)
+    assert sens is None
+    np.testing.assert_allclose(flow, CAR.step(states[:-1], control, 0.4), rtol=0, atol=1e-9)
+    flow_too, sens = CAR.held_flow(states, controls, 0.4, 200, "zoh", sensitivities=True)
+    np.testing.assert_array_equal(flow_too, flow)
+    assert sens.shape == (3, 3, 7)
+
+
 def test_jacobians_match_finite_differences():
     rng = np.random.default_rng(2)
     states = rng.uniform(-3, 3, (20, 3))

@@ -263,3 +263,19 @@ def test_bench_planner_rejects_bad_arguments(capsys):
 
     assert main(["bench", "planner", "--repeats", "0"]) == 2
     assert "--repeats" in capsys.readouterr().err
+
+
+def test_scvx_reaches_the_cost_ipopt_reaches_on_the_paper_scenario():
+    """Issue 3's cost target, on the paper's tf = 8 s: SCvx (default: A* start, continuation)
+    within 2 % of IPOPT from the same initial trajectory; both converged."""
+    from baselines.scvx import SCvxPlanner
+    from trav_env.scenarios import paper_scenario
+
+    scenario = paper_scenario()
+    spline = BSplineSurface.from_map(scenario.map)
+    kwargs = {"final_time": 8.0, "traversability_map": scenario.map}
+    scvx = SCvxPlanner().plan(spline, scenario.start, scenario.goal, **kwargs)
+    ipopt = IpoptPlanner().plan(spline, scenario.start, scenario.goal, **kwargs)
+    assert scvx.status is PlanStatus.CONVERGED and ipopt.status is PlanStatus.CONVERGED
+    assert np.array_equal(scvx.initial_X, ipopt.initial_X)
+    assert abs(scvx.cost - ipopt.cost) <= 0.02 * ipopt.cost

@@ -291,6 +291,10 @@ def test_bad_input_raises_before_any_solve(scenario, spline):
         SCvxPlanner(warm_start_trust_radius=5.0)
     with pytest.raises(ValueError, match="merit_weight_factor"):
         SCvxPlanner(merit_weight_factor=0.5)
+    with pytest.raises(ValueError, match="continuation_smoothing"):
+        SCvxPlanner(continuation_smoothing=-0.1)
+    with pytest.raises(ValueError, match="continuation_tolerance"):
+        SCvxPlanner(continuation_tolerance=0.0)
     with pytest.raises(TypeError):
         SCvxPlanner(not_a_field=1)
     assert SCvxConfig().as_dict()["limits"]["tau1"] == LIMITS.tau1
@@ -368,3 +372,40 @@ def test_mid_course_replan_reproduces_the_tail(warm, paper_plans, planner, splin
         assert np.abs(result.X - tail_X).max() < 0.03
         assert np.abs(result.U - tail_U).max() < 0.1
     assert result.cost == pytest.approx(tail_cost, rel=1e-3)
+
+
+def test_continuation_phases_are_reported_and_find_the_lower_basin(
+    paper_plans, planner, scenario, spline
+):
+    """The default plan runs a first phase on the smoothed map; its iterations come first in
+    the history, numbered on. Without it, SCvx from the same A* trajectory stops in a
+    higher local optimum of the same problem (the map's grid-scale bumps); both are
+    converged, checked independently."""
+    plan = paper_plans[8.0]
+    report = plan.settings["continuation"]
+    assert report["used"] and report["status"] == "converged"
+    assert report["smoothing_m"] == planner.config.continuation_smoothing
+    assert 0 < report["iterations"] < plan.iterations
+    assert [r.iteration for r in plan.history] == list(range(1, plan.iterations + 1))
+    plain = SCvxPlanner(continuation_smoothing=0.0).plan(
+        spline, scenario.start, scenario.goal, final_time=8.0, traversability_map=scenario.map
+    )
+    assert plain.converged and plain.settings["continuation"] is None
+    _check_node_constraints(plain, spline)
+    assert plan.cost < 0.98 * plain.cost
+    # a warm start is already near a solution: no continuation
+    warm = planner.plan(spline, scenario.start, scenario.goal, initial=(plan.X, plan.U))
+    assert warm.settings["continuation"] is None and warm.iterations == 1
+
+
+def test_solver_rejects_bad_settings_overrides(planner, scenario, spline):
+    from baselines.scvx import SCvxSettings, SCvxSolver
+
+    problem = planner.problem(spline, scenario.start, scenario.goal)
+    X, U = planner.initial_guess(problem, scenario.map)
+    solver = SCvxSolver()
+    for name in ("step_tolerance", "predicted_reduction_tolerance", "defect_tolerance"):
+        for bad in (0.0, -1.0, math.nan):
+            with pytest.raises(ValueError, match=name):
+                solver.solve(problem, X, U, settings=SCvxSettings(**{name: bad}))
+    assert solver._cache == {}

@@ -341,3 +341,44 @@ def test_construction_errors(random_values):
         BSplineSurface(bad, x, y)
     with pytest.raises(ValueError, match="oversample"):
         BSplineSurface(values, x, y).error_report(SmoothTerrain(), oversample=0)
+
+
+@pytest.mark.parametrize("fit", ["paper", "interpolate"])
+@pytest.mark.parametrize("sigma", [0.1, 0.3])
+def test_smoothed_is_the_surface_convolved_with_a_lattice_gaussian(fit, sigma, rng):
+    """Away from the border, the smoothed surface at p equals the explicit weighted sum of the
+    original surface at the lattice shifts p - (a h, b h), with the normalised Gaussian
+    weights of scipy.ndimage (truncated at 4 standard deviations)."""
+    x, y = grid(bounds=(-4.0, 4.0, -3.0, 3.5))
+    values = rng.uniform(0.0, 1.0, (x.size, y.size))
+    surface = BSplineSurface(values, x, y, fit=fit)
+    h = surface.h
+    smooth = surface.smoothed(sigma)
+    s = sigma / h
+    radius = int(4.0 * s + 0.5)
+    offsets = np.arange(-radius, radius + 1)
+    weights = np.exp(-0.5 * (offsets / s) ** 2)
+    weights /= weights.sum()
+    margin = (radius + 2) * h
+    px = rng.uniform(x[0] + margin, x[-1] - margin, 30)
+    py = rng.uniform(y[0] + margin, y[-1] - margin, 30)
+    expected = np.zeros_like(px)
+    for a, wa in zip(offsets, weights, strict=True):
+        for b, wb in zip(offsets, weights, strict=True):
+            expected += wa * wb * surface.value(px - a * h, py - b * h)
+    assert np.allclose(smooth.value(px, py), expected, atol=1e-12)
+    # the original is untouched, and sigma = 0 gives it back
+    assert np.allclose(surface.value(px, py), BSplineSurface(values, x, y, fit).value(px, py))
+    assert np.array_equal(surface.smoothed(0.0).coefficients, surface.coefficients)
+    # smoothing damps the detail: a smaller total variation of the control points
+    assert (
+        np.abs(np.diff(smooth.coefficients, axis=0)).sum()
+        < np.abs(np.diff(surface.coefficients, axis=0)).sum()
+    )
+
+
+@pytest.mark.parametrize("sigma", [-0.1, float("nan"), "0.3", None])
+def test_smoothed_rejects_bad_sigma(sigma, random_values):
+    surface = BSplineSurface(*random_values)
+    with pytest.raises(ValueError, match="sigma"):
+        surface.smoothed(sigma)

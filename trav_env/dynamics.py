@@ -28,6 +28,7 @@ __all__ = [
 ]
 
 Integrator = Literal["exact", "rk4"]
+Hold = Literal["foh", "zoh"]
 
 
 @runtime_checkable
@@ -81,6 +82,143 @@ def _exact_step_batch(
     return out
 
 
+@numba.njit(cache=True)
+def _dubins_rates(
+    theta: float, speed: float, turn_rate: float
+) -> tuple[float, float, float, float, float, float, float]:
+    """The Dubins maths, once: ``f = (fx, fy, ftheta)`` and the non-constant Jacobian entries.
+
+    Returns ``(fx, fy, ftheta, A02, A12, B00, B10)``; the other entries of ``A = df/dx``
+    are zero and those of ``B = df/du`` are zero except ``B21 = 1``.
+    """
+    cos_t = np.cos(theta)
+    sin_t = np.sin(theta)
+    return speed * cos_t, speed * sin_t, turn_rate, -speed * sin_t, speed * cos_t, cos_t, sin_t
+
+
+@numba.njit(cache=True)
+def _dubins_rates_batch(
+    states: NDArray[np.float64], controls: NDArray[np.float64], with_jacobians: bool
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``f (K, 3)`` and, if ``with_jacobians``, ``A (K, 3, 3)``, ``B (K, 3, 2)`` (else empty)."""
+    count = states.shape[0]
+    f = np.empty((count, 3))
+    size = count if with_jacobians else 0
+    a = np.zeros((size, 3, 3))
+    b = np.zeros((size, 3, 2))
+    for k in range(count):
+        fx, fy, fth, a02, a12, b00, b10 = _dubins_rates(
+            states[k, 2], controls[k, 0], controls[k, 1]
+        )
+        f[k, 0] = fx
+        f[k, 1] = fy
+        f[k, 2] = fth
+        if with_jacobians:
+            a[k, 0, 2] = a02
+            a[k, 1, 2] = a12
+            b[k, 0, 0] = b00
+            b[k, 1, 0] = b10
+            b[k, 2, 1] = 1.0
+    return f, a, b
+
+
+@numba.njit(cache=True)
+def _dubins_variational_rhs(
+    x: NDArray[np.float64],
+    sens: NDArray[np.float64],
+    u0: NDArray[np.float64],
+    u1: NDArray[np.float64],
+    s: float,
+    foh: bool,
+    with_sensitivities: bool,
+    dx: NDArray[np.float64],
+    dsens: NDArray[np.float64],
+) -> None:
+    """Right-hand side of the augmented system ``(f, A [Phi|S_B|S_C] + B [0|w_B I|w_C I])``
+    at normalised time ``s`` of the interval, written into ``dx (3,)`` and ``dsens (3, 7)``."""
+    w_b, w_c = (1.0 - s, s) if foh else (1.0, 0.0)
+    speed = w_b * u0[0] + w_c * u1[0]
+    turn_rate = w_b * u0[1] + w_c * u1[1]
+    fx, fy, fth, a02, a12, b00, b10 = _dubins_rates(x[2], speed, turn_rate)
+    dx[0] = fx
+    dx[1] = fy
+    dx[2] = fth
+    if with_sensitivities:
+        for j in range(7):
+            dsens[0, j] = a02 * sens[2, j]
+            dsens[1, j] = a12 * sens[2, j]
+            dsens[2, j] = 0.0
+        dsens[0, 3] += w_b * b00
+        dsens[1, 3] += w_b * b10
+        dsens[2, 4] += w_b
+        dsens[0, 5] += w_c * b00
+        dsens[1, 5] += w_c * b10
+        dsens[2, 6] += w_c
+
+
+@numba.njit(cache=True)
+def _dubins_held_flow(
+    states: NDArray[np.float64],
+    controls: NDArray[np.float64],
+    dt: float,
+    substeps: int,
+    foh: bool,
+    with_sensitivities: bool,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """RK4 flow of every interval ``k`` from ``states[k]`` and, optionally, its sensitivities."""
+    num = states.shape[0] - 1
+    flow = np.empty((num, 3))
+    sens_out = np.zeros((num if with_sensitivities else 0, 3, 7))
+    h = dt / substeps
+    x = np.empty(3)
+    xs = np.empty(3)
+    sens = np.zeros((3, 7))
+    ss = np.zeros((3, 7))
+    kx = np.empty((4, 3))
+    ks = np.zeros((4, 3, 7))
+    for k in range(num):
+        u0 = controls[k]
+        u1 = controls[k + 1]
+        x[:] = states[k]
+        sens[:] = 0.0
+        for i in range(3):
+            sens[i, i] = 1.0
+        for i in range(substeps):
+            s0 = i / substeps
+            sm = s0 + 0.5 / substeps
+            s1 = s0 + 1.0 / substeps
+            for stage in range(4):
+                if stage == 0:
+                    xs[:] = x
+                    if with_sensitivities:
+                        ss[:] = sens
+                    s = s0
+                else:
+                    step = h if stage == 3 else 0.5 * h
+                    for r in range(3):
+                        xs[r] = x[r] + step * kx[stage - 1, r]
+                    if with_sensitivities:
+                        for r in range(3):
+                            for c in range(7):
+                                ss[r, c] = sens[r, c] + step * ks[stage - 1, r, c]
+                    s = s1 if stage == 3 else sm
+                _dubins_variational_rhs(
+                    xs, ss, u0, u1, s, foh, with_sensitivities, kx[stage], ks[stage]
+                )
+            for r in range(3):
+                x[r] = x[r] + (h / 6.0) * (kx[0, r] + 2.0 * kx[1, r] + 2.0 * kx[2, r] + kx[3, r])
+            if with_sensitivities:
+                for r in range(3):
+                    for c in range(7):
+                        sens[r, c] = sens[r, c] + (h / 6.0) * (
+                            ks[0, r, c] + 2.0 * ks[1, r, c] + 2.0 * ks[2, r, c] + ks[3, r, c]
+                        )
+        flow[k] = x
+        if with_sensitivities:
+            sens_out[k] = sens
+    return flow, sens_out
+
+
 def rk4_step(
     derivative: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]],
     state: ArrayLike,
@@ -124,30 +262,54 @@ class DubinsCar:
 
     def derivative(self, state: ArrayLike, control: ArrayLike) -> NDArray[np.float64]:
         """``f(x, u) = (u1 cos theta, u1 sin theta, u2)``, shape ``(..., 3)``."""
-        state, control = _state_and_control(state, control)
-        theta, speed = state[..., 2], control[..., 0]
-        return np.stack(
-            np.broadcast_arrays(speed * np.cos(theta), speed * np.sin(theta), control[..., 1]),
-            axis=-1,
-        )
+        f, _, _, shape = self._rates(state, control, with_jacobians=False)
+        return f.reshape(*shape, 3)
 
     def jacobians(
         self, state: ArrayLike, control: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``A = df/dx`` of shape ``(..., 3, 3)`` and ``B = df/du`` of shape ``(..., 3, 2)``."""
+        _, a, b, shape = self._rates(state, control, with_jacobians=True)
+        return a.reshape(*shape, 3, 3), b.reshape(*shape, 3, 2)
+
+    @staticmethod
+    def _rates(
+        state: ArrayLike, control: ArrayLike, with_jacobians: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], tuple[int, ...]]:
         state, control = _state_and_control(state, control)
         shape = np.broadcast_shapes(state.shape[:-1], control.shape[:-1])
-        cos_t = np.broadcast_to(np.cos(state[..., 2]), shape)
-        sin_t = np.broadcast_to(np.sin(state[..., 2]), shape)
-        speed = np.broadcast_to(control[..., 0], shape)
-        a = np.zeros((*shape, 3, 3))
-        a[..., 0, 2] = -speed * sin_t
-        a[..., 1, 2] = speed * cos_t
-        b = np.zeros((*shape, 3, 2))
-        b[..., 0, 0] = cos_t
-        b[..., 1, 0] = sin_t
-        b[..., 2, 1] = 1.0
-        return a, b
+        states = np.ascontiguousarray(np.broadcast_to(state, (*shape, 3)).reshape(-1, 3))
+        controls = np.ascontiguousarray(np.broadcast_to(control, (*shape, 2)).reshape(-1, 2))
+        f, a, b = _dubins_rates_batch(states, controls, with_jacobians)
+        return f, a, b, shape
+
+    def held_flow(
+        self,
+        states: NDArray[np.float64],
+        controls: NDArray[np.float64],
+        dt: float,
+        substeps: int,
+        hold: Hold,
+        sensitivities: bool,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """Compiled fast path of :class:`~baselines.scvx.discretization.Discretizer`.
+
+        For every interval ``k`` of ``states (N+1, 3)``, ``controls (N+1, 2)``, integrates
+        from ``states[k]`` over ``dt`` seconds, with the control held between
+        ``controls[k]`` and ``controls[k+1]`` as ``hold`` (``"foh"`` linear, ``"zoh"``
+        constant), the augmented variational system by ``substeps`` classical RK4 steps.
+        Returns the flow ``(N, 3)`` and, if ``sensitivities``, ``[Phi | S_B | S_C]`` of shape
+        ``(N, 3, 7)`` (else ``None``). Inputs are not checked: the Discretizer does it.
+        """
+        flow, sens = _dubins_held_flow(
+            np.ascontiguousarray(states, dtype=np.float64),
+            np.ascontiguousarray(controls, dtype=np.float64),
+            float(dt),
+            int(substeps),
+            hold == "foh",
+            bool(sensitivities),
+        )
+        return flow, (sens if sensitivities else None)
 
     def step(
         self,

@@ -26,6 +26,8 @@ nearest border cell (as :class:`scipy.interpolate.NdBSpline` extrapolates).
 
 from __future__ import annotations
 
+import copy
+import math
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Literal
 
@@ -255,6 +257,26 @@ class BSplineSurface:
     def from_map(cls, traversability_map: TraversabilityMap, fit: Fit = "paper") -> BSplineSurface:
         """The surface of a :class:`~trav_env.maps.TraversabilityMap`."""
         return cls(traversability_map.values, traversability_map.x, traversability_map.y, fit)
+
+    def smoothed(self, sigma: float) -> BSplineSurface:
+        """This surface with its control points Gaussian-filtered, ``sigma`` in metres.
+
+        The surface is linear in its control points, so this is the surface convolved with
+        a Gaussian of standard deviation ``sigma`` sampled on the lattice (same knots, same
+        bounds, same fit label): fine detail below ``sigma`` is averaged out, values stay
+        in the range of the original control points. The border padding is filtered with
+        the rest (``mode="nearest"`` beyond it).
+
+        Raises:
+            ValueError: if ``sigma`` is not a non-negative number.
+        """
+        from scipy.ndimage import gaussian_filter
+
+        if not (isinstance(sigma, (int, float)) and math.isfinite(sigma) and sigma >= 0):
+            raise ValueError(f"sigma must be a non-negative number of metres, got {sigma!r}")
+        surface = copy.copy(self)
+        surface.coefficients = gaussian_filter(self.coefficients, sigma / self.h, mode="nearest")
+        return surface
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:

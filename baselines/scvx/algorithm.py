@@ -35,11 +35,12 @@ The algorithm knows nothing of cars or maps: it is handed an
    predicted reduction, made relative). A step predicted to gain that little from an
    infeasible point is accepted, and the radius capped at the step that brings its
    second-order defects and violations to a quarter of their tolerances
-   (``step / (2 sqrt(excess))``), so the next iterate is feasible. A rejected step from a
-   feasible reference predicted to gain that little also ends in ``converged`` (the
-   reference is returned). A predicted reduction at most ``stall_tolerance * (1 + |J|)``
-   ends the plan (``infeasible`` if the reference is not feasible), and so does a
-   collapsed trust region; else ``max_iterations``.
+   (``step / (2 sqrt(excess))``), so the next iterate is feasible. From a feasible
+   reference, such a step is rejected unless it lands on a feasible point, and a rejected
+   step predicted to gain that little ends in ``converged`` (the reference is returned).
+   A predicted reduction at most ``stall_tolerance * (1 + |J|)`` ends the plan
+   (``infeasible`` if the reference is not feasible), and so does a collapsed trust
+   region; else ``max_iterations``.
 
 The subproblem is built once per (structure key, hold, weights) and cached in the
 :class:`SCvxSolver`; it is DPP, and is solved by Clarabel directly from cvxpy's
@@ -57,10 +58,10 @@ from typing import Any, Literal
 
 import cvxpy as cp
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from baselines.result import IterationRecord, PlanStatus
+from baselines.scvx.direct import ClarabelDirect
 from baselines.scvx.discretization import DiscreteLinearization, Discretizer, Hold
 from baselines.scvx.problem import SCPProblem, SubproblemTerms, set_parameter
 
@@ -256,13 +257,12 @@ class _Subproblem:
         )
         if not self.problem.is_dpp():
             raise ValueError("the SCvx subproblem is not DPP: check the problem's build()")
-        self._direct: dict[str, Any] | None = None
-        self._clarabel_settings: Any = None
-        self._own_ids = {self.X.id, self.U.id, self.V.id}
-        self._clarabel: Any = None  # the Clarabel solver, updated in place between solves
-        self._pattern: tuple[NDArray[np.int32], ...] = ()
         self._dynamics = dynamics
         self._multipliers: NDArray[np.float64] | None = None
+        # the direct backend, built on its first solve (cvxpy compiles with parameter values)
+        self._direct: ClarabelDirect | None = None
+        self._direct_columns: list[tuple[cp.Variable, slice]] = []
+        self._dynamics_rows: NDArray[np.intp] = np.zeros((0, n), dtype=np.intp)
 
     def set_reference(
         self,
@@ -290,65 +290,23 @@ class _Subproblem:
     # -- solving -------------------------------------------------------------------------
 
     def _solve_direct_clarabel(self) -> tuple[bool, float]:
-        """Clarabel on cvxpy's canonicalised data: ``apply_parameters`` and nothing else of
-        cvxpy's per-solve chain; the solution is written back into the variables."""
-        import clarabel
-        from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import dims_to_solver_cones
-
+        """Clarabel on cvxpy's canonicalised data, updated in place
+        (:class:`~baselines.scvx.direct.ClarabelDirect`); the solution is written back
+        into the variables (without cvxpy's validation: cvxpy's own solve does the same)."""
         if self._direct is None:
-            data, _, _ = self.problem.get_problem_data(cp.CLARABEL)
-            param_prog = data[cp.settings.PARAM_PROB]
-            self._direct = {
-                "param_prog": param_prog,
-                "cones": dims_to_solver_cones(data["dims"]),
-                "columns": [
-                    (var, param_prog.var_id_to_col[var.id]) for var in self.problem.variables()
-                ],
-            }
-            settings = clarabel.DefaultSettings()
-            settings.verbose = False
-            self._clarabel_settings = settings
-        param_prog = self._direct["param_prog"]
-        # the formatted cone program: A x + s = b with s in the cones (cvxpy stores -A);
-        # keep_zeros fixes the sparsity pattern, so the solver can be updated in place
-        P, q, d, A, b = param_prog.apply_parameters(quad_obj=True, keep_zeros=True)
-        P = sp.triu(P).tocsc()
-        A = (-A).tocsc()
-        pattern = (P.indptr, P.indices, A.indptr, A.indices)
-        solver = self._clarabel
-        if solver is not None and all(
-            np.array_equal(new, old) for new, old in zip(pattern, self._pattern, strict=True)
-        ):
-            solver.update(P=P.data, q=q, A=A.data, b=b)
-        else:
-            solver = clarabel.DefaultSolver(
-                P, q, A, b, self._direct["cones"], self._clarabel_settings
-            )
-            allowed = solver.is_data_update_allowed()
-            self._clarabel = solver if allowed else None
-            self._pattern = tuple(a.copy() for a in pattern)
-        result = solver.solve()
-        if str(result.status) not in ("Solved", "AlmostSolved"):
+            direct = ClarabelDirect(self.problem)
+            self._direct_columns = [(var, direct.columns(var)) for var in self.problem.variables()]
+            rows = [direct.rows(con) for con in self._dynamics]
+            self._dynamics_rows = np.column_stack([np.arange(r.start, r.stop) for r in rows])
+            self._direct = direct
+        solution = self._direct.solve()
+        if solution is None:
             return False, float("nan")
-        x = np.asarray(result.x)
-        for var, col in self._direct["columns"]:
-            value = x[col : col + var.size].reshape(var.shape, order="F")
-            if var.id in self._own_ids:
-                var._value = value  # our own variables: skip cvxpy's value validation
-            else:
-                var.value = value
-        rows = self._direct.get("dynamics_rows")
-        if rows is None:
-            offsets, start = {}, 0
-            for con in param_prog.constraints:
-                offsets[con.id] = start
-                start += con.size
-            rows = [offsets[con.id] for con in self._dynamics]
-            self._direct["dynamics_rows"] = rows
-        z = np.asarray(result.z)
-        num = self.V.shape[0]
-        self._multipliers = np.column_stack([z[r : r + num] for r in rows])
-        return True, float(result.obj_val + d)
+        x = solution.x
+        for var, columns in self._direct_columns:
+            var.save_value(x[columns].reshape(var.shape, order="F"))
+        self._multipliers = solution.z[self._dynamics_rows]
+        return True, solution.objective
 
     def _solve_cvxpy(self, solver: str) -> tuple[bool, float]:
         with warnings.catch_warnings():
@@ -400,9 +358,10 @@ class SCvxSolver:
         self.settings.validate()
         self._cache: dict[tuple[Any, ...], _Subproblem] = {}
 
-    def subproblem(self, problem: SCPProblem) -> _Subproblem:
-        """The cached convex subproblem for ``problem``'s structure (built on first use)."""
-        s = self.settings
+    def subproblem(self, problem: SCPProblem, settings: SCvxSettings | None = None) -> _Subproblem:
+        """The cached convex subproblem for ``problem``'s structure and ``settings``' hold and
+        virtual-control weight (default the solver's settings; built on first use)."""
+        s = self.settings if settings is None else settings
         key = (problem.structure_key, s.hold, s.virtual_control_weight)
         if key not in self._cache:
             self._cache[key] = _Subproblem(problem, s.virtual_control_weight, s.hold)
@@ -422,12 +381,14 @@ class SCvxSolver:
         X: NDArray[np.float64],
         U: NDArray[np.float64],
         weight: float | None = None,
+        settings: SCvxSettings | None = None,
     ) -> tuple[float, float, float]:
         """``J(X, U)`` with defect weight ``weight`` (default ``w_vc``), the L1 norm of the
         defects, and the infeasibility relative to the tolerances: the larger of the
         largest defect over ``defect_tolerance`` and the largest violation over
-        ``constraint_tolerance`` (at most 1 when feasible)."""
-        s = self.settings
+        ``constraint_tolerance`` (at most 1 when feasible); tolerances and ``w_vc`` from
+        ``settings`` (default the solver's)."""
+        s = self.settings if settings is None else settings
         weight = s.virtual_control_weight if weight is None else weight
         defects = np.abs(disc.defects(X, U))
         defect_norm = float(defects.sum())
@@ -444,19 +405,24 @@ class SCvxSolver:
         X_init: NDArray[np.float64],
         U_init: NDArray[np.float64],
         trust_radius: float | None = None,
+        settings: SCvxSettings | None = None,
     ) -> SCvxOutcome:
         """Algorithm 1 from ``(X_init, U_init)`` (shapes ``(N+1, n)``, ``(N+1, m)``), with the
         initial radius ``trust_radius`` (default ``trust_radius_init``), clipped to
-        ``[trust_radius_min, trust_radius_max]``."""
-        s = self.settings
+        ``[trust_radius_min, trust_radius_max]``. ``settings`` replaces the solver's for this
+        solve (e.g. looser stopping tolerances for a first phase); the built subproblems
+        are shared when its ``hold`` and ``virtual_control_weight`` are the solver's."""
+        if settings is not None:
+            settings.validate()
+        s = self.settings if settings is None else settings
         start = time.perf_counter()
-        sub = self.subproblem(problem)
+        sub = self.subproblem(problem, s)
         disc = Discretizer(
             problem.model, problem.final_time / problem.num_intervals, s.hold, s.substeps
         )
         X_ref = np.array(X_init, dtype=float)
         U_ref = np.array(U_init, dtype=float)
-        J_ref, defect_ref, excess = self._penalized_cost(problem, disc, X_ref, U_ref)
+        J_ref, defect_ref, excess = self._penalized_cost(problem, disc, X_ref, U_ref, settings=s)
         feasible_ref = excess <= 1.0
         eta = s.trust_radius_init if trust_radius is None else float(trust_radius)
         eta = min(max(eta, s.trust_radius_min), s.trust_radius_max)
@@ -482,7 +448,7 @@ class SCvxSolver:
             if s.merit_weight_factor is not None and solution.multipliers is not None:
                 merit = min(w, s.merit_weight_factor * float(np.abs(solution.multipliers).max()))
             J_new, defect_new, excess = self._penalized_cost(
-                problem, disc, solution.X, solution.U, merit
+                problem, disc, solution.X, solution.U, merit, s
             )
             feasible_new = excess <= 1.0
             J_merit_ref = J_ref - (w - merit) * defect_ref
@@ -494,7 +460,13 @@ class SCvxSolver:
             small = predicted <= s.predicted_reduction_tolerance * scale
             stalled = predicted <= s.stall_tolerance * scale
             rho = actual / predicted if predicted > 0 else float("nan")
-            accepted = (not stalled) and rho >= s.rho0
+            # from a feasible reference, a step predicted to gain that little is only worth
+            # taking if it lands on a feasible point: else the reference is the answer
+            accepted = (
+                (not stalled)
+                and rho >= s.rho0
+                and not (small and feasible_ref and not feasible_new)
+            )
             step = max(
                 float(np.max(np.abs(solution.X - X_ref) / problem.state_scale)),
                 float(np.max(np.abs(solution.U - U_ref) / problem.control_scale)),

@@ -18,7 +18,11 @@ equations)::
 with ``Phi(0) = I``, ``S(0) = 0``, ``lambda_B = 1 - s`` and ``lambda_C = s``
 (FOH) or ``lambda_B = 1``, ``lambda_C = 0`` (ZOH), integrated by classical RK4
 with ``substeps`` steps per interval, vectorised over all ``N`` intervals at once.
-These matrices are what a TVLQR needs "from the same linearisation".
+A model may provide a compiled fast path of the same scheme, a method
+``held_flow(states, controls, dt, substeps, hold, sensitivities) -> (flow (N, n),
+[Phi | S_B | S_C] (N, n, n + 2m) or None)`` (as :class:`~trav_env.dynamics.DubinsCar`
+does); other models go through the generic numpy integrator here. These matrices
+are what a TVLQR needs "from the same linearisation".
 """
 
 from __future__ import annotations
@@ -85,6 +89,20 @@ class Discretizer:
         self.dt = float(dt)
         self.hold: Hold = hold
         self.substeps = int(substeps)
+        self._held_flow = getattr(model, "held_flow", None)
+
+    def _trajectory(
+        self, X: NDArray[np.float64], U: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(X (N+1, n), U (N+1, m))`` as float arrays, checked, with ``N >= 1``."""
+        X = np.asarray(X, dtype=float)
+        U = np.asarray(U, dtype=float)
+        n, m = self.model.state_dim, self.model.control_dim
+        if X.ndim != 2 or X.shape[0] < 2 or X.shape[1] != n:
+            raise ValueError(f"X must have shape (N+1, {n}) with N >= 1, got {X.shape}")
+        if U.shape != (X.shape[0], m):
+            raise ValueError(f"U must have shape ({X.shape[0]}, {m}) to match X, got {U.shape}")
+        return X, U
 
     def _control(
         self, u_start: NDArray[np.float64], u_end: NDArray[np.float64], s: float
@@ -98,7 +116,11 @@ class Discretizer:
 
     def propagate(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> NDArray[np.float64]:
         """Nonlinear flow from each node ``X[k]`` under the held controls, shape ``(N, n)``."""
-        x = np.array(X[:-1], dtype=float)
+        X, U = self._trajectory(X, U)
+        if self._held_flow is not None:
+            flow, _ = self._held_flow(X, U, self.dt, self.substeps, self.hold, False)
+            return flow
+        x = X[:-1].copy()
         u0, u1 = U[:-1], U[1:]
         h = self.dt / self.substeps
         f = self.model.derivative
@@ -116,12 +138,33 @@ class Discretizer:
 
     def defects(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> NDArray[np.float64]:
         """Nonlinear defects ``X[k+1] - flow(X[k], U[k], U[k+1])``, shape ``(N, n)``."""
-        return np.asarray(X[1:], dtype=float) - self.propagate(X, U)
+        X, U = self._trajectory(X, U)
+        return X[1:] - self.propagate(X, U)
 
     def linearize(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> DiscreteLinearization:
         """Discrete matrices of every interval about ``(X (N+1, n), U (N+1, m))``."""
-        X = np.asarray(X, dtype=float)
-        U = np.asarray(U, dtype=float)
+        X, U = self._trajectory(X, U)
+        n, m = X.shape[1], U.shape[1]
+        u0, u1 = U[:-1], U[1:]
+        if self._held_flow is not None:
+            propagated, sens = self._held_flow(X, U, self.dt, self.substeps, self.hold, True)
+        else:
+            propagated, sens = self._integrate_sensitivities(X, U)
+        A = np.ascontiguousarray(sens[:, :, :n])
+        B = np.ascontiguousarray(sens[:, :, n : n + m])
+        C = np.ascontiguousarray(sens[:, :, n + m :])
+        z = (
+            propagated
+            - np.einsum("kij,kj->ki", A, X[:-1])
+            - np.einsum("kij,kj->ki", B, u0)
+            - np.einsum("kij,kj->ki", C, u1)
+        )
+        return DiscreteLinearization(A=A, B=B, C=C, z=z, propagated=propagated)
+
+    def _integrate_sensitivities(
+        self, X: NDArray[np.float64], U: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Generic numpy RK4 of the augmented system: flow ``(N, n)``, ``[Phi|S_B|S_C]``."""
         num, n = X.shape[0] - 1, X.shape[1]
         m = U.shape[1]
         u0, u1 = U[:-1], U[1:]
@@ -153,14 +196,4 @@ class Discretizer:
             f4, g4 = rhs(x + h * f3, sens + h * g3, s1)
             x = x + (h / 6.0) * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
             sens = sens + (h / 6.0) * (g1 + 2.0 * g2 + 2.0 * g3 + g4)
-        propagated = x
-        A = np.ascontiguousarray(sens[:, :, :n])
-        B = np.ascontiguousarray(sens[:, :, n : n + m])
-        C = np.ascontiguousarray(sens[:, :, n + m :])
-        z = (
-            propagated
-            - np.einsum("kij,kj->ki", A, X[:-1])
-            - np.einsum("kij,kj->ki", B, u0)
-            - np.einsum("kij,kj->ki", C, u1)
-        )
-        return DiscreteLinearization(A=A, B=B, C=C, z=z, propagated=propagated)
+        return x, sens

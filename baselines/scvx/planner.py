@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import time
 from dataclasses import dataclass, field
@@ -11,8 +12,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.astar import astar_path
-from baselines.result import PlanResult
-from baselines.scvx.algorithm import SCvxSettings, SCvxSolver
+from baselines.result import PlanResult, PlanStatus
+from baselines.scvx.algorithm import SCvxOutcome, SCvxSettings, SCvxSolver
 from baselines.scvx.discretization import Discretizer
 from baselines.scvx.traversability import (
     TraversabilityProblem,
@@ -51,6 +52,18 @@ class SCvxConfig(SCvxSettings):
         init: initial trajectory, ``"astar"`` (grid A* path, cells above ``tau1 - epsilon``
             forbidden) or ``"straight"`` (the paper's straight line). "astar".
         astar_length_weight: A*'s cost per metre on top of ``T`` per metre. 1.0.
+        continuation_smoothing: standard deviation, metres, of the Gaussian that smooths the
+            map (:meth:`BSplineSurface.smoothed`) for a first SCvx phase; its plan starts the
+            second phase, on the map itself. 0 disables the continuation. A plan warm-started
+            with ``initial`` has none. 0.3 (1.5 cells of the paper's h = 0.2 m): the map's
+            grid-scale bumps make basins of the cost ``sum T`` that trap SCvx near its
+            initial trajectory (paper's tf = 8 s: 192.72 without, 184.80 with it, the
+            optimum IPOPT reaches from the same start).
+        continuation_tolerance: ``predicted_reduction_tolerance`` (and ``step_tolerance``, if
+            larger) of the first phase, whose plan is only a starting point. 3e-2.
+        continuation_feasibility: ``defect_tolerance`` and ``constraint_tolerance`` of the
+            first phase (if larger than the config's): its plan need not be feasible to
+            1e-6, the second phase makes it so on the map itself. 1e-3.
         warm_start_trust_radius: initial trust radius (scaled units, like
             ``trust_radius_init``) of a plan warm-started with ``initial``: a previous plan
             is already close to a solution, and a small first step keeps the re-plan near
@@ -64,6 +77,9 @@ class SCvxConfig(SCvxSettings):
     slack_weight: float = 1e3
     init: Init = "astar"
     astar_length_weight: float = 1.0
+    continuation_smoothing: float = 0.3
+    continuation_tolerance: float = 3e-2
+    continuation_feasibility: float = 1e-3
     warm_start_trust_radius: float = 0.2
     limits: RobotLimits = field(default_factory=RobotLimits)
 
@@ -75,6 +91,15 @@ class SCvxConfig(SCvxSettings):
                 "warm_start_trust_radius must lie in [trust_radius_min, trust_radius_max], "
                 f"got {radius!r}"
             )
+        if not (np.isfinite(self.continuation_smoothing) and self.continuation_smoothing >= 0):
+            raise ValueError(
+                "continuation_smoothing must be a non-negative number of metres, got "
+                f"{self.continuation_smoothing!r}"
+            )
+        for name in ("continuation_tolerance", "continuation_feasibility"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
         if self.init not in ("astar", "straight"):
             raise ValueError(f"init must be 'astar' or 'straight', got {self.init!r}")
 
@@ -238,7 +263,11 @@ class SCvxPlanner:
         U0[:, 0] = np.maximum(U0[:, 0], 0.0)
         U0[:, 1] = np.clip(U0[:, 1], -problem.limits.omega_max, problem.limits.omega_max)
         problem.goal = X0[-1].copy()
-        outcome = self._solver.solve(problem, X0, U0, trust_radius=radius)
+        continuation: dict[str, Any] | None = None
+        if initial is None and self.config.continuation_smoothing > 0:
+            outcome, continuation = self._solve_with_continuation(problem, X0, U0, radius)
+        else:
+            outcome = self._solver.solve(problem, X0, U0, trust_radius=radius)
         disc = Discretizer(
             problem.model, problem.final_time / num, self.config.hold, self.config.substeps
         )
@@ -257,6 +286,7 @@ class SCvxPlanner:
             **problem.settings(),
             "init": init_name,
             "message": outcome.message,
+            "continuation": continuation,
             "map_bounds": list(spline.bounds),
         }
         return PlanResult(
@@ -275,6 +305,57 @@ class SCvxPlanner:
             initial_U=U0,
             settings=settings,
         )
+
+    def _solve_with_continuation(
+        self,
+        problem: TraversabilityProblem,
+        X0: NDArray[np.float64],
+        U0: NDArray[np.float64],
+        radius: float,
+    ) -> tuple[SCvxOutcome, dict[str, Any]]:
+        """SCvx on the smoothed map from ``(X0, U0)``, then on the map itself from that plan
+        (or from ``(X0, U0)`` again if the first phase did not converge). The outcome holds
+        both phases: their iterations, times and history, numbered on."""
+        c = self.config
+        smooth_problem = copy.copy(problem)
+        smooth_problem.spline = problem.spline.smoothed(c.continuation_smoothing)
+        first = self._solver.solve(
+            smooth_problem,
+            X0,
+            U0,
+            trust_radius=radius,
+            settings=dataclasses.replace(
+                c,
+                step_tolerance=max(c.step_tolerance, c.continuation_tolerance),
+                predicted_reduction_tolerance=c.continuation_tolerance,
+                defect_tolerance=max(c.defect_tolerance, c.continuation_feasibility),
+                constraint_tolerance=max(c.constraint_tolerance, c.continuation_feasibility),
+            ),
+        )
+        if first.status is PlanStatus.CONVERGED:
+            second = self._solver.solve(
+                problem, first.X, first.U, trust_radius=c.warm_start_trust_radius
+            )
+        else:
+            second = self._solver.solve(problem, X0, U0, trust_radius=radius)
+        history = first.history + [
+            dataclasses.replace(record, iteration=record.iteration + first.iterations)
+            for record in second.history
+        ]
+        outcome = dataclasses.replace(
+            second,
+            iterations=first.iterations + second.iterations,
+            history=history,
+            iteration_times_s=first.iteration_times_s + second.iteration_times_s,
+            solve_time_s=first.solve_time_s + second.solve_time_s,
+        )
+        report = {
+            "smoothing_m": c.continuation_smoothing,
+            "status": first.status.value,
+            "iterations": first.iterations,
+            "used": first.status is PlanStatus.CONVERGED,
+        }
+        return outcome, report
 
 
 def _spline_map(spline: BSplineSurface) -> TraversabilityMap:
