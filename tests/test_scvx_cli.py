@@ -24,6 +24,7 @@ def test_plan_command_writes_table_json_and_figures(tmp_path, capsys):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
     (row,) = json.loads(out.read_text())
     assert row["status"] == "converged" and row["tf"] == 9.0
+    assert row["continuation"]["used"] and 0 < row["continuation"]["iterations"] < row["iterations"]
     X, U = np.array(row["X"]), np.array(row["U"])
     # re-check from the JSON alone: rebuild the map from its parameters and the dynamics
     from trav_env.maps import TraversabilityMap
@@ -47,6 +48,16 @@ def test_plan_command_writes_table_json_and_figures(tmp_path, capsys):
 def test_plan_command_rejects_bad_input(capsys):
     assert main(["plan", "--tf", "-1"]) == 2
     assert "tf" in capsys.readouterr().err
+    assert main(["plan", "--tf", "9", "--smoothing", "-0.5"]) == 2
+    assert "continuation_smoothing" in capsys.readouterr().err
+
+
+def test_plan_command_without_continuation(tmp_path, capsys):
+    out = tmp_path / "plans.json"
+    assert main(["plan", "--tf", "9", "--smoothing", "0", "--json", str(out)]) == 0
+    assert "continuation smoothing 0 m" in capsys.readouterr().out
+    (row,) = json.loads(out.read_text())
+    assert row["status"] == "converged" and row["continuation"] is None
 
 
 def test_robustness_reports_every_scenario():

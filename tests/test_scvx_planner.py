@@ -154,18 +154,16 @@ def test_subproblem_curvatures_match_finite_differences(paper_plans, scenario, s
     c = 2.0 * p["speed_curvature"].value ** 2
     assert np.allclose(c[away], expected[away], rtol=1e-3, atol=1e-3)
     assert np.all(c[level < LIMITS.tau0 - 0.02] == 0.0)  # flat limit, no curvature
-    # cost: sum_i (r_i . d)^2 = 1/2 d^T H+ d with H+ the PSD part of T~'s Hessian
+    # cost: (r . d)^2 + w . d^2 = 1/2 d^T H+ d with H+ the PSD part of T~'s Hessian (k < N)
     values, vectors = np.linalg.eigh(
         hessian(lambda a, b: spline.to_scipy()(np.column_stack([a, b])))
     )
     psd = np.einsum("kij,kj,klj->kil", vectors, np.maximum(values, 0.0), vectors)
     d = np.random.default_rng(0).normal(size=(41, 2))
-    model = sum(
-        (p[f"cost_curvature_{i}_x"].value * d[:, 0] + p[f"cost_curvature_{i}_y"].value * d[:, 1])
-        ** 2
-        for i in range(2)
-    )
-    assert np.allclose(model, 0.5 * np.einsum("ki,kij,kj->k", d, psd, d), rtol=1e-4, atol=1e-6)
+    rank_one = p["cost_curvature_x"].value * d[:, 0] + p["cost_curvature_y"].value * d[:, 1]
+    model = rank_one**2 + np.sum(p["cost_curvature_weight"].value[:, :2] * d**2, axis=1)
+    expected = 0.5 * np.einsum("ki,kij,kj->k", d, psd, d)
+    assert np.allclose(model[:40], expected[:40], rtol=1e-4, atol=1e-6)
 
 
 def test_verify_integrates_on_the_true_terrain(paper_plans, scenario):
@@ -214,7 +212,7 @@ def test_direct_clarabel_matches_cvxpy(initial_control, scenario, spline):
     assert direct.multipliers.shape == (40, 3)
     assert np.allclose(direct.multipliers, through_cvxpy.multipliers, rtol=1e-4, atol=1e-3)
     with pytest.raises(ValueError, match="shape"):
-        set_parameter(sub.X_ref, np.zeros((3, 3)))
+        set_parameter(sub.A, np.zeros((3, 3)))
 
 
 def test_solver_fallback_and_failure_end_in_a_result(scenario, spline):

@@ -63,7 +63,7 @@ from numpy.typing import NDArray
 from baselines.result import IterationRecord, PlanStatus
 from baselines.scvx.direct import ClarabelDirect
 from baselines.scvx.discretization import DiscreteLinearization, Discretizer, Hold
-from baselines.scvx.problem import SCPProblem, SubproblemTerms, set_parameter
+from baselines.scvx.problem import SCPProblem, SubproblemTerms, set_parameter, variable_bounds
 
 __all__ = ["SCvxOutcome", "SCvxSettings", "SCvxSolver", "SubproblemSolution"]
 
@@ -215,8 +215,89 @@ class SCvxOutcome:
     message: str = ""
 
 
+class _Box:
+    """The trust region of one variable merged with the problem's bounds on it.
+
+    Entries whose bounds are equal are fixed by one equality (``fixed``, a parameter);
+    every other entry lies in ``[max(ref - radius, lower), min(ref + radius, upper)]``
+    (``lower``, ``upper``: parameters), two rows per entry, with ``ref`` the reference
+    clipped into the bounds, so that the box is never empty.
+    """
+
+    def __init__(
+        self,
+        variable: cp.Variable,
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
+        name: str,
+    ) -> None:
+        self.shape = variable.shape
+        self.is_fixed = lower == upper
+        flat_fixed = self.is_fixed.ravel(order="F")
+        self._fixed = np.flatnonzero(flat_fixed)
+        self._free = np.flatnonzero(~flat_fixed)
+        entries = cp.vec(variable, order="F")
+        self.constraints: list[cp.Constraint] = []
+        if self._free.size:
+            self.lower = cp.Parameter(self._free.size, name=f"{name}_lower")
+            self.upper = cp.Parameter(self._free.size, name=f"{name}_upper")
+            free = entries[self._free]
+            self.constraints += [self.lower <= free, free <= self.upper]
+        if self._fixed.size:
+            self.fixed = cp.Parameter(self._fixed.size, name=f"{name}_fixed")
+            self.constraints.append(entries[self._fixed] == self.fixed)
+        self._reference = self._lower_bound = self._upper_bound = np.zeros(self._free.size)
+
+    def set_reference(
+        self,
+        reference: NDArray[np.float64],
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
+        name: str,
+    ) -> None:
+        """Store the reference (clipped into the bounds) and set the fixed values.
+
+        Raises:
+            ValueError: if the bounds fix other entries than those the box was built for.
+        """
+        if not np.array_equal(lower == upper, self.is_fixed):
+            raise ValueError(
+                f"the problem's {name} fix other entries than those of the built subproblem "
+                "(problems of equal structure_key must fix the same entries)"
+            )
+        lower, upper = lower.ravel(order="F"), upper.ravel(order="F")
+        if self._fixed.size:
+            set_parameter(self.fixed, lower[self._fixed])
+        self._lower_bound, self._upper_bound = lower[self._free], upper[self._free]
+        self._reference = np.clip(
+            np.asarray(reference, dtype=float).ravel(order="F")[self._free],
+            self._lower_bound,
+            self._upper_bound,
+        )
+
+    def set_radius(self, radius: NDArray[np.float64]) -> None:
+        """Set the box for the trust radius ``radius`` (broadcast to the variable's shape)."""
+        if self._free.size:
+            r = np.broadcast_to(radius, self.shape).ravel(order="F")[self._free]
+            set_parameter(self.lower, np.maximum(self._reference - r, self._lower_bound))
+            set_parameter(self.upper, np.minimum(self._reference + r, self._upper_bound))
+
+
 class _Subproblem:
-    """The convex subproblem of one problem structure, built once (DPP)."""
+    """The convex subproblem of one problem structure, built once (DPP)::
+
+        min  cost + weight * ||V||_1 + penalty
+        s.t. X[k+1] = A_k X[k] + B_k U[k] + C_k U[k+1] + z_k + V[k]   (C for FOH only),
+             X, U = the problem's bounds on the entries where these are equal,
+             max(X_ref - eta * state_scale, X_lower) <= X <= min(X_ref + eta * state_scale,
+             X_upper) on the other entries, and alike for U (:class:`_Box`),
+             the problem's constraints.
+
+    The problem's bounds (:func:`~baselines.scvx.problem.variable_bounds`) and the trust
+    region make one box, two rows per entry, and the fixed entries (boundary conditions)
+    have no trust rows: the same optimum as separate bound rows and a trust region on
+    every entry, in fewer rows.
+    """
 
     def __init__(self, problem: SCPProblem, weight: float, hold: Hold) -> None:
         n, m, num = problem.model.state_dim, problem.model.control_dim, problem.num_intervals
@@ -227,10 +308,6 @@ class _Subproblem:
         self.B = cp.Parameter((num, n * m), name="B")
         self.C = cp.Parameter((num, n * m), name="C")
         self.z = cp.Parameter((num, n), name="z")
-        self.X_ref = cp.Parameter((num + 1, n), name="X_ref")
-        self.U_ref = cp.Parameter((num + 1, m), name="U_ref")
-        self.X_radius = cp.Parameter((num + 1, n), nonneg=True, name="X_radius")
-        self.U_radius = cp.Parameter((num + 1, m), nonneg=True, name="U_radius")
         self.hold = hold
         X, U = self.X, self.U
         dynamics = []
@@ -243,17 +320,15 @@ class _Subproblem:
                 if hold == "foh":
                     rhs = rhs + cp.multiply(self.C[:, i * m + j], U[1:, j])
             dynamics.append(X[1:, i] == rhs)
-        trust = [
-            X - self.X_ref <= self.X_radius,
-            self.X_ref - X <= self.X_radius,
-            U - self.U_ref <= self.U_radius,
-            self.U_ref - U <= self.U_radius,
-        ]
+        X_lower, X_upper, U_lower, U_upper = variable_bounds(problem)
+        self._X_box = _Box(X, X_lower, X_upper, "X")
+        self._U_box = _Box(U, U_lower, U_upper, "U")
         self.terms: SubproblemTerms = problem.build(X, U)
         self.virtual_control_norm = cp.sum(cp.abs(self.V))
         objective = self.terms.cost + weight * self.virtual_control_norm + self.terms.penalty
+        constraints = dynamics + self._X_box.constraints + self._U_box.constraints
         self.problem = cp.Problem(
-            cp.Minimize(objective), dynamics + trust + list(self.terms.constraints)
+            cp.Minimize(objective), constraints + list(self.terms.constraints)
         )
         if not self.problem.is_dpp():
             raise ValueError("the SCvx subproblem is not DPP: check the problem's build()")
@@ -271,21 +346,27 @@ class _Subproblem:
         U: NDArray[np.float64],
         lin: DiscreteLinearization,
     ) -> None:
+        """Set the linearised dynamics, the fixed entries and the problem's parameters for
+        the reference ``(X, U)``; :meth:`set_radius` sets the trust region about it.
+
+        Raises:
+            ValueError: if the problem's bounds fix other entries than the built
+                subproblem's.
+        """
         num = lin.A.shape[0]
         set_parameter(self.A, lin.A.reshape(num, -1))
         set_parameter(self.B, lin.B.reshape(num, -1))
         set_parameter(self.C, lin.C.reshape(num, -1))
         set_parameter(self.z, lin.z)
-        set_parameter(self.X_ref, X)
-        set_parameter(self.U_ref, U)
+        X_lower, X_upper, U_lower, U_upper = variable_bounds(problem)
+        self._X_box.set_reference(X, X_lower, X_upper, "state_bounds")
+        self._U_box.set_reference(U, U_lower, U_upper, "control_bounds")
         problem.assign(self.terms.parameters, X, U)
 
     def set_radius(self, problem: SCPProblem, eta: float) -> None:
-        num = problem.num_intervals
-        # eta >= trust_radius_min > 0 and positive scales: the radii are non-negative
-        n, m = problem.model.state_dim, problem.model.control_dim
-        set_parameter(self.X_radius, np.broadcast_to(eta * problem.state_scale, (num + 1, n)))
-        set_parameter(self.U_radius, np.broadcast_to(eta * problem.control_scale, (num + 1, m)))
+        """Set the trust region of radius ``eta`` (scaled units) about the reference."""
+        self._X_box.set_radius(eta * problem.state_scale)
+        self._U_box.set_radius(eta * problem.control_scale)
 
     # -- solving -------------------------------------------------------------------------
 

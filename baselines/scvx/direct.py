@@ -32,8 +32,9 @@ __all__ = ["CLARABEL_SETTINGS", "ClarabelDirect", "DirectSolution"]
 
 #: Clarabel settings of :class:`ClarabelDirect`; the others are Clarabel's defaults
 #: (tolerances 1e-8 included). Iterative refinement is off. Measured on the SCvx
-#: subproblem (N = 40: 769 variables, 1637 rows, 82 second-order cones; 349 subproblems,
-#: every iteration of the paper's plans for tf = 8 to 11 s and of 20 random scenarios):
+#: subproblem as first built (N = 40: 769 variables, 1637 rows, 82 second-order cones; 349
+#: subproblems, every iteration of the paper's plans for tf = 8 to 11 s and of 20 random
+#: scenarios):
 #: a solve takes 3.7 ms against 6.3 ms with refinement (median), in the same number of
 #: interior-point iterations (16.5 on average); the objectives agree with a solve to
 #: 1e-11 to 6e-9 relative (5e-9 with refinement). Fewer refinement steps do not pay
@@ -43,7 +44,10 @@ __all__ = ["CLARABEL_SETTINGS", "ClarabelDirect", "DirectSolution"]
 #: within 1.2e-7 of those with 1e-11 tolerances (4.5e-7 with refinement), and on 100
 #: other random scenarios 99 plans end with the same status, iterations and cost
 #: (within 1e-6; the other fails either way). A solve that fails with these settings
-#: is retried once with Clarabel's defaults.
+#: is retried once with Clarabel's defaults. On the subproblem as built now (567 variables,
+#: 1087 rows, 41 cones of dimension 4; 92 subproblems of paper and random plans) a solve
+#: takes 2.1 ms against 3.7 ms with refinement; presolve off, a static regularisation of
+#: 1e-7, ``max_step_fraction`` 0.995 or ``faer`` are within 3 % of it.
 CLARABEL_SETTINGS: dict[str, Any] = {"verbose": False, "iterative_refinement_enable": False}
 
 _SOLVED = ("Solved", "AlmostSolved")

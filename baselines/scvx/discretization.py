@@ -69,7 +69,8 @@ class Discretizer:
         dt: interval length in seconds (``tf / N``).
         hold: ``"foh"`` (linear control between nodes) or ``"zoh"`` (piecewise constant).
         substeps: RK4 steps per interval (default 10: the flow error of the Dubins car at
-            the paper's speeds is below 1e-9 m per interval).
+            the paper's speeds is below 1e-8 m per interval, against 1.3e-7 with 5 substeps;
+            measured against solve_ivp on the converged tf = 8 s plan).
     """
 
     def __init__(

@@ -39,10 +39,12 @@ class SCvxConfig(SCvxSettings):
     -- bounds, turn rate, boundary conditions -- hold to the solver's accuracy), and the
     plan is a fixed point of the iteration to ``predicted_reduction_tolerance`` = 1e-3: the
     convex model about it predicts less than 0.1 % improvement of the cost (re-planning
-    from it returns it in one iteration). It is a local optimum: from the default A*
-    initial trajectory the paper's tf = 8 s ends at 192.72, 4 % above the 184.79 that
-    IPOPT finds from the same initial trajectory in another basin (SCvx started there
-    stays there).
+    from it returns it in one iteration). It is a local optimum. The map's grid-scale
+    bumps make many: straight from the default A* initial trajectory, the paper's
+    tf = 8 s ends at 192.72, 4 % above the 184.79 IPOPT finds from the same trajectory.
+    Hence the default continuation (``continuation_smoothing``): a first phase on the
+    map smoothed over 0.3 m ends in the broad basin, and the second, on the map itself,
+    at 184.82 (13 iterations in all).
 
     Attributes:
         final_time: default ``tf`` in seconds (paper: 8 to 11). 8.0.
@@ -57,8 +59,8 @@ class SCvxConfig(SCvxSettings):
             second phase, on the map itself. 0 disables the continuation. A plan warm-started
             with ``initial`` has none. 0.3 (1.5 cells of the paper's h = 0.2 m): the map's
             grid-scale bumps make basins of the cost ``sum T`` that trap SCvx near its
-            initial trajectory (paper's tf = 8 s: 192.72 without, 184.80 with it, the
-            optimum IPOPT reaches from the same start).
+            initial trajectory (paper's tf = 8 s: 192.72 without, 184.82 with it, in the
+            basin of the 184.79 IPOPT reaches from the same start).
         continuation_tolerance: ``predicted_reduction_tolerance`` (and ``step_tolerance``, if
             larger) of the first phase, whose plan is only a starting point. 3e-2.
         continuation_feasibility: ``defect_tolerance`` and ``constraint_tolerance`` of the

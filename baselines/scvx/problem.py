@@ -6,7 +6,10 @@ A problem is a fixed-final-time optimal control problem on ``N + 1`` nodes::
 
 where ``f`` is a :class:`~trav_env.dynamics.VehicleModel`. The algorithm owns the
 state and control variables, the dynamics (discretised about the reference), the
-virtual control and the trust region; the problem owns everything else and
+virtual control, the trust region and the simple bounds the problem declares (optional
+attributes ``state_bounds`` and ``control_bounds``, see :func:`variable_bounds`: they
+are merged into the trust region's box, and an entry whose bounds are equal is fixed by
+one equality); the problem owns everything else and
 expresses it in cvxpy with :class:`cvxpy.Parameter` s, so that the convex
 subproblem is built once (per :attr:`SCPProblem.structure_key`) and only its
 parameter values change between iterations and between problems of the same
@@ -24,7 +27,7 @@ from numpy.typing import NDArray
 
 from trav_env.dynamics import VehicleModel
 
-__all__ = ["SCPProblem", "SubproblemTerms", "set_parameter"]
+__all__ = ["SCPProblem", "SubproblemTerms", "set_parameter", "variable_bounds"]
 
 
 def set_parameter(parameter: cp.Parameter, value: Any) -> None:
@@ -73,6 +76,13 @@ class SCPProblem(Protocol):
         state_scale: characteristic magnitude of each state, shape ``(n,)``: the trust
             region and the step tolerance are measured in these units.
         control_scale: the same for the controls, shape ``(m,)``.
+
+    Optional attributes (not checked by ``isinstance``; read by :func:`variable_bounds`):
+        state_bounds: ``(lower, upper)``, each of shape ``(N + 1, n)`` (``-inf``/``inf``
+            where unbounded; ``lower == upper`` fixes the entry, e.g. a boundary
+            condition), in the states' units. Problems of equal :attr:`structure_key`
+            must fix the same entries and bound the same ones.
+        control_bounds: the same for the controls, shape ``(N + 1, m)``.
     """
 
     model: VehicleModel
@@ -108,3 +118,45 @@ class SCPProblem(Protocol):
     def violation(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> float:
         """Largest violation of any non-convex constraint at ``(X, U)`` (0 when they hold)."""
         ...
+
+
+def _bound_pair(
+    problem: SCPProblem, name: str, shape: tuple[int, int]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    pair = getattr(problem, name, None)
+    if pair is None:
+        return np.full(shape, -np.inf), np.full(shape, np.inf)
+    try:
+        lower, upper = (np.asarray(b, dtype=float) for b in pair)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (lower, upper) pair of arrays, got {pair!r}") from None
+    if lower.shape != shape or upper.shape != shape:
+        raise ValueError(
+            f"{name} must be arrays of shape {shape}, got {lower.shape} and {upper.shape}"
+        )
+    # one pass in the common case (read every iteration); NaN fails lower <= upper
+    if not ((lower <= upper) & (lower < np.inf) & (upper > -np.inf)).all():
+        if np.isnan(lower).any() or np.isnan(upper).any():
+            raise ValueError(f"{name} contain NaN")
+        k, i = np.argwhere(~((lower <= upper) & (lower < np.inf) & (upper > -np.inf)))[0]
+        raise ValueError(
+            f"{name} at node {k}, entry {i}: need lower <= upper, lower < inf and "
+            f"upper > -inf, got [{lower[k, i]!r}, {upper[k, i]!r}]"
+        )
+    return lower, upper
+
+
+def variable_bounds(
+    problem: SCPProblem,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``(X_lower, X_upper, U_lower, U_upper)`` from ``problem``'s optional ``state_bounds``
+    and ``control_bounds`` (shapes ``(N + 1, n)`` and ``(N + 1, m)``; infinite where a
+    problem declares none).
+
+    Raises:
+        ValueError: for bounds of the wrong shape, NaN, or ``lower > upper``.
+    """
+    num = problem.num_intervals + 1
+    X_lower, X_upper = _bound_pair(problem, "state_bounds", (num, problem.model.state_dim))
+    U_lower, U_upper = _bound_pair(problem, "control_bounds", (num, problem.model.control_dim))
+    return X_lower, X_upper, U_lower, U_upper

@@ -16,7 +16,10 @@ gradients at the reference nodes. With ``T~`` the spline, ``(.)^p`` the referenc
   ``(x, y) -> speed_limit(T~(x, y) + epsilon)`` at the reference;
 - ``|u2_k| <= omega_max``, ``x_0 = start``, ``x_N = goal``, ``u_0 = initial_control``
   (the paper's ``u_0 = 0`` by default; a re-plan from a moving car passes the control it
-  is applying), ``u_N = 0``, box bounds on ``x, y`` (the map's bounds).
+  is applying), ``u_N = 0``, box bounds on ``x, y`` (the map's bounds): declared as
+  :attr:`~TraversabilityProblem.state_bounds` and
+  :attr:`~TraversabilityProblem.control_bounds`, which the algorithm merges into its
+  trust region.
 
 The slacks ``alpha`` and ``beta`` are penalised (L1, weight ``slack_weight``), so the
 subproblem is always feasible inside the trust region; at a converged plan they are
@@ -181,26 +184,60 @@ class TraversabilityProblem:
 
     # -- the convex subproblem ------------------------------------------------------------
 
+    @property
+    def state_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lower, upper)``, shape ``(N + 1, 3)``: the box ``bounds`` on ``x, y`` (``theta``
+        free), ``x_0 = start`` and ``x_N = goal`` (lower = upper); metres, radians. The
+        algorithm merges them into its trust region
+        (:func:`~baselines.scvx.problem.variable_bounds`)."""
+        num, b = self.num_intervals, self.bounds
+        lower = np.tile([b[0], b[2], -np.inf], (num + 1, 1))
+        upper = np.tile([b[1], b[3], np.inf], (num + 1, 1))
+        lower[0] = upper[0] = self.start
+        lower[num] = upper[num] = self.goal
+        return lower, upper
+
+    @property
+    def control_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lower, upper)``, shape ``(N + 1, 2)``: ``u1 >= 0``, ``|u2| <= omega_max``,
+        ``u_0 = initial_control`` and ``u_N = 0``; m/s, rad/s."""
+        num, omega_max = self.num_intervals, self.limits.omega_max
+        lower = np.tile([0.0, -omega_max], (num + 1, 1))
+        upper = np.tile([np.inf, omega_max], (num + 1, 1))
+        lower[0] = upper[0] = self.initial_control
+        lower[num] = upper[num] = 0.0
+        return lower, upper
+
     def build(self, X: cp.Variable, U: cp.Variable) -> SubproblemTerms:
-        """Parameters, slacks, linearised cost and constraints (13)-(14) on ``X, U``."""
+        """Parameters, slacks, linearised cost and constraints (13)-(14) on ``X, U``.
+
+        The boundary conditions, the box on ``x, y`` and the bounds on ``u1`` and ``u2``
+        are not built here: they are :attr:`state_bounds` and :attr:`control_bounds`. The
+        terms are written so that cvxpy's canonical form needs few auxiliary variables and
+        rows: ``sum_{k<N} |u_k|^2`` as weighted squares of the variable ``U`` itself (no
+        auxiliary variable); ``1/2 d^T H+ d`` as one square of ``r . d`` (an auxiliary
+        variable per node) plus weighted squares of ``X`` itself (:meth:`_cost_curvature`);
+        and (14), ``u1 <= v_lin - r^2 |d|^2 + beta``, as one second-order cone per node,
+        ``||(2 r d, s - 1)|| <= s + 1`` with ``s = v_lin + beta - u1`` (``|r d|^2 <= s``, a
+        rotated cone, no auxiliary variable).
+        """
         num = self.num_intervals
         p = {
-            "start": cp.Parameter(3, name="start"),
-            "goal": cp.Parameter(3, name="goal"),
-            "initial_control": cp.Parameter(2, name="initial_control"),
-            "lower": cp.Parameter(2, name="lower"),
-            "upper": cp.Parameter(2, name="upper"),
-            "omega_max": cp.Parameter(nonneg=True, name="omega_max"),
             "nta_bound": cp.Parameter(name="nta_bound"),
             "t_offset": cp.Parameter(num + 1, name="t_offset"),
             "grad_x": cp.Parameter(num + 1, name="grad_x"),
             "grad_y": cp.Parameter(num + 1, name="grad_y"),
-            # the convex part of T~'s Hessian: 1/2 d^T H+ d = sum_i (r_i . (x, y) - r_i . x^p)^2
-            **{
-                f"cost_curvature_{i}_{c}": cp.Parameter(num + 1, name=f"cost_curvature_{i}_{c}")
-                for i in range(2)
-                for c in ("x", "y", "offset")
-            },
+            # the convex part of T~'s Hessian, 1/2 d^T H+ d = (r . d)^2 + w |d_q|^2 (LDL^T with
+            # pivoting: :meth:`_cost_curvature`), r . d = r . (x, y) - offset
+            "cost_curvature_x": cp.Parameter(num + 1, name="cost_curvature_x"),
+            "cost_curvature_y": cp.Parameter(num + 1, name="cost_curvature_y"),
+            "cost_curvature_offset": cp.Parameter(num + 1, name="cost_curvature_offset"),
+            # w |d_q|^2 = w X_q^2 - 2 w X_q^p X_q + w (X_q^p)^2 on the variable X itself
+            "cost_curvature_weight": cp.Parameter(
+                (num + 1, 3), nonneg=True, name="cost_curvature_weight"
+            ),
+            "cost_curvature_linear": cp.Parameter((num + 1, 3), name="cost_curvature_linear"),
+            "cost_curvature_constant": cp.Parameter(name="cost_curvature_constant"),
             "speed_offset": cp.Parameter(num + 1, name="speed_offset"),
             "speed_grad_x": cp.Parameter(num + 1, name="speed_grad_x"),
             "speed_grad_y": cp.Parameter(num + 1, name="speed_grad_y"),
@@ -214,43 +251,42 @@ class TraversabilityProblem:
         t_lin = (
             p["t_offset"] + cp.multiply(p["grad_x"], X[:, 0]) + cp.multiply(p["grad_y"], X[:, 1])
         )
-        # the speed limit (14) linearised about the reference: speed_offset + grad . (x, y)
-        # minus half its negative curvature times the squared step, a convex restriction:
-        # (r_k x - r_k x^p)^2 + (r_k y - r_k y^p)^2 with r_k = sqrt(c_k / 2)
-        speed_lin = (
+        # (14): u1 <= speed_offset + grad . (x, y) - |r_k d_k|^2 + beta, a convex restriction
+        # of the speed limit (r_k = sqrt(c_k / 2), d_k = (x - x^p, y - y^p)): with s the
+        # margin before the curvature term, |r d|^2 <= s, i.e. ||(2 r d, s - 1)|| <= s + 1
+        margin = (
             p["speed_offset"]
             + cp.multiply(p["speed_grad_x"], X[:, 0])
             + cp.multiply(p["speed_grad_y"], X[:, 1])
-            - cp.square(cp.multiply(p["speed_curvature"], X[:, 0]) - p["speed_curvature_x"])
-            - cp.square(cp.multiply(p["speed_curvature"], X[:, 1]) - p["speed_curvature_y"])
+            + beta
+            - U[:, 0]
         )
+        curvature_step = [
+            2.0 * (cp.multiply(p["speed_curvature"], X[:, i]) - p[f"speed_curvature_{c}"])
+            for i, c in enumerate("xy")
+        ]
         constraints = [
-            X[0] == p["start"],
-            X[num] == p["goal"],
-            U[0] == p["initial_control"],
-            U[num] == 0,
-            X[:, 0] >= p["lower"][0],
-            X[:, 0] <= p["upper"][0],
-            X[:, 1] >= p["lower"][1],
-            X[:, 1] <= p["upper"][1],
-            U[:, 0] >= 0,
-            U[:, 1] <= p["omega_max"],
-            U[:, 1] >= -p["omega_max"],
             t_lin <= p["nta_bound"] + alpha,  # (13)
-            U[:, 0] <= speed_lin + beta,  # (14)
+            cp.SOC(margin + 1.0, cp.vstack([*curvature_step, margin - 1.0]), axis=0),  # (14)
             alpha >= 0,
             beta >= 0,
         ]
         slack = cp.sum(alpha) + cp.sum(beta)
-        curvature = sum(
+        curvature = (
             cp.sum_squares(
-                cp.multiply(p[f"cost_curvature_{i}_x"][:num], X[:num, 0])
-                + cp.multiply(p[f"cost_curvature_{i}_y"][:num], X[:num, 1])
-                - p[f"cost_curvature_{i}_offset"][:num]
+                cp.multiply(p["cost_curvature_x"][:num], X[:num, 0])
+                + cp.multiply(p["cost_curvature_y"][:num], X[:num, 1])
+                - p["cost_curvature_offset"][:num]
             )
-            for i in range(2)
+            + cp.sum(cp.multiply(p["cost_curvature_weight"], cp.square(X)))
+            + cp.sum(cp.multiply(p["cost_curvature_linear"], X))
+            + p["cost_curvature_constant"]
         )
-        cost = cp.sum_squares(U[:num]) + cp.sum(t_lin[:num]) + curvature
+        # sum_{k<N} u1_k^2 + u2_k^2: node N weighted 0
+        control_weights = np.ones(U.shape)
+        control_weights[num] = 0.0
+        control_cost = cp.sum(cp.multiply(control_weights, cp.square(U)))
+        cost = control_cost + cp.sum(t_lin[:num]) + curvature
         return SubproblemTerms(
             cost=cost,
             penalty=self.slack_weight * slack,
@@ -262,17 +298,9 @@ class TraversabilityProblem:
     def assign(
         self, parameters: dict[str, cp.Parameter], X: NDArray[np.float64], U: NDArray[np.float64]
     ) -> None:
-        """Set the boundary data and the map's values, gradients and curvatures at the
-        reference ``X``."""
+        """Set the map's values, gradients and curvatures at the reference ``X``."""
         del U
         t, gx, gy = self.spline.value_and_gradient(X[:, 0], X[:, 1])
-        b = self.bounds
-        set_parameter(parameters["start"], self.start)
-        set_parameter(parameters["goal"], self.goal)
-        set_parameter(parameters["initial_control"], self.initial_control)
-        set_parameter(parameters["lower"], np.array([b[0], b[2]]))
-        set_parameter(parameters["upper"], np.array([b[1], b[3]]))
-        set_parameter(parameters["omega_max"], self.limits.omega_max)
         set_parameter(parameters["nta_bound"], self.nta_bound)
         set_parameter(parameters["t_offset"], t - gx * X[:, 0] - gy * X[:, 1])
         set_parameter(parameters["grad_x"], gx)
@@ -286,20 +314,50 @@ class TraversabilityProblem:
         set_parameter(parameters["speed_grad_x"], slope * gx)
         set_parameter(parameters["speed_grad_y"], slope * gy)
         hxx, hxy, hyy = self.spline.hessian(X[:, 0], X[:, 1])
-        hessian = np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)
-        eigenvalues, eigenvectors = np.linalg.eigh(hessian)
-        for i in range(2):
-            r = np.sqrt(0.5 * np.maximum(eigenvalues[:, i], 0.0))[:, None] * eigenvectors[:, :, i]
-            set_parameter(parameters[f"cost_curvature_{i}_x"], r[:, 0])
-            set_parameter(parameters[f"cost_curvature_{i}_y"], r[:, 1])
-            set_parameter(
-                parameters[f"cost_curvature_{i}_offset"], r[:, 0] * X[:, 0] + r[:, 1] * X[:, 1]
-            )
+        r, weight = self._cost_curvature(hxx, hxy, hyy)
+        set_parameter(parameters["cost_curvature_x"], r[:, 0])
+        set_parameter(parameters["cost_curvature_y"], r[:, 1])
+        set_parameter(parameters["cost_curvature_offset"], r[:, 0] * X[:, 0] + r[:, 1] * X[:, 1])
+        weights = np.zeros(X.shape)
+        weights[: self.num_intervals, :2] = weight[: self.num_intervals]  # the cost's k < N
+        set_parameter(parameters["cost_curvature_weight"], weights)
+        set_parameter(parameters["cost_curvature_linear"], -2.0 * weights * X)
+        set_parameter(parameters["cost_curvature_constant"], float(np.sum(weights * X**2)))
         # non-negative, as the nonneg parameter requires
         root = np.sqrt(0.5 * self._speed_curvature(t, gx, gy, hxx, hxy, hyy))
         set_parameter(parameters["speed_curvature"], root)
         set_parameter(parameters["speed_curvature_x"], root * X[:, 0])
         set_parameter(parameters["speed_curvature_y"], root * X[:, 1])
+
+    @staticmethod
+    def _cost_curvature(
+        hxx: NDArray[np.float64], hxy: NDArray[np.float64], hyy: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``M = 1/2 H+``, ``H+`` the positive semidefinite part of ``T~``'s Hessian (its
+        negative eigenvalues set to zero), as ``M = r r^T + diag(w)``: ``r`` the pivot column
+        of ``M`` (its larger diagonal entry) over the square root of that entry, ``w`` the
+        Schur complement on the other coordinate (``w`` zero at the pivot); shapes
+        ``(K, 2)``, 1/m. cvxpy puts ``w`` straight into the quadratic objective (no
+        auxiliary variable, as the cross term of ``r`` needs)."""
+        hessian = np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)
+        eigenvalues, eigenvectors = np.linalg.eigh(hessian)
+        half = 0.5 * np.einsum(
+            "kij,kj,klj->kil", eigenvectors, np.maximum(eigenvalues, 0.0), eigenvectors
+        )
+        nodes = np.arange(half.shape[0])
+        pivot = np.where(half[:, 0, 0] >= half[:, 1, 1], 0, 1)
+        other = 1 - pivot
+        m_pp, m_pq = half[nodes, pivot, pivot], half[nodes, pivot, other]
+        # M_pp = 0 only for M = 0 (positive semidefinite, M_pp the larger diagonal entry)
+        inverse_root = np.divide(1.0, np.sqrt(m_pp), out=np.zeros_like(m_pp), where=m_pp > 0)
+        r = np.zeros((half.shape[0], 2))
+        r[nodes, pivot] = m_pp * inverse_root
+        r[nodes, other] = m_pq * inverse_root
+        weight = np.zeros((half.shape[0], 2))
+        weight[nodes, other] = np.maximum(
+            half[nodes, other, other] - (m_pq * inverse_root) ** 2, 0.0
+        )
+        return r, weight
 
     def _speed_curvature(
         self,

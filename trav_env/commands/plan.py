@@ -50,6 +50,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="initial trajectory (default: the planner's, astar)",
     )
     parser.add_argument(
+        "--smoothing",
+        type=float,
+        default=None,
+        metavar="METRES",
+        help="map smoothing of the first (continuation) phase, 0 for none "
+        "(default: the planner's, 0.3)",
+    )
+    parser.add_argument(
         "--solver",
         default=None,
         help="first convex solver to try, e.g. CLARABEL or ECOS (the others follow)",
@@ -83,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
     overrides = {}
     if args.init is not None:
         overrides["init"] = args.init
+    if args.smoothing is not None:
+        overrides["continuation_smoothing"] = args.smoothing
     if args.solver is not None:
         first = args.solver.upper()
         overrides["solvers"] = (first, *(s for s in SCvxConfig().solvers if s != first))
@@ -98,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"scenario {scenario.name}: start {scenario.start.tolist()}, "
         f"goal {scenario.goal.tolist()}, "
-        f"N = {args.num_intervals}, init {planner.config.init}, fit {args.fit}"
+        f"N = {args.num_intervals}, init {planner.config.init}, fit {args.fit}, "
+        f"continuation smoothing {planner.config.continuation_smoothing:g} m"
     )
     print(header)
     for tf in args.tf:
@@ -123,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
                 "tf": tf,
                 "status": result.status.value,
                 "iterations": result.iterations,
+                "continuation": result.settings["continuation"],
                 "solve_time_s": result.solve_time_s,
                 "cost": result.cost,
                 "t": result.t.tolist(),
