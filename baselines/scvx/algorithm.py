@@ -11,9 +11,11 @@ The algorithm knows nothing of cars or maps: it is handed an
        min  L = cost_lin(X, U) + w_vc ||V||_1 + penalty_lin(slacks)
        s.t. X[k+1] = A_k X[k] + B_k U[k] + C_k U[k+1] + z_k + V[k]     (E = I)
             the problem's constraints,
-            |X - X_ref| <= eta * state_scale,  |U - U_ref| <= eta * control_scale
+            |X - X_ref| <= eta * state_scale,  |U - U_ref| <= eta * control_scale,
+            the problem's bounds on X and U (if it declares any)
 
-   (a box trust region of radius ``eta`` in scaled units);
+   (a box trust region of radius ``eta`` in scaled units, merged with the bounds into
+   one box: two rows per entry, one equality for an entry the bounds fix);
 3. compares the actual reduction of the penalised nonlinear cost
    ``J = cost + w ||defects||_1 + penalty`` with the reduction ``J(ref) - L``
    predicted by the subproblem: ``rho = actual / predicted``. The merit weight ``w`` of
@@ -44,9 +46,11 @@ The algorithm knows nothing of cars or maps: it is handed an
 
 The subproblem is built once per (structure key, hold, weights) and cached in the
 :class:`SCvxSolver`; it is DPP, and is solved by Clarabel directly from cvxpy's
-canonicalised data (``backend="direct"``: cvxpy stays the modelling layer, its
-per-solve overhead is skipped) or through ``Problem.solve`` (``backend="cvxpy"``),
-trying each solver of ``solvers`` in turn.
+canonicalised data (``backend="direct"``, :class:`~baselines.scvx.direct.ClarabelDirect`:
+cvxpy stays the modelling layer, its per-solve overhead is skipped) or through
+``Problem.solve`` (``backend="cvxpy"``), trying each solver of ``solvers`` in turn.
+:meth:`SCvxSolver.solve` takes per-solve ``settings`` (the planner's continuation runs
+its first phase with looser stopping tolerances on the same built subproblem).
 """
 
 from __future__ import annotations
