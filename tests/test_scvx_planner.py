@@ -407,3 +407,20 @@ def test_solver_rejects_bad_settings_overrides(planner, scenario, spline):
             with pytest.raises(ValueError, match=name):
                 solver.solve(problem, X, U, settings=SCvxSettings(**{name: bad}))
     assert solver._cache == {}
+
+
+def test_clip_to_bounds_puts_a_reference_inside_every_bound(planner, scenario, spline):
+    problem = planner.problem(spline, scenario.start, scenario.goal, initial_control=(1.0, 0.2))
+    rng = np.random.default_rng(3)
+    X = rng.uniform(-12.0, 12.0, (problem.num_intervals + 1, 3))
+    U = rng.uniform(-8.0, 8.0, (problem.num_intervals + 1, 2))
+    Xc, Uc = problem.clip_to_bounds(X, U)
+    b = PAPER["bounds"]
+    assert np.all((Xc[:, 0] >= b[0]) & (Xc[:, 0] <= b[1]) & (Xc[:, 1] >= b[2]) & (Xc[:, 1] <= b[3]))
+    assert np.array_equal(Xc[1:-1, 2], X[1:-1, 2])  # the heading is free between the ends
+    assert np.array_equal(Xc[[0, -1]], np.stack([problem.start, problem.goal]))
+    assert np.all(Uc[:, 0] >= 0) and np.all(np.abs(Uc[:, 1]) <= LIMITS.omega_max)
+    assert np.array_equal(Uc[0], [1.0, 0.2]) and np.array_equal(Uc[-1], [0.0, 0.0])
+    inside = (X[:, 0] > b[0]) & (X[:, 0] < b[1])
+    assert np.array_equal(Xc[1:-1][inside[1:-1], 0], X[1:-1][inside[1:-1], 0])
+    assert X.min() < b[0]  # the draw did leave the box: the test clips something

@@ -152,13 +152,8 @@ def spline(scenario):
 def _reference_in_bounds(planner, problem, traversability_map):
     """The A* initial trajectory, clipped into the bounds as the planner does."""
     X, U = planner.initial_guess(problem, traversability_map)
-    b = problem.bounds
-    X[:, 0] = np.clip(X[:, 0], b[0], b[1])
-    X[:, 1] = np.clip(X[:, 1], b[2], b[3])
-    U[:, 0] = np.maximum(U[:, 0], 0.0)
-    U[:, 1] = np.clip(U[:, 1], -problem.limits.omega_max, problem.limits.omega_max)
     problem.goal = X[-1].copy()
-    return X, U
+    return problem.clip_to_bounds(X, U)
 
 
 @pytest.mark.parametrize(

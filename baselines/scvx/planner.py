@@ -257,14 +257,9 @@ class SCvxPlanner:
             X0, U0 = self.initial_guess(problem, traversability_map)
             init_name = self.config.init
             radius = self.config.trust_radius_init
-        # the reference must satisfy the convex constraints, or the trust region around it
-        # may exclude them all
-        b = problem.bounds
-        X0[:, 0] = np.clip(X0[:, 0], b[0], b[1])
-        X0[:, 1] = np.clip(X0[:, 1], b[2], b[3])
-        U0[:, 0] = np.maximum(U0[:, 0], 0.0)
-        U0[:, 1] = np.clip(U0[:, 1], -problem.limits.omega_max, problem.limits.omega_max)
+        # the goal's turn (goal + 2 pi k) is the initial trajectory's
         problem.goal = X0[-1].copy()
+        X0, U0 = problem.clip_to_bounds(X0, U0)
         continuation: dict[str, Any] | None = None
         if initial is None and self.config.continuation_smoothing > 0:
             outcome, continuation = self._solve_with_continuation(problem, X0, U0, radius)

@@ -208,6 +208,14 @@ class TraversabilityProblem:
         lower[num] = upper[num] = 0.0
         return lower, upper
 
+    def clip_to_bounds(
+        self, X: NDArray[np.float64], U: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Copies of ``X (N + 1, 3)`` and ``U (N + 1, 2)`` clipped into
+        :attr:`state_bounds` and :attr:`control_bounds`: a reference the trust region can
+        be centred on (outside them, the box around it may exclude every feasible point)."""
+        return np.clip(X, *self.state_bounds), np.clip(U, *self.control_bounds)
+
     def build(self, X: cp.Variable, U: cp.Variable) -> SubproblemTerms:
         """Parameters, slacks, linearised cost and constraints (13)-(14) on ``X, U``.
 
