@@ -19,3 +19,11 @@ def paper():
     from trav_env.scenarios import paper_scenario
 
     return paper_scenario()
+
+
+@pytest.fixture(scope="session")
+def paper_spline(paper):
+    """The B-spline surface (paper fit) of the paper's map."""
+    from trav_env.spline import BSplineSurface
+
+    return BSplineSurface.from_map(paper.map)

@@ -1,4 +1,4 @@
-"""SCvx on the paper's scenario, checked independently (solve_ivp, scipy's NdBSpline, eq. (9))."""
+"""SCvx on the paper's paper, checked independently (solve_ivp, scipy's NdBSpline, eq. (9))."""
 
 from __future__ import annotations
 
@@ -12,22 +12,11 @@ from baselines.result import PlanStatus
 from baselines.scvx import SCvxConfig, SCvxPlanner, set_parameter
 from baselines.scvx.discretization import Discretizer
 from trav_env.dynamics import DubinsCar
-from trav_env.scenarios import PAPER, paper_scenario
-from trav_env.spline import BSplineSurface
+from trav_env.scenarios import PAPER
 
 EPSILON = PAPER["epsilon"]
 LIMITS = PAPER["limits"]
 TOL = 1e-6
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return paper_scenario()
-
-
-@pytest.fixture(scope="module")
-def spline(scenario):
-    return BSplineSurface.from_map(scenario.map)
 
 
 @pytest.fixture(scope="module")
@@ -36,10 +25,10 @@ def planner():
 
 
 @pytest.fixture(scope="module")
-def paper_plans(planner, scenario, spline):
+def paper_plans(planner, paper, paper_spline):
     return {
         tf: planner.plan(
-            spline, scenario.start, scenario.goal, final_time=tf, traversability_map=scenario.map
+            paper_spline, paper.start, paper.goal, final_time=tf, traversability_map=paper.map
         )
         for tf in PAPER["final_times"]
     }
@@ -69,13 +58,13 @@ def _speed_limit(traversability: np.ndarray) -> np.ndarray:
     return LIMITS.max_speed / (1.0 + LIMITS.speed_gain * excess)
 
 
-def _check_node_constraints(result, spline) -> np.ndarray:
+def _check_node_constraints(result, paper_spline) -> np.ndarray:
     """Dynamics (scipy integration), (13), (14), signs, turn rate and bounds at every node;
     returns the map values at the nodes (scipy's NdBSpline of the same coefficients)."""
     X, U = result.X, result.U
     # dynamics: independent fine integration of the FOH controls
     assert np.abs(_flow_defects(result)).max() < 1e-6
-    t_nodes = spline.to_scipy()(X[:, :2])
+    t_nodes = paper_spline.to_scipy()(X[:, :2])
     assert np.all(t_nodes <= LIMITS.tau1 - EPSILON + TOL)  # (13) with alpha = 0
     assert np.all(U[:, 0] <= _speed_limit(t_nodes + EPSILON) + TOL)  # (14)
     assert np.all(U[:, 0] >= -TOL)
@@ -89,16 +78,16 @@ def _check_node_constraints(result, spline) -> np.ndarray:
 
 
 @pytest.mark.parametrize("tf", PAPER["final_times"])
-def test_paper_plans_converge_and_satisfy_every_constraint(tf, paper_plans, scenario, spline):
+def test_paper_plans_converge_and_satisfy_every_constraint(tf, paper_plans, paper, paper_spline):
     result = paper_plans[tf]
     assert result.status is PlanStatus.CONVERGED, result.settings.get("message")
     X, U = result.X, result.U
     assert X.shape == (41, 3) and U.shape == (41, 2)
     assert np.allclose(result.t, np.linspace(0.0, tf, 41))
-    t_nodes = _check_node_constraints(result, spline)
-    assert np.allclose(X[0], scenario.start, atol=TOL)
-    assert np.allclose(X[-1, :2], scenario.goal[:2], atol=TOL)
-    assert math.cos(X[-1, 2] - scenario.goal[2]) == pytest.approx(1.0, abs=1e-12)
+    t_nodes = _check_node_constraints(result, paper_spline)
+    assert np.allclose(X[0], paper.start, atol=TOL)
+    assert np.allclose(X[-1, :2], paper.goal[:2], atol=TOL)
+    assert math.cos(X[-1, 2] - paper.goal[2]) == pytest.approx(1.0, abs=1e-12)
     assert np.allclose(U[0], 0.0, atol=TOL) and np.allclose(U[-1], 0.0, atol=TOL)
     # the reported cost is the paper's objective, recomputed here
     expected = float(np.sum(U[:-1] ** 2) + np.sum(t_nodes[:-1]))
@@ -120,18 +109,18 @@ def test_paper_plans_stop_as_documented(paper_plans, planner):
         assert last.virtual_control_norm < 1e-6 and last.slack_norm < 1e-6
 
 
-def _speed_of_position(spline, x, y):
+def _speed_of_position(paper_spline, x, y):
     """(x, y) -> eq. (9) at T~ + epsilon, with scipy's NdBSpline for T~."""
-    return _speed_limit(spline.to_scipy()(np.column_stack([x, y])) + EPSILON)
+    return _speed_limit(paper_spline.to_scipy()(np.column_stack([x, y])) + EPSILON)
 
 
-def test_subproblem_curvatures_match_finite_differences(paper_plans, scenario, spline):
+def test_subproblem_curvatures_match_finite_differences(paper_plans, paper, paper_spline):
     """The convex curvature terms of the cost and of (14), against finite-difference
-    Hessians of scipy's spline and of eq. (9) written out here."""
+    Hessians of scipy's paper_spline and of eq. (9) written out here."""
     import cvxpy as cp
 
     planner = SCvxPlanner()
-    problem = planner.problem(spline, scenario.start, scenario.goal, 8.0, 40)
+    problem = planner.problem(paper_spline, paper.start, paper.goal, 8.0, 40)
     X, U = paper_plans[8.0].X, paper_plans[8.0].U
     p = problem.build(cp.Variable((41, 3)), cp.Variable((41, 2))).parameters
     problem.assign(p, X, U)
@@ -145,18 +134,18 @@ def test_subproblem_curvatures_match_finite_differences(paper_plans, scenario, s
         return np.stack([np.stack([fxx, fxy], -1), np.stack([fxy, fyy], -1)], -2)
 
     # (14): c_k = max(0, -lambda_min) of the speed limit's Hessian, away from its kink
-    level = spline.to_scipy()(X[:, :2]) + EPSILON
+    level = paper_spline.to_scipy()(X[:, :2]) + EPSILON
     away = np.abs(level - LIMITS.tau0) > 0.02
     assert away.sum() > 10
     expected = np.maximum(
-        -np.linalg.eigvalsh(hessian(lambda a, b: _speed_of_position(spline, a, b)))[:, 0], 0.0
+        -np.linalg.eigvalsh(hessian(lambda a, b: _speed_of_position(paper_spline, a, b)))[:, 0], 0.0
     )
     c = 2.0 * p["speed_curvature"].value ** 2
     assert np.allclose(c[away], expected[away], rtol=1e-3, atol=1e-3)
     assert np.all(c[level < LIMITS.tau0 - 0.02] == 0.0)  # flat limit, no curvature
     # cost: (r . d)^2 + w . d^2 = 1/2 d^T H+ d with H+ the PSD part of T~'s Hessian (k < N)
     values, vectors = np.linalg.eigh(
-        hessian(lambda a, b: spline.to_scipy()(np.column_stack([a, b])))
+        hessian(lambda a, b: paper_spline.to_scipy()(np.column_stack([a, b])))
     )
     psd = np.einsum("kij,kj,klj->kil", vectors, np.maximum(values, 0.0), vectors)
     d = np.random.default_rng(0).normal(size=(41, 2))
@@ -166,37 +155,37 @@ def test_subproblem_curvatures_match_finite_differences(paper_plans, scenario, s
     assert np.allclose(model[:40], expected[:40], rtol=1e-4, atol=1e-6)
 
 
-def test_verify_integrates_on_the_true_terrain(paper_plans, scenario):
+def test_verify_integrates_on_the_true_terrain(paper_plans, paper):
     result = paper_plans[8.0]
-    report = result.verify(scenario.terrain, LIMITS, substeps=20)
+    report = result.verify(paper.terrain, LIMITS, substeps=20)
     # the dense integration follows the plan's nodes
     assert report.max_state_error < 1e-4
     # the true terrain along the continuous path, sampled here independently at the nodes
-    node_values = scenario.terrain(result.X[:, 0], result.X[:, 1])
+    node_values = paper.terrain(result.X[:, 0], result.X[:, 1])
     assert report.max_traversability >= node_values.max() - 1e-3
     assert report.enters_nta == (report.max_traversability > LIMITS.tau1)
     assert report.samples == 2 * 20 * result.num_intervals + 1
     with pytest.raises(ValueError, match="substeps"):
-        result.verify(scenario.terrain, LIMITS, substeps=0)
+        result.verify(paper.terrain, LIMITS, substeps=0)
 
 
-def test_subproblem_is_dpp_and_cached_per_size(scenario, spline):
+def test_subproblem_is_dpp_and_cached_per_size(paper, paper_spline):
     planner = SCvxPlanner(max_iterations=2)
     for tf in (9.0, 10.0):
-        planner.plan(spline, scenario.start, scenario.goal, final_time=tf)
+        planner.plan(paper_spline, paper.start, paper.goal, final_time=tf)
     cache = planner._solver._cache
     assert len(cache) == 1
     (sub,) = cache.values()
     assert sub.problem.is_dpp()
-    planner.plan(spline, scenario.start, scenario.goal, final_time=9.0, num_intervals=20)
+    planner.plan(paper_spline, paper.start, paper.goal, final_time=9.0, num_intervals=20)
     assert len(cache) == 2
 
 
 @pytest.mark.parametrize("initial_control", [None, (1.5, -0.4)])
-def test_direct_clarabel_matches_cvxpy(initial_control, scenario, spline):
+def test_direct_clarabel_matches_cvxpy(initial_control, paper, paper_spline):
     planner = SCvxPlanner()
-    problem = planner.problem(spline, scenario.start, scenario.goal, 9.0, 40, initial_control)
-    X, U = planner.initial_guess(problem, scenario.map)
+    problem = planner.problem(paper_spline, paper.start, paper.goal, 9.0, 40, initial_control)
+    X, U = planner.initial_guess(problem, paper.map)
     sub = planner._solver.subproblem(problem)
     disc = Discretizer(problem.model, problem.final_time / 40)
     sub.set_reference(problem, X, U, disc.linearize(X, U))
@@ -215,20 +204,20 @@ def test_direct_clarabel_matches_cvxpy(initial_control, scenario, spline):
         set_parameter(sub.A, np.zeros((3, 3)))
 
 
-def test_solver_fallback_and_failure_end_in_a_result(scenario, spline):
+def test_solver_fallback_and_failure_end_in_a_result(paper, paper_spline):
     fallback = SCvxPlanner(solvers=("NOT_A_SOLVER", "CLARABEL"), max_iterations=3)
-    result = fallback.plan(spline, scenario.start, scenario.goal, final_time=9.0)
+    result = fallback.plan(paper_spline, paper.start, paper.goal, final_time=9.0)
     assert result.status is PlanStatus.MAX_ITERATIONS
     assert all(h.solver == "CLARABEL" for h in result.history)
     failing = SCvxPlanner(solvers=("NOT_A_SOLVER",), backend="cvxpy")
-    result = failing.plan(spline, scenario.start, scenario.goal, final_time=9.0)
+    result = failing.plan(paper_spline, paper.start, paper.goal, final_time=9.0)
     assert result.status is PlanStatus.SOLVER_ERROR
     assert "NOT_A_SOLVER" in result.settings["message"]
 
 
 @pytest.mark.parametrize("overrides", [{"solvers": ("ECOS",)}, {"hold": "zoh"}])
-def test_ecos_and_zoh_are_selectable(overrides, scenario, spline):
-    result = SCvxPlanner(**overrides).plan(spline, scenario.start, scenario.goal, final_time=10.0)
+def test_ecos_and_zoh_are_selectable(overrides, paper, paper_spline):
+    result = SCvxPlanner(**overrides).plan(paper_spline, paper.start, paper.goal, final_time=10.0)
     assert result.converged, result.settings.get("message")
     hold = overrides.get("hold", "foh")
     defects = Discretizer(DubinsCar(), 10.0 / 40, hold).defects(result.X, result.U)
@@ -237,10 +226,10 @@ def test_ecos_and_zoh_are_selectable(overrides, scenario, spline):
 
 
 @pytest.mark.parametrize("tf", [8.0, 9.0])
-def test_warm_start_from_a_plan(tf, paper_plans, planner, scenario, spline):
+def test_warm_start_from_a_plan(tf, paper_plans, planner, paper, paper_spline):
     previous = paper_plans[tf]
     result = planner.plan(
-        spline, scenario.start, scenario.goal, final_time=tf, initial=(previous.X, previous.U)
+        paper_spline, paper.start, paper.goal, final_time=tf, initial=(previous.X, previous.U)
     )
     assert result.converged
     assert result.iterations <= 3
@@ -253,11 +242,11 @@ def test_warm_start_from_a_plan(tf, paper_plans, planner, scenario, spline):
     assert result.settings["init"] == "warm"
 
 
-def test_bad_input_raises_before_any_solve(scenario, spline):
+def test_bad_input_raises_before_any_solve(paper, paper_spline):
     planner = SCvxPlanner()
-    values = scenario.map.values
+    values = paper.map.values
     i, j = np.unravel_index(np.argmax(values), values.shape)
-    in_nta = (scenario.map.x[i], scenario.map.y[j], 0.0)
+    in_nta = (paper.map.x[i], paper.map.y[j], 0.0)
     cases = [
         ({"start": in_nta}, "non-traversable|NTA margin"),
         ({"goal": in_nta}, "non-traversable|NTA margin"),
@@ -276,10 +265,10 @@ def test_bad_input_raises_before_any_solve(scenario, spline):
         ({"initial_control": "fast"}, "initial_control"),
     ]
     for kwargs, message in cases:
-        args = {"start": scenario.start, "goal": scenario.goal, **kwargs}
+        args = {"start": paper.start, "goal": paper.goal, **kwargs}
         start, goal = args.pop("start"), args.pop("goal")
         with pytest.raises(ValueError, match=message):
-            planner.plan(spline, start, goal, **args)
+            planner.plan(paper_spline, start, goal, **args)
     assert planner._solver._cache == {}, "no subproblem is built for bad input"
     with pytest.raises(ValueError, match="init"):
         SCvxPlanner(init="bogus")
@@ -298,25 +287,25 @@ def test_bad_input_raises_before_any_solve(scenario, spline):
     assert SCvxConfig().as_dict()["limits"]["tau1"] == LIMITS.tau1
 
 
-def test_plan_with_an_initial_control(planner, scenario, spline):
+def test_plan_with_an_initial_control(planner, paper, paper_spline):
     """A plan starting with a given control: it converges, starts with exactly that
     control and satisfies every node constraint (independent check)."""
     control = np.array([0.5, -1.0])  # slower than the speed limit (14) at the start
-    assert control[0] < _speed_limit(spline.to_scipy()(scenario.start[:2]) + EPSILON)
+    assert control[0] < _speed_limit(paper_spline.to_scipy()(paper.start[:2]) + EPSILON)
     result = planner.plan(
-        spline,
-        scenario.start,
-        scenario.goal,
+        paper_spline,
+        paper.start,
+        paper.goal,
         final_time=9.0,
-        traversability_map=scenario.map,
+        traversability_map=paper.map,
         initial_control=control,
     )
     assert result.converged, result.settings.get("message")
     assert np.allclose(result.U[0], control, atol=TOL)
     assert np.allclose(result.U[-1], 0.0, atol=TOL)
-    assert np.allclose(result.X[0], scenario.start, atol=TOL)
-    assert np.allclose(result.X[-1, :2], scenario.goal[:2], atol=TOL)
-    _check_node_constraints(result, spline)
+    assert np.allclose(result.X[0], paper.start, atol=TOL)
+    assert np.allclose(result.X[-1, :2], paper.goal[:2], atol=TOL)
+    _check_node_constraints(result, paper_spline)
     assert result.settings["initial_control"] == control.tolist()
     # the boundary margin measures U[0] against the initial control, not against zero
     assert result.margins["boundary"][0] >= planner.config.defect_tolerance - TOL
@@ -324,13 +313,13 @@ def test_plan_with_an_initial_control(planner, scenario, spline):
     assert len(planner._solver._cache) == 1
 
 
-def test_default_initial_control_is_the_papers_zero(planner, paper_plans, scenario, spline):
+def test_default_initial_control_is_the_papers_zero(planner, paper_plans, paper, paper_spline):
     explicit = planner.plan(
-        spline,
-        scenario.start,
-        scenario.goal,
+        paper_spline,
+        paper.start,
+        paper.goal,
         final_time=11.0,
-        traversability_map=scenario.map,
+        traversability_map=paper.map,
         initial_control=(0.0, 0.0),
     )
     default = paper_plans[11.0]
@@ -341,7 +330,7 @@ def test_default_initial_control_is_the_papers_zero(planner, paper_plans, scenar
 
 
 @pytest.mark.parametrize("warm", [True, False])
-def test_mid_course_replan_reproduces_the_tail(warm, paper_plans, planner, spline, scenario):
+def test_mid_course_replan_reproduces_the_tail(warm, paper_plans, planner, paper_spline, paper):
     """Re-planning from node k of a converged plan with initial_control = U[k] is the plan's
     own tail problem (same cost, same end conditions): warm-started from the tail it
     returns the tail at once; from the A* initial guess it converges to it closely."""
@@ -349,19 +338,19 @@ def test_mid_course_replan_reproduces_the_tail(warm, paper_plans, planner, splin
     plan = paper_plans[tf]
     tail_X, tail_U = plan.X[k:], plan.U[k:]
     result = planner.plan(
-        spline,
+        paper_spline,
         plan.X[k],
         plan.X[-1],
         final_time=tf - plan.t[k],
         num_intervals=plan.num_intervals - k,
         initial=(tail_X, tail_U) if warm else None,
-        traversability_map=scenario.map,
+        traversability_map=paper.map,
         initial_control=plan.U[k],
     )
     assert result.converged, result.settings.get("message")
     assert np.allclose(result.U[0], plan.U[k], atol=TOL)
-    _check_node_constraints(result, spline)
-    tail_cost = float(np.sum(tail_U[:-1] ** 2) + np.sum(spline.to_scipy()(tail_X[:-1, :2])))
+    _check_node_constraints(result, paper_spline)
+    tail_cost = float(np.sum(tail_U[:-1] ** 2) + np.sum(paper_spline.to_scipy()(tail_X[:-1, :2])))
     if warm:
         assert result.iterations == 1
         assert np.abs(result.X - tail_X).max() < 1e-6
@@ -373,7 +362,7 @@ def test_mid_course_replan_reproduces_the_tail(warm, paper_plans, planner, splin
 
 
 def test_continuation_phases_are_reported_and_find_the_lower_basin(
-    paper_plans, planner, scenario, spline
+    paper_plans, planner, paper, paper_spline
 ):
     """The default plan runs a first phase on the smoothed map; its iterations come first in
     the history, numbered on. Without it, SCvx from the same A* trajectory stops in a
@@ -386,21 +375,21 @@ def test_continuation_phases_are_reported_and_find_the_lower_basin(
     assert 0 < report["iterations"] < plan.iterations
     assert [r.iteration for r in plan.history] == list(range(1, plan.iterations + 1))
     plain = SCvxPlanner(continuation_smoothing=0.0).plan(
-        spline, scenario.start, scenario.goal, final_time=8.0, traversability_map=scenario.map
+        paper_spline, paper.start, paper.goal, final_time=8.0, traversability_map=paper.map
     )
     assert plain.converged and plain.settings["continuation"] is None
-    _check_node_constraints(plain, spline)
+    _check_node_constraints(plain, paper_spline)
     assert plan.cost < 0.98 * plain.cost
     # a warm start is already near a solution: no continuation
-    warm = planner.plan(spline, scenario.start, scenario.goal, initial=(plan.X, plan.U))
+    warm = planner.plan(paper_spline, paper.start, paper.goal, initial=(plan.X, plan.U))
     assert warm.settings["continuation"] is None and warm.iterations == 1
 
 
-def test_solver_rejects_bad_settings_overrides(planner, scenario, spline):
+def test_solver_rejects_bad_settings_overrides(planner, paper, paper_spline):
     from baselines.scvx import SCvxSettings, SCvxSolver
 
-    problem = planner.problem(spline, scenario.start, scenario.goal)
-    X, U = planner.initial_guess(problem, scenario.map)
+    problem = planner.problem(paper_spline, paper.start, paper.goal)
+    X, U = planner.initial_guess(problem, paper.map)
     solver = SCvxSolver()
     for name in ("step_tolerance", "predicted_reduction_tolerance", "defect_tolerance"):
         for bad in (0.0, -1.0, math.nan):
@@ -409,8 +398,8 @@ def test_solver_rejects_bad_settings_overrides(planner, scenario, spline):
     assert solver._cache == {}
 
 
-def test_clip_to_bounds_puts_a_reference_inside_every_bound(planner, scenario, spline):
-    problem = planner.problem(spline, scenario.start, scenario.goal, initial_control=(1.0, 0.2))
+def test_clip_to_bounds_puts_a_reference_inside_every_bound(planner, paper, paper_spline):
+    problem = planner.problem(paper_spline, paper.start, paper.goal, initial_control=(1.0, 0.2))
     rng = np.random.default_rng(3)
     X = rng.uniform(-12.0, 12.0, (problem.num_intervals + 1, 3))
     U = rng.uniform(-8.0, 8.0, (problem.num_intervals + 1, 2))

@@ -13,8 +13,6 @@ from baselines.scvx import SCvxPlanner, SCvxSettings, SCvxSolver
 from baselines.scvx.discretization import Discretizer
 from baselines.scvx.problem import variable_bounds
 from baselines.scvx.traversability import TraversabilityProblem
-from trav_env.scenarios import paper_scenario
-from trav_env.spline import BSplineSurface
 
 #: tight tolerances for the solutions compared entry by entry
 TIGHT = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}
@@ -111,7 +109,7 @@ class PlainSubproblem:
     def set(self, problem, X, U, lin, radius, shared) -> None:
         """The reference's values: the linearisation, the radius, and the map's terms
         ``shared`` with the subproblem under test (its parameters of the same meaning); the
-        cost curvature from the eigenvectors of the spline's Hessian, computed here."""
+        cost curvature from the eigenvectors of the paper_spline's Hessian, computed here."""
         p = self.p
         for i in range(3):
             p[f"z{i}"].value = lin.z[:, i]
@@ -139,16 +137,6 @@ class PlainSubproblem:
         self.fixed["initial_control"].value = problem.initial_control
 
 
-@pytest.fixture(scope="module")
-def scenario():
-    return paper_scenario()
-
-
-@pytest.fixture(scope="module")
-def spline(scenario):
-    return BSplineSurface.from_map(scenario.map)
-
-
 def _reference_in_bounds(planner, problem, traversability_map):
     """The A* initial trajectory, clipped into the bounds as the planner does."""
     X, U = planner.initial_guess(problem, traversability_map)
@@ -161,15 +149,17 @@ def _reference_in_bounds(planner, problem, traversability_map):
     [(None, None), ((-4.3, 4.3, -7.3, 5.3), (1.5, -0.4))],
     ids=["paper", "tight-bounds-moving-start"],
 )
-def test_subproblem_has_the_plain_formulations_optimum(scenario, spline, bounds, initial_control):
+def test_subproblem_has_the_plain_formulations_optimum(
+    paper, paper_spline, bounds, initial_control
+):
     """The A* trajectory and two iterates (each the previous reference's solution) at
     several trust radii: the same objective, trajectory, slacks and dynamics multipliers
     as the plain formulation, with the bounds and the trust region both active."""
     planner = SCvxPlanner()
     problem = TraversabilityProblem(
-        spline,
-        scenario.start,
-        scenario.goal,
+        paper_spline,
+        paper.start,
+        paper.goal,
         8.0,
         40,
         limits=planner.config.limits,
@@ -177,7 +167,7 @@ def test_subproblem_has_the_plain_formulations_optimum(scenario, spline, bounds,
         bounds=bounds,
         initial_control=initial_control,
     )
-    X, U = _reference_in_bounds(planner, problem, scenario.map)
+    X, U = _reference_in_bounds(planner, problem, paper.map)
     weight = planner.config.virtual_control_weight
     sub = SCvxSolver(planner.config).subproblem(problem)
     plain = PlainSubproblem(problem, weight)
