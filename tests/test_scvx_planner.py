@@ -282,6 +282,9 @@ def test_bad_input_raises_before_any_solve(paper, paper_spline):
         SCvxPlanner(continuation_smoothing=-0.1)
     with pytest.raises(ValueError, match="continuation_tolerance"):
         SCvxPlanner(continuation_tolerance=0.0)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="continuation_max_iterations"):
+            SCvxPlanner(continuation_max_iterations=bad)
     with pytest.raises(TypeError):
         SCvxPlanner(not_a_field=1)
     assert SCvxConfig().as_dict()["limits"]["tau1"] == LIMITS.tau1
@@ -413,3 +416,24 @@ def test_clip_to_bounds_puts_a_reference_inside_every_bound(planner, paper, pape
     inside = (X[:, 0] > b[0]) & (X[:, 0] < b[1])
     assert np.array_equal(Xc[1:-1][inside[1:-1], 0], X[1:-1][inside[1:-1], 0])
     assert X.min() < b[0]  # the draw did leave the box: the test clips something
+
+
+def test_unconverged_first_phase_falls_back_to_the_initial_trajectory(paper, paper_spline):
+    """A first phase cut short (one iteration cannot converge from the A* trajectory) hands
+    the initial trajectory, not its unconverged plan, to the second phase: the plan is then
+    the plain, continuation-free one."""
+    kwargs = {"final_time": 9.0, "traversability_map": paper.map}
+    cut = SCvxPlanner(continuation_max_iterations=1).plan(
+        paper_spline, paper.start, paper.goal, **kwargs
+    )
+    plain = SCvxPlanner(continuation_smoothing=0.0).plan(
+        paper_spline, paper.start, paper.goal, **kwargs
+    )
+    report = cut.settings["continuation"]
+    assert report["iterations"] == 1 and not report["used"]
+    assert report["status"] == "max_iterations"
+    assert cut.converged and cut.iterations == plain.iterations + 1
+    # equal to the solver's accuracy (Clarabel, updated in place, keeps the scaling of the
+    # first subproblem it solved: two planners differ by ~1e-7)
+    assert np.abs(cut.X - plain.X).max() < 1e-5 and np.abs(cut.U - plain.U).max() < 1e-5
+    assert cut.cost == pytest.approx(plain.cost, rel=1e-7)

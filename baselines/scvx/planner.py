@@ -66,6 +66,10 @@ class SCvxConfig(SCvxSettings):
         continuation_feasibility: ``defect_tolerance`` and ``constraint_tolerance`` of the
             first phase (if larger than the config's): its plan need not be feasible to
             1e-6, the second phase makes it so on the map itself. 1e-3.
+        continuation_max_iterations: iterations of the first phase (at most
+            ``max_iterations``); one that has not converged by then hands the initial
+            trajectory to the second phase. 25 (on 100 random scenarios the first phase
+            converged within 11).
         warm_start_trust_radius: initial trust radius (scaled units, like
             ``trust_radius_init``) of a plan warm-started with ``initial``: a previous plan
             is already close to a solution, and a small first step keeps the re-plan near
@@ -82,6 +86,7 @@ class SCvxConfig(SCvxSettings):
     continuation_smoothing: float = 0.3
     continuation_tolerance: float = 3e-2
     continuation_feasibility: float = 1e-3
+    continuation_max_iterations: int = 25
     warm_start_trust_radius: float = 0.2
     limits: RobotLimits = field(default_factory=RobotLimits)
 
@@ -102,6 +107,11 @@ class SCvxConfig(SCvxSettings):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
+        limit = self.continuation_max_iterations
+        if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1:
+            raise ValueError(
+                f"continuation_max_iterations must be a positive integer, got {limit!r}"
+            )
         if self.init not in ("astar", "straight"):
             raise ValueError(f"init must be 'astar' or 'straight', got {self.init!r}")
 
@@ -323,6 +333,7 @@ class SCvxPlanner:
             trust_radius=radius,
             settings=dataclasses.replace(
                 c,
+                max_iterations=min(c.max_iterations, c.continuation_max_iterations),
                 step_tolerance=max(c.step_tolerance, c.continuation_tolerance),
                 predicted_reduction_tolerance=c.continuation_tolerance,
                 defect_tolerance=max(c.defect_tolerance, c.continuation_feasibility),
