@@ -58,7 +58,8 @@ class SCvxConfig(SCvxSettings):
             map (:meth:`BSplineSurface.smoothed`) for a first SCvx phase; its plan starts the
             second phase, on the map itself. 0 disables the continuation. A plan warm-started
             with ``initial`` has none. 0.3 (1.5 cells of the paper's h = 0.2 m): the map's
-            grid-scale bumps make basins of the cost ``sum T`` that trap SCvx near its
+            grid-scale bumps make local optima, through the speed limit (14) above all
+            (smoothing the cost term alone does not escape them), that trap SCvx near its
             initial trajectory (paper's tf = 8 s: 192.72 without, 184.82 with it, in the
             basin of the 184.79 IPOPT reaches from the same start).
         continuation_tolerance: ``predicted_reduction_tolerance`` (and ``step_tolerance``, if
