@@ -42,6 +42,7 @@ def case(request):
 
 def _set_reference(sub, problem, X, U, radius):
     disc = Discretizer(problem.model, problem.final_time / problem.num_intervals)
+    sub.set_bounds(problem)
     sub.set_reference(problem, X, U, disc.linearize(X, U))
     sub.set_radius(problem, radius)
 

@@ -91,11 +91,9 @@ class AvoidObstacle:
     def cost(self, X, U):
         return float(np.sum(U[:-1] ** 2))
 
-    def penalty(self, X, U):
-        return self.weight * float(self._gaps(X).sum())
-
-    def violation(self, X, U):
-        return float(self._gaps(X).max())
+    def violations(self, X, U):
+        gaps = self._gaps(X)
+        return self.weight * float(gaps.sum()), float(gaps.max())
 
 
 def _exact_foh_flow(X, U, dt):

@@ -188,6 +188,7 @@ def test_direct_clarabel_matches_cvxpy(initial_control, paper, paper_spline):
     X, U = planner.initial_guess(problem, paper.map)
     sub = planner._solver.subproblem(problem)
     disc = Discretizer(problem.model, problem.final_time / 40)
+    sub.set_bounds(problem)
     sub.set_reference(problem, X, U, disc.linearize(X, U))
     sub.set_radius(problem, 0.3)
     direct = sub.solve(("CLARABEL",), "direct")

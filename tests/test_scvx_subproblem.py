@@ -174,6 +174,7 @@ def test_subproblem_has_the_plain_formulations_optimum(
     disc = Discretizer(problem.model, problem.final_time / problem.num_intervals)
     bound_active = trust_active = 0
     lower, upper, _, _ = variable_bounds(problem)
+    sub.set_bounds(problem)
     for _ in range(3):
         lin = disc.linearize(X, U)
         sub.set_reference(problem, X, U, lin)
@@ -305,9 +306,5 @@ def test_bounds_fixing_other_entries_than_the_built_ones_raise():
     class Other(BoundedAvoidObstacle):
         control_bounds = (lower, upper)
 
-    num = built.num_intervals
-    X = np.zeros((num + 1, 4))
-    U = np.zeros((num + 1, 2))
-    lin = Discretizer(built.model, built.final_time / num).linearize(X + 1.0, U)
     with pytest.raises(ValueError, match="fix other entries"):
-        sub.set_reference(Other(), X + 1.0, U, lin)
+        sub.set_bounds(Other())

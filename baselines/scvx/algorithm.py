@@ -252,14 +252,8 @@ class _Box:
             self.constraints.append(entries[self._fixed] == self.fixed)
         self._reference = self._lower_bound = self._upper_bound = np.zeros(self._free.size)
 
-    def set_reference(
-        self,
-        reference: NDArray[np.float64],
-        lower: NDArray[np.float64],
-        upper: NDArray[np.float64],
-        name: str,
-    ) -> None:
-        """Store the reference (clipped into the bounds) and set the fixed values.
+    def set_bounds(self, lower: NDArray[np.float64], upper: NDArray[np.float64], name: str) -> None:
+        """Set the problem's bounds (once per solve) and the fixed values.
 
         Raises:
             ValueError: if the bounds fix other entries than those the box was built for.
@@ -273,6 +267,9 @@ class _Box:
         if self._fixed.size:
             set_parameter(self.fixed, lower[self._fixed])
         self._lower_bound, self._upper_bound = lower[self._free], upper[self._free]
+
+    def set_reference(self, reference: NDArray[np.float64]) -> None:
+        """Store the reference, clipped into the bounds."""
         self._reference = np.clip(
             np.asarray(reference, dtype=float).ravel(order="F")[self._free],
             self._lower_bound,
@@ -343,6 +340,18 @@ class _Subproblem:
         self._direct_columns: list[tuple[cp.Variable, slice]] = []
         self._dynamics_rows: NDArray[np.intp] = np.zeros((0, n), dtype=np.intp)
 
+    def set_bounds(self, problem: SCPProblem) -> None:
+        """Set ``problem``'s bounds and fixed entries (once per solve, before
+        :meth:`set_reference`).
+
+        Raises:
+            ValueError: if the problem's bounds fix other entries than the built
+                subproblem's.
+        """
+        X_lower, X_upper, U_lower, U_upper = variable_bounds(problem)
+        self._X_box.set_bounds(X_lower, X_upper, "state_bounds")
+        self._U_box.set_bounds(U_lower, U_upper, "control_bounds")
+
     def set_reference(
         self,
         problem: SCPProblem,
@@ -350,21 +359,15 @@ class _Subproblem:
         U: NDArray[np.float64],
         lin: DiscreteLinearization,
     ) -> None:
-        """Set the linearised dynamics, the fixed entries and the problem's parameters for
-        the reference ``(X, U)``; :meth:`set_radius` sets the trust region about it.
-
-        Raises:
-            ValueError: if the problem's bounds fix other entries than the built
-                subproblem's.
-        """
+        """Set the linearised dynamics and the problem's parameters for the reference
+        ``(X, U)``; :meth:`set_radius` sets the trust region about it."""
         num = lin.A.shape[0]
         set_parameter(self.A, lin.A.reshape(num, -1))
         set_parameter(self.B, lin.B.reshape(num, -1))
         set_parameter(self.C, lin.C.reshape(num, -1))
         set_parameter(self.z, lin.z)
-        X_lower, X_upper, U_lower, U_upper = variable_bounds(problem)
-        self._X_box.set_reference(X, X_lower, X_upper, "state_bounds")
-        self._U_box.set_reference(U, U_lower, U_upper, "control_bounds")
+        self._X_box.set_reference(X)
+        self._U_box.set_reference(U)
         problem.assign(self.terms.parameters, X, U)
 
     def set_radius(self, problem: SCPProblem, eta: float) -> None:
@@ -452,13 +455,6 @@ class SCvxSolver:
             self._cache[key] = _Subproblem(problem, s.virtual_control_weight, s.hold)
         return self._cache[key]
 
-    def penalized_cost(
-        self, problem: SCPProblem, disc: Discretizer, X: NDArray[np.float64], U: NDArray[np.float64]
-    ) -> tuple[float, bool]:
-        """``J(X, U)`` and whether ``(X, U)`` is feasible within the tolerances."""
-        J, _, excess = self._penalized_cost(problem, disc, X, U)
-        return J, excess <= 1.0
-
     def _penalized_cost(
         self,
         problem: SCPProblem,
@@ -477,11 +473,9 @@ class SCvxSolver:
         weight = s.virtual_control_weight if weight is None else weight
         defects = np.abs(disc.defects(X, U))
         defect_norm = float(defects.sum())
-        J = problem.cost(X, U) + weight * defect_norm + problem.penalty(X, U)
-        excess = max(
-            float(defects.max()) / s.defect_tolerance,
-            problem.violation(X, U) / s.constraint_tolerance,
-        )
+        penalty, largest = problem.violations(X, U)
+        J = problem.cost(X, U) + weight * defect_norm + penalty
+        excess = max(float(defects.max()) / s.defect_tolerance, largest / s.constraint_tolerance)
         return J, defect_norm, excess
 
     def solve(
@@ -502,6 +496,7 @@ class SCvxSolver:
         s = self.settings if settings is None else settings
         start = time.perf_counter()
         sub = self.subproblem(problem, s)
+        sub.set_bounds(problem)
         disc = Discretizer(
             problem.model, problem.final_time / problem.num_intervals, s.hold, s.substeps
         )

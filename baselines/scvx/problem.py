@@ -110,13 +110,10 @@ class SCPProblem(Protocol):
         """The nonlinear objective ``J(X, U)``."""
         ...
 
-    def penalty(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> float:
-        """Weighted violation of the non-convex constraints at ``(X, U)``, the nonlinear
-        counterpart of :attr:`SubproblemTerms.penalty` (0 when they hold)."""
-        ...
-
-    def violation(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> float:
-        """Largest violation of any non-convex constraint at ``(X, U)`` (0 when they hold)."""
+    def violations(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> tuple[float, float]:
+        """``(penalty, largest)`` at ``(X, U)``: the weighted violation of the non-convex
+        constraints, the nonlinear counterpart of :attr:`SubproblemTerms.penalty`, and the
+        largest violation of any of them (both 0 when they hold)."""
         ...
 
 

@@ -405,24 +405,14 @@ class TraversabilityProblem:
         t = self.spline.value(X[:num, 0], X[:num, 1])
         return float(np.sum(U[:num] ** 2) + np.sum(t))
 
-    def _violations(
-        self, X: NDArray[np.float64], U: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Per-node violations of (13) and (14) with the map's values at ``X`` itself."""
+    def violations(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> tuple[float, float]:
+        """``(penalty, largest)`` at ``(X, U)``: ``slack_weight`` times the L1 violation of
+        (13) and (14), and the largest violation of either, with the map's values at ``X``."""
         t = self.spline.value(X[:, 0], X[:, 1])
         nta = np.maximum(t - self.nta_bound, 0.0)
         speed = np.maximum(U[:, 0] - self.limits.speed_limit(t + self.epsilon), 0.0)
-        return nta, speed
-
-    def penalty(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> float:
-        """``slack_weight`` times the L1 violation of (13) and (14) at ``(X, U)``."""
-        nta, speed = self._violations(X, U)
-        return self.slack_weight * float(nta.sum() + speed.sum())
-
-    def violation(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> float:
-        """Largest violation of (13) or (14), both with the map's values at ``X``."""
-        nta, speed = self._violations(X, U)
-        return float(max(nta.max(), speed.max()))
+        penalty = self.slack_weight * float(nta.sum() + speed.sum())
+        return penalty, float(max(nta.max(), speed.max()))
 
     def margins(
         self, X: NDArray[np.float64], U: NDArray[np.float64]
