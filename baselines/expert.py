@@ -47,11 +47,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.agents import PrivilegedAgent
-from baselines.heuristics import StraightToGoalAgent, wrap_angle
+from baselines.heuristics import StraightToGoalAgent
 from baselines.result import PlanResult, PlanStatus
 from baselines.scvx import SCvxPlanner
 from baselines.scvx.discretization import Discretizer
-from trav_env.dynamics import DubinsCar
+from trav_env.dynamics import DubinsCar, wrap_angle
 from trav_env.scenarios import Scenario
 
 __all__ = [
@@ -420,10 +420,6 @@ class SCvxExpert(PrivilegedAgent):
     def planner(self) -> SCvxPlanner:
         """The planner of the current env (its limits, horizon and ``planner_overrides``)."""
         return self.planners.planner(self.env)
-
-    def plan_defect(self, plan: PlanResult) -> float:
-        """:func:`plan_defect` of ``plan``."""
-        return plan_defect(plan)
 
     def _use(self, plan: PlanResult, offset: int) -> None:
         """Track ``plan`` from env period ``offset`` on: feed-forward and TVLQR gains."""

@@ -10,13 +10,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.agents import Agent, PrivilegedAgent
+from trav_env.dynamics import wrap_angle
 
 __all__ = ["RandomAgent", "StraightToGoalAgent", "wrap_angle"]
-
-
-def wrap_angle(angle: NDArray[np.float64] | float) -> NDArray[np.float64] | float:
-    """Angle(s) wrapped to ``[-pi, pi)`` radians."""
-    return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class StraightToGoalAgent(PrivilegedAgent):

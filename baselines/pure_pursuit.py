@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from baselines.agents import PrivilegedAgent
 from baselines.astar import astar_path
-from baselines.heuristics import wrap_angle
+from trav_env.dynamics import wrap_angle
 
 __all__ = ["PurePursuitAgent", "resample_path"]
 

@@ -13,6 +13,7 @@ the evaluation all integrate through this module.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Literal, Protocol, runtime_checkable
 
@@ -25,6 +26,7 @@ __all__ = [
     "VehicleModel",
     "dubins_exact_step",
     "rk4_step",
+    "wrap_angle",
 ]
 
 Integrator = Literal["exact", "rk4"]
@@ -217,6 +219,11 @@ def _dubins_held_flow(
         if with_sensitivities:
             sens_out[k] = sens
     return flow, sens_out
+
+
+def wrap_angle(angle: NDArray[np.float64] | float) -> NDArray[np.float64] | float:
+    """Heading(s) wrapped to ``[-pi, pi)`` radians (a float for a float, else an array)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def rk4_step(

@@ -20,6 +20,7 @@ from baselines.scvx.traversability import (
     path_initial,
     straight_line_initial,
 )
+from trav_env.dynamics import wrap_angle
 from trav_env.maps import TraversabilityMap
 from trav_env.robot import RobotLimits
 from trav_env.spline import BSplineSurface
@@ -391,10 +392,9 @@ def travel_time_estimate(
     speed = limits.speed_limit(spline.value(middle[:, 0], middle[:, 1]) + epsilon)
     tangent = np.arctan2(steps[:, 1], steps[:, 0])
 
-    def turn(a: float, b: float) -> float:
-        return abs((a - b + np.pi) % (2 * np.pi) - np.pi)
-
-    turning = turn(float(tangent[0]), float(start[2])) + turn(float(goal[2]), float(tangent[-1]))
+    turning = abs(wrap_angle(float(tangent[0] - start[2]))) + abs(
+        wrap_angle(float(goal[2] - tangent[-1]))
+    )
     return float(np.sum(lengths / speed) + turning / limits.omega_max)
 
 

@@ -277,10 +277,7 @@ class PlanCache:
 
 def planner_settings(planner: Any) -> dict[str, Any]:
     """The JSON-able settings of an :class:`~baselines.scvx.SCvxPlanner` (its config)."""
-    config = planner.config
-    if hasattr(config, "as_dict"):
-        return dict(config.as_dict())
-    return asdict(config)
+    return dict(planner.config.as_dict())
 
 
 def cached_plan(

@@ -19,6 +19,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.result import PlanResult, PlanStatus
+from trav_env.dynamics import wrap_angle
 from trav_env.envs.config import (
     TRAVNAV_SCHEMA,
     ConfigSchema,
@@ -120,10 +121,6 @@ def _goal_free_reward(info: Mapping[str, Any]) -> float:
         + info["reward_effort"]
         + info["reward_terminal"]
     )
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class TravTrackEnv(TravNavEnv):
@@ -275,9 +272,10 @@ class TravTrackEnv(TravNavEnv):
         observation, _, terminated, truncated, info = super().step(action)
         c = self.config
         state = self.state
-        ref_state, _ = self.reference_at(self.time)
+        reference = self._reference_ahead()
+        ref_state = reference[0][0]
         tracking_error = math.hypot(ref_state[0] - state[0], ref_state[1] - state[1])
-        heading_error = _wrap(float(ref_state[2] - state[2]))
+        heading_error = float(wrap_angle(ref_state[2] - state[2]))
         effort = info["speed"] ** 2 + info["turn_rate"] ** 2
         reward_tracking = -c["w_tracking"] * tracking_error**2 * self.dt
         reward_heading = -c["w_heading"] * heading_error**2 * self.dt
@@ -298,7 +296,7 @@ class TravTrackEnv(TravNavEnv):
             )
         else:
             reward = _goal_free_reward(info) + info["reward_success"]
-        return self._augment(observation), reward, terminated, truncated, info
+        return self._augment(observation, reference), reward, terminated, truncated, info
 
     def tracking_goal_reward(
         self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any
@@ -318,23 +316,32 @@ class TravTrackEnv(TravNavEnv):
 
     # ------------------------------------------------------------------ internals
 
-    def _augment(self, observation: Any) -> Any:
-        """TravNav's observation followed by the tracking entries (layout in the class doc)."""
+    def _reference_ahead(self) -> tuple[NDArray[np.float64], ...]:
+        """The reference ``(states, controls)`` now and at the preview times."""
+        return self.reference_at(np.concatenate([[self.time], self.time + self._preview_offsets]))
+
+    def _augment(
+        self, observation: Any, reference: tuple[NDArray[np.float64], ...] | None = None
+    ) -> Any:
+        """TravNav's observation followed by the tracking entries (layout in the class doc),
+        from ``reference`` (default :meth:`_reference_ahead`)."""
+        tracking = self._tracking(*(self._reference_ahead() if reference is None else reference))
         if self._goal_conditioned:
             vector = observation["observation"]
-            return {**observation, "observation": np.concatenate([vector, self._tracking()])}
-        return np.concatenate([observation, self._tracking()])
+            return {**observation, "observation": np.concatenate([vector, tracking])}
+        return np.concatenate([observation, tracking])
 
-    def _tracking(self) -> NDArray[np.float32]:
-        """The tracking entries of the observation (layout in the class doc)."""
+    def _tracking(
+        self, states: NDArray[np.float64], controls: NDArray[np.float64]
+    ) -> NDArray[np.float32]:
+        """The tracking entries of the observation (layout in the class doc) for the
+        reference ``states``, ``controls`` now and at the preview times."""
         x, y, theta = self.state
         cos_t, sin_t = math.cos(theta), math.sin(theta)
-        times = np.concatenate([[self.time], self.time + self._preview_offsets])
-        states, controls = self.reference_at(times)
         dx, dy = states[:, 0] - x, states[:, 1] - y
         forward = cos_t * dx + sin_t * dy
         left = -sin_t * dx + cos_t * dy
-        heading = (states[:, 2] - theta + math.pi) % (2.0 * math.pi) - math.pi
+        heading = wrap_angle(states[:, 2] - theta)
         head = [forward[0], left[0], heading[0], controls[0, 0], controls[0, 1]]
         preview = np.stack([forward[1:], left[1:], heading[1:]], axis=-1).ravel()
         return np.clip(
