@@ -20,11 +20,11 @@ through one auxiliary variable per node::
 whose feasible set in ``(X, U)`` is that of eq. (14) (``s_k`` can always sit at
 ``max(S + epsilon - tau0, 0)``).
 
-The NLP (:func:`casadi.nlpsol`) is built once per ``(N, map shape, substeps)`` and
-reused: the control points, the grid origin and spacing, ``tf`` and the robot limits
-are NLP parameters, while the start, the goal, the box and ``omega_max`` are variable
-bounds (IPOPT removes fixed variables). The warm time of a plan therefore excludes
-building. CasADi is an optional extra: ``pip install trav-env[ipopt]``.
+The NLP (:func:`casadi.nlpsol`) is built once per ``(N, map shape)`` (the substeps are
+the planner's) and reused: the control points, the grid origin and spacing, ``tf`` and
+the robot limits are NLP parameters, while the start, the goal, the box and
+``omega_max`` are variable bounds (IPOPT removes fixed variables). The warm time of a
+plan therefore excludes building. CasADi is an optional extra: ``pip install trav-env[ipopt]``.
 """
 
 from __future__ import annotations
@@ -32,12 +32,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.result import PlanResult, PlanStatus
+from baselines.scvx.planner import Init, SCvxConfig, SCvxPlanner
 from trav_env.robot import RobotLimits
 
 if TYPE_CHECKING:
@@ -47,7 +48,6 @@ if TYPE_CHECKING:
     from trav_env.maps import TraversabilityMap
     from trav_env.spline import BSplineSurface
 
-Init = Literal["astar", "straight"]
 
 __all__ = [
     "IpoptConfig",
@@ -98,13 +98,13 @@ class IpoptConfig:
             violations exceed this is reported ``infeasible`` (SCvx's). 1e-6.
     """
 
-    final_time: float = 8.0
-    num_intervals: int = 40
-    epsilon: float = 0.05
+    final_time: float = SCvxConfig.final_time
+    num_intervals: int = SCvxConfig.num_intervals
+    epsilon: float = SCvxConfig.epsilon
     limits: RobotLimits = field(default_factory=RobotLimits)
-    init: Init = "astar"
-    astar_length_weight: float = 1.0
-    substeps: int = 10
+    init: Init = SCvxConfig.init
+    astar_length_weight: float = SCvxConfig.astar_length_weight
+    substeps: int = SCvxConfig.substeps
     max_iterations: int = 1000
     tolerance: float = 1e-8
     constraint_tolerance: float = 1e-8
@@ -314,8 +314,6 @@ class IpoptPlanner:
 
     def __init__(self, config: IpoptConfig | None = None, **overrides: Any) -> None:
         _casadi()
-        from baselines.scvx import SCvxPlanner
-
         self.config = replace(config or IpoptConfig(), **overrides)
         c = self.config
         #: supplies validation, initial guesses, cost and margins (never solves)
@@ -372,7 +370,7 @@ class IpoptPlanner:
         problem = self._scvx.problem(spline, start, goal, final_time, num_intervals)
         n, tf = problem.num_intervals, problem.final_time
         if initial is not None:
-            X0, U0 = _warm_start(problem, initial)
+            X0, U0 = problem.warm_start(initial)
             init_name = "warm"
         else:
             X0, U0 = self._scvx.initial_guess(problem, traversability_map)
@@ -422,7 +420,7 @@ class IpoptPlanner:
 
         X, U, _ = transcription.unpack(w)
         X, U = X.copy(), U.copy()
-        margins = self._margins(problem, transcription, X, U)
+        margins = problem.plan_margins(X, U, config.feasibility_tolerance, "foh", config.substeps)
         status = _status(return_status)
         if status is PlanStatus.CONVERGED and _violates(margins, config.feasibility_tolerance):
             status = PlanStatus.INFEASIBLE
@@ -449,30 +447,6 @@ class IpoptPlanner:
             },
         )
 
-    def _margins(
-        self,
-        problem: TraversabilityProblem,
-        transcription: _Transcription,
-        X: NDArray[np.float64],
-        U: NDArray[np.float64],
-    ) -> dict[str, NDArray[np.float64]]:
-        """SCvx's per-node margins, with the equality constraints measured against
-        ``feasibility_tolerance`` (so every margin is non-negative where it holds)."""
-        n = problem.num_intervals
-        tolerance = self.config.feasibility_tolerance
-        margins = problem.margins(X, U)
-        next_states = np.asarray(
-            transcription.foh_step.map(n)(X[:-1].T, U[:-1].T, U[1:].T, problem.final_time / n),
-            dtype=float,
-        ).T
-        defects = np.abs(next_states - X[1:]).max(axis=1)
-        margins["dynamics"] = tolerance - np.append(defects, 0.0)
-        boundary = np.full(n + 1, tolerance)
-        boundary[0] -= np.abs(X[0] - problem.start).max() + np.abs(U[0]).max()
-        boundary[-1] -= np.abs(X[-1] - problem.goal).max() + np.abs(U[-1]).max()
-        margins["boundary"] = boundary
-        return margins
-
 
 def _violates(margins: dict[str, NDArray[np.float64]], tolerance: float) -> bool:
     """Whether a constraint is violated beyond ``tolerance``: an inequality margin below
@@ -493,43 +467,14 @@ def _status(return_status: str) -> PlanStatus:
     return PlanStatus.SOLVER_ERROR
 
 
-def _warm_start(
-    problem: TraversabilityProblem, initial: tuple[ArrayLike, ArrayLike]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """A given initial guess, checked, with SCvx's boundary handling (goal turn nearest its end)."""
-    n = problem.num_intervals
-    X0 = np.array(initial[0], dtype=float)
-    U0 = np.array(initial[1], dtype=float)
-    if (
-        X0.shape != (n + 1, 3)
-        or U0.shape != (n + 1, 2)
-        or not (np.all(np.isfinite(X0)) and np.all(np.isfinite(U0)))
-    ):
-        raise ValueError(
-            f"initial must be finite arrays of shapes ({n + 1}, 3) and ({n + 1}, 2), "
-            f"got {X0.shape} and {U0.shape}"
-        )
-    final_heading = float(X0[-1, 2])
-    X0[0], X0[-1] = problem.start, problem.goal
-    X0[-1, 2] += 2.0 * math.pi * round((final_heading - problem.goal[2]) / (2.0 * math.pi))
-    U0[0] = U0[-1] = 0.0
-    return X0, U0
-
-
 def _variable_bounds(
     problem: TraversabilityProblem,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``(lbx, ubx)`` of ``w``: the box, fixed end states, zero end controls, turn rate."""
+    """``(lbx, ubx)`` of ``w = (X, U, s)``: the problem's state and control bounds (the box,
+    the boundary states and controls, the turn rate, ``u1 >= 0``) and ``s >= 0``."""
     nodes = problem.num_intervals + 1
-    x_min, x_max, y_min, y_max = problem.bounds
-    omega = problem.limits.omega_max
-    lower_X = np.tile([x_min, y_min, -np.inf], (nodes, 1))
-    upper_X = np.tile([x_max, y_max, np.inf], (nodes, 1))
-    lower_X[0] = upper_X[0] = problem.start
-    lower_X[-1] = upper_X[-1] = problem.goal
-    lower_U = np.tile([0.0, -omega], (nodes, 1))
-    upper_U = np.tile([np.inf, omega], (nodes, 1))
-    lower_U[[0, -1]] = upper_U[[0, -1]] = 0.0
+    lower_X, upper_X = problem.state_bounds
+    lower_U, upper_U = problem.control_bounds
     lower = np.concatenate([lower_X.ravel(), lower_U.ravel(), np.zeros(nodes)])
     upper = np.concatenate([upper_X.ravel(), upper_U.ravel(), np.full(nodes, np.inf)])
     return lower, upper

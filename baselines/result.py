@@ -143,7 +143,7 @@ class PlanResult:
             ``(times (M,), states (M, 3), speeds (M,))`` at every piece's midpoint and end,
             ``M = 2 * substeps * N + 1``; the nodes are every ``2 * substeps`` samples.
         """
-        from trav_env.dynamics import DubinsCar
+        from trav_env.dynamics import dubins_exact_step
 
         if (
             isinstance(substeps, bool)
@@ -151,9 +151,8 @@ class PlanResult:
             or substeps < 1
         ):
             raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-        car = DubinsCar()
-        state = np.array(self.X[0], dtype=float)
-        times, states, speeds = [float(self.t[0])], [state.copy()], [float(self.U[0, 0])]
+        state = tuple(float(v) for v in self.X[0])
+        times, states, speeds = [float(self.t[0])], [state], [float(self.U[0, 0])]
         for k in range(self.num_intervals):
             dt = (self.t[k + 1] - self.t[k]) / substeps
             for i in range(substeps):
@@ -162,10 +161,11 @@ class PlanResult:
                     speeds.append(float((1.0 - s) * self.U[k, 0] + s * self.U[k + 1, 0]))
                     times.append(float(self.t[k] + s * (self.t[k + 1] - self.t[k])))
                 s_mid = (i + 0.5) / substeps
-                control = (1.0 - s_mid) * self.U[k] + s_mid * self.U[k + 1]
-                states.append(car.step(state, control, 0.5 * dt))
-                state = car.step(state, control, dt)
-                states.append(state.copy())
+                speed, turn_rate = (1.0 - s_mid) * self.U[k] + s_mid * self.U[k + 1]
+                # the scalar kernel of DubinsCar.step(method="exact"), without its array checks
+                states.append(dubins_exact_step(*state, speed, turn_rate, 0.5 * dt))
+                state = dubins_exact_step(*state, speed, turn_rate, dt)
+                states.append(state)
         return np.asarray(times), np.asarray(states), np.asarray(speeds)
 
     def verify(

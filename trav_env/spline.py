@@ -319,6 +319,10 @@ class BSplineSurface:
         _, _, _, hxx, hxy, hyy = self._run(x, y, 2)
         return hxx, hxy, hyy
 
+    def derivatives(self, x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+        """``(S, dS/dx, dS/dy, d2S/dx2, d2S/dxdy, d2S/dy2)`` in one pass (units as above)."""
+        return self._run(x, y, 2)
+
     def value_and_gradient_at(self, x: float, y: float) -> tuple[float, float, float]:
         """Scalar fast path of :meth:`value_and_gradient` for one point (no array overhead)."""
         return _value_and_gradient_scalar(

@@ -28,16 +28,13 @@ are what a TVLQR needs "from the same linearisation".
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from trav_env.dynamics import VehicleModel
+from trav_env.dynamics import Hold, VehicleModel
 
 __all__ = ["DiscreteLinearization", "Discretizer", "Hold"]
-
-Hold = Literal["foh", "zoh"]
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,6 @@ from numpy.typing import ArrayLike, NDArray
 from baselines.astar import astar_path
 from baselines.result import PlanResult, PlanStatus
 from baselines.scvx.algorithm import SCvxOutcome, SCvxSettings, SCvxSolver
-from baselines.scvx.discretization import Discretizer
 from baselines.scvx.traversability import (
     TraversabilityProblem,
     path_initial,
@@ -186,7 +185,7 @@ class SCvxPlanner:
             problem.limits,
         )
         if init == "straight":
-            X, U, _ = straight_line_initial(*args)
+            X, U = straight_line_initial(*args)
         elif init == "astar":
             grid = (
                 traversability_map
@@ -204,9 +203,9 @@ class SCvxPlanner:
             except ValueError:
                 # no grid path (e.g. the start's nearest node is in the NTA margin): SCvx
                 # may still find one from the straight line
-                X, U, _ = straight_line_initial(*args)
+                X, U = straight_line_initial(*args)
             else:
-                X, U, _ = path_initial(path, *args)
+                X, U = path_initial(path, *args)
         else:
             raise ValueError(f"init must be 'astar' or 'straight', got {init!r}")
         U[0] = problem.initial_control
@@ -247,22 +246,7 @@ class SCvxPlanner:
         problem = self.problem(spline, start, goal, final_time, num_intervals, initial_control)
         num = problem.num_intervals
         if initial is not None:
-            X0 = np.array(initial[0], dtype=float)
-            U0 = np.array(initial[1], dtype=float)
-            if (
-                X0.shape != (num + 1, 3)
-                or U0.shape != (num + 1, 2)
-                or not (np.all(np.isfinite(X0)) and np.all(np.isfinite(U0)))
-            ):
-                raise ValueError(
-                    f"initial must be finite arrays of shapes ({num + 1}, 3) and ({num + 1}, 2), "
-                    f"got {X0.shape} and {U0.shape}"
-                )
-            X0[0], X0[-1] = problem.start, problem.goal
-            X0[-1, 2] = problem.goal[2] + 2 * np.pi * round(
-                (float(initial[0][-1][2]) - problem.goal[2]) / (2 * np.pi)
-            )
-            U0[0], U0[-1] = problem.initial_control, 0.0
+            X0, U0 = problem.warm_start(initial)
             init_name = "warm"
             radius = self.config.warm_start_trust_radius
         else:
@@ -277,19 +261,8 @@ class SCvxPlanner:
             outcome, continuation = self._solve_with_continuation(problem, X0, U0, radius)
         else:
             outcome = self._solver.solve(problem, X0, U0, trust_radius=radius)
-        disc = Discretizer(
-            problem.model, problem.final_time / num, self.config.hold, self.config.substeps
-        )
-        margins = problem.margins(outcome.X, outcome.U)
-        defects = np.abs(disc.defects(outcome.X, outcome.U)).max(axis=1)
-        margins["dynamics"] = self.config.defect_tolerance - np.append(defects, 0.0)
-        boundary = np.full(num + 1, self.config.defect_tolerance)
-        boundary[0] -= (
-            np.abs(outcome.X[0] - problem.start).max()
-            + np.abs(outcome.U[0] - problem.initial_control).max()
-        )
-        boundary[-1] -= np.abs(outcome.X[-1] - problem.goal).max() + np.abs(outcome.U[-1]).max()
-        margins["boundary"] = boundary
+        c = self.config
+        margins = problem.plan_margins(outcome.X, outcome.U, c.defect_tolerance, c.hold, c.substeps)
         settings = {
             **self.config.as_dict(),
             **problem.settings(),
@@ -432,7 +405,7 @@ def robustness(
     planner = planner if planner is not None else SCvxPlanner()
     init = planner.config.init if init is None else init
     if init != planner.config.init:
-        planner = SCvxPlanner(planner.config, init=init)
+        planner = type(planner)(planner.config, init=init)
     statuses: Counter[str] = Counter()
     exceptions: list[str] = []
     iterations: list[int] = []

@@ -67,7 +67,7 @@ class SubproblemTerms:
 
 @runtime_checkable
 class SCPProblem(Protocol):
-    """A fixed-time optimal control problem for :func:`baselines.scvx.algorithm.solve`.
+    """A fixed-time optimal control problem for :meth:`baselines.scvx.algorithm.SCvxSolver.solve`.
 
     Attributes:
         model: the continuous dynamics and their Jacobians.
@@ -131,7 +131,7 @@ def _bound_pair(
         raise ValueError(
             f"{name} must be arrays of shape {shape}, got {lower.shape} and {upper.shape}"
         )
-    # one pass in the common case (read every iteration); NaN fails lower <= upper
+    # one pass in the common case (read once per solve); NaN fails lower <= upper
     if not ((lower <= upper) & (lower < np.inf) & (upper > -np.inf)).all():
         if np.isnan(lower).any() or np.isnan(upper).any():
             raise ValueError(f"{name} contain NaN")

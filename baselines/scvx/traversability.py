@@ -50,6 +50,7 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines.scvx.discretization import Discretizer, Hold
 from baselines.scvx.problem import SubproblemTerms, set_parameter
 from trav_env.dynamics import DubinsCar, VehicleModel
 from trav_env.robot import RobotLimits
@@ -308,7 +309,7 @@ class TraversabilityProblem:
     ) -> None:
         """Set the map's values, gradients and curvatures at the reference ``X``."""
         del U
-        t, gx, gy = self.spline.value_and_gradient(X[:, 0], X[:, 1])
+        t, gx, gy, hxx, hxy, hyy = self.spline.derivatives(X[:, 0], X[:, 1])
         set_parameter(parameters["nta_bound"], self.nta_bound)
         set_parameter(parameters["t_offset"], t - gx * X[:, 0] - gy * X[:, 1])
         set_parameter(parameters["grad_x"], gx)
@@ -321,7 +322,6 @@ class TraversabilityProblem:
         set_parameter(parameters["speed_offset"], speed - slope * (gx * X[:, 0] + gy * X[:, 1]))
         set_parameter(parameters["speed_grad_x"], slope * gx)
         set_parameter(parameters["speed_grad_y"], slope * gy)
-        hxx, hxy, hyy = self.spline.hessian(X[:, 0], X[:, 1])
         r, weight = self._cost_curvature(hxx, hxy, hyy)
         set_parameter(parameters["cost_curvature_x"], r[:, 0])
         set_parameter(parameters["cost_curvature_y"], r[:, 1])
@@ -430,6 +430,59 @@ class TraversabilityProblem:
             "y_bounds": np.minimum(X[:, 1] - b[2], b[3] - X[:, 1]),
         }
 
+    def plan_margins(
+        self,
+        X: NDArray[np.float64],
+        U: NDArray[np.float64],
+        tolerance: float,
+        hold: Hold = "foh",
+        substeps: int = 10,
+    ) -> dict[str, NDArray[np.float64]]:
+        """:meth:`margins` and the equality constraints' margins, measured against
+        ``tolerance`` (so that every margin is non-negative where it holds): ``dynamics``,
+        ``tolerance`` minus each interval's largest defect of the exact ``hold`` flow
+        (:class:`~baselines.scvx.discretization.Discretizer`; 0 defect at node N), and
+        ``boundary``, ``tolerance`` minus the error in the boundary states and controls at
+        nodes 0 and N (``tolerance`` between them)."""
+        num = self.num_intervals
+        margins = self.margins(X, U)
+        disc = Discretizer(self.model, self.final_time / num, hold, substeps)
+        defects = np.abs(disc.defects(X, U)).max(axis=1)
+        margins["dynamics"] = tolerance - np.append(defects, 0.0)
+        boundary = np.full(num + 1, tolerance)
+        boundary[0] -= np.abs(X[0] - self.start).max() + np.abs(U[0] - self.initial_control).max()
+        boundary[-1] -= np.abs(X[-1] - self.goal).max() + np.abs(U[-1]).max()
+        margins["boundary"] = boundary
+        return margins
+
+    def warm_start(
+        self, initial: tuple[ArrayLike, ArrayLike]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """A given initial trajectory ``(X (N+1, 3), U (N+1, 2))`` (e.g. a previous plan) as
+        copies with the problem's boundary states and controls at both ends, the goal's
+        heading turned (``goal + 2 pi k``) to the one nearest the trajectory's last.
+
+        Raises:
+            ValueError: if the arrays are not finite or not of those shapes.
+        """
+        num = self.num_intervals
+        X0 = np.array(initial[0], dtype=float)
+        U0 = np.array(initial[1], dtype=float)
+        if (
+            X0.shape != (num + 1, 3)
+            or U0.shape != (num + 1, 2)
+            or not (np.all(np.isfinite(X0)) and np.all(np.isfinite(U0)))
+        ):
+            raise ValueError(
+                f"initial must be finite arrays of shapes ({num + 1}, 3) and ({num + 1}, 2), "
+                f"got {X0.shape} and {U0.shape}"
+            )
+        final_heading = float(X0[-1, 2])
+        X0[0], X0[-1] = self.start, self.goal
+        X0[-1, 2] = _nearest_turn(float(self.goal[2]), final_heading)
+        U0[0], U0[-1] = self.initial_control, 0.0
+        return X0, U0
+
     def settings(self) -> dict[str, Any]:
         """The problem's parameters (JSON-able)."""
         return {
@@ -471,10 +524,10 @@ def straight_line_initial(
     final_time: float,
     num_intervals: int,
     limits: RobotLimits,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The paper's initial trajectory: states interpolated linearly from start to goal.
 
-    Returns ``(X (N+1, 3), U (N+1, 2), goal_heading)`` where ``goal_heading`` is the goal's
+    Returns ``(X (N+1, 3), U (N+1, 2))``; ``X[N]``'s heading is the goal's
     heading shifted by ``2 pi k`` to the turn closest to the start heading.
     """
     goal_heading = _nearest_turn(float(goal[2]), float(start[2]))
@@ -482,7 +535,7 @@ def straight_line_initial(
     end = np.array([goal[0], goal[1], goal_heading])
     X = (1.0 - s) * start[None, :] + s * end[None, :]
     length = float(np.hypot(*(goal[:2] - start[:2])))
-    return X, _controls_for(X[:, 2], length, final_time, limits), goal_heading
+    return X, _controls_for(X[:, 2], length, final_time, limits)
 
 
 def path_initial(
@@ -492,11 +545,11 @@ def path_initial(
     final_time: float,
     num_intervals: int,
     limits: RobotLimits,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """A waypoint path ``(K, 2)`` resampled to ``N + 1`` nodes by arc length, headings from its
     tangent (start and goal headings at the ends), speeds from its length over ``tf``.
 
-    Returns ``(X, U, goal_heading)`` like :func:`straight_line_initial`, the goal heading
+    Returns ``(X, U)`` like :func:`straight_line_initial`, ``X[N]``'s heading
     being the turn closest to the path's final tangent.
     """
     points = np.vstack([start[:2], np.asarray(path, dtype=float), goal[:2]])
@@ -514,4 +567,4 @@ def path_initial(
     goal_heading = _nearest_turn(float(goal[2]), float(headings[-1]))
     headings[0], headings[-1] = float(start[2]), goal_heading
     X = np.column_stack([xy, headings])
-    return X, _controls_for(headings, float(arc[-1]), final_time, limits), goal_heading
+    return X, _controls_for(headings, float(arc[-1]), final_time, limits)
