@@ -504,6 +504,19 @@ def test_bad_reset_options_raise(options, match):
         env.reset(seed=0, options=options)
 
 
+def test_custom_map_beyond_the_config_bounds_raises():
+    env = make(obs_mode="goal")
+    big = band_map(100.0, half=10.0)
+    with pytest.raises(ValueError, match=r"beyond the env's bounds"):
+        env.reset(options={"map": big, "start": (8.0, 8.0, 0.0), "goal": (9.0, 9.0, 0.0)})
+    wide = make(obs_mode="goal", bounds=(-10.0, 10.0, -10.0, 10.0))
+    observation, _ = wide.reset(
+        options={"map": big, "start": (8.0, 8.0, 0.0), "goal": (9.0, 9.0, 0.0)}
+    )
+    np.testing.assert_allclose(observation["achieved_goal"], (8.0, 8.0))
+    np.testing.assert_allclose(observation["desired_goal"], (9.0, 9.0))
+
+
 def test_custom_map_bounds_are_the_maps():
     env = make()
     env.reset(options={"map": band_map(100.0, half=3.0), "start": (1, 0, 0), "goal": (-2, 2, 0)})

@@ -592,6 +592,20 @@ class TravNavEnv(gym.Env):
             base = Scenario(terrain, traversability_map, np.zeros(3), np.zeros(3), "custom")
         elif source is not None:
             base = source
+        if source is not None:
+            # the observation space (goal positions, relative-goal range) is declared over
+            # the config's bounds: a map beyond them would be observed clipped
+            inner, outer = base.map.bounds, self.config["bounds"]
+            if not (
+                outer[0] <= inner[0]
+                and inner[1] <= outer[1]
+                and outer[2] <= inner[2]
+                and inner[3] <= outer[3]
+            ):
+                raise ValueError(
+                    f"reset option 'map' has bounds {tuple(inner)}, beyond the env's bounds "
+                    f"{tuple(outer)} (config 'bounds', over which the observations are declared)"
+                )
         elif self.config["scenario"] == "paper":
             if self._paper is None:
                 self._paper = paper_scenario(h=self.config["h"])
