@@ -550,13 +550,15 @@ class TraversabilityMap:
         """The map as a terrain (bilinear between nodes), for maps that come from data."""
         return RasterTerrain(self.values, self.x, self.y)
 
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Write ``x``, ``y``, ``T`` and ``params`` (JSON) to an ``.npz`` file, atomically."""
+    def save(self, path: str | os.PathLike[str], **extra: ArrayLike) -> None:
+        """Write ``x``, ``y``, ``T``, ``params`` (JSON) and the ``extra`` arrays to an
+        ``.npz`` file, atomically."""
         arrays = {
             "x": self.x,
             "y": self.y,
             "T": self.values,
             "params": np.array(json.dumps(dict(self.params))),
+            **extra,
         }
         atomic_write(Path(path), lambda handle: np.savez(handle, **arrays))
 

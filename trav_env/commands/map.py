@@ -21,14 +21,13 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap, atomic_write
+from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap
 from trav_env.plotting import check_figure_path, map_figure, map_panel_figure, save_figure
 from trav_env.scenarios import PAPER, paper_scenario
 from trav_env.spline import BSplineSurface
@@ -182,18 +181,10 @@ def save_map_and_spline(
 ) -> None:
     """Write the map and the spline (``tx``, ``ty``, ``c``, ``fit``) to ``path``, atomically."""
     tx, ty = surface.knots
-    arrays = {
-        "x": traversability_map.x,
-        "y": traversability_map.y,
-        "T": traversability_map.values,
-        "params": np.array(json.dumps(dict(traversability_map.params))),
-        "tx": tx,
-        "ty": ty,
-        "c": surface.coefficients,
-        "fit": np.array(surface.fit),
-    }
     try:
-        atomic_write(Path(path), lambda handle: np.savez(handle, **arrays))
+        traversability_map.save(
+            path, tx=tx, ty=ty, c=surface.coefficients, fit=np.array(surface.fit)
+        )
     except OSError as err:
         raise ValueError(f"cannot write {path}: {err}") from None
 

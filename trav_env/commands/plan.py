@@ -16,6 +16,7 @@ import argparse
 import json
 from pathlib import Path
 
+from trav_env.maps import atomic_write
 from trav_env.scenarios import PAPER, paper_scenario, random_scenario
 from trav_env.spline import BSplineSurface
 
@@ -132,14 +133,8 @@ def run(args: argparse.Namespace) -> int:
         rows.append(
             {
                 "tf": tf,
-                "status": result.status.value,
-                "iterations": result.iterations,
+                **result.to_dict(),
                 "continuation": result.settings["continuation"],
-                "solve_time_s": result.solve_time_s,
-                "cost": result.cost,
-                "t": result.t.tolist(),
-                "X": result.X.tolist(),
-                "U": result.U.tolist(),
                 "max_spline_traversability_nodes": node_max,
                 "verify": report.as_dict(),
                 "map": {
@@ -170,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
         print("figures: " + ", ".join(str(p) for p in paths))
     if args.json is not None:
         path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(rows, indent=1))
+        text = json.dumps(rows, indent=1).encode()
+        atomic_write(path, lambda handle: handle.write(text))
         print(f"plans: {path}")
     return 0

@@ -21,7 +21,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-ENV_IDS = ("TravNav-v0", "TravTrack-v0")
+from trav_env.registration import ENVIRONMENTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,7 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="final time tf of the problem, seconds (default: the env's, 8)",
     )
     parser.add_argument(
-        "--env", default="TravNav-v0", choices=ENV_IDS, help="environment id (default: TravNav-v0)"
+        "--env",
+        default="TravNav-v0",
+        choices=sorted(ENVIRONMENTS),
+        help="environment id (default: TravNav-v0)",
     )
     parser.add_argument(
         "--plot",
