@@ -225,25 +225,15 @@ class FallbackPlanner:
         """``planner``'s plan of ``scenario`` over the env's horizon less ``periods_used``."""
         num_intervals = int(env.config["num_intervals"]) - periods_used
         final_time = float(env.final_time) - periods_used * float(env.dt)
-        if self.plan_cache is not None:
-            from trav_env.envs.plan_cache import cached_plan
+        from trav_env.envs.plan_cache import cached_plan
 
-            return cached_plan(
-                self.plan_cache,
-                planner,
-                scenario,
-                env.spline,
-                final_time=final_time,
-                num_intervals=num_intervals,
-                fit=str(env.config["fit"]),
-            )
-        return planner.plan(
+        return cached_plan(
+            self.plan_cache,
+            planner,
+            scenario,
             env.spline,
-            scenario.start,
-            scenario.goal,
             final_time=final_time,
             num_intervals=num_intervals,
-            traversability_map=scenario.map,
         )
 
     def plan(self, env: Any, allow_turn: bool = True) -> PlanResult:

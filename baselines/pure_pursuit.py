@@ -144,10 +144,12 @@ class PurePursuitAgent(PrivilegedAgent):
         if abs(alpha) > 0.5 * math.pi:
             return np.array([0.0, math.copysign(limits.omega_max, alpha)])
         curvature = 2.0 * math.sin(alpha) / max(distance, 1e-6)
-        ahead = (self._arc >= s) & (self._arc <= s + self.preview)
+        # the path from the closest point to ``preview`` metres on (never empty: it holds
+        # the closest point itself; the arc is non-decreasing)
+        ahead_end = int(np.searchsorted(self._arc, s + self.preview, side="right"))
         speed = min(
             float(limits.speed_limit(env.spline.value_at(state[0], state[1]) + self._margin)),
-            float(self._limit_along[ahead].min()) if ahead.any() else limits.max_speed,
+            float(self._limit_along[self._closest : ahead_end].min()),
             limits.omega_max / max(abs(curvature), 1e-9),
             self.arrival_gain * max(self._arc[-1] - s, distance),
         )

@@ -7,7 +7,7 @@ from enum import Enum
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
     from trav_env.maps import Terrain
@@ -129,6 +129,15 @@ class PlanResult:
             "min_margins": {k: float(np.min(v)) for k, v in self.margins.items()},
             "settings": self.settings,
         }
+
+    def at(self, time: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(states (..., 3), controls (..., 2))`` at ``time`` seconds: states linear between
+        nodes, controls first-order hold; held at the first and last nodes outside
+        ``[t_0, t_N]``."""
+        t = np.clip(np.asarray(time, dtype=float), self.t[0], self.t[-1])
+        states = np.stack([np.interp(t, self.t, self.X[:, i]) for i in range(3)], axis=-1)
+        controls = np.stack([np.interp(t, self.t, self.U[:, i]) for i in range(2)], axis=-1)
+        return states, controls
 
     def dense_trajectory(
         self, substeps: int = 20

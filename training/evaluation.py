@@ -121,9 +121,8 @@ def _plan_deviation(
 ) -> float:
     """``max |p(t) - X(t)|`` over the driven samples within the plan's time span, metres."""
     within = times <= plan.t[-1] + 1e-9
-    px = np.interp(times[within], plan.t, plan.X[:, 0])
-    py = np.interp(times[within], plan.t, plan.X[:, 1])
-    return float(np.max(np.hypot(driven[within, 0] - px, driven[within, 1] - py)))
+    planned, _ = plan.at(times[within])
+    return float(np.max(np.hypot(*(driven[within, :2] - planned[:, :2]).T)))
 
 
 def run_episode(

@@ -281,20 +281,33 @@ def planner_settings(planner: Any) -> dict[str, Any]:
 
 
 def cached_plan(
-    cache: PlanCache,
+    cache: PlanCache | None,
     planner: Any,
     scenario: Any,
     spline: Any,
     *,
     final_time: float,
     num_intervals: int,
-    fit: str,
 ) -> PlanResult:
-    """SCvx's plan of ``scenario`` on ``spline`` for ``(final_time, num_intervals)``, cached.
+    """SCvx's plan of ``scenario`` on ``spline`` for ``(final_time, num_intervals)``, from
+    ``cache`` (planned and stored on a miss; planned directly without a cache).
 
     The key covers the map, start, goal, the planner's settings, ``final_time``,
-    ``num_intervals``, the spline ``fit`` and the package version (a new release replans).
+    ``num_intervals``, the spline's fit and the package version (a new release replans).
     """
+
+    def plan() -> PlanResult:
+        return planner.plan(
+            spline,
+            scenario.start,
+            scenario.goal,
+            final_time=float(final_time),
+            num_intervals=int(num_intervals),
+            traversability_map=scenario.map,
+        )
+
+    if cache is None:
+        return plan()
     from trav_env import __version__
 
     settings = {
@@ -302,17 +315,7 @@ def cached_plan(
         "planner": planner_settings(planner),
         "final_time": float(final_time),
         "num_intervals": int(num_intervals),
-        "fit": fit,
+        "fit": spline.fit,
     }
     key = plan_key(scenario.map, scenario.start, scenario.goal, settings)
-    return cache.get_or_plan(
-        key,
-        lambda: planner.plan(
-            spline,
-            scenario.start,
-            scenario.goal,
-            final_time=float(final_time),
-            num_intervals=int(num_intervals),
-            traversability_map=scenario.map,
-        ),
-    )
+    return cache.get_or_plan(key, plan)

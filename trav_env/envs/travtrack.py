@@ -235,11 +235,7 @@ class TravTrackEnv(TravNavEnv):
         """
         if self.reference is None:
             raise RuntimeError("call reset() before reference_at()")
-        plan = self.reference
-        t = np.clip(np.asarray(time, dtype=float), plan.t[0], plan.t[-1])
-        states = np.stack([np.interp(t, plan.t, plan.X[:, i]) for i in range(3)], axis=-1)
-        controls = np.stack([np.interp(t, plan.t, plan.U[:, i]) for i in range(2)], axis=-1)
-        return states, controls
+        return self.reference.at(time)
 
     # ------------------------------------------------------------------ gym API
 
