@@ -307,6 +307,7 @@ class TravNavEnv(gym.Env):
             )
         )
         self._paper: Scenario | None = None
+        self._spline_map: TraversabilityMap | None = None
         self._renderer = None
         self._window = None
         self.scenario: Scenario | None = None
@@ -354,7 +355,10 @@ class TravNavEnv(gym.Env):
     ) -> tuple[Any, dict[str, Any]]:
         super().reset(seed=seed)
         self.scenario = self._make_scenario(options or {})
-        self.spline = BSplineSurface.from_map(self.scenario.map, fit=self.config["fit"])
+        if self.spline is None or self._spline_map is not self.scenario.map:
+            # a map is immutable: its spline is rebuilt only for a new map
+            self.spline = BSplineSurface.from_map(self.scenario.map, fit=self.config["fit"])
+            self._spline_map = self.scenario.map
         start, goal = self.scenario.start, self.scenario.goal
         self._x, self._y, self._theta = float(start[0]), float(start[1]), float(start[2])
         self._goal_x, self._goal_y = float(goal[0]), float(goal[1])
