@@ -22,7 +22,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from trav_env.maps import TraversabilityMap
 
-__all__ = ["NEIGHBOURS", "astar_path", "edge_cost", "grid_graph"]
+__all__ = ["NEIGHBOURS", "GridSearch", "astar_path", "edge_cost", "grid_graph"]
 
 #: the 8 grid moves ``(di, dj)``
 NEIGHBOURS: tuple[tuple[int, int], ...] = (
@@ -96,6 +96,76 @@ def _nearest_node(
     )
 
 
+class GridSearch:
+    """The graph of a map's free nodes (:func:`grid_graph`), built once, and minimum-cost
+    paths on it (:meth:`path`): searches from many starts and goals on one map share it.
+
+    Args:
+        traversability_map: the grid (its values are read-only, so the graph stays valid).
+        forbidden_above: nodes with ``T`` above this are forbidden.
+        length_weight: cost per metre on top of ``T`` per metre; positive.
+
+    Raises:
+        ValueError: for a non-positive ``length_weight``.
+    """
+
+    def __init__(
+        self,
+        traversability_map: TraversabilityMap,
+        forbidden_above: float,
+        *,
+        length_weight: float = 1.0,
+    ) -> None:
+        if not (math.isfinite(length_weight) and length_weight > 0):
+            raise ValueError(f"length_weight must be positive, got {length_weight!r}")
+        self.map = traversability_map
+        self.forbidden_above = float(forbidden_above)
+        self.length_weight = float(length_weight)
+        self._free = traversability_map.values <= forbidden_above
+        self._graph = grid_graph(
+            traversability_map.values, traversability_map.h, self._free, length_weight
+        )
+
+    def path(self, start_xy: ArrayLike, goal_xy: ArrayLike) -> NDArray[np.float64]:
+        """Minimum-cost 8-connected grid path from ``start_xy`` to ``goal_xy`` (metres).
+
+        Start and goal snap to their nearest grid nodes; the returned waypoints, shape
+        ``(K, 2)`` in metres, begin at ``start_xy`` and end at ``goal_xy`` exactly, with the
+        grid nodes of the path in between.
+
+        Raises:
+            ValueError: for a start or goal out of bounds or on a forbidden node, or when
+                no path exists.
+        """
+        grid = self.map
+        values = grid.values
+        ny = values.shape[1]
+        si, sj = _nearest_node(grid, start_xy, "start")
+        gi, gj = _nearest_node(grid, goal_xy, "goal")
+        for label, (i, j) in (("start", (si, sj)), ("goal", (gi, gj))):
+            if not self._free[i, j]:
+                raise ValueError(
+                    f"{label} node ({i}, {j}) has T = {values[i, j]:.3f} > forbidden_above = "
+                    f"{self.forbidden_above:g}"
+                )
+        start, goal = si * ny + sj, gi * ny + gj
+        distance, predecessor = dijkstra(self._graph, indices=start, return_predecessors=True)
+        if not np.isfinite(distance[goal]):
+            raise ValueError(
+                f"no path from {tuple(np.asarray(start_xy, float))} to "
+                f"{tuple(np.asarray(goal_xy, float))} "
+                f"through nodes with T <= {self.forbidden_above:g}"
+            )
+        nodes = [goal]
+        while nodes[-1] != start:
+            nodes.append(int(predecessor[nodes[-1]]))
+        idx = np.array(nodes[::-1])
+        path = np.column_stack([grid.x[idx // ny], grid.y[idx % ny]])
+        path[0] = np.asarray(start_xy, dtype=float)
+        path[-1] = np.asarray(goal_xy, dtype=float)
+        return path
+
+
 def astar_path(
     traversability_map: TraversabilityMap,
     start_xy: ArrayLike,
@@ -104,43 +174,12 @@ def astar_path(
     *,
     length_weight: float = 1.0,
 ) -> NDArray[np.float64]:
-    """Minimum-cost 8-connected grid path from ``start_xy`` to ``goal_xy`` (metres).
-
-    Start and goal snap to their nearest grid nodes; the returned waypoints, shape
-    ``(K, 2)`` in metres, begin at ``start_xy`` and end at ``goal_xy`` exactly, with the
-    grid nodes of the path in between.
+    """Minimum-cost 8-connected grid path from ``start_xy`` to ``goal_xy`` (metres): one
+    :meth:`GridSearch.path` (build a :class:`GridSearch` to search one map many times).
 
     Raises:
         ValueError: for a start or goal out of bounds or on a forbidden node, a
             non-positive ``length_weight``, or when no path exists.
     """
-    if not (math.isfinite(length_weight) and length_weight > 0):
-        raise ValueError(f"length_weight must be positive, got {length_weight!r}")
-    values = traversability_map.values
-    ny = values.shape[1]
-    free = values <= forbidden_above
-    si, sj = _nearest_node(traversability_map, start_xy, "start")
-    gi, gj = _nearest_node(traversability_map, goal_xy, "goal")
-    for label, (i, j) in (("start", (si, sj)), ("goal", (gi, gj))):
-        if not free[i, j]:
-            raise ValueError(
-                f"{label} node ({i}, {j}) has T = {values[i, j]:.3f} > forbidden_above = "
-                f"{forbidden_above:g}"
-            )
-    graph = grid_graph(values, traversability_map.h, free, length_weight)
-    start, goal = si * ny + sj, gi * ny + gj
-    distance, predecessor = dijkstra(graph, indices=start, return_predecessors=True)
-    if not np.isfinite(distance[goal]):
-        raise ValueError(
-            f"no path from {tuple(np.asarray(start_xy, float))} to "
-            f"{tuple(np.asarray(goal_xy, float))} "
-            f"through nodes with T <= {forbidden_above:g}"
-        )
-    nodes = [goal]
-    while nodes[-1] != start:
-        nodes.append(int(predecessor[nodes[-1]]))
-    idx = np.array(nodes[::-1])
-    path = np.column_stack([traversability_map.x[idx // ny], traversability_map.y[idx % ny]])
-    path[0] = np.asarray(start_xy, dtype=float)
-    path[-1] = np.asarray(goal_xy, dtype=float)
-    return path
+    search = GridSearch(traversability_map, forbidden_above, length_weight=length_weight)
+    return search.path(start_xy, goal_xy)

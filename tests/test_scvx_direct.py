@@ -44,7 +44,7 @@ def _set_reference(sub, problem, X, U, radius):
     disc = Discretizer(problem.model, problem.final_time / problem.num_intervals)
     sub.set_bounds(problem)
     sub.set_reference(problem, X, U, disc.linearize(X, U))
-    sub.set_radius(problem, radius)
+    sub.set_radius(radius)
 
 
 def _cvxpy_data(problem):
@@ -94,7 +94,8 @@ def test_solves_updated_in_place_match_cvxpy_solve(case):
         # cvxpy evaluates the objective and the constraints at the values written back
         assert float(sub.problem.objective.value) == pytest.approx(direct.objective, rel=1e-7)
         assert max(float(np.max(con.violation())) for con in sub.problem.constraints) < 1e-6
-        assert direct.slack_norm == pytest.approx(float(sub.terms.slack.value), abs=1e-12)
+        slack_norm = sum(float(np.abs(v.value).sum()) for v in sub.terms.slacks)
+        assert direct.slack_norm == pytest.approx(slack_norm, abs=1e-12)
         with_cvxpy = sub.solve(("CLARABEL",), "cvxpy")
         assert direct.objective == pytest.approx(with_cvxpy.objective, rel=1e-6)
         # the costs are strictly convex in U (X and V need not be unique: L1 terms)

@@ -75,7 +75,7 @@ class AvoidObstacle:
             penalty=self.weight * cp.sum(slack),
             constraints=constraints,
             parameters=p,
-            slack=cp.sum(slack),
+            slacks=(slack,),
         )
 
     def assign(self, parameters, X, U):

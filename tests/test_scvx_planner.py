@@ -190,7 +190,7 @@ def test_direct_clarabel_matches_cvxpy(initial_control, paper, paper_spline):
     disc = Discretizer(problem.model, problem.final_time / 40)
     sub.set_bounds(problem)
     sub.set_reference(problem, X, U, disc.linearize(X, U))
-    sub.set_radius(problem, 0.3)
+    sub.set_radius(0.3)
     direct = sub.solve(("CLARABEL",), "direct")
     through_cvxpy = sub.solve(("CLARABEL",), "cvxpy")
     assert direct.objective == pytest.approx(through_cvxpy.objective, rel=1e-6)
@@ -434,7 +434,7 @@ def test_unconverged_first_phase_falls_back_to_the_initial_trajectory(paper, pap
     assert report["iterations"] == 1 and not report["used"]
     assert report["status"] == "max_iterations"
     assert cut.converged and cut.iterations == plain.iterations + 1
-    # equal to the solver's accuracy (Clarabel, updated in place, keeps the scaling of the
-    # first subproblem it solved: two planners differ by ~1e-7)
-    assert np.abs(cut.X - plain.X).max() < 1e-5 and np.abs(cut.U - plain.U).max() < 1e-5
-    assert cut.cost == pytest.approx(plain.cost, rel=1e-7)
+    # equal to the solver's accuracy (solver_tolerance 1e-6; Clarabel, updated in place,
+    # keeps the scaling of the first subproblem it solved: two planners differ by ~1e-4)
+    assert np.abs(cut.X - plain.X).max() < 5e-4 and np.abs(cut.U - plain.U).max() < 5e-4
+    assert cut.cost == pytest.approx(plain.cost, rel=1e-6)

@@ -179,7 +179,7 @@ def test_subproblem_has_the_plain_formulations_optimum(
         lin = disc.linearize(X, U)
         sub.set_reference(problem, X, U, lin)
         for radius in (1.0, 0.3, 0.03):
-            sub.set_radius(problem, radius)
+            sub.set_radius(radius)
             plain.set(problem, X, U, lin, radius, sub.terms.parameters)
             plain.problem.solve(solver=cp.CLARABEL, **TIGHT)
             assert plain.problem.status == cp.OPTIMAL
@@ -193,7 +193,8 @@ def test_subproblem_has_the_plain_formulations_optimum(
             tol = 1e-5 if np.abs(plain.V.value).max() < 1e-7 else 1e-4
             assert np.abs(sub.X.value - plain.X.value).max() < tol
             assert np.abs(sub.V.value - plain.V.value).max() < tol
-            assert float(sub.terms.slack.value) == pytest.approx(float(plain.slack.value), abs=1e-6)
+            slack_norm = sum(float(np.abs(v.value).sum()) for v in sub.terms.slacks)
+            assert slack_norm == pytest.approx(float(plain.slack.value), abs=1e-6)
             # the dynamics multipliers need not be unique (V = 0 at the kink of |V|): their
             # largest magnitude, the algorithm's merit weight, is
             multipliers = np.column_stack([con.dual_value for con in plain.dynamics])

@@ -28,7 +28,7 @@ from cvxpy.lin_ops.lin_op import CONSTANT_ID
 from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import dims_to_solver_cones
 from numpy.typing import NDArray
 
-__all__ = ["CLARABEL_SETTINGS", "ClarabelDirect", "DirectSolution"]
+__all__ = ["CLARABEL_SETTINGS", "TOLERANCE_SETTINGS", "ClarabelDirect", "DirectSolution"]
 
 #: Clarabel settings of :class:`ClarabelDirect`; the others are Clarabel's defaults
 #: (tolerances 1e-8 included). Iterative refinement is off. Measured on the SCvx
@@ -51,6 +51,9 @@ __all__ = ["CLARABEL_SETTINGS", "ClarabelDirect", "DirectSolution"]
 CLARABEL_SETTINGS: dict[str, Any] = {"verbose": False, "iterative_refinement_enable": False}
 
 _SOLVED = ("Solved", "AlmostSolved")
+
+#: the Clarabel settings a solve's ``tolerance`` sets
+TOLERANCE_SETTINGS = ("tol_feas", "tol_gap_abs", "tol_gap_rel")
 
 
 @dataclass
@@ -96,7 +99,8 @@ class ClarabelDirect:
     """
 
     def __init__(self, problem: cp.Problem, settings: dict[str, Any] | None = None) -> None:
-        self.settings = self._settings({**CLARABEL_SETTINGS, **(settings or {})})
+        self._values = {**CLARABEL_SETTINGS, **(settings or {})}
+        self.settings = self._settings(self._values)
         if not problem.is_dpp():
             raise ValueError("ClarabelDirect needs a DPP problem")
         unset = [p.name() for p in problem.parameters() if p.value is None]
@@ -170,6 +174,7 @@ class ClarabelDirect:
                 indices = (varying[lo:hi] - block.start).tolist()
                 self._updates.append((name, indices, slice(int(lo), int(hi))))
         self._solver: Any = None
+        self._tolerance: float | None = None  # the kept solver's, None: the settings'
 
     @staticmethod
     def _settings(values: dict[str, Any]) -> Any:
@@ -215,20 +220,38 @@ class ClarabelDirect:
 
     # -- solving --------------------------------------------------------------------------
 
-    def solve(self) -> DirectSolution | None:
+    def _settings_for(self, tolerance: float | None) -> Any:
+        """The settings with :data:`TOLERANCE_SETTINGS` set to ``tolerance`` (None: as they
+        are)."""
+        if tolerance is None:
+            return self.settings
+        return self._settings({**self._values, **dict.fromkeys(TOLERANCE_SETTINGS, tolerance)})
+
+    def solve(self, tolerance: float | None = None) -> DirectSolution | None:
         """Solve for the parameters' current values; None if Clarabel reports neither
-        ``Solved`` nor ``AlmostSolved``, with the settings and then with its defaults."""
+        ``Solved`` nor ``AlmostSolved``, with the settings and then with its defaults.
+
+        Args:
+            tolerance: Clarabel's feasibility and duality-gap tolerances
+                (:data:`TOLERANCE_SETTINGS`) for this solve; None: the settings' (Clarabel's
+                default 1e-8 unless set).
+        """
+        if tolerance is not None and not (np.isfinite(tolerance) and tolerance > 0):
+            raise ValueError(f"tolerance must be a positive number, got {tolerance!r}")
         solver = self._solver
         if solver is None:
             P, q, offset, A, b = self.problem_data()
-            solver = clarabel.DefaultSolver(P, q, A, b, self._cones, self.settings)
+            solver = clarabel.DefaultSolver(P, q, A, b, self._cones, self._settings_for(tolerance))
             # updates are refused if presolve dropped rows: then a new solver every solve
             if solver.is_data_update_allowed():
-                self._solver = solver
+                self._solver, self._tolerance = solver, tolerance
         else:
             data = self._varying_map @ self.parameter_vector()
             offset = float(data[-1])
             solver.update(**{name: (idx, data[rows].tolist()) for name, idx, rows in self._updates})
+            if tolerance != self._tolerance:
+                solver.update(settings=self._settings_for(tolerance))
+                self._tolerance = tolerance
         result = solver.solve()
         retried = str(result.status) not in _SOLVED
         if retried:
@@ -238,8 +261,9 @@ class ClarabelDirect:
             if str(result.status) not in _SOLVED:
                 return None
         return DirectSolution(
-            x=np.array(result.x),
-            z=np.array(result.z),
+            # lists from Clarabel: dtype=float converts them twice as fast as inferring it
+            x=np.asarray(result.x, dtype=float),
+            z=np.asarray(result.z, dtype=float),
             objective=float(result.obj_val) + offset,
             status=str(result.status),
             iterations=int(result.iterations),

@@ -57,6 +57,11 @@ class DiscreteLinearization:
     z: NDArray[np.float64]
     propagated: NDArray[np.float64]
 
+    def defects(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Nonlinear defects ``X[k+1] - flow_k`` of the reference ``X (N+1, n)`` this
+        linearisation is about, shape ``(N, n)`` (:meth:`Discretizer.defects`)."""
+        return X[1:] - self.propagated
+
 
 class Discretizer:
     """FOH (default) or ZOH discretisation of a :class:`~trav_env.dynamics.VehicleModel`.
@@ -151,12 +156,8 @@ class Discretizer:
         A = np.ascontiguousarray(sens[:, :, :n])
         B = np.ascontiguousarray(sens[:, :, n : n + m])
         C = np.ascontiguousarray(sens[:, :, n + m :])
-        z = (
-            propagated
-            - np.einsum("kij,kj->ki", A, X[:-1])
-            - np.einsum("kij,kj->ki", B, u0)
-            - np.einsum("kij,kj->ki", C, u1)
-        )
+        # z = flow - A x_k - B u_k - C u_{k+1}, the three products as one
+        z = propagated - np.einsum("kij,kj->ki", sens, np.hstack([X[:-1], u0, u1]))
         return DiscreteLinearization(A=A, B=B, C=C, z=z, propagated=propagated)
 
     def _integrate_sensitivities(

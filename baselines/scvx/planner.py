@@ -11,7 +11,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.astar import astar_path
+from baselines.astar import GridSearch, astar_path
 from baselines.result import PlanResult, PlanStatus
 from baselines.scvx.algorithm import SCvxOutcome, SCvxSettings, SCvxSolver
 from baselines.scvx.traversability import (
@@ -67,6 +67,11 @@ class SCvxConfig(SCvxSettings):
         continuation_feasibility: ``defect_tolerance`` and ``constraint_tolerance`` of the
             first phase (if larger than the config's): its plan need not be feasible to
             1e-6, the second phase makes it so on the map itself. 1e-3.
+        continuation_solver_tolerance: ``solver_tolerance`` of the first phase (if larger
+            than the config's): its plan is only a starting point, and its convex solves
+            need not be accurate. 1e-3 (on the paper's scenario and 60 random ones, the same
+            second-phase plans, to 0.02 % in cost, with 20 % fewer interior-point
+            iterations in the first phase).
         continuation_max_iterations: iterations of the first phase (at most
             ``max_iterations``); one that has not converged by then hands the initial
             trajectory to the second phase. 25 (on 100 random scenarios the first phase
@@ -87,6 +92,7 @@ class SCvxConfig(SCvxSettings):
     continuation_smoothing: float = 0.3
     continuation_tolerance: float = 3e-2
     continuation_feasibility: float = 1e-3
+    continuation_solver_tolerance: float = 1e-3
     continuation_max_iterations: int = 25
     warm_start_trust_radius: float = 0.2
     limits: RobotLimits = field(default_factory=RobotLimits)
@@ -104,7 +110,11 @@ class SCvxConfig(SCvxSettings):
                 "continuation_smoothing must be a non-negative number of metres, got "
                 f"{self.continuation_smoothing!r}"
             )
-        for name in ("continuation_tolerance", "continuation_feasibility"):
+        for name in (
+            "continuation_tolerance",
+            "continuation_feasibility",
+            "continuation_solver_tolerance",
+        ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
@@ -130,7 +140,8 @@ class SCvxPlanner:
         **overrides: fields of :class:`SCvxConfig` replacing the config's.
 
     One planner keeps its convex subproblems: plans of the same ``N`` reuse the one built
-    first (only parameter values change).
+    first (only parameter values change). It also keeps the A* graph of the last map it
+    searched (:class:`~baselines.astar.GridSearch`; map values are read-only).
     """
 
     def __init__(self, config: SCvxConfig | None = None, **overrides: Any) -> None:
@@ -140,6 +151,7 @@ class SCvxPlanner:
         self.config = dataclasses.replace(base, **overrides)
         self.config.validate()
         self._solver = SCvxSolver(self.config)
+        self._grid_search: GridSearch | None = None
 
     def problem(
         self,
@@ -192,14 +204,19 @@ class SCvxPlanner:
                 if traversability_map is not None
                 else _spline_map(problem.spline)
             )
-            try:
-                path = astar_path(
-                    grid,
-                    problem.start[:2],
-                    problem.goal[:2],
-                    problem.nta_bound,
-                    length_weight=self.config.astar_length_weight,
+            search = self._grid_search
+            if (
+                search is None
+                or search.map is not grid
+                or search.forbidden_above != problem.nta_bound
+                or search.length_weight != self.config.astar_length_weight
+            ):
+                search = GridSearch(
+                    grid, problem.nta_bound, length_weight=self.config.astar_length_weight
                 )
+                self._grid_search = search
+            try:
+                path = search.path(problem.start[:2], problem.goal[:2])
             except ValueError:
                 # no grid path (e.g. the start's nearest node is in the NTA margin): SCvx
                 # may still find one from the straight line
@@ -313,6 +330,7 @@ class SCvxPlanner:
                 predicted_reduction_tolerance=c.continuation_tolerance,
                 defect_tolerance=max(c.defect_tolerance, c.continuation_feasibility),
                 constraint_tolerance=max(c.constraint_tolerance, c.continuation_feasibility),
+                solver_tolerance=max(c.solver_tolerance, c.continuation_solver_tolerance),
             ),
         )
         if first.status is PlanStatus.CONVERGED:

@@ -55,14 +55,15 @@ class SubproblemTerms:
         penalty: non-negative convex penalty of the problem's slacks (weights included).
         constraints: convex constraints and the linearised non-convex ones (with slacks).
         parameters: the problem's parameters by name; :meth:`SCPProblem.assign` sets them.
-        slack: expression of the L1 norm of the slacks, for the iteration history.
+        slacks: the slack variables; the iteration history reports the sum of their
+            magnitudes (their L1 norm).
     """
 
     cost: cp.Expression
     penalty: cp.Expression
     constraints: list[cp.Constraint]
     parameters: dict[str, cp.Parameter] = field(default_factory=dict)
-    slack: cp.Expression | None = None
+    slacks: tuple[cp.Variable, ...] = ()
 
 
 @runtime_checkable

@@ -145,6 +145,8 @@ class TraversabilityProblem:
         #: trust-region units: 1 m, 1 m, 1 rad; max_speed, omega_max
         self.state_scale = np.array([1.0, 1.0, 1.0])
         self.control_scale = np.array([self.limits.max_speed, self.limits.omega_max])
+        self._memo: tuple[BSplineSurface, NDArray[np.float64], tuple[NDArray[np.float64], ...]]
+        self._memo = (spline, np.empty((0, 3)), ())
 
     def _check_initial_control(self, control: ArrayLike | None) -> NDArray[np.float64]:
         if control is None:
@@ -301,7 +303,7 @@ class TraversabilityProblem:
             penalty=self.slack_weight * slack,
             constraints=constraints,
             parameters=p,
-            slack=slack,
+            slacks=(alpha, beta),
         )
 
     def assign(
@@ -309,33 +311,58 @@ class TraversabilityProblem:
     ) -> None:
         """Set the map's values, gradients and curvatures at the reference ``X``."""
         del U
-        t, gx, gy, hxx, hxy, hyy = self.spline.derivatives(X[:, 0], X[:, 1])
+        x, y = X[:, 0], X[:, 1]
+        t, gx, gy, hxx, hxy, hyy = self._map_at(X)
+        speed, slope, curvature = self._speed_limit_derivatives(t)
+        grad_dot_ref = gx * x + gy * y
         set_parameter(parameters["nta_bound"], self.nta_bound)
-        set_parameter(parameters["t_offset"], t - gx * X[:, 0] - gy * X[:, 1])
+        set_parameter(parameters["t_offset"], t - grad_dot_ref)
         set_parameter(parameters["grad_x"], gx)
         set_parameter(parameters["grad_y"], gy)
-        speed = self.limits.speed_limit(t + self.epsilon)
-        slope = (
-            self.limits.speed_limit(t + self.epsilon + _SLOPE_STEP)
-            - self.limits.speed_limit(t + self.epsilon - _SLOPE_STEP)
-        ) / (2.0 * _SLOPE_STEP)
-        set_parameter(parameters["speed_offset"], speed - slope * (gx * X[:, 0] + gy * X[:, 1]))
+        set_parameter(parameters["speed_offset"], speed - slope * grad_dot_ref)
         set_parameter(parameters["speed_grad_x"], slope * gx)
         set_parameter(parameters["speed_grad_y"], slope * gy)
         r, weight = self._cost_curvature(hxx, hxy, hyy)
         set_parameter(parameters["cost_curvature_x"], r[:, 0])
         set_parameter(parameters["cost_curvature_y"], r[:, 1])
-        set_parameter(parameters["cost_curvature_offset"], r[:, 0] * X[:, 0] + r[:, 1] * X[:, 1])
+        set_parameter(parameters["cost_curvature_offset"], r[:, 0] * x + r[:, 1] * y)
         weights = np.zeros(X.shape)
         weights[: self.num_intervals, :2] = weight[: self.num_intervals]  # the cost's k < N
         set_parameter(parameters["cost_curvature_weight"], weights)
         set_parameter(parameters["cost_curvature_linear"], -2.0 * weights * X)
         set_parameter(parameters["cost_curvature_constant"], float(np.sum(weights * X**2)))
         # non-negative, as the nonneg parameter requires
-        root = np.sqrt(0.5 * self._speed_curvature(t, gx, gy, hxx, hxy, hyy))
+        root = np.sqrt(0.5 * _lowest_curvature(slope, curvature, gx, gy, hxx, hxy, hyy))
         set_parameter(parameters["speed_curvature"], root)
-        set_parameter(parameters["speed_curvature_x"], root * X[:, 0])
-        set_parameter(parameters["speed_curvature_y"], root * X[:, 1])
+        set_parameter(parameters["speed_curvature_x"], root * x)
+        set_parameter(parameters["speed_curvature_y"], root * y)
+
+    def _speed_limit_derivatives(
+        self, t: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``v = speed_limit(t + epsilon)`` (m/s), its slope ``v'`` and curvature ``v''`` in
+        ``T``, from one call of :meth:`RobotLimits.speed_limit` (the one implementation of
+        eq. (9)): ``v'`` by a central difference of half-step ``_SLOPE_STEP``; ``v''`` by a
+        central difference of step ``_CURVATURE_STEP`` on the decreasing branch (zero where
+        ``t + epsilon <= tau0``, where the limit is flat)."""
+        level = t + self.epsilon
+        on_branch = level > self.limits.tau0
+        at = np.maximum(level, self.limits.tau0 + 2.0 * _CURVATURE_STEP)
+        values = self.limits.speed_limit(
+            np.stack(
+                [
+                    level,
+                    level + _SLOPE_STEP,
+                    level - _SLOPE_STEP,
+                    at - _CURVATURE_STEP,
+                    at,
+                    at + _CURVATURE_STEP,
+                ]
+            )
+        )
+        slope = (values[1] - values[2]) / (2.0 * _SLOPE_STEP)
+        second = (values[5] - 2.0 * values[4] + values[3]) / _CURVATURE_STEP**2
+        return values[0], slope, np.where(on_branch, second, 0.0)
 
     @staticmethod
     def _cost_curvature(
@@ -346,69 +373,57 @@ class TraversabilityProblem:
         of ``M`` (its larger diagonal entry) over the square root of that entry, ``w`` the
         Schur complement on the other coordinate (``w`` zero at the pivot); shapes
         ``(K, 2)``, 1/m. cvxpy puts ``w`` straight into the quadratic objective (no
-        auxiliary variable, as the cross term of ``r`` needs)."""
-        hessian = np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)
-        eigenvalues, eigenvectors = np.linalg.eigh(hessian)
-        half = 0.5 * np.einsum(
-            "kij,kj,klj->kil", eigenvectors, np.maximum(eigenvalues, 0.0), eigenvectors
+        auxiliary variable, as the cross term of ``r`` needs).
+
+        In closed form: with eigenvalues ``high >= low``, ``H+`` is ``H`` if ``low >= 0``,
+        zero if ``high <= 0``, else ``high (H - low I) / (high - low)``.
+        """
+        mean = 0.5 * (hxx + hyy)
+        radius = np.hypot(0.5 * (hxx - hyy), hxy)
+        high, low = mean + radius, mean - radius
+        indefinite = (low < 0.0) & (high > 0.0)
+        # the factor of H - shift I making H+ (radius > 0 where indefinite), halved: M
+        factor = np.where(
+            low >= 0.0,
+            0.5,
+            np.where(indefinite, 0.5 * high / np.where(indefinite, 2.0 * radius, 1.0), 0.0),
         )
-        nodes = np.arange(half.shape[0])
-        pivot = np.where(half[:, 0, 0] >= half[:, 1, 1], 0, 1)
-        other = 1 - pivot
-        m_pp, m_pq = half[nodes, pivot, pivot], half[nodes, pivot, other]
+        shift = np.where(indefinite, low, 0.0)
+        m_xx, m_yy, m_xy = factor * (hxx - shift), factor * (hyy - shift), factor * hxy
+        pivot_x = m_xx >= m_yy
+        m_pp = np.where(pivot_x, m_xx, m_yy)
+        m_qq = np.where(pivot_x, m_yy, m_xx)
         # M_pp = 0 only for M = 0 (positive semidefinite, M_pp the larger diagonal entry)
         inverse_root = np.divide(1.0, np.sqrt(m_pp), out=np.zeros_like(m_pp), where=m_pp > 0)
-        r = np.zeros((half.shape[0], 2))
-        r[nodes, pivot] = m_pp * inverse_root
-        r[nodes, other] = m_pq * inverse_root
-        weight = np.zeros((half.shape[0], 2))
-        weight[nodes, other] = np.maximum(
-            half[nodes, other, other] - (m_pq * inverse_root) ** 2, 0.0
-        )
+        r_p, r_q = m_pp * inverse_root, m_xy * inverse_root
+        w_q = np.maximum(m_qq - r_q**2, 0.0)
+        r = np.column_stack([np.where(pivot_x, r_p, r_q), np.where(pivot_x, r_q, r_p)])
+        weight = np.column_stack([np.where(pivot_x, 0.0, w_q), np.where(pivot_x, w_q, 0.0)])
         return r, weight
 
-    def _speed_curvature(
-        self,
-        t: NDArray[np.float64],
-        gx: NDArray[np.float64],
-        gy: NDArray[np.float64],
-        hxx: NDArray[np.float64],
-        hxy: NDArray[np.float64],
-        hyy: NDArray[np.float64],
-    ) -> NDArray[np.float64]:
-        """``c_k = max(0, -lambda_min)`` of the Hessian in ``(x, y)`` of
-        ``v(T~(x, y) + epsilon)``, ``v'' grad T grad T^T + v' H_T``, from ``T~``'s value,
-        gradient and Hessian at each reference node; 1/(m s).
-
-        ``v'`` and ``v''`` are central differences of :meth:`RobotLimits.speed_limit` on its
-        decreasing branch (both zero where ``T~ + epsilon <= tau0``, where the limit is flat).
-        """
-        level = t + self.epsilon
-        on_branch = level > self.limits.tau0
-        at = np.maximum(level, self.limits.tau0 + 2.0 * _CURVATURE_STEP)
-        v_minus, v_mid, v_plus = (
-            self.limits.speed_limit(at + d) for d in (-_CURVATURE_STEP, 0.0, _CURVATURE_STEP)
-        )
-        first = np.where(on_branch, (v_plus - v_minus) / (2.0 * _CURVATURE_STEP), 0.0)
-        second = np.where(on_branch, (v_plus - 2.0 * v_mid + v_minus) / _CURVATURE_STEP**2, 0.0)
-        a = second * gx * gx + first * hxx
-        b = second * gx * gy + first * hxy
-        c = second * gy * gy + first * hyy
-        lowest = 0.5 * (a + c) - np.sqrt(0.25 * (a - c) ** 2 + b * b)
-        return np.maximum(-lowest, 0.0)
+    def _map_at(self, X: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """``T~`` and its derivatives at ``X``'s nodes (:meth:`BSplineSurface.derivatives`),
+        kept for the last ``X`` and spline: SCvx evaluates a candidate's cost and violations,
+        then linearises about it if accepted, all at the same nodes."""
+        spline, nodes, values = self._memo
+        if spline is self.spline and nodes.shape == X.shape and (nodes == X).all():
+            return values
+        values = self.spline.derivatives(X[:, 0], X[:, 1])
+        self._memo = (self.spline, np.array(X, dtype=float), values)
+        return values
 
     # -- the nonlinear problem ------------------------------------------------------------
 
     def cost(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> float:
         """The paper's objective ``sum_{k<N} u1^2 + u2^2 + T~(x_k, y_k)``."""
         num = self.num_intervals
-        t = self.spline.value(X[:num, 0], X[:num, 1])
+        t = self._map_at(X)[0][:num]
         return float(np.sum(U[:num] ** 2) + np.sum(t))
 
     def violations(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> tuple[float, float]:
         """``(penalty, largest)`` at ``(X, U)``: ``slack_weight`` times the L1 violation of
         (13) and (14), and the largest violation of either, with the map's values at ``X``."""
-        t = self.spline.value(X[:, 0], X[:, 1])
+        t = self._map_at(X)[0]
         nta = np.maximum(t - self.nta_bound, 0.0)
         speed = np.maximum(U[:, 0] - self.limits.speed_limit(t + self.epsilon), 0.0)
         penalty = self.slack_weight * float(nta.sum() + speed.sum())
@@ -497,6 +512,25 @@ class TraversabilityProblem:
             "limits": self.limits.as_dict(),
             "fit": self.spline.fit,
         }
+
+
+def _lowest_curvature(
+    slope: NDArray[np.float64],
+    curvature: NDArray[np.float64],
+    gx: NDArray[np.float64],
+    gy: NDArray[np.float64],
+    hxx: NDArray[np.float64],
+    hxy: NDArray[np.float64],
+    hyy: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """``c_k = max(0, -lambda_min)`` of the Hessian in ``(x, y)`` of ``v(T~(x, y) + epsilon)``,
+    ``v'' grad T grad T^T + v' H_T``, from the speed limit's slope ``v'`` and curvature
+    ``v''`` and ``T~``'s gradient and Hessian at each reference node; 1/(m s)."""
+    a = curvature * gx * gx + slope * hxx
+    b = curvature * gx * gy + slope * hxy
+    c = curvature * gy * gy + slope * hyy
+    lowest = 0.5 * (a + c) - np.hypot(0.5 * (a - c), b)
+    return np.maximum(-lowest, 0.0)
 
 
 def _nearest_turn(angle: float, reference: float) -> float:
