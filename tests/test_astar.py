@@ -10,7 +10,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-from baselines.astar import astar_path, grid_graph
+from baselines.astar import GridSearch, astar_path, grid_graph
 from trav_env.maps import TraversabilityMap
 
 
@@ -141,3 +141,29 @@ def test_astar_start_and_goal_on_the_same_node() -> None:
     tmap = _grid_map(np.zeros((4, 4)), h=1.0)
     path = astar_path(tmap, (1.1, 0.9), (0.9, 1.2), 0.5)
     assert path.shape == (1, 2) and np.allclose(path[0], (0.9, 1.2))
+
+
+def test_one_grid_search_serves_many_queries() -> None:
+    """A GridSearch built once gives the optimal path (the brute-force cost) for every start
+    and goal, and raises like astar_path for forbidden or unreachable ones."""
+    rng = np.random.default_rng(3)
+    values = rng.uniform(0.0, 1.0, size=(12, 9))
+    tmap = _grid_map(values)
+    search = GridSearch(tmap, 0.8, length_weight=0.5)
+    free = np.argwhere(values <= 0.8)
+    for _ in range(10):
+        a, b = free[rng.choice(len(free), size=2, replace=False)]
+        start, goal = (tmap.x[a[0]], tmap.y[a[1]]), (tmap.x[b[0]], tmap.y[b[1]])
+        expected = _brute_force_cost(values, tmap.h, 0.8, a, b, 0.5)
+        if not np.isfinite(expected):
+            with pytest.raises(ValueError, match="no path"):
+                search.path(start, goal)
+            continue
+        path = search.path(start, goal)
+        assert _path_cost(path, tmap, 0.5) == pytest.approx(expected, rel=1e-12)
+        assert np.array_equal(path, astar_path(tmap, start, goal, 0.8, length_weight=0.5))
+    i, j = np.argwhere(values > 0.8)[0]
+    with pytest.raises(ValueError, match="forbidden_above"):
+        search.path((tmap.x[i], tmap.y[j]), (tmap.x[a[0]], tmap.y[a[1]]))
+    with pytest.raises(ValueError, match="length_weight"):
+        GridSearch(tmap, 0.8, length_weight=-1.0)

@@ -245,6 +245,8 @@ def test_bench_planner_prints_json(capsys):
         assert {"cold_s", "warm_s", "iterations", "cost"} <= set(entry)
         assert entry["cold_s"] > 0 and entry["warm_s"] > 0 and entry["iterations"] >= 1
     assert report["ratio"] == pytest.approx(report["scvx"]["warm_s"] / report["ipopt"]["warm_s"])
+    low, middle, high = report["ratio_quartiles"]
+    assert low <= middle <= high and low > 0
     gap = (report["scvx"]["cost"] - report["ipopt"]["cost"]) / report["ipopt"]["cost"]
     assert report["cost_gap"] == pytest.approx(gap)
     polished = report["ipopt_from_scvx"]

@@ -157,3 +157,39 @@ def test_bad_problems_raise():
     problem, _, _ = _tiny_problem()
     with pytest.raises(ValueError, match="not_a_setting"):
         ClarabelDirect(problem, {"not_a_setting": 1})
+
+
+def test_solve_tolerance_loosens_the_solve_and_is_restored():
+    """A loose ``tolerance`` takes fewer interior-point iterations and lands within it of the
+    accurate optimum; the settings' tolerance comes back with ``None``."""
+    sub, problem, X, U = _double_integrator_subproblem()
+    _set_reference(sub, problem, X, U, 1.0)
+    direct = ClarabelDirect(sub.problem)
+    accurate = direct.solve()
+    loose = direct.solve(1e-3)
+    assert loose.iterations < accurate.iterations
+    assert loose.objective == pytest.approx(accurate.objective, rel=1e-2)
+    again = direct.solve()
+    assert again.iterations == accurate.iterations
+    assert again.objective == pytest.approx(accurate.objective, rel=1e-9)
+    # a fresh solver built with a tolerance solves alike
+    assert ClarabelDirect(sub.problem).solve(1e-3).iterations == loose.iterations
+    for bad in (0.0, -1e-3, float("nan")):
+        with pytest.raises(ValueError, match="tolerance"):
+            direct.solve(bad)
+
+
+def test_loose_solutions_are_projected_onto_the_bounds():
+    """The subproblem's solution satisfies the problem's bounds and fixed entries exactly,
+    whatever the solver's tolerance."""
+    sub, problem, X, U = _traversability_subproblem()
+    _set_reference(sub, problem, X, U, 1.0)
+    solution = sub.solve(("CLARABEL",), "direct", 1e-2)
+    X_lower, X_upper = problem.state_bounds
+    U_lower, U_upper = problem.control_bounds
+    assert np.array_equal(np.clip(solution.X, X_lower, X_upper), solution.X)
+    assert np.array_equal(np.clip(solution.U, U_lower, U_upper), solution.U)
+    assert np.array_equal(solution.X[0], problem.start)
+    assert np.array_equal(solution.X[-1], problem.goal)
+    assert np.array_equal(solution.U[0], problem.initial_control)
+    assert np.array_equal(solution.U[-1], np.zeros(2))

@@ -167,3 +167,13 @@ def test_discretizer_rejects_bad_arguments():
         Discretizer(DubinsCar(), 0.0)
     with pytest.raises(ValueError, match="substeps"):
         Discretizer(DubinsCar(), DT, substeps=0)
+
+
+@pytest.mark.parametrize("hold", ["foh", "zoh"])
+def test_linearization_defects_are_the_discretizers(hold, trajectory):
+    """The defects read from a linearisation's flow are those of Discretizer.defects."""
+    X, U = trajectory
+    disc = Discretizer(DubinsCar(), 0.2, hold)
+    moved = X + 0.01 * np.random.default_rng(5).normal(size=X.shape)
+    lin = disc.linearize(moved, U)
+    assert np.array_equal(lin.defects(moved), disc.defects(moved, U))

@@ -12,6 +12,7 @@ from baselines.result import PlanStatus
 from baselines.scvx import SCvxConfig, SCvxPlanner, set_parameter
 from baselines.scvx.discretization import Discretizer
 from trav_env.dynamics import DubinsCar
+from trav_env.maps import TraversabilityMap
 from trav_env.scenarios import PAPER
 
 EPSILON = PAPER["epsilon"]
@@ -283,6 +284,10 @@ def test_bad_input_raises_before_any_solve(paper, paper_spline):
         SCvxPlanner(continuation_smoothing=-0.1)
     with pytest.raises(ValueError, match="continuation_tolerance"):
         SCvxPlanner(continuation_tolerance=0.0)
+    for name in ("solver_tolerance", "continuation_solver_tolerance"):
+        for bad in (0.0, -1e-6, math.nan):
+            with pytest.raises(ValueError, match=name):
+                SCvxPlanner(**{name: bad})
     for bad in (0, 2.5, True):
         with pytest.raises(ValueError, match="continuation_max_iterations"):
             SCvxPlanner(continuation_max_iterations=bad)
@@ -438,3 +443,70 @@ def test_unconverged_first_phase_falls_back_to_the_initial_trajectory(paper, pap
     # keeps the scaling of the first subproblem it solved: two planners differ by ~1e-4)
     assert np.abs(cut.X - plain.X).max() < 5e-4 and np.abs(cut.U - plain.U).max() < 5e-4
     assert cut.cost == pytest.approx(plain.cost, rel=1e-6)
+
+
+def test_planner_keeps_the_grid_search_of_the_last_map(paper, paper_spline):
+    """The A* graph is built once per map (map values are read-only) and rebuilt for
+    another map or another NTA bound; plans are the same either way."""
+    planner = SCvxPlanner(max_iterations=1, continuation_smoothing=0.0)
+    problem = planner.problem(paper_spline, paper.start, paper.goal)
+    first = planner.initial_guess(problem, paper.map)
+    search = planner._grid_search
+    assert search is not None and search.map is paper.map
+    again = planner.initial_guess(problem, paper.map)
+    assert planner._grid_search is search
+    assert all(np.array_equal(a, b) for a, b in zip(first, again, strict=True))
+    other = TraversabilityMap(np.array(paper.map.values), paper.map.x, paper.map.y)
+    planner.initial_guess(problem, other)
+    assert planner._grid_search is not search and planner._grid_search.map is other
+    tighter = SCvxPlanner(epsilon=0.1, max_iterations=1)
+    tighter._grid_search = planner._grid_search
+    tighter.initial_guess(tighter.problem(paper_spline, paper.start, paper.goal), other)
+    assert tighter._grid_search.forbidden_above == pytest.approx(LIMITS.tau1 - 0.1)
+
+
+def test_map_values_follow_the_problems_spline(planner, paper, paper_spline):
+    """The problem keeps the map's values at the last nodes it evaluated; a copy of the
+    problem on another spline (the continuation's smoothed map) evaluates its own."""
+    import copy
+
+    problem = planner.problem(paper_spline, paper.start, paper.goal)
+    X, U = planner.initial_guess(problem, paper.map)
+    cost = problem.cost(X, U)
+    smooth = copy.copy(problem)
+    smooth.spline = paper_spline.smoothed(0.5)
+    expected = float(np.sum(U[:-1] ** 2) + np.sum(smooth.spline.value(X[:-1, 0], X[:-1, 1])))
+    assert smooth.cost(X, U) == pytest.approx(expected, rel=1e-12)
+    assert smooth.cost(X, U) != pytest.approx(cost, rel=1e-6)
+    moved = X.copy()
+    moved[5, 0] += 0.3  # same array shape, other nodes: evaluated anew
+    expected = float(np.sum(U[:-1] ** 2) + np.sum(paper_spline.value(moved[:-1, 0], moved[:-1, 1])))
+    assert problem.cost(moved, U) == pytest.approx(expected, rel=1e-12)
+    assert problem.cost(X, U) == pytest.approx(cost, rel=1e-15)
+
+
+def test_cost_curvature_is_half_the_psd_part_of_the_hessian():
+    """The closed-form split ``r r^T + diag(w)`` equals half the eigendecomposition's PSD part
+    for definite, indefinite, negative definite, singular and zero Hessians."""
+    from baselines.scvx.traversability import TraversabilityProblem
+
+    rng = np.random.default_rng(11)
+    H = rng.normal(scale=3.0, size=(200, 2, 2))
+    H = H + H.transpose(0, 2, 1)
+    special = np.array(
+        [
+            [[2.0, 0.0], [0.0, 1.0]],  # definite, diagonal
+            [[-2.0, 0.5], [0.5, -1.0]],  # negative definite
+            [[1.0, 1.0], [1.0, 1.0]],  # singular
+            [[0.0, 0.0], [0.0, 0.0]],  # zero
+            [[-1.0, 0.0], [0.0, 3.0]],  # indefinite, diagonal
+            [[0.0, 2.0], [2.0, 0.0]],  # indefinite, zero diagonal
+        ]
+    )
+    H = np.concatenate([H, special])
+    r, w = TraversabilityProblem._cost_curvature(H[:, 0, 0], H[:, 0, 1], H[:, 1, 1])
+    model = np.einsum("ki,kj->kij", r, r) + np.einsum("ki,ij->kij", w, np.eye(2))
+    values, vectors = np.linalg.eigh(H)
+    expected = 0.5 * np.einsum("kij,kj,klj->kil", vectors, np.maximum(values, 0.0), vectors)
+    assert np.allclose(model, expected, atol=1e-12, rtol=1e-12)
+    assert np.all(w >= 0.0)

@@ -255,7 +255,8 @@ def test_declared_bounds_give_the_constrained_problems_plan():
     X0 = (1 - s) * START + s * GOAL
     X0[1:-1, 1] += 0.05
     U0 = np.zeros((num + 1, 2))
-    settings = SCvxSettings(step_tolerance=1e-6)
+    # the two formulations have the same optimum: solved accurately, the same plan
+    settings = SCvxSettings(step_tolerance=1e-6, solver_tolerance=1e-9)
     plans = [SCvxSolver(settings).solve(p, X0, U0) for p in (as_constraints, as_bounds)]
     assert all(plan.status is PlanStatus.CONVERGED for plan in plans)
     assert plans[1].iterations == plans[0].iterations

@@ -150,7 +150,7 @@ class SCvxSettings:
     constraint_tolerance: float = 1e-6
     hold: Hold = "foh"
     substeps: int = 10
-    solver_tolerance: float = 1e-6
+    solver_tolerance: float = 1e-5
     solvers: tuple[str, ...] = ("CLARABEL", "ECOS")
     backend: Backend = "direct"
 

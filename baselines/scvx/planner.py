@@ -91,7 +91,7 @@ class SCvxConfig(SCvxSettings):
     astar_length_weight: float = 1.0
     continuation_smoothing: float = 0.3
     continuation_tolerance: float = 3e-2
-    continuation_feasibility: float = 1e-3
+    continuation_feasibility: float = 1e-1
     continuation_solver_tolerance: float = 1e-3
     continuation_max_iterations: int = 25
     warm_start_trust_radius: float = 0.2

@@ -2,9 +2,11 @@
 
 On the paper scenario (tf = 8 s, N = 40), for SCvx and for the IPOPT baseline in the
 same run: the cold time (a new planner's first plan, building its problem included),
-the warm time (median of ``--repeats`` further plans with the problem built), the
-iterations and the cost; then ``ratio = scvx warm / ipopt warm`` and ``cost_gap =
-(scvx cost - ipopt cost) / ipopt cost``. Targets (issue 3): ratio <= 0.5, |cost_gap| <=
+the warm time (median of ``--repeats`` further plans with the problem built, the two
+planners' plans alternating so that both see the same load of a shared machine), the
+iterations and the cost; then ``ratio = scvx warm / ipopt warm`` (with the quartiles of
+the per-pair ratios, a measure of the machine's noise) and ``cost_gap = (scvx cost -
+ipopt cost) / ipopt cost``. Targets (issue 3): ratio <= 0.5, |cost_gap| <=
 2 %, SCvx iterations <= 15. Both planners start from SCvx's default initialisation;
 as the problem is non-convex they may stop at different local optima, so IPOPT is also
 started from SCvx's plan (``ipopt_from_scvx``): a cost gap near 0 there says SCvx's
@@ -52,9 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--repeats",
         type=int,
-        default=5,
+        default=15,
         metavar="R",
-        help="warm plans per planner, the median is reported (default 5)",
+        help="warm plans per planner, alternating, the median is reported (default 15)",
     )
     parser.add_argument(
         "--robustness",
@@ -85,24 +87,38 @@ def _summary(result: Any) -> dict[str, Any]:
     }
 
 
-def _time_planner(
-    make_planner: Callable[[], Any], scenario: Scenario, spline: BSplineSurface, repeats: int
-) -> tuple[dict[str, Any], Any]:
-    """Cold and warm (median) times, iterations, cost and status of one planner; and its plan."""
-
-    def plan(planner: Any) -> Any:
-        return _plan(planner, scenario, spline)
-
-    t0 = time.perf_counter()
-    planner = make_planner()
-    result = plan(planner)
-    cold = time.perf_counter() - t0
-    warm = []
-    for _ in range(repeats):
+def _time_planners(
+    makers: dict[str, Callable[[], Any]], scenario: Scenario, spline: BSplineSurface, repeats: int
+) -> tuple[dict[str, dict[str, Any]], dict[str, Any], list[float]]:
+    """Each planner's cold time (a new planner's first plan), then ``repeats`` rounds of one
+    warm plan of each in turn: per planner the cold and median warm times, iterations,
+    cost and status; its last plan; and the per-round ratios of the first planner's time
+    to the second's."""
+    planners: dict[str, Any] = {}
+    plans: dict[str, Any] = {}
+    cold: dict[str, float] = {}
+    for name, make in makers.items():
         t0 = time.perf_counter()
-        result = plan(planner)
-        warm.append(time.perf_counter() - t0)
-    return {"cold_s": cold, "warm_s": statistics.median(warm), **_summary(result)}, result
+        planners[name] = make()
+        plans[name] = _plan(planners[name], scenario, spline)
+        cold[name] = time.perf_counter() - t0
+    warm: dict[str, list[float]] = {name: [] for name in makers}
+    for _ in range(repeats):
+        for name, planner in planners.items():
+            t0 = time.perf_counter()
+            plans[name] = _plan(planner, scenario, spline)
+            warm[name].append(time.perf_counter() - t0)
+    first, second = makers
+    ratios = [a / b for a, b in zip(warm[first], warm[second], strict=True)]
+    report = {
+        name: {
+            "cold_s": cold[name],
+            "warm_s": statistics.median(warm[name]),
+            **_summary(plans[name]),
+        }
+        for name in makers
+    }
+    return report, plans, ratios
 
 
 def _robustness(num_scenarios: int) -> dict[str, Any]:
@@ -141,7 +157,7 @@ def _robustness(num_scenarios: int) -> dict[str, Any]:
 def _print_tables(report: dict[str, Any], repeats: int) -> None:
     print(
         f"Planner benchmark: paper scenario, tf = {PAPER_FINAL_TIME:g} s, "
-        f"N = {PAPER['num_intervals']}, warm = median of {repeats} plans"
+        f"N = {PAPER['num_intervals']}, warm = median of {repeats} plans each, alternating"
     )
     print(
         f"{'planner':<8} {'status':<15} {'cold (s)':>9} {'warm (s)':>9} {'iterations':>10} "
@@ -153,7 +169,11 @@ def _print_tables(report: dict[str, Any], repeats: int) -> None:
             f"{name:<8} {r['status']:<15} {r['cold_s']:>9.3f} {r['warm_s']:>9.4f} "
             f"{r['iterations']:>10d} {r['cost']:>12.6f} {r['min_margin']:>11.2e}"
         )
-    print(f"ratio scvx warm / ipopt warm: {report['ratio']:.3f}   (target <= 0.5)")
+    q1, _, q3 = report["ratio_quartiles"]
+    print(
+        f"ratio scvx warm / ipopt warm: {report['ratio']:.3f}   (target <= 0.5; per-round "
+        f"ratios, quartiles: {q1:.3f} to {q3:.3f})"
+    )
     print(
         f"cost gap (scvx - ipopt) / ipopt: {100 * report['cost_gap']:+.4f} %   (target within 2 %)"
     )
@@ -208,8 +228,13 @@ def run(args: argparse.Namespace) -> int:
     spline = BSplineSurface.from_map(scenario.map)
     spline.value_and_gradient(scenario.start[:2], scenario.goal[:2])  # load numba kernels
     init = SCvxConfig().init  # both planners start from SCvx's default initialisation
-    scvx, scvx_plan = _time_planner(lambda: SCvxPlanner(init=init), scenario, spline, args.repeats)
-    ipopt, _ = _time_planner(lambda: IpoptPlanner(init=init), scenario, spline, args.repeats)
+    timed, plans, ratios = _time_planners(
+        {"scvx": lambda: SCvxPlanner(init=init), "ipopt": lambda: IpoptPlanner(init=init)},
+        scenario,
+        spline,
+        args.repeats,
+    )
+    scvx, ipopt, scvx_plan = timed["scvx"], timed["ipopt"], plans["scvx"]
     # IPOPT started from SCvx's plan: is SCvx's plan a local optimum of the NLP?
     polished = _summary(
         _plan(IpoptPlanner(init=init), scenario, spline, initial=(scvx_plan.X, scvx_plan.U))
@@ -218,6 +243,7 @@ def run(args: argparse.Namespace) -> int:
         "scvx": scvx,
         "ipopt": ipopt,
         "ratio": scvx["warm_s"] / ipopt["warm_s"],
+        "ratio_quartiles": statistics.quantiles(ratios, n=4) if len(ratios) > 1 else ratios * 3,
         "cost_gap": (scvx["cost"] - ipopt["cost"]) / abs(ipopt["cost"]),
         "ipopt_from_scvx": {
             **polished,
