@@ -107,7 +107,8 @@ def test_paper_plans_stop_as_documented(paper_plans, planner):
         # at its reference): what stops these plans (the other rule, a step of at most
         # step_tolerance, needs a far smaller predicted gain)
         assert last.predicted_reduction <= c.predicted_reduction_tolerance * (1 + before.cost)
-        assert last.virtual_control_norm < 1e-6 and last.slack_norm < 1e-6
+        # no virtual control nor slack, to the convex solver's accuracy
+        assert last.virtual_control_norm < 1e-4 and last.slack_norm < 1e-4
 
 
 def _speed_of_position(paper_spline, x, y):
@@ -429,20 +430,22 @@ def test_unconverged_first_phase_falls_back_to_the_initial_trajectory(paper, pap
     the initial trajectory, not its unconverged plan, to the second phase: the plan is then
     the plain, continuation-free one."""
     kwargs = {"final_time": 9.0, "traversability_map": paper.map}
-    cut = SCvxPlanner(continuation_max_iterations=1).plan(
+    # accurate convex solves, so that the two planners' subproblems agree to rounding
+    tight = {"solver_tolerance": 1e-8, "continuation_solver_tolerance": 1e-8}
+    cut = SCvxPlanner(continuation_max_iterations=1, **tight).plan(
         paper_spline, paper.start, paper.goal, **kwargs
     )
-    plain = SCvxPlanner(continuation_smoothing=0.0).plan(
+    plain = SCvxPlanner(continuation_smoothing=0.0, **tight).plan(
         paper_spline, paper.start, paper.goal, **kwargs
     )
     report = cut.settings["continuation"]
     assert report["iterations"] == 1 and not report["used"]
     assert report["status"] == "max_iterations"
     assert cut.converged and cut.iterations == plain.iterations + 1
-    # equal to the solver's accuracy (solver_tolerance 1e-6; Clarabel, updated in place,
-    # keeps the scaling of the first subproblem it solved: two planners differ by ~1e-4)
-    assert np.abs(cut.X - plain.X).max() < 5e-4 and np.abs(cut.U - plain.U).max() < 5e-4
-    assert cut.cost == pytest.approx(plain.cost, rel=1e-6)
+    # equal to the solver's accuracy (Clarabel, updated in place, keeps the scaling of the
+    # first subproblem it solved: two planners differ by ~1e-7)
+    assert np.abs(cut.X - plain.X).max() < 1e-5 and np.abs(cut.U - plain.U).max() < 1e-5
+    assert cut.cost == pytest.approx(plain.cost, rel=1e-7)
 
 
 def test_planner_keeps_the_grid_search_of_the_last_map(paper, paper_spline):

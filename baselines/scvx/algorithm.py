@@ -150,7 +150,7 @@ class SCvxSettings:
     constraint_tolerance: float = 1e-6
     hold: Hold = "foh"
     substeps: int = 10
-    solver_tolerance: float = 1e-5
+    solver_tolerance: float = 1e-4
     solvers: tuple[str, ...] = ("CLARABEL", "ECOS")
     backend: Backend = "direct"
 

@@ -47,6 +47,7 @@ import math
 from typing import Any
 
 import cvxpy as cp
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -322,7 +323,7 @@ class TraversabilityProblem:
         set_parameter(parameters["speed_offset"], speed - slope * grad_dot_ref)
         set_parameter(parameters["speed_grad_x"], slope * gx)
         set_parameter(parameters["speed_grad_y"], slope * gy)
-        r, weight = self._cost_curvature(hxx, hxy, hyy)
+        r, weight, root = _curvature_terms(hxx, hxy, hyy, slope, curvature, gx, gy)
         set_parameter(parameters["cost_curvature_x"], r[:, 0])
         set_parameter(parameters["cost_curvature_y"], r[:, 1])
         set_parameter(parameters["cost_curvature_offset"], r[:, 0] * x + r[:, 1] * y)
@@ -331,9 +332,7 @@ class TraversabilityProblem:
         set_parameter(parameters["cost_curvature_weight"], weights)
         set_parameter(parameters["cost_curvature_linear"], -2.0 * weights * X)
         set_parameter(parameters["cost_curvature_constant"], float(np.sum(weights * X**2)))
-        # non-negative, as the nonneg parameter requires
-        root = np.sqrt(0.5 * _lowest_curvature(slope, curvature, gx, gy, hxx, hxy, hyy))
-        set_parameter(parameters["speed_curvature"], root)
+        set_parameter(parameters["speed_curvature"], root)  # non-negative, as required
         set_parameter(parameters["speed_curvature_x"], root * x)
         set_parameter(parameters["speed_curvature_y"], root * y)
 
@@ -368,37 +367,10 @@ class TraversabilityProblem:
     def _cost_curvature(
         hxx: NDArray[np.float64], hxy: NDArray[np.float64], hyy: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``M = 1/2 H+``, ``H+`` the positive semidefinite part of ``T~``'s Hessian (its
-        negative eigenvalues set to zero), as ``M = r r^T + diag(w)``: ``r`` the pivot column
-        of ``M`` (its larger diagonal entry) over the square root of that entry, ``w`` the
-        Schur complement on the other coordinate (``w`` zero at the pivot); shapes
-        ``(K, 2)``, 1/m. cvxpy puts ``w`` straight into the quadratic objective (no
-        auxiliary variable, as the cross term of ``r`` needs).
-
-        In closed form: with eigenvalues ``high >= low``, ``H+`` is ``H`` if ``low >= 0``,
-        zero if ``high <= 0``, else ``high (H - low I) / (high - low)``.
-        """
-        mean = 0.5 * (hxx + hyy)
-        radius = np.hypot(0.5 * (hxx - hyy), hxy)
-        high, low = mean + radius, mean - radius
-        indefinite = (low < 0.0) & (high > 0.0)
-        # the factor of H - shift I making H+ (radius > 0 where indefinite), halved: M
-        factor = np.where(
-            low >= 0.0,
-            0.5,
-            np.where(indefinite, 0.5 * high / np.where(indefinite, 2.0 * radius, 1.0), 0.0),
-        )
-        shift = np.where(indefinite, low, 0.0)
-        m_xx, m_yy, m_xy = factor * (hxx - shift), factor * (hyy - shift), factor * hxy
-        pivot_x = m_xx >= m_yy
-        m_pp = np.where(pivot_x, m_xx, m_yy)
-        m_qq = np.where(pivot_x, m_yy, m_xx)
-        # M_pp = 0 only for M = 0 (positive semidefinite, M_pp the larger diagonal entry)
-        inverse_root = np.divide(1.0, np.sqrt(m_pp), out=np.zeros_like(m_pp), where=m_pp > 0)
-        r_p, r_q = m_pp * inverse_root, m_xy * inverse_root
-        w_q = np.maximum(m_qq - r_q**2, 0.0)
-        r = np.column_stack([np.where(pivot_x, r_p, r_q), np.where(pivot_x, r_q, r_p)])
-        weight = np.column_stack([np.where(pivot_x, 0.0, w_q), np.where(pivot_x, w_q, 0.0)])
+        """``M = 1/2 H+``, ``H+`` the positive semidefinite part of ``T~``'s Hessian, as
+        ``M = r r^T + diag(w)`` (:func:`_curvature_terms`); shapes ``(K, 2)``, 1/m."""
+        zeros = np.zeros_like(hxx)
+        r, weight, _ = _curvature_terms(hxx, hxy, hyy, zeros, zeros, zeros, zeros)
         return r, weight
 
     def _map_at(self, X: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
@@ -514,23 +486,59 @@ class TraversabilityProblem:
         }
 
 
-def _lowest_curvature(
+@numba.njit(cache=True)
+def _curvature_terms(
+    hxx: NDArray[np.float64],
+    hxy: NDArray[np.float64],
+    hyy: NDArray[np.float64],
     slope: NDArray[np.float64],
     curvature: NDArray[np.float64],
     gx: NDArray[np.float64],
     gy: NDArray[np.float64],
-    hxx: NDArray[np.float64],
-    hxy: NDArray[np.float64],
-    hyy: NDArray[np.float64],
-) -> NDArray[np.float64]:
-    """``c_k = max(0, -lambda_min)`` of the Hessian in ``(x, y)`` of ``v(T~(x, y) + epsilon)``,
-    ``v'' grad T grad T^T + v' H_T``, from the speed limit's slope ``v'`` and curvature
-    ``v''`` and ``T~``'s gradient and Hessian at each reference node; 1/(m s)."""
-    a = curvature * gx * gx + slope * hxx
-    b = curvature * gx * gy + slope * hxy
-    c = curvature * gy * gy + slope * hyy
-    lowest = 0.5 * (a + c) - np.hypot(0.5 * (a - c), b)
-    return np.maximum(-lowest, 0.0)
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The curvature terms of the subproblem at each node ``k``, from ``T~``'s Hessian
+    ``H = [[hxx, hxy], [hxy, hyy]]`` (1/m^2), gradient ``g = (gx, gy)`` (1/m) and the speed
+    limit's slope ``v'`` and curvature ``v''`` in ``T``.
+
+    Returns:
+        ``r (K, 2)`` and ``w (K, 2)``: ``M = 1/2 H+ = r r^T + diag(w)``, ``H+`` the positive
+        semidefinite part of ``H`` (in closed form: with eigenvalues ``high >= low``, ``H``
+        if ``low >= 0``, zero if ``high <= 0``, else ``high (H - low I) / (high - low)``);
+        ``r`` the pivot column of ``M`` (its larger diagonal entry) over the square root of
+        that entry, ``w`` the Schur complement on the other coordinate (zero at the pivot).
+        ``root (K,)``: ``sqrt(c / 2)``, ``c = max(0, -lambda_min)`` of the Hessian in
+        ``(x, y)`` of ``v(T~(x, y) + epsilon)``, ``v'' g g^T + v' H``; 1/(m s).
+    """
+    count = hxx.size
+    r = np.zeros((count, 2))
+    weight = np.zeros((count, 2))
+    root = np.zeros(count)
+    for k in range(count):
+        a, b, c = hxx[k], hxy[k], hyy[k]
+        mean = 0.5 * (a + c)
+        radius = math.hypot(0.5 * (a - c), b)
+        high, low = mean + radius, mean - radius
+        if low >= 0.0:
+            factor, shift = 0.5, 0.0
+        elif high <= 0.0:
+            factor, shift = 0.0, 0.0
+        else:  # indefinite: radius > 0
+            factor, shift = 0.5 * high / (2.0 * radius), low
+        m_xx, m_yy, m_xy = factor * (a - shift), factor * (c - shift), factor * b
+        pivot = 0 if m_xx >= m_yy else 1
+        m_pp, m_qq = (m_xx, m_yy) if pivot == 0 else (m_yy, m_xx)
+        # M_pp = 0 only for M = 0 (positive semidefinite, M_pp the larger diagonal entry)
+        if m_pp > 0.0:
+            scale = 1.0 / math.sqrt(m_pp)
+            r[k, pivot] = m_pp * scale
+            r[k, 1 - pivot] = m_xy * scale
+            weight[k, 1 - pivot] = max(m_qq - (m_xy * scale) ** 2, 0.0)
+        sa = curvature[k] * gx[k] * gx[k] + slope[k] * a
+        sb = curvature[k] * gx[k] * gy[k] + slope[k] * b
+        sc = curvature[k] * gy[k] * gy[k] + slope[k] * c
+        lowest = 0.5 * (sa + sc) - math.hypot(0.5 * (sa - sc), sb)
+        root[k] = math.sqrt(0.5 * max(-lowest, 0.0))
+    return r, weight, root
 
 
 def _nearest_turn(angle: float, reference: float) -> float:
