@@ -5,15 +5,16 @@ is forbidden. Moves go to the 8 neighbours; a diagonal move also needs both
 orthogonal neighbours it passes between to be free (no corner cutting through
 forbidden ground). The cost of a move of length ``l`` between nodes ``a`` and ``b``
 is ``l * (length_weight + (T_a + T_b) / 2)`` (trapezoidal rule). The graph is built
-with vectorised numpy as a :mod:`scipy.sparse` matrix and searched with
-:func:`scipy.sparse.csgraph.dijkstra`, which returns a minimum-cost path of this graph
-(the same cost A* with the admissible heuristic ``length_weight * distance`` finds;
-among equal-cost paths the one returned may differ).
+with vectorised numpy as a :mod:`scipy.sparse` matrix and searched from the goal (the
+graph is symmetric) with :func:`scipy.sparse.csgraph.dijkstra`, which returns a
+minimum-cost path of this graph (the same cost A* with the admissible heuristic
+``length_weight * distance`` finds; among equal-cost paths the one returned may differ).
 """
 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numpy as np
 import scipy.sparse as sp
@@ -100,6 +101,11 @@ class GridSearch:
     """The graph of a map's free nodes (:func:`grid_graph`), built once, and minimum-cost
     paths on it (:meth:`path`): searches from many starts and goals on one map share it.
 
+    The graph is symmetric (moves and their costs are the same both ways), so one
+    Dijkstra search from a goal gives the least-cost path to it from every node; the
+    trees of the last :attr:`TREES_KEPT` goals are kept, and a search from a new start
+    toward one of them (a robot re-planning on its way) reads its path off the tree.
+
     Args:
         traversability_map: the grid (its values are read-only, so the graph stays valid).
         forbidden_above: nodes with ``T`` above this are forbidden.
@@ -125,6 +131,21 @@ class GridSearch:
         self._graph = grid_graph(
             traversability_map.values, traversability_map.h, self._free, length_weight
         )
+        # goal node -> (distance to it, next node toward it), most recent last
+        self._trees: OrderedDict[int, tuple[NDArray[np.float64], NDArray[np.int32]]] = OrderedDict()
+
+    #: goals whose shortest-path trees are kept
+    TREES_KEPT = 8
+
+    def _tree(self, goal: int) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
+        """Distances to node ``goal`` and the next node toward it, from every node."""
+        tree = self._trees.pop(goal, None)
+        if tree is None:
+            tree = dijkstra(self._graph, indices=goal, return_predecessors=True)
+            if len(self._trees) >= self.TREES_KEPT:
+                self._trees.popitem(last=False)
+        self._trees[goal] = tree
+        return tree
 
     def path(self, start_xy: ArrayLike, goal_xy: ArrayLike) -> NDArray[np.float64]:
         """Minimum-cost 8-connected grid path from ``start_xy`` to ``goal_xy`` (metres).
@@ -149,17 +170,17 @@ class GridSearch:
                     f"{self.forbidden_above:g}"
                 )
         start, goal = si * ny + sj, gi * ny + gj
-        distance, predecessor = dijkstra(self._graph, indices=start, return_predecessors=True)
-        if not np.isfinite(distance[goal]):
+        distance, toward_goal = self._tree(goal)
+        if not np.isfinite(distance[start]):
             raise ValueError(
                 f"no path from {tuple(np.asarray(start_xy, float))} to "
                 f"{tuple(np.asarray(goal_xy, float))} "
                 f"through nodes with T <= {self.forbidden_above:g}"
             )
-        nodes = [goal]
-        while nodes[-1] != start:
-            nodes.append(int(predecessor[nodes[-1]]))
-        idx = np.array(nodes[::-1])
+        nodes = [start]
+        while nodes[-1] != goal:
+            nodes.append(int(toward_goal[nodes[-1]]))
+        idx = np.array(nodes)
         path = np.column_stack([grid.x[idx // ny], grid.y[idx % ny]])
         path[0] = np.asarray(start_xy, dtype=float)
         path[-1] = np.asarray(goal_xy, dtype=float)

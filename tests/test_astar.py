@@ -167,3 +167,28 @@ def test_one_grid_search_serves_many_queries() -> None:
         search.path((tmap.x[i], tmap.y[j]), (tmap.x[a[0]], tmap.y[a[1]]))
     with pytest.raises(ValueError, match="length_weight"):
         GridSearch(tmap, 0.8, length_weight=-1.0)
+
+
+def test_goal_trees_are_kept_and_reused() -> None:
+    """The graph is symmetric, so one search from a goal serves every start; the trees of
+    the last TREES_KEPT goals are kept, the oldest dropped first."""
+    rng = np.random.default_rng(4)
+    values = rng.uniform(0.0, 1.0, size=(10, 10))
+    tmap = _grid_map(values)
+    search = GridSearch(tmap, 0.9)
+    graph = search._graph
+    assert abs(graph - graph.T).max() == 0.0  # moves and costs are the same both ways
+    free = np.argwhere(values <= 0.9)
+    goal = free[0]
+    goal_xy = (tmap.x[goal[0]], tmap.y[goal[1]])
+    for a in free[1:6]:
+        start_xy = (tmap.x[a[0]], tmap.y[a[1]])
+        path = search.path(start_xy, goal_xy)
+        expected = _brute_force_cost(values, tmap.h, 0.9, a, goal, 1.0)
+        assert _path_cost(path, tmap, 1.0) == pytest.approx(expected, rel=1e-12)
+    assert len(search._trees) == 1
+    tree = next(iter(search._trees.values()))
+    for b in free[1 : GridSearch.TREES_KEPT + 2]:
+        search.path(goal_xy, (tmap.x[b[0]], tmap.y[b[1]]))
+    assert len(search._trees) == GridSearch.TREES_KEPT
+    assert all(kept is not tree for kept in search._trees.values())

@@ -218,6 +218,12 @@ def test_broadcasting_shapes(random_values, rng):
     px, py = both[:, ::2], both[:, 1::2]
     assert not px.flags.c_contiguous
     np.testing.assert_array_equal(surface.value(px, py), surface.value(px.copy(), py.copy()))
+    # 1-D strided columns (a trajectory's x and y), the path without copies
+    nodes = rng.uniform(-1, 1, (9, 3))
+    fast = surface.derivatives(nodes[:, 0], nodes[:, 1])
+    slow = surface.derivatives(list(nodes[:, 0]), list(nodes[:, 1]))
+    for a, b in zip(fast, slow, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 # ---------------------------------------------------------------- scipy

@@ -284,10 +284,19 @@ class BSplineSurface:
         return (float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1]))
 
     def _run(self, x: ArrayLike, y: ArrayLike, order: int) -> tuple[NDArray[np.float64], ...]:
-        xa, ya = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
-        shape = xa.shape
-        px = np.ascontiguousarray(xa).reshape(-1)
-        py = np.ascontiguousarray(ya).reshape(-1)
+        if (
+            isinstance(x, np.ndarray)
+            and isinstance(y, np.ndarray)
+            and x.ndim == 1
+            and x.shape == y.shape
+            and x.dtype == y.dtype == np.float64
+        ):  # the common case (e.g. a trajectory's columns): no broadcasting, no copies
+            shape, px, py = x.shape, x, y
+        else:
+            xa, ya = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+            shape = xa.shape
+            px = np.ascontiguousarray(xa).reshape(-1)
+            py = np.ascontiguousarray(ya).reshape(-1)
         if not (np.all(np.isfinite(px)) and np.all(np.isfinite(py))):
             raise ValueError("spline evaluation points must be finite (got NaN or inf)")
         out = np.empty((1 + 2 * order + (order == 2), px.size))

@@ -15,7 +15,9 @@ The algorithm knows nothing of cars or maps: it is handed an
             the problem's bounds on X and U (if it declares any)
 
    (a box trust region of radius ``eta`` in scaled units, merged with the bounds into
-   one box: two rows per entry, one equality for an entry the bounds fix);
+   one box: two rows per entry, one equality for an entry the bounds fix), to the
+   solver's feasibility and gap tolerance ``solver_tolerance``; its solution is projected
+   onto the bounds, which then hold exactly;
 3. compares the actual reduction of the penalised nonlinear cost
    ``J = cost + w ||defects||_1 + penalty`` with the reduction ``J(ref) - L``
    predicted by the subproblem: ``rho = actual / predicted``. The merit weight ``w`` of
@@ -124,9 +126,11 @@ class SCvxSettings:
             ``abstol``, ``reltol``; other solvers keep their own). The solutions are
             projected onto the problem's bounds, and every acceptance and convergence test
             evaluates the nonlinear problem itself, so a looser tolerance costs accuracy only
-            in the steps, never in what ``converged`` guarantees. 1e-6 (Clarabel's default is
-            1e-8): 15 % fewer interior-point iterations, and on the paper's scenario and 60
-            random ones the same iterations, statuses and costs (within 0.02 %).
+            in the steps, never in what ``converged`` guarantees. 1e-4 (Clarabel's default is
+            1e-8): about 10 interior-point iterations a solve instead of 14, and no more SCvx
+            iterations (measured on the paper's scenario and two sets of 100 random ones,
+            ``random_scenario`` of ``default_rng([s, i])`` for s = 0, 1; same statuses,
+            costs within 0.04 %).
         solvers: convex solvers tried in order until one succeeds. ("CLARABEL", "ECOS").
         backend: ``"direct"`` (Clarabel from canonicalised data; other solvers through
             cvxpy) or ``"cvxpy"`` (``Problem.solve`` for every solver). "direct".

@@ -47,7 +47,11 @@ __all__ = ["CLARABEL_SETTINGS", "TOLERANCE_SETTINGS", "ClarabelDirect", "DirectS
 #: is retried once with Clarabel's defaults. On the subproblem as built now (567 variables,
 #: 1087 rows, 41 cones of dimension 4; 92 subproblems of paper and random plans) a solve
 #: takes 2.1 ms against 3.7 ms with refinement; presolve off, a static regularisation of
-#: 1e-7, ``max_step_fraction`` 0.995 or ``faer`` are within 3 % of it.
+#: 1e-7, ``max_step_fraction`` 0.995 or ``faer`` are within 3 % of it. The tolerances are
+#: set per solve (:meth:`ClarabelDirect.solve`; SCvx's ``solver_tolerance``): at 1e-4 a
+#: solve takes about 10 interior-point iterations, 1.5 ms. Other settings measured then
+#: (equilibration, regularisation, step fractions, line search) change no iteration count
+#: by more than 4 %, nor does removing the 396 explicit zeros of the data.
 CLARABEL_SETTINGS: dict[str, Any] = {"verbose": False, "iterative_refinement_enable": False}
 
 _SOLVED = ("Solved", "AlmostSolved")

@@ -36,7 +36,8 @@ class SCvxConfig(SCvxSettings):
     What ``converged`` guarantees, with the defaults: at every node the nonlinear dynamics
     defect (exact FOH flow) is at most ``defect_tolerance`` = 1e-6 and (13), (14) hold with
     the plan's own map values to ``constraint_tolerance`` = 1e-6 (the convex constraints
-    -- bounds, turn rate, boundary conditions -- hold to the solver's accuracy), and the
+    -- bounds, turn rate, boundary conditions -- hold exactly: each subproblem solution
+    is projected onto them), and the
     plan is a fixed point of the iteration to ``predicted_reduction_tolerance`` = 1e-3: the
     convex model about it predicts less than 0.1 % improvement of the cost (re-planning
     from it returns it in one iteration). It is a local optimum. The map's grid-scale
@@ -65,13 +66,15 @@ class SCvxConfig(SCvxSettings):
         continuation_tolerance: ``predicted_reduction_tolerance`` (and ``step_tolerance``, if
             larger) of the first phase, whose plan is only a starting point. 3e-2.
         continuation_feasibility: ``defect_tolerance`` and ``constraint_tolerance`` of the
-            first phase (if larger than the config's): its plan need not be feasible to
-            1e-6, the second phase makes it so on the map itself. 1e-3.
+            first phase (if larger than the config's): its plan need not be feasible, the
+            second phase makes it so on the map itself. 1e-1 (against 1e-3: on the two sets
+            of 100 random scenarios of ``solver_tolerance``, 3.7 first-phase iterations on
+            average instead of 5.4, the same statuses and final costs within 0.3 %; the
+            paper's tf = 8 s is unchanged, tf = 9, 10, 11 s take one iteration fewer).
         continuation_solver_tolerance: ``solver_tolerance`` of the first phase (if larger
             than the config's): its plan is only a starting point, and its convex solves
-            need not be accurate. 1e-3 (on the paper's scenario and 60 random ones, the same
-            second-phase plans, to 0.02 % in cost, with 20 % fewer interior-point
-            iterations in the first phase).
+            need not be accurate. 1e-3 (about 10 interior-point iterations a solve; the same
+            final plans, to 0.02 % in cost, on the paper's scenario and 60 random ones).
         continuation_max_iterations: iterations of the first phase (at most
             ``max_iterations``); one that has not converged by then hands the initial
             trajectory to the second phase. 25 (on 100 random scenarios the first phase
