@@ -491,7 +491,7 @@ def test_map_values_follow_the_problems_spline(planner, paper, paper_spline):
 def test_cost_curvature_is_half_the_psd_part_of_the_hessian():
     """The closed-form split ``r r^T + diag(w)`` equals half the eigendecomposition's PSD part
     for definite, indefinite, negative definite, singular and zero Hessians."""
-    from baselines.scvx.traversability import TraversabilityProblem
+    from baselines.scvx.traversability import _curvature_terms
 
     rng = np.random.default_rng(11)
     H = rng.normal(scale=3.0, size=(200, 2, 2))
@@ -507,7 +507,8 @@ def test_cost_curvature_is_half_the_psd_part_of_the_hessian():
         ]
     )
     H = np.concatenate([H, special])
-    r, w = TraversabilityProblem._cost_curvature(H[:, 0, 0], H[:, 0, 1], H[:, 1, 1])
+    zeros = np.zeros(len(H))
+    r, w, _ = _curvature_terms(H[:, 0, 0], H[:, 0, 1], H[:, 1, 1], zeros, zeros, zeros, zeros)
     model = np.einsum("ki,kj->kij", r, r) + np.einsum("ki,ij->kij", w, np.eye(2))
     values, vectors = np.linalg.eigh(H)
     expected = 0.5 * np.einsum("kij,kj,klj->kil", vectors, np.maximum(values, 0.0), vectors)

@@ -228,7 +228,7 @@ class TraversabilityProblem:
         terms are written so that cvxpy's canonical form needs few auxiliary variables and
         rows: ``sum_{k<N} |u_k|^2`` as weighted squares of the variable ``U`` itself (no
         auxiliary variable); ``1/2 d^T H+ d`` as one square of ``r . d`` (an auxiliary
-        variable per node) plus weighted squares of ``X`` itself (:meth:`_cost_curvature`);
+        variable per node) plus weighted squares of ``X`` itself (:func:`_curvature_terms`);
         and (14), ``u1 <= v_lin - r^2 |d|^2 + beta``, as one second-order cone per node,
         ``||(2 r d, s - 1)|| <= s + 1`` with ``s = v_lin + beta - u1`` (``|r d|^2 <= s``, a
         rotated cone, no auxiliary variable).
@@ -240,7 +240,7 @@ class TraversabilityProblem:
             "grad_x": cp.Parameter(num + 1, name="grad_x"),
             "grad_y": cp.Parameter(num + 1, name="grad_y"),
             # the convex part of T~'s Hessian, 1/2 d^T H+ d = (r . d)^2 + w |d_q|^2 (LDL^T with
-            # pivoting: :meth:`_cost_curvature`), r . d = r . (x, y) - offset
+            # pivoting: :func:`_curvature_terms`), r . d = r . (x, y) - offset
             "cost_curvature_x": cp.Parameter(num + 1, name="cost_curvature_x"),
             "cost_curvature_y": cp.Parameter(num + 1, name="cost_curvature_y"),
             "cost_curvature_offset": cp.Parameter(num + 1, name="cost_curvature_offset"),
@@ -362,16 +362,6 @@ class TraversabilityProblem:
         slope = (values[1] - values[2]) / (2.0 * _SLOPE_STEP)
         second = (values[5] - 2.0 * values[4] + values[3]) / _CURVATURE_STEP**2
         return values[0], slope, np.where(on_branch, second, 0.0)
-
-    @staticmethod
-    def _cost_curvature(
-        hxx: NDArray[np.float64], hxy: NDArray[np.float64], hyy: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``M = 1/2 H+``, ``H+`` the positive semidefinite part of ``T~``'s Hessian, as
-        ``M = r r^T + diag(w)`` (:func:`_curvature_terms`); shapes ``(K, 2)``, 1/m."""
-        zeros = np.zeros_like(hxx)
-        r, weight, _ = _curvature_terms(hxx, hxy, hyy, zeros, zeros, zeros, zeros)
-        return r, weight
 
     def _map_at(self, X: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
         """``T~`` and its derivatives at ``X``'s nodes (:meth:`BSplineSurface.derivatives`),
