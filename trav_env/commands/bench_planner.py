@@ -243,7 +243,9 @@ def run(args: argparse.Namespace) -> int:
         "scvx": scvx,
         "ipopt": ipopt,
         "ratio": scvx["warm_s"] / ipopt["warm_s"],
-        "ratio_quartiles": statistics.quantiles(ratios, n=4) if len(ratios) > 1 else ratios * 3,
+        "ratio_quartiles": (
+            statistics.quantiles(ratios, n=4, method="inclusive") if len(ratios) > 1 else ratios * 3
+        ),
         "cost_gap": (scvx["cost"] - ipopt["cost"]) / abs(ipopt["cost"]),
         "ipopt_from_scvx": {
             **polished,
