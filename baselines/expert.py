@@ -51,7 +51,8 @@ from baselines.heuristics import StraightToGoalAgent
 from baselines.result import PlanResult, PlanStatus
 from baselines.scvx import SCvxPlanner
 from baselines.scvx.discretization import Discretizer
-from trav_env.dynamics import DubinsCar, wrap_angle
+from trav_env.dynamics import DubinsCar, nearest_turn, wrap_angle
+from trav_env.envs.plan_cache import PlanCache, cached_plan
 from trav_env.scenarios import Scenario
 
 __all__ = [
@@ -193,7 +194,7 @@ class FallbackPlanner:
         self,
         fallback_inits: tuple[str, ...] = ("straight",),
         defect_tolerance: float = 1e-3,
-        plan_cache: Any = None,
+        plan_cache: PlanCache | None = None,
         **overrides: Any,
     ) -> None:
         if not (math.isfinite(defect_tolerance) and defect_tolerance > 0):
@@ -225,8 +226,6 @@ class FallbackPlanner:
         """``planner``'s plan of ``scenario`` over the env's horizon less ``periods_used``."""
         num_intervals = int(env.config["num_intervals"]) - periods_used
         final_time = float(env.final_time) - periods_used * float(env.dt)
-        from trav_env.envs.plan_cache import cached_plan
-
         return cached_plan(
             self.plan_cache,
             planner,
@@ -313,7 +312,8 @@ class FallbackPlanner:
         X = np.vstack([X_turn, rest.X])
         U = np.vstack([U_turn, rest.U])
         problem = planner.problem(env.spline, X[0], X[-1], float(env.final_time), num)
-        margins = problem.margins(X, U)
+        c = planner.config
+        margins = problem.plan_margins(X, U, c.defect_tolerance, c.hold, c.substeps)
         combined = dataclasses.replace(
             rest,
             t=np.linspace(0.0, float(env.final_time), num + 1),
@@ -353,7 +353,7 @@ class SCvxExpert(PrivilegedAgent):
         weights: TrackingWeights | None = None,
         replan_every: int = 5,
         min_replan_intervals: int = 8,
-        plan_cache: Any = None,
+        plan_cache: PlanCache | None = None,
         fallback_inits: tuple[str, ...] = ("straight",),
         defect_tolerance: float = 1e-3,
         **planner_overrides: Any,
@@ -448,7 +448,7 @@ class SCvxExpert(PrivilegedAgent):
         X0 = np.array(plan.X[local:])
         U0 = np.array(plan.U[local:])
         X0[0] = state
-        X0[0, 2] = X0[1, 2] + float(wrap_angle(state[2] - X0[1, 2]))
+        X0[0, 2] = nearest_turn(float(state[2]), float(X0[1, 2]))
         intervals = X0.shape[0] - 1
         remaining = float(env.final_time) - period * float(env.dt)
         try:
@@ -492,7 +492,4 @@ class SCvxExpert(PrivilegedAgent):
             error = np.asarray(state, dtype=float) - plan.X[local]
             error[2] = float(wrap_angle(error[2]))
             control -= self._gains[local] @ error
-        limits = env.limits
-        control[0] = float(np.clip(control[0], 0.0, limits.max_speed))
-        control[1] = float(np.clip(control[1], -limits.omega_max, limits.omega_max))
         return control

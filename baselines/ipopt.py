@@ -367,15 +367,10 @@ class IpoptPlanner:
         """
         wall_start = time.perf_counter()
         config, limits = self.config, self.config.limits
-        problem = self._scvx.problem(spline, start, goal, final_time, num_intervals)
+        problem, X0, U0, init_name = self._scvx.prepare(
+            spline, start, goal, final_time, num_intervals, initial, traversability_map
+        )
         n, tf = problem.num_intervals, problem.final_time
-        if initial is not None:
-            X0, U0 = problem.warm_start(initial)
-            init_name = "warm"
-        else:
-            X0, U0 = self._scvx.initial_guess(problem, traversability_map)
-            init_name = config.init
-        problem.goal = X0[-1].copy()
 
         build_start = time.perf_counter()
         transcription = self._transcription(n, (spline.x.size, spline.y.size))
@@ -398,7 +393,7 @@ class IpoptPlanner:
         )
         lower, upper = _variable_bounds(problem)
         slack0 = np.maximum(spline.value(X0[:, 0], X0[:, 1]) + config.epsilon - limits.tau0, 0.0)
-        w0 = np.clip(transcription.pack(X0, U0, slack0), lower, upper)
+        w0 = transcription.pack(X0, U0, slack0)
 
         solve_start = time.perf_counter()
         try:

@@ -25,6 +25,7 @@ __all__ = [
     "DubinsCar",
     "VehicleModel",
     "dubins_exact_step",
+    "nearest_turn",
     "rk4_step",
     "wrap_angle",
 ]
@@ -224,6 +225,12 @@ def _dubins_held_flow(
 def wrap_angle(angle: NDArray[np.float64] | float) -> NDArray[np.float64] | float:
     """Heading(s) wrapped to ``[-pi, pi)`` radians (a float for a float, else an array)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def nearest_turn(angle: float, reference: float) -> float:
+    """The heading ``angle + 2 pi k`` (radians, integer ``k``) closest to ``reference``
+    (radians); ``angle`` itself, exactly, when ``k = 0``."""
+    return angle + 2.0 * math.pi * round((reference - angle) / (2.0 * math.pi))
 
 
 def rk4_step(

@@ -110,9 +110,8 @@ class Discretizer:
     def _control(
         self, u_start: NDArray[np.float64], u_end: NDArray[np.float64], s: float
     ) -> NDArray[np.float64]:
-        if self.hold == "zoh":
-            return u_start
-        return (1.0 - s) * u_start + s * u_end
+        w_start, w_end = self._weights(s)
+        return w_start * u_start + w_end * u_end
 
     def _weights(self, s: float) -> tuple[float, float]:
         return (1.0, 0.0) if self.hold == "zoh" else (1.0 - s, s)

@@ -231,6 +231,41 @@ class SCvxPlanner:
         U[0] = problem.initial_control
         return X, U
 
+    def prepare(
+        self,
+        spline: BSplineSurface,
+        start: ArrayLike,
+        goal: ArrayLike,
+        final_time: float | None = None,
+        num_intervals: int | None = None,
+        initial: tuple[ArrayLike, ArrayLike] | None = None,
+        traversability_map: TraversabilityMap | None = None,
+        initial_control: ArrayLike | None = None,
+    ) -> tuple[TraversabilityProblem, NDArray[np.float64], NDArray[np.float64], str]:
+        """The validated problem and its initial trajectory, as :meth:`plan` starts a solve.
+
+        The arguments are :meth:`plan`'s. The initial trajectory is the warm start
+        ``initial`` or the config's ``init``; its final state becomes the problem's goal (the
+        goal's turn, ``goal + 2 pi k``), and it is clipped into the problem's bounds.
+
+        Returns:
+            ``(problem, X0 (N+1, 3), U0 (N+1, 2), init_name)``, ``init_name`` being
+            ``"warm"`` or the config's ``init``.
+
+        Raises:
+            ValueError: on bad input.
+        """
+        problem = self.problem(spline, start, goal, final_time, num_intervals, initial_control)
+        if initial is not None:
+            X0, U0 = problem.warm_start(initial)
+            init_name = "warm"
+        else:
+            X0, U0 = self.initial_guess(problem, traversability_map)
+            init_name = self.config.init
+        problem.goal = X0[-1].copy()
+        X0, U0 = problem.clip_to_bounds(X0, U0)
+        return problem, X0, U0, init_name
+
     def plan(
         self,
         spline: BSplineSurface,
@@ -263,25 +298,24 @@ class SCvxPlanner:
                 solve ends in a status, not an exception.
         """
         t0 = time.perf_counter()
-        problem = self.problem(spline, start, goal, final_time, num_intervals, initial_control)
+        problem, X0, U0, init_name = self.prepare(
+            spline,
+            start,
+            goal,
+            final_time,
+            num_intervals,
+            initial,
+            traversability_map,
+            initial_control,
+        )
         num = problem.num_intervals
-        if initial is not None:
-            X0, U0 = problem.warm_start(initial)
-            init_name = "warm"
-            radius = self.config.warm_start_trust_radius
-        else:
-            X0, U0 = self.initial_guess(problem, traversability_map)
-            init_name = self.config.init
-            radius = self.config.trust_radius_init
-        # the goal's turn (goal + 2 pi k) is the initial trajectory's
-        problem.goal = X0[-1].copy()
-        X0, U0 = problem.clip_to_bounds(X0, U0)
+        c = self.config
+        radius = c.warm_start_trust_radius if initial is not None else c.trust_radius_init
         continuation: dict[str, Any] | None = None
         if initial is None and self.config.continuation_smoothing > 0:
             outcome, continuation = self._solve_with_continuation(problem, X0, U0, radius)
         else:
             outcome = self._solver.solve(problem, X0, U0, trust_radius=radius)
-        c = self.config
         margins = problem.plan_margins(outcome.X, outcome.U, c.defect_tolerance, c.hold, c.substeps)
         settings = {
             **self.config.as_dict(),

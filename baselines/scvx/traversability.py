@@ -53,7 +53,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines.scvx.discretization import Discretizer, Hold
 from baselines.scvx.problem import SubproblemTerms, set_parameter
-from trav_env.dynamics import DubinsCar, VehicleModel
+from trav_env.dynamics import DubinsCar, VehicleModel, nearest_turn
 from trav_env.robot import RobotLimits
 from trav_env.scenarios import check_endpoint
 from trav_env.spline import BSplineSurface
@@ -456,7 +456,7 @@ class TraversabilityProblem:
             )
         final_heading = float(X0[-1, 2])
         X0[0], X0[-1] = self.start, self.goal
-        X0[-1, 2] = _nearest_turn(float(self.goal[2]), final_heading)
+        X0[-1, 2] = nearest_turn(float(self.goal[2]), final_heading)
         U0[0], U0[-1] = self.initial_control, 0.0
         return X0, U0
 
@@ -531,11 +531,6 @@ def _curvature_terms(
     return r, weight, root
 
 
-def _nearest_turn(angle: float, reference: float) -> float:
-    """``angle + 2 pi k`` closest to ``reference``."""
-    return angle + 2.0 * math.pi * round((reference - angle) / (2.0 * math.pi))
-
-
 def _controls_for(
     headings: NDArray[np.float64], length: float, final_time: float, limits: RobotLimits
 ) -> NDArray[np.float64]:
@@ -562,7 +557,7 @@ def straight_line_initial(
     Returns ``(X (N+1, 3), U (N+1, 2))``; ``X[N]``'s heading is the goal's
     heading shifted by ``2 pi k`` to the turn closest to the start heading.
     """
-    goal_heading = _nearest_turn(float(goal[2]), float(start[2]))
+    goal_heading = nearest_turn(float(goal[2]), float(start[2]))
     s = np.linspace(0.0, 1.0, num_intervals + 1)[:, None]
     end = np.array([goal[0], goal[1], goal_heading])
     X = (1.0 - s) * start[None, :] + s * end[None, :]
@@ -595,8 +590,8 @@ def path_initial(
     tangent = np.gradient(xy, axis=0)
     raw = np.arctan2(tangent[:, 1], tangent[:, 0])
     headings = np.unwrap(raw)
-    headings += _nearest_turn(float(headings[0]), float(start[2])) - headings[0]
-    goal_heading = _nearest_turn(float(goal[2]), float(headings[-1]))
+    headings += nearest_turn(float(headings[0]), float(start[2])) - headings[0]
+    goal_heading = nearest_turn(float(goal[2]), float(headings[-1]))
     headings[0], headings[-1] = float(start[2]), goal_heading
     X = np.column_stack([xy, headings])
     return X, _controls_for(headings, float(arc[-1]), final_time, limits)
