@@ -26,7 +26,7 @@ an RL policy acts on the observation only (:class:`PolicyAgent`).
 from __future__ import annotations
 
 import abc
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -37,7 +37,6 @@ from baselines.result import PlanResult
 __all__ = ["Agent", "PolicyAgent", "PredictsLikeSB3", "PrivilegedAgent"]
 
 
-@runtime_checkable
 class PredictsLikeSB3(Protocol):
     """Anything with SB3's ``predict`` (a trained ``BaseAlgorithm`` or a policy)."""
 

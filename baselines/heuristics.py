@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from baselines.agents import Agent, PrivilegedAgent
 from trav_env.dynamics import wrap_angle
 
-__all__ = ["RandomAgent", "StraightToGoalAgent", "wrap_angle"]
+__all__ = ["RandomAgent", "StraightToGoalAgent"]
 
 
 class StraightToGoalAgent(PrivilegedAgent):

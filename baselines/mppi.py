@@ -52,7 +52,7 @@ class MPPIConfig:
         traversability_weight: ``w_T``, weight of ``T~`` (the paper's: 1).
         speed_excess_weight: ``w_v``, per (m/s)^2 of commanded speed above the limit.
         nta_penalty: ``w_nta``, per rollout node with ``T~ > tau1 - nta_margin``.
-        nta_margin: safety margin below ``tau1`` (the paper's epsilon: 0.05).
+        nta_margin: safety margin below ``tau1`` (``None``: the env's ``epsilon``).
         goal_weight: ``w_g``, per metre of distance to the goal at every node.
         heading_weight: ``w_h``, per unit of ``1 - cos alpha`` at every node.
         terminal_goal_weight: ``w_f``, per metre of distance to the goal at the horizon.
@@ -68,7 +68,7 @@ class MPPIConfig:
     traversability_weight: float = 1.0
     speed_excess_weight: float = 50.0
     nta_penalty: float = 1.0e4
-    nta_margin: float = 0.05
+    nta_margin: float | None = None
     goal_weight: float = 10.0
     heading_weight: float = 10.0
     terminal_goal_weight: float = 50.0
@@ -94,6 +94,8 @@ class MPPIConfig:
             "terminal_goal_weight",
         ):
             value = getattr(self, name)
+            if name == "nta_margin" and value is None:
+                continue
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
 
@@ -112,11 +114,14 @@ class MPPIAgent(PrivilegedAgent):
         base.update(overrides)
         self.config = MPPIConfig(**base)
         self.car = DubinsCar()
-        self.rng = np.random.default_rng(self.config.seed)
-        self.nominal = np.zeros((self.config.horizon, 2))
+        self.rng: np.random.Generator
+        self.nominal: NDArray[np.float64]
+        self._nta_margin: float
 
     def reset(self, env: gym.Env, info: dict[str, Any]) -> None:
         super().reset(env, info)
+        margin = self.config.nta_margin
+        self._nta_margin = float(self.env.config["epsilon"]) if margin is None else margin
         self.rng = np.random.default_rng(self.config.seed)
         self.nominal = np.zeros((self.config.horizon, 2))  # from rest, as the paper's u_0 = 0
 
@@ -139,7 +144,7 @@ class MPPIAgent(PrivilegedAgent):
             cost += cfg.control_weight * np.sum(applied**2, axis=-1)
             cost += cfg.traversability_weight * traversability
             cost += cfg.speed_excess_weight * np.maximum(command[:, 0] - limit, 0.0) ** 2
-            cost += cfg.nta_penalty * (traversability > limits.tau1 - cfg.nta_margin)
+            cost += cfg.nta_penalty * (traversability > limits.tau1 - self._nta_margin)
             to_goal_x, to_goal_y = goal[0] - states[:, 0], goal[1] - states[:, 1]
             distance = np.hypot(to_goal_x, to_goal_y)
             cost += cfg.goal_weight * distance
@@ -156,7 +161,7 @@ class MPPIAgent(PrivilegedAgent):
             )
             cost += cfg.nta_penalty * outside
         final_traversability = env.spline.value(states[:, 0], states[:, 1])
-        cost += cfg.nta_penalty * (final_traversability > limits.tau1 - cfg.nta_margin)
+        cost += cfg.nta_penalty * (final_traversability > limits.tau1 - self._nta_margin)
         cost += cfg.terminal_goal_weight * np.hypot(states[:, 0] - goal[0], states[:, 1] - goal[1])
         return cost
 

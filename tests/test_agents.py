@@ -19,11 +19,12 @@ from baselines.expert import (
     plan_discretizer,
     tvlqr_gains,
 )
-from baselines.heuristics import RandomAgent, StraightToGoalAgent, wrap_angle
+from baselines.heuristics import RandomAgent, StraightToGoalAgent
 from baselines.mppi import MPPIAgent, MPPIConfig
 from baselines.pure_pursuit import PurePursuitAgent, resample_path
 from baselines.registry import AGENTS, make_agent
 from training.evaluation import OUTCOMES, EpisodeRecord, run_episode
+from trav_env.dynamics import wrap_angle
 
 #: How far the tracked trajectory may stray from the SCvx plan, metres.
 TRACKING_BOUND = 0.3

@@ -270,10 +270,6 @@ class PlanCache:
         self._remember(key, copy.deepcopy(plan))
         return plan
 
-    def clear_memory(self) -> None:
-        """Forget the in-memory plans (files stay)."""
-        self._memory.clear()
-
 
 def planner_settings(planner: Any) -> dict[str, Any]:
     """The JSON-able settings of an :class:`~baselines.scvx.SCvxPlanner` (its config)."""
