@@ -39,6 +39,7 @@ __all__ = [
     "atomic_write",
     "bilinear",
     "bilinear_at",
+    "check_bounds",
     "elevation_to_traversability",
     "grid_axes",
     "validate_grid",
@@ -66,14 +67,18 @@ class Terrain(Protocol):
         ...
 
 
-def _check_bounds(bounds: ArrayLike) -> Bounds:
-    b = np.asarray(bounds, dtype=float)
+def check_bounds(bounds: ArrayLike) -> Bounds:
+    """``bounds`` as 4 floats ``(x_min, x_max, y_min, y_max)``, metres; ValueError otherwise."""
+    try:
+        b = np.asarray(bounds, dtype=float)
+    except (TypeError, ValueError):
+        b = np.empty(0)
     if b.shape != (4,) or not np.all(np.isfinite(b)):
         raise ValueError(
             f"bounds must be 4 finite numbers (x_min, x_max, y_min, y_max), got {bounds!r}"
         )
     if not (b[0] < b[1] and b[2] < b[3]):
-        raise ValueError(f"bounds must satisfy x_min < x_max and y_min < y_max, got {tuple(b)}")
+        raise ValueError(f"bounds must satisfy x_min < x_max and y_min < y_max, got {bounds!r}")
     return (float(b[0]), float(b[1]), float(b[2]), float(b[3]))
 
 
@@ -82,7 +87,7 @@ def grid_axes(bounds: ArrayLike, h: float) -> tuple[NDArray[np.float64], NDArray
 
     The extent of each axis must be a whole number of steps ``h``.
     """
-    b = _check_bounds(bounds)
+    b = check_bounds(bounds)
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"grid spacing h must be a positive number of metres, got {h!r}")
     axes = []
@@ -290,7 +295,7 @@ class PerlinTerrain:
         ):
             if not (np.isfinite(value) and ok):
                 raise ValueError(f"invalid {name}={value!r}")
-        self.bounds: Bounds = _check_bounds(bounds)
+        self.bounds: Bounds = check_bounds(bounds)
         self.octaves = int(octaves)
         self.seed = int(seed)
         self.scale = float(scale)
@@ -609,7 +614,7 @@ class TraversabilityMap:
 
         if kind not in ("traversability", "dem"):
             raise ValueError(f"kind must be 'traversability' or 'dem', got {kind!r}")
-        b = _check_bounds(bounds)
+        b = check_bounds(bounds)
         path = Path(path)
         try:
             with Image.open(path) as image:

@@ -10,9 +10,9 @@ The schema is data (:class:`ConfigSchema`), so a derived environment extends it
 instead of copying it::
 
     TRACK_SCHEMA = TRAVNAV_SCHEMA.extend(
-        options={"reference": Option(None, "reference path (K, 2), metres", check_reference)},
-        defaults={"time_limit": 20.0},
-        checks=[check_reference_in_bounds],
+        options={"grace_time": Option(2.0, "success window after tf, s", nonnegative_float)},
+        derived={"time_limit": lambda config: config["final_time"] + config["grace_time"]},
+        checks=[check_time_limit_covers_grace_time],
     )
 
 ``TRAVNAV_SCHEMA.describe()`` prints the table of keys.
@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from trav_env.maps import DEFAULT_PERLIN_SCALE
+from trav_env.maps import DEFAULT_PERLIN_SCALE, check_bounds, grid_axes
 from trav_env.scenarios import PAPER
 
 __all__ = [
@@ -39,7 +39,9 @@ __all__ = [
 Check = Callable[[Any], Any]
 """Validates one value and returns it normalised; raises ``ValueError(reason)`` otherwise."""
 CrossCheck = Callable[[dict[str, Any]], None]
-"""Validates (and may complete) a whole merged config in place; raises ``ValueError``."""
+"""Validates a whole merged config; raises ``ValueError``."""
+Derive = Callable[[dict[str, Any]], Any]
+"""The value of a key left ``None``, from the checked config."""
 
 
 # ---------------------------------------------------------------------------
@@ -96,18 +98,6 @@ def optional(check: Check) -> Check:
     return wrapped
 
 
-def bounds_check(value: Any) -> tuple[float, float, float, float]:
-    try:
-        b = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError("must be 4 numbers (x_min, x_max, y_min, y_max) in metres") from None
-    if len(b) != 4 or not all(math.isfinite(v) for v in b):
-        raise ValueError("must be 4 finite numbers (x_min, x_max, y_min, y_max) in metres")
-    if not (b[0] < b[1] and b[2] < b[3]):
-        raise ValueError("must satisfy x_min < x_max and y_min < y_max")
-    return b  # type: ignore[return-value]
-
-
 def _seed(value: Any) -> int:
     if isinstance(value, bool) or not hasattr(value, "__index__") or int(value) < 0:
         raise ValueError(f"terrain seeds must be non-negative integers, got {value!r}")
@@ -155,21 +145,31 @@ class ConfigSchema:
 
     Args:
         options: key -> :class:`Option`.
-        checks: functions run on the merged config after the per-key checks,
-            in order (relations between keys, derived defaults).
+        checks: functions run on the merged config after the per-key checks and the
+            derived values, in order (relations between keys).
+        derived: key -> function giving its value when it is ``None`` (after the
+            per-key checks, before ``checks``).
     """
 
-    def __init__(self, options: Mapping[str, Option], checks: Sequence[CrossCheck] = ()) -> None:
+    def __init__(
+        self,
+        options: Mapping[str, Option],
+        checks: Sequence[CrossCheck] = (),
+        derived: Mapping[str, Derive] | None = None,
+    ) -> None:
         self.options: dict[str, Option] = dict(options)
         self.checks: tuple[CrossCheck, ...] = tuple(checks)
+        self.derived: dict[str, Derive] = dict(derived or {})
 
     def extend(
         self,
         options: Mapping[str, Option] | None = None,
         defaults: Mapping[str, Any] | None = None,
         checks: Iterable[CrossCheck] = (),
+        derived: Mapping[str, Derive] | None = None,
     ) -> ConfigSchema:
-        """A new schema with extra ``options``, changed ``defaults`` and extra ``checks``."""
+        """A new schema with extra ``options``, changed ``defaults``, extra ``checks`` and
+        new or replaced ``derived`` values."""
         merged = dict(self.options)
         for key, option in (options or {}).items():
             if key in merged:
@@ -180,7 +180,10 @@ class ConfigSchema:
                 raise ValueError(f"cannot change the default of unknown option {key!r}")
             old = merged[key]
             merged[key] = Option(default, old.doc, old.check)
-        return ConfigSchema(merged, (*self.checks, *checks))
+        for key in derived or {}:
+            if key not in merged:
+                raise ValueError(f"cannot derive unknown option {key!r}")
+        return ConfigSchema(merged, (*self.checks, *checks), {**self.derived, **(derived or {})})
 
     def defaults(self) -> dict[str, Any]:
         """Every key with its default value (derived defaults such as ``time_limit`` resolved)."""
@@ -201,6 +204,9 @@ class ConfigSchema:
                 config[key] = option.check(value)
             except ValueError as err:
                 raise ValueError(f"invalid config {key}={value!r}: {err}") from None
+        for key, derive in self.derived.items():
+            if config[key] is None:
+                config[key] = derive(config)
         for check in self.checks:
             check(config)
         return config
@@ -216,7 +222,7 @@ class ConfigSchema:
 
 
 def _check_relations(config: dict[str, Any]) -> None:
-    """Relations between TravNav keys, and the derived default of ``time_limit``."""
+    """Relations between TravNav keys."""
     if not config["tau0"] < config["tau1"]:
         raise ValueError(
             f"invalid config tau0={config['tau0']!r}, tau1={config['tau1']!r}: need tau0 < tau1"
@@ -226,15 +232,16 @@ def _check_relations(config: dict[str, Any]) -> None:
             f"invalid config epsilon={config['epsilon']!r}: the margin must be below "
             f"tau1={config['tau1']!r}"
         )
-    if config["time_limit"] is None:
-        config["time_limit"] = 2.0 * config["final_time"]
     b = config["bounds"]
-    for axis, extent in (("x", b[1] - b[0]), ("y", b[3] - b[2])):
-        steps = extent / config["h"]
-        if abs(steps - round(steps)) > 1e-6 * max(1.0, steps) or round(steps) < 4:
+    try:
+        nodes = grid_axes(b, config["h"])
+    except ValueError as err:
+        raise ValueError(f"invalid config h={config['h']!r} for bounds {b}: {err}") from None
+    for axis, axis_nodes in zip("xy", nodes, strict=True):
+        if axis_nodes.size < 5:
             raise ValueError(
-                f"invalid config h={config['h']!r}: the {axis} extent {extent:g} m of bounds "
-                f"must be a whole number (>= 4) of grid steps"
+                f"invalid config h={config['h']!r}: the {axis} extent "
+                f"{axis_nodes[-1] - axis_nodes[0]:g} m of bounds must be at least 4 grid steps"
             )
     if config["min_distance"] > math.hypot(b[1] - b[0], b[3] - b[2]):
         raise ValueError(
@@ -255,7 +262,7 @@ TRAVNAV_SCHEMA = ConfigSchema(
             one_of("random", "paper"),
         ),
         "bounds": Option(
-            PAPER["bounds"], "domain (x_min, x_max, y_min, y_max) of random maps, m", bounds_check
+            PAPER["bounds"], "domain (x_min, x_max, y_min, y_max) of random maps, m", check_bounds
         ),
         "h": Option(PAPER["h"], "map grid spacing h, m", positive_float),
         "octaves": Option(PAPER["octaves"], "Perlin octaves of random terrains", positive_int),
@@ -306,7 +313,9 @@ TRAVNAV_SCHEMA = ConfigSchema(
         ),
         "goal_tolerance": Option(0.5, "success radius around the goal position, m", positive_float),
         "time_limit": Option(
-            None, "episode time budget, s (None: 2 * final_time)", optional(positive_float)
+            None,
+            "episode time budget, s (None: derived; TravNav-v0: 2 * final_time)",
+            optional(positive_float),
         ),
         # reward
         "w_control": Option(
@@ -336,6 +345,7 @@ TRAVNAV_SCHEMA = ConfigSchema(
         "render_size": Option(480, "side of rendered frames, pixels", positive_int),
     },
     checks=[_check_relations],
+    derived={"time_limit": lambda config: 2.0 * config["final_time"]},
 )
 
 
@@ -344,8 +354,6 @@ def default_config() -> dict[str, Any]:
     return TRAVNAV_SCHEMA.defaults()
 
 
-def make_config(
-    user: Mapping[str, Any] | None = None, schema: ConfigSchema = TRAVNAV_SCHEMA
-) -> dict[str, Any]:
-    """Merge ``user`` over the defaults of ``schema`` and validate (see :class:`ConfigSchema`)."""
-    return schema.make(user)
+def make_config(user: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Merge ``user`` over the ``TravNav-v0`` defaults and validate (see :class:`ConfigSchema`)."""
+    return TRAVNAV_SCHEMA.make(user)

@@ -362,6 +362,9 @@ class TravNavEnv(gym.Env):
         start, goal = self.scenario.start, self.scenario.goal
         self._x, self._y, self._theta = float(start[0]), float(start[1]), float(start[2])
         self._goal_x, self._goal_y = float(goal[0]), float(goal[1])
+        self._desired_goal = np.clip(
+            (self._goal_x, self._goal_y), self._position_low, self._position_high
+        )
         self._pack_episode()
         self._bounds = self.scenario.map.bounds
         self._terrain_at = self.scenario.terrain.value_at
@@ -451,20 +454,28 @@ class TravNavEnv(gym.Env):
             "previous_position": (x0, y0),
             "time": self._substeps_done * self._substep_dt,
         }
-        if self._goal_mode:
-            reward = self.goal_reward(
-                observation["achieved_goal"], observation["desired_goal"], info
-            )
-        else:
-            reward = (
-                reward_stage + reward_excess + reward_terminal + reward_progress + reward_success
-            )
+        observation, reward = self._finish_step(observation, info)
         if self.render_mode is not None:
             self._path_x.append(x)
             self._path_y.append(y)
             if self.render_mode == "human":
                 self.render()
         return observation, reward, terminated, truncated, info
+
+    def _finish_step(self, observation: Any, info: dict[str, Any]) -> tuple[Any, float]:
+        """The step's ``(observation, reward)`` from the new ``observation`` and the step
+        ``info`` (reward terms in the class doc); a subclass may extend both and ``info``."""
+        if self._goal_mode:
+            return observation, self.goal_reward(
+                observation["achieved_goal"], observation["desired_goal"], info
+            )
+        return observation, (
+            info["reward_stage"]
+            + info["reward_speed_excess"]
+            + info["reward_terminal"]
+            + info["reward_progress"]
+            + info["reward_success"]
+        )
 
     def goal_reward(
         self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Mapping | Sequence[Mapping]
@@ -579,9 +590,7 @@ class TravNavEnv(gym.Env):
         return {
             "observation": self._obs.copy(),
             "achieved_goal": np.clip((self._x, self._y), self._position_low, self._position_high),
-            "desired_goal": np.clip(
-                (self._goal_x, self._goal_y), self._position_low, self._position_high
-            ),
+            "desired_goal": self._desired_goal.copy(),
         }
 
     def _make_scenario(self, options: Mapping[str, Any]) -> Scenario:

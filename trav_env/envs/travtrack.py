@@ -64,11 +64,9 @@ def _planner_overrides(value: Any) -> dict[str, Any]:
 
 
 def _check_track(config: dict[str, Any]) -> None:
-    """TravTrack relations; runs before TravNav's so it can derive ``time_limit``."""
+    """TravTrack relations: ``time_limit`` covers ``final_time + grace_time``."""
     window = config["final_time"] + config["grace_time"]
-    if config["time_limit"] is None:
-        config["time_limit"] = window
-    elif config["time_limit"] < window - 1e-9:
+    if config["time_limit"] < window - 1e-9:
         raise ValueError(
             f"invalid config time_limit={config['time_limit']!r}: shorter than final_time + "
             f"grace_time = {window:g} s"
@@ -101,11 +99,13 @@ _TRACK_OPTIONS = {
         _planner_overrides,
     ),
 }
-_base = TRAVNAV_SCHEMA.extend(options=_TRACK_OPTIONS)
-
 #: The configuration of ``TravTrack-v0``: every ``TravNav-v0`` key plus the tracking keys.
 #: ``time_limit`` defaults to ``final_time + grace_time``.
-TRAVTRACK_SCHEMA = ConfigSchema(_base.options, checks=[_check_track, *TRAVNAV_SCHEMA.checks])
+TRAVTRACK_SCHEMA = TRAVNAV_SCHEMA.extend(
+    options=_TRACK_OPTIONS,
+    derived={"time_limit": lambda config: config["final_time"] + config["grace_time"]},
+    checks=[_check_track],
+)
 
 #: Entries per previewed reference state: forward, left (m), heading difference (rad).
 _PREVIEW_WIDTH = 3
@@ -260,18 +260,18 @@ class TravTrackEnv(TravNavEnv):
             "reference_cost": plan.cost,
             "reference_defect": plan_defect(plan),
         }
-        return self._augment(observation), info
+        return self._augment(observation, self._tracking(*self._reference_ahead())[0]), info
 
     def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self.reference is None:
             raise RuntimeError("call reset() before step()")
-        observation, _, terminated, truncated, info = super().step(action)
+        return super().step(action)
+
+    def _finish_step(self, observation: Any, info: dict[str, Any]) -> tuple[Any, float]:
+        """TravNav's observation augmented, the tracking terms added to ``info``, and the
+        tracking reward (class doc)."""
         c = self.config
-        state = self.state
-        reference = self._reference_ahead()
-        ref_state = reference[0][0]
-        tracking_error = math.hypot(ref_state[0] - state[0], ref_state[1] - state[1])
-        heading_error = float(wrap_angle(ref_state[2] - state[2]))
+        tracking, tracking_error, heading_error = self._tracking(*self._reference_ahead())
         effort = info["speed"] ** 2 + info["turn_rate"] ** 2
         reward_tracking = -c["w_tracking"] * tracking_error**2 * self.dt
         reward_heading = -c["w_heading"] * heading_error**2 * self.dt
@@ -292,7 +292,7 @@ class TravTrackEnv(TravNavEnv):
             )
         else:
             reward = _goal_free_reward(info) + info["reward_success"]
-        return self._augment(observation, reference), reward, terminated, truncated, info
+        return self._augment(observation, tracking), reward
 
     def tracking_goal_reward(
         self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any
@@ -316,12 +316,8 @@ class TravTrackEnv(TravNavEnv):
         """The reference ``(states, controls)`` now and at the preview times."""
         return self.reference_at(np.concatenate([[self.time], self.time + self._preview_offsets]))
 
-    def _augment(
-        self, observation: Any, reference: tuple[NDArray[np.float64], ...] | None = None
-    ) -> Any:
-        """TravNav's observation followed by the tracking entries (layout in the class doc),
-        from ``reference`` (default :meth:`_reference_ahead`)."""
-        tracking = self._tracking(*(self._reference_ahead() if reference is None else reference))
+    def _augment(self, observation: Any, tracking: NDArray[np.float32]) -> Any:
+        """TravNav's observation followed by the ``tracking`` entries (layout in the class doc)."""
         if self._goal_conditioned:
             vector = observation["observation"]
             return {**observation, "observation": np.concatenate([vector, tracking])}
@@ -329,10 +325,11 @@ class TravTrackEnv(TravNavEnv):
 
     def _tracking(
         self, states: NDArray[np.float64], controls: NDArray[np.float64]
-    ) -> NDArray[np.float32]:
-        """The tracking entries of the observation (layout in the class doc) for the
-        reference ``states``, ``controls`` now and at the preview times."""
-        x, y, theta = self.state
+    ) -> tuple[NDArray[np.float32], float, float]:
+        """The tracking entries of the observation (layout in the class doc), the tracking
+        error (m) and the heading error (rad) for the reference ``states``, ``controls``
+        now and at the preview times."""
+        x, y, theta = self._x, self._y, self._theta
         cos_t, sin_t = math.cos(theta), math.sin(theta)
         dx, dy = states[:, 0] - x, states[:, 1] - y
         forward = cos_t * dx + sin_t * dy
@@ -340,6 +337,7 @@ class TravTrackEnv(TravNavEnv):
         heading = wrap_angle(states[:, 2] - theta)
         head = [forward[0], left[0], heading[0], controls[0, 0], controls[0, 1]]
         preview = np.stack([forward[1:], left[1:], heading[1:]], axis=-1).ravel()
-        return np.clip(
+        entries = np.clip(
             np.concatenate([head, preview]).astype(np.float32), self._track_low, self._track_high
         )
+        return entries, math.hypot(dx[0], dy[0]), float(heading[0])
