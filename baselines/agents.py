@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.result import PlanResult
+from trav_env.plans import PlanResult
 
 __all__ = ["Agent", "PolicyAgent", "PredictsLikeSB3", "PrivilegedAgent"]
 

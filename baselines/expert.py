@@ -24,11 +24,11 @@ in one of three modes:
 
 If the reset plan is not dynamically feasible (its largest defect exceeds
 ``defect_tolerance``, as when SCvx stops at its iteration limit with virtual control
-left), :class:`FallbackPlanner` re-plans: from the straight-line initial guess, then to
-the goal position with a relaxed goal heading, then after a turn on the spot. The most
-feasible plan is kept. Plans are on the episode's clock (``plan.t`` starts at the period
-the plan starts: 0 for the reset plan). In ``TravTrack-v0`` it tracks the env's own
-reference (``env.unwrapped.reference``, made by the same :class:`FallbackPlanner`)
+left), :class:`~baselines.references.FallbackPlanner` re-plans: from the straight-line
+initial guess, then to the goal position with a relaxed goal heading, then after a turn
+on the spot. The most feasible plan is kept. Plans are on the episode's clock (``plan.t``
+starts at the period the plan starts: 0 for the reset plan). In ``TravTrack-v1`` it
+tracks the env's own reference (``env.unwrapped.reference``, made by the same planner)
 instead of planning.
 
 After the plan's last node (or if the goal is not reached by then) it approaches the
@@ -48,23 +48,14 @@ from numpy.typing import NDArray
 
 from baselines.agents import PrivilegedAgent
 from baselines.heuristics import StraightToGoalAgent
-from baselines.result import PlanResult, PlanStatus
+from baselines.references import FallbackPlanner
 from baselines.scvx import SCvxPlanner
 from baselines.scvx.discretization import Discretizer
 from trav_env.dynamics import DubinsCar, nearest_turn, wrap_angle
-from trav_env.envs.plan_cache import PlanCache, cached_plan
-from trav_env.scenarios import Scenario
+from trav_env.plan_store import CachedPlanner, PlanStore
+from trav_env.plans import PlanRequest, PlanResult, PlanStatus, ReferencePlanner
 
-__all__ = [
-    "ExpertMode",
-    "FallbackPlanner",
-    "SCvxExpert",
-    "TrackingWeights",
-    "plan_defect",
-    "plan_discretizer",
-    "planner_for_env",
-    "tvlqr_gains",
-]
+__all__ = ["ExpertMode", "SCvxExpert", "TrackingWeights", "plan_discretizer", "tvlqr_gains"]
 
 ExpertMode = Literal["track", "mpc", "openloop"]
 
@@ -133,199 +124,12 @@ def tvlqr_gains(
     return gains
 
 
-def planner_for_env(env: Any, **overrides: Any) -> SCvxPlanner:
-    """An :class:`SCvxPlanner` with the env's robot limits, margin ``epsilon`` and horizon.
-
-    ``env`` is an unwrapped TravNav/TravTrack env; ``overrides`` are fields of
-    :class:`~baselines.scvx.SCvxConfig` replacing these.
-    """
-    settings: dict[str, Any] = {
-        "limits": env.limits,
-        "epsilon": float(env.config["epsilon"]),
-        "final_time": float(env.final_time),
-        "num_intervals": int(env.config["num_intervals"]),
-    }
-    settings.update(overrides)
-    return SCvxPlanner(**settings)
-
-
 def plan_discretizer(plan: PlanResult) -> Discretizer:
     """The discretisation SCvx used for ``plan`` (its hold and substeps, from its settings)."""
     dt = float(plan.t[1] - plan.t[0])
     hold = plan.settings.get("hold", "foh")
     substeps = int(plan.settings.get("substeps", 10))
     return Discretizer(DubinsCar(), dt, hold=hold, substeps=substeps)
-
-
-def plan_defect(plan: PlanResult) -> float:
-    """Largest dynamics defect of ``plan``, ``max_k |X_{k+1} - flow(X_k, U)|``, m or rad."""
-    defects = plan_discretizer(plan).defects(plan.X, plan.U)
-    return float(np.max(np.abs(defects))) if np.all(np.isfinite(defects)) else math.inf
-
-
-class FallbackPlanner:
-    """SCvx on an env's current scenario, with fallbacks when the plan is not drivable.
-
-    :meth:`plan` tries, keeping the plan of smallest dynamics defect (:func:`plan_defect`)
-    and stopping at the first within ``defect_tolerance``:
-
-    1. the planner's configured initial guess, then each of ``fallback_inits``;
-    2. the goal heading replaced by the first plan's initial guess's heading of arrival
-       (``TravNav-v0`` and ``TravTrack-v0`` succeed on the goal position alone, and a
-       reversed goal heading costs a half turn the horizon may not have);
-    3. with ``allow_turn``: that, after a turn on the spot toward the guess 0.5 m ahead
-       (:meth:`relaxed_plan`).
-
-    Whatever the attempt, the plan covers ``[0, tf]`` with the env's ``N`` intervals.
-
-    Every method takes ``env``, an unwrapped TravNav/TravTrack env, and reads its public
-    API (scenario, spline, limits, config, dt, final_time). Planners are kept per env
-    limits, margin and horizon, so one instance serves many episodes.
-
-    Args:
-        fallback_inits: :class:`~baselines.scvx.SCvxConfig` ``init`` values of step 1.
-        defect_tolerance: largest dynamics defect of an acceptable plan, m (or rad).
-        plan_cache: a :class:`~trav_env.envs.plan_cache.PlanCache` for every attempt, or
-            ``None``.
-        overrides: fields of :class:`~baselines.scvx.SCvxConfig` for :func:`planner_for_env`.
-    """
-
-    def __init__(
-        self,
-        fallback_inits: tuple[str, ...] = ("straight",),
-        defect_tolerance: float = 1e-3,
-        plan_cache: PlanCache | None = None,
-        **overrides: Any,
-    ) -> None:
-        if not (math.isfinite(defect_tolerance) and defect_tolerance > 0):
-            raise ValueError(f"defect_tolerance must be positive, got {defect_tolerance!r}")
-        self.fallback_inits = tuple(fallback_inits)
-        self.defect_tolerance = float(defect_tolerance)
-        self.plan_cache = plan_cache
-        self.overrides = overrides
-        self._planners: dict[tuple[Any, ...], SCvxPlanner] = {}
-
-    @staticmethod
-    def key_of(env: Any) -> tuple[Any, ...]:
-        """What the planners depend on: limits, margin, horizon."""
-        return (env.limits, env.config["epsilon"], env.final_time, env.config["num_intervals"])
-
-    def planner(self, env: Any, init: str | None = None) -> SCvxPlanner:
-        """The planner of ``env`` with initial guess ``init`` (``None``: the configured one)."""
-        key = (*self.key_of(env), init)
-        if key not in self._planners:
-            overrides = dict(self.overrides)
-            if init is not None:
-                overrides["init"] = init
-            self._planners[key] = planner_for_env(env, **overrides)
-        return self._planners[key]
-
-    def solve(
-        self, env: Any, planner: SCvxPlanner, scenario: Scenario, periods_used: int = 0
-    ) -> PlanResult:
-        """``planner``'s plan of ``scenario`` over the env's horizon less ``periods_used``."""
-        num_intervals = int(env.config["num_intervals"]) - periods_used
-        final_time = float(env.final_time) - periods_used * float(env.dt)
-        return cached_plan(
-            self.plan_cache,
-            planner,
-            scenario,
-            env.spline,
-            final_time=final_time,
-            num_intervals=num_intervals,
-        )
-
-    def plan(self, env: Any, allow_turn: bool = True) -> PlanResult:
-        """The most drivable plan of ``env``'s scenario, on ``[0, tf]`` with ``N`` intervals."""
-        scenario = env.scenario
-        best: PlanResult | None = None
-        best_defect = math.inf
-        attempts: list[tuple[str | None, bool | None]] = [
-            (init, None) for init in (None, *self.fallback_inits)
-        ]
-        attempts.append((None, False))  # relaxed goal heading
-        if allow_turn:
-            attempts.append((None, True))  # relaxed goal heading after a turn on the spot
-        first: PlanResult | None = None
-        for init, turn in attempts:
-            try:
-                if turn is None:
-                    plan = self.solve(env, self.planner(env, init), scenario)
-                else:
-                    assert first is not None
-                    plan = self.relaxed_plan(env, first, turn)
-            except ValueError:  # bad input: raise it; a fallback's (too little time): skip
-                if first is None:
-                    raise
-                continue
-            if first is None:
-                first = plan
-            defect = plan_defect(plan)
-            if best is None or defect < best_defect:
-                best, best_defect = plan, defect
-            if best_defect <= self.defect_tolerance:
-                break
-        assert best is not None
-        return best
-
-    def relaxed_plan(self, env: Any, plan: PlanResult, turn: bool) -> PlanResult:
-        """Plan to the goal position with ``plan``'s initial guess's heading of arrival, and
-        (``turn``) first turn on the spot toward the guess 0.5 m ahead.
-
-        The turn is a first-order-hold segment of ``m`` periods at ``u1 = 0`` whose turn
-        rate ramps from 0 to ``r`` over the first period, holds ``r <= omega_max`` and
-        ramps back to 0 over the last (so it joins the SCvx plan, which starts at rest,
-        with no defect); SCvx plans the remaining ``N - m`` intervals from the turned state.
-        The result covers ``[0, tf]`` with ``N`` intervals like any plan.
-        """
-        scenario = env.scenario
-        start = np.array(scenario.start, dtype=float)
-        goal = np.array(scenario.goal, dtype=float)
-        guess = plan.initial_X if plan.initial_X is not None else plan.X
-        behind = np.flatnonzero(np.hypot(*(guess[:, :2] - goal[:2]).T) > 0.5)
-        if behind.size:
-            direction = goal[:2] - guess[behind[-1], :2]
-            goal[2] = math.atan2(direction[1], direction[0])
-        dt = float(env.dt)
-        num = int(env.config["num_intervals"])
-        periods, angle = 0, 0.0
-        ahead = np.flatnonzero(np.hypot(*(guess[:, :2] - start[:2]).T) > 0.5)
-        if turn and ahead.size:
-            direction = guess[ahead[0], :2] - start[:2]
-            angle = float(wrap_angle(math.atan2(direction[1], direction[0]) - start[2]))
-            periods = math.ceil(abs(angle) / (env.limits.omega_max * dt) - 1e-9) + 1
-            if periods < 2 or num - periods < 4:
-                raise ValueError(f"no time for a turn of {angle:.2f} rad on the spot")
-        turned = dataclasses.replace(scenario, start=start + np.array([0.0, 0.0, angle]), goal=goal)
-        planner = self.planner(env)
-        rest = self.solve(env, planner, turned, periods)
-        if periods == 0:
-            return rest
-        rate = angle / ((periods - 1) * dt)
-        turn_rates = np.full(periods, rate)
-        turn_rates[0] = 0.0
-        headings = start[2] + dt * np.concatenate(
-            [[0.0], np.cumsum(0.5 * (turn_rates[:-1] + turn_rates[1:]))]
-        )
-        X_turn = np.column_stack([np.full(periods, start[0]), np.full(periods, start[1]), headings])
-        U_turn = np.column_stack([np.zeros(periods), turn_rates])
-        X = np.vstack([X_turn, rest.X])
-        U = np.vstack([U_turn, rest.U])
-        problem = planner.problem(env.spline, X[0], X[-1], float(env.final_time), num)
-        c = planner.config
-        margins = problem.plan_margins(X, U, c.defect_tolerance, c.hold, c.substeps)
-        combined = dataclasses.replace(
-            rest,
-            t=np.linspace(0.0, float(env.final_time), num + 1),
-            X=X,
-            U=U,
-            cost=problem.cost(X, U),
-            margins=margins,
-            initial_X=None if rest.initial_X is None else np.vstack([X_turn, rest.initial_X]),
-            initial_U=None if rest.initial_U is None else np.vstack([U_turn, rest.initial_U]),
-            settings={**rest.settings, "turn_periods": periods, "turn_angle": angle},
-        )
-        return combined
 
 
 class SCvxExpert(PrivilegedAgent):
@@ -337,12 +141,12 @@ class SCvxExpert(PrivilegedAgent):
         weights: the tracker's LQR weights.
         replan_every: ``"mpc"`` re-plans every this many control periods.
         min_replan_intervals: ``"mpc"`` stops re-planning when fewer intervals are left.
-        plan_cache: a :class:`~trav_env.envs.plan_cache.PlanCache` for the reset plan
+        plan_store: a :class:`~trav_env.plan_store.PlanStore` that keeps the reset plans
             (``None``: plan every episode).
         fallback_inits: initial guesses (:class:`~baselines.scvx.SCvxConfig` ``init``) tried
             in turn when the reset plan's dynamics defect exceeds ``defect_tolerance``.
         defect_tolerance: largest dynamics defect of an acceptable plan, m (or rad).
-        planner_overrides: extra settings for :func:`planner_for_env`.
+        planner_overrides: fields of :class:`~baselines.scvx.SCvxConfig` for the planner.
     """
 
     reference_label = "SCvx plan"
@@ -353,7 +157,7 @@ class SCvxExpert(PrivilegedAgent):
         weights: TrackingWeights | None = None,
         replan_every: int = 5,
         min_replan_intervals: int = 8,
-        plan_cache: PlanCache | None = None,
+        plan_store: PlanStore | None = None,
         fallback_inits: tuple[str, ...] = ("straight",),
         defect_tolerance: float = 1e-3,
         **planner_overrides: Any,
@@ -373,9 +177,12 @@ class SCvxExpert(PrivilegedAgent):
         self.replan_every = replan_every
         self.min_replan_intervals = min_replan_intervals
         #: The reset planner with its fallbacks.
-        self.planners = FallbackPlanner(
-            fallback_inits, defect_tolerance, plan_cache, **planner_overrides
+        self.planners = FallbackPlanner(fallback_inits, defect_tolerance, **planner_overrides)
+        #: What plans the reset plan: the planners, through the store if there is one.
+        self.reference_planner: ReferencePlanner = (
+            self.planners if plan_store is None else CachedPlanner(self.planners, plan_store)
         )
+        self._request: PlanRequest | None = None
         self.plans: list[PlanResult] = []
         #: Every ``"mpc"`` re-plan of the episode, tracked or not (on the episode's clock).
         self.replans: list[PlanResult] = []
@@ -397,19 +204,22 @@ class SCvxExpert(PrivilegedAgent):
     def reset(self, env: gym.Env, info: dict[str, Any]) -> None:
         super().reset(env, info)
         self._approach.reset(env, info)
-        reference = getattr(self.env, "reference", None)  # TravTrack-v0's episode reference
+        self._request = self.env.plan_request()
+        reference = getattr(self.env, "reference", None)  # TravTrack's episode reference
         if isinstance(reference, PlanResult):
             first = reference
         else:
-            first = self.planners.plan(self.env, allow_turn=True)
+            first = self.reference_planner.plan(self._request)
         self.plans = [first]
         self.replans = []
         self._use(first, offset=0)
 
     @property
     def planner(self) -> SCvxPlanner:
-        """The planner of the current env (its limits, horizon and ``planner_overrides``)."""
-        return self.planners.planner(self.env)
+        """The planner of the current episode (its limits, horizon and ``planner_overrides``)."""
+        if self._request is None:
+            raise RuntimeError("SCvxExpert.reset(env, info) must be called first")
+        return self.planners.planner(self._request)
 
     def _use(self, plan: PlanResult, offset: int) -> None:
         """Track ``plan`` from env period ``offset`` on: feed-forward and TVLQR gains."""

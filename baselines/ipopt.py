@@ -37,16 +37,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.result import PlanResult, PlanStatus
-from baselines.scvx.planner import Init, SCvxConfig, SCvxPlanner
+from baselines.scvx.planner import Init, InitialTrajectories, SCvxConfig, initial_trajectory
+from baselines.scvx.traversability import TraversabilityProblem
+from trav_env.maps import TraversabilityMap
+from trav_env.paper import PAPER
+from trav_env.plans import PlanResult, PlanStatus
 from trav_env.robot import RobotLimits
+from trav_env.spline import BSplineSurface
 
 if TYPE_CHECKING:
     from types import ModuleType
-
-    from baselines.scvx import TraversabilityProblem
-    from trav_env.maps import TraversabilityMap
-    from trav_env.spline import BSplineSurface
 
 
 __all__ = [
@@ -98,9 +98,9 @@ class IpoptConfig:
             violations exceed this is reported ``infeasible`` (SCvx's). 1e-6.
     """
 
-    final_time: float = SCvxConfig.final_time
-    num_intervals: int = SCvxConfig.num_intervals
-    epsilon: float = SCvxConfig.epsilon
+    final_time: float = PAPER.final_time
+    num_intervals: int = PAPER.num_intervals
+    epsilon: float = PAPER.epsilon
     limits: RobotLimits = field(default_factory=RobotLimits)
     init: Init = SCvxConfig.init
     astar_length_weight: float = SCvxConfig.astar_length_weight
@@ -316,15 +316,8 @@ class IpoptPlanner:
         _casadi()
         self.config = replace(config or IpoptConfig(), **overrides)
         c = self.config
-        #: supplies validation, initial guesses, cost and margins (never solves)
-        self._scvx = SCvxPlanner(
-            final_time=c.final_time,
-            num_intervals=c.num_intervals,
-            epsilon=c.epsilon,
-            limits=c.limits,
-            init=c.init,
-            astar_length_weight=c.astar_length_weight,
-        )
+        #: the initial guesses SCvx starts from (its A* graph kept per map)
+        self.initial_trajectories = InitialTrajectories(c.init, c.astar_length_weight)
         self._transcriptions: dict[tuple[int, int, int], _Transcription] = {}
 
     def _transcription(self, num_intervals: int, shape: tuple[int, int]) -> _Transcription:
@@ -367,8 +360,17 @@ class IpoptPlanner:
         """
         wall_start = time.perf_counter()
         config, limits = self.config, self.config.limits
-        problem, X0, U0, init_name = self._scvx.prepare(
-            spline, start, goal, final_time, num_intervals, initial, traversability_map
+        problem = TraversabilityProblem(
+            spline,
+            start,
+            goal,
+            config.final_time if final_time is None else final_time,
+            config.num_intervals if num_intervals is None else num_intervals,
+            limits=limits,
+            epsilon=config.epsilon,
+        )
+        X0, U0, init_name = initial_trajectory(
+            problem, self.initial_trajectories, initial, traversability_map
         )
         n, tf = problem.num_intervals, problem.final_time
 

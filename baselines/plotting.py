@@ -15,8 +15,8 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
-from baselines.result import PlanResult
 from trav_env.maps import Terrain, TraversabilityMap
+from trav_env.plans import PlanResult
 from trav_env.plotting import map_axes, map_legend, new_axes, save_figure
 from trav_env.robot import RobotLimits
 from trav_env.spline import BSplineSurface

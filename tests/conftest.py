@@ -9,7 +9,7 @@ import matplotlib
 import pytest
 
 matplotlib.use("Agg")
-# plans cached by TravTrack-v0 and the expert go to a throw-away folder, never to ~/.cache
+# plans cached by TravTrack-v1 and the expert go to a throw-away folder, never to ~/.cache
 os.environ.setdefault("TRAV_ENV_CACHE_DIR", tempfile.mkdtemp(prefix="trav-env-test-cache-"))
 
 

@@ -1,4 +1,4 @@
-"""Agents on the paper's scenario of TravNav-v0, the expert's tracking, and bad input."""
+"""Agents on the paper's scenario of TravNav-v1, the expert's tracking, and bad input."""
 
 from __future__ import annotations
 
@@ -12,16 +12,11 @@ from scipy.linalg import solve_discrete_are
 
 import trav_env  # registers the environments; DubinsCar
 from baselines.agents import Agent, PolicyAgent
-from baselines.expert import (
-    FallbackPlanner,
-    SCvxExpert,
-    TrackingWeights,
-    plan_discretizer,
-    tvlqr_gains,
-)
+from baselines.expert import SCvxExpert, TrackingWeights, plan_discretizer, tvlqr_gains
 from baselines.heuristics import RandomAgent, StraightToGoalAgent
 from baselines.mppi import MPPIAgent, MPPIConfig
 from baselines.pure_pursuit import PurePursuitAgent, resample_path
+from baselines.references import FallbackPlanner
 from baselines.registry import AGENTS, make_agent
 from training.evaluation import OUTCOMES, EpisodeRecord, run_episode
 from trav_env.dynamics import wrap_angle
@@ -37,7 +32,7 @@ SMALL = {
 
 
 def paper_env(**config) -> gym.Env:
-    return gym.make("TravNav-v0", scenario="paper", **config)
+    return gym.make("TravNav-v1", scenario="paper", **config)
 
 
 def check_record(record: EpisodeRecord, env: gym.Env) -> None:
@@ -197,10 +192,11 @@ def test_fallback_turn_on_the_spot_joins_the_plan_without_defect():
     env.reset(seed=0, options={"start": [-4.0, -7.0, math.pi]})  # facing away from the goal
     u = env.unwrapped
     planner = FallbackPlanner()
+    request = u.plan_request()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        first = planner.solve(u, planner.planner(u), u.scenario)
-        plan = planner.relaxed_plan(u, first, turn=True)
+        first = planner.solve(request, planner.planner(request), u.scenario.start, u.scenario.goal)
+        plan = planner.relaxed_plan(request, first, turn=True)
     periods, angle = plan.settings["turn_periods"], plan.settings["turn_angle"]
     num = u.config["num_intervals"]
     assert plan.X.shape == (num + 1, 3) and plan.t[-1] == pytest.approx(u.final_time)

@@ -1,4 +1,4 @@
-"""The map, spline-error and bench spline commands, run in-process through trav_env.cli.main."""
+"""The map, spline-error and bench spline commands, run in-process through training.cli.main."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 from scipy.interpolate import NdBSpline
 
-from trav_env.cli import main
+from training.cli import main
 from trav_env.maps import TraversabilityMap
 from trav_env.spline import BSplineSurface
 

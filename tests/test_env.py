@@ -1,20 +1,22 @@
-"""TravNav-v0: config, actions, physics, reward, observations, scenarios, reproducibility."""
+"""TravNav-v1: config, actions, physics, reward, observations, scenarios, reproducibility."""
 
 from __future__ import annotations
 
 import math
 
 import gymnasium as gym
+import noise
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 import trav_env  # noqa: F401
-from trav_env.dynamics import DubinsCar
 from trav_env.envs.config import TRAVNAV_SCHEMA, Option, default_config, make_config, positive_float
 from trav_env.maps import TraversabilityMap, bilinear
-from trav_env.scenarios import PAPER
+from trav_env.paper import PAPER
+from trav_env.robot import RobotLimits
 
-ENV_ID = "trav_env:TravNav-v0"
+ENV_ID = "trav_env:TravNav-v1"
 
 
 def make(**config):
@@ -33,7 +35,7 @@ def band_map(threshold_x: float = 2.0, half: float = 5.0, h: float = 0.2) -> Tra
 
 def test_defaults_are_the_papers():
     c = default_config()
-    limits = PAPER["limits"]
+    limits = RobotLimits()
     assert c["scenario"] == "random"
     assert (c["final_time"], c["num_intervals"]) == (8.0, 40)
     assert c["max_speed"] == pytest.approx(20 / 3.6) and c["omega_max"] == pytest.approx(
@@ -76,7 +78,12 @@ def test_unknown_key_lists_valid_keys():
         ({"speed_gain": -5.0}, "speed_gain"),
         ({"num_intervals": 0}, "num_intervals"),
         ({"num_intervals": 2.5}, "num_intervals"),
-        ({"substeps": 0}, "substeps"),
+        ({"integration_step": 0.0}, "integration_step"),
+        ({"integration_step": 5.0}, "integration_step"),
+        ({"speed_tolerance": 1e-9}, "speed_tolerance"),
+        ({"event_tolerance": 1.0}, "event_tolerance"),
+        ({"speed_limit_sampling": "sometimes"}, "speed_limit_sampling"),
+        ({"steering_bias": 5.0}, "steering_bias"),
         ({"final_time": float("nan")}, "final_time"),
         ({"scenario": "moon"}, "scenario"),
         ({"obs_mode": "pixels"}, "obs_mode"),
@@ -95,7 +102,8 @@ def test_unknown_key_lists_valid_keys():
         ({"terrain_seeds": (5, 3)}, "terrain_seeds"),
         ({"terrain_seeds": (1, 2, 3)}, "terrain_seeds"),
         ({"terrain_seeds": "abc"}, "terrain_seeds"),
-        ({"w_control": -1.0}, "w_control"),
+        ({"control_cost": -1.0}, "control_cost"),
+        ({"success_reward": 1e308}, "success_reward"),
     ],
 )
 @pytest.mark.filterwarnings("ignore:.*render_mode='ansi':UserWarning")
@@ -186,7 +194,9 @@ def test_out_of_box_actions_are_clipped():
         ra = a.step(np.array([3.0, -9.0], np.float32))
         rb = b.step(np.array([1.0, -1.0], np.float32))
         np.testing.assert_array_equal(ra[0], rb[0])
-        assert ra[1] == rb[1]
+        assert ra[1:4] == rb[1:4]
+        if ra[2] or ra[3]:
+            break
 
 
 # ---------------------------------------------------------------------------- physics and reward
@@ -196,68 +206,95 @@ def _expected_speed_limit(config, t):
     return config["max_speed"] / (1.0 + config["speed_gain"] * max(t - config["tau0"], 0.0))
 
 
+def _noise_terrain(terrain):
+    """The paper terrain's ``T`` written out with the noise package (independent of the
+    compiled Perlin)."""
+
+    def T(x, y):
+        raw = noise.pnoise2(
+            x / terrain.scale + terrain._ox,
+            y / terrain.scale + terrain._oy,
+            octaves=terrain.octaves,
+            persistence=terrain.persistence,
+            lacunarity=terrain.lacunarity,
+            repeatx=1024,
+            repeaty=1024,
+            base=terrain.seed % 256,
+        )
+        return min(max((raw - terrain._low) * terrain._inv_span, 0.0), 1.0)
+
+    return T
+
+
 @pytest.mark.parametrize("mode", ["clip", "penalize"])
 def test_rollout_matches_independent_recomputation(mode):
-    """Speed limit on the true terrain, Dubins step, every reward term, the paper objective."""
-    env = make(scenario="paper", speed_limit_mode=mode, substeps=3)
+    """The continuous speed limit, the Dubins flow and every reward term against solve_ivp on
+    the noise package's terrain; the paper objective from the infos."""
+    env = make(scenario="paper", speed_limit_mode=mode)
     c = env.config
     env.reset(seed=0)
-    terrain, goal = env.scenario.terrain, env.scenario.goal
-    car = DubinsCar()
+    T = _noise_terrain(env.scenario.terrain)
+    goal = env.scenario.goal
     rng = np.random.default_rng(1)
     objective_env = objective_ref = 0.0
+    dt = c["final_time"] / c["num_intervals"]
     steps = 0
     for _ in range(60):
         state = env.state
         action = np.array([rng.uniform(-0.6, 1.0), rng.uniform(-1, 1)], np.float32)
+        command = (float(action[0]) + 1.0) / 2.0 * c["max_speed"]
+        turn = float(action[1]) * c["omega_max"]
         _, reward, terminated, truncated, info = env.step(action)
         steps += 1
-        t_node = float(terrain(np.array(state[0]), np.array(state[1])))
-        limit = _expected_speed_limit(c, t_node)
-        command = (float(action[0]) + 1.0) / 2.0 * c["max_speed"]
-        speed = min(command, limit) if mode == "clip" else command
-        turn = float(action[1]) * c["omega_max"]
-        assert info["speed_limit"] == pytest.approx(limit, rel=1e-12)
-        assert info["speed_excess"] == pytest.approx(max(command - limit, 0.0), abs=1e-12)
-        assert info["speed"] == pytest.approx(speed, rel=1e-12, abs=1e-12)
-        assert info["cost_control"] == pytest.approx(speed**2 + turn**2, rel=1e-12)
-        assert info["cost_traversability"] == pytest.approx(t_node, abs=1e-12)
+        t_node = T(state[0], state[1])
+
+        def f(_, s, command=command, turn=turn):
+            limit = _expected_speed_limit(c, T(s[0], s[1]))
+            speed = min(command, limit) if mode == "clip" else command
+            return [speed * math.cos(s[2]), speed * math.sin(s[2]), turn, max(command - limit, 0.0)]
+
+        duration = info["time"] - steps * dt + dt
+        sol = solve_ivp(f, (0.0, duration), [*state, 0.0], rtol=1e-9, atol=1e-11, max_step=1e-3)
+        reference = sol.y[:, -1]
+        np.testing.assert_allclose(env.state[:2], reference[:2], atol=3e-3)
+        assert env.state[2] == pytest.approx(reference[2], abs=1e-12)
+        assert info["speed_limit"] == pytest.approx(
+            _expected_speed_limit(c, T(*env.state[:2])), abs=1e-5
+        )
+        assert info["cost_traversability"] == pytest.approx(t_node, abs=1e-6)
         assert info["spline_traversability"] == pytest.approx(
             float(env.spline.value(state[0], state[1])), abs=1e-12
         )
-        if not terminated:
-            expected = car.step(
-                state,
-                [speed, turn],
-                c["final_time"] / c["num_intervals"],
-                method="rk4",
-                substeps=200,
-            )
-            np.testing.assert_allclose(env.state, expected, atol=1e-9)
-        dt = c["final_time"] / c["num_intervals"]
-        stage = -(c["w_control"] * (speed**2 + turn**2) + c["w_traversability"] * t_node) * dt
-        excess = (
-            -c["w_speed_excess"] * max(command - limit, 0.0) * dt if mode == "penalize" else 0.0
-        )
-        progress = c["w_progress"] * (
-            np.hypot(*(state[:2] - goal[:2])) - np.hypot(*(env.state[:2] - goal[:2]))
-        )
-        terminal = (
-            -c["nta_penalty"]
-            if info["nta"]
-            else (-c["out_of_bounds_penalty"] if info["out_of_bounds"] else 0.0)
-        )
-        bonus = c["success_bonus"] if info["is_success"] else 0.0
-        assert info["reward_stage"] == pytest.approx(stage, rel=1e-12)
-        assert info["reward_speed_excess"] == pytest.approx(excess, abs=1e-12)
-        assert info["reward_progress"] == pytest.approx(progress, rel=1e-9, abs=1e-12)
-        assert reward == pytest.approx(stage + excess + progress + terminal + bonus, rel=1e-9)
+        travelled = math.hypot(*(env.state[:2] - state[:2]))
+        assert info["speed"] * duration >= travelled - 1e-9  # the arc is longer than its chord
+        assert info["cost_control"] == pytest.approx(info["speed"] ** 2 + turn**2, rel=1e-12)
+        if mode == "penalize":
+            assert info["speed"] == pytest.approx(command, rel=1e-12)
+        w = c
+        expected = {
+            "control_cost": -w["control_cost"] * info["cost_control"] * duration,
+            "traversability_cost": -w["traversability_cost"]
+            * info["cost_traversability"]
+            * duration,
+            "speed_excess_cost": -w["speed_excess_cost"] * reference[3]
+            if mode == "penalize"
+            else 0.0,
+            "progress_reward": w["progress_reward"]
+            * (np.hypot(*(state[:2] - goal[:2])) - np.hypot(*(env.state[:2] - goal[:2]))),
+            "success_reward": w["success_reward"] * info["is_success"],
+            "nta_penalty": -w["nta_penalty"] * info["nta"],
+            "out_of_bounds_penalty": -w["out_of_bounds_penalty"] * info["out_of_bounds"],
+            "timeout_penalty": -w["timeout_penalty"] * (truncated and not info["is_success"]),
+        }
+        for name, value in expected.items():
+            assert info["rewards"][name] == pytest.approx(value, rel=1e-6, abs=2e-3), name
+        assert reward == pytest.approx(sum(info["rewards"].values()), rel=1e-12)
         objective_env += info["cost_control"] + info["cost_traversability"]
-        objective_ref += speed**2 + turn**2 + t_node
+        objective_ref += info["speed"] ** 2 + turn**2 + t_node
         if terminated or truncated:
             break
     assert steps > 5
-    assert objective_env == pytest.approx(objective_ref, rel=1e-12)
+    assert objective_env == pytest.approx(objective_ref, rel=1e-6)
 
 
 def test_nta_terminates_with_penalty():
@@ -268,28 +305,26 @@ def test_nta_terminates_with_penalty():
         if terminated:
             break
     assert terminated and info["nta"] and not info["out_of_bounds"] and not info["is_success"]
-    assert info["reward_terminal"] == -env.config["nta_penalty"]
+    assert info["rewards"]["nta_penalty"] == -env.config["nta_penalty"]
     assert env.scenario.terrain.value_at(*env.state[:2]) > env.limits.tau1
     assert info["max_traversability"] > env.limits.tau1
 
 
-def test_nta_is_checked_at_every_substep():
-    """A 0.44 m NTA strip is jumped over with one check per 1.1 m step, caught with four."""
+def test_a_thin_nta_strip_is_caught_at_its_edge():
+    """A 0.44 m strip (three 0.2 m cells of a raster) crossed at full speed: one control
+    period jumps 1.1 m, the entry is still found, at the strip's edge."""
     x = np.arange(-5.0, 5.0 + 0.1, 0.2)
     values = np.where(np.isin(np.round(x, 6), [0.8, 1.0, 1.2]), 1.0, 0.0)[:, None] * np.ones(x.size)
     strip = TraversabilityMap(values, x, x.copy())
-    options = {"map": strip, "start": (-0.5, 0.0, 0.0), "goal": (-3.0, 3.0, 0.0)}
-    outcomes = {}
-    for substeps in (1, 4):
-        env = make(substeps=substeps)
-        env.reset(seed=0, options=options)
-        for _ in range(2):
-            _, _, terminated, _, info = env.step(np.array([1.0, 0.0], np.float32))
-            if terminated:
-                break
-        outcomes[substeps] = (info["nta"], env.state[0])
-    assert outcomes[1][0] is False and outcomes[1][1] > 1.22
-    assert outcomes[4][0] is True and 0.78 < outcomes[4][1] < 1.22
+    env = make()
+    env.reset(seed=0, options={"map": strip, "start": (-0.5, 0.0, 0.0), "goal": (-3.0, 3.0, 0.0)})
+    for _ in range(2):
+        _, _, terminated, _, info = env.step(np.array([1.0, 0.0], np.float32))
+        if terminated:
+            break
+    assert info["nta"]
+    # T = (x - 0.6) / 0.2 on the ramp before the strip: T > tau1 from x = 0.78
+    assert env.state[0] == pytest.approx(0.6 + 0.2 * env.limits.tau1, abs=2e-4)
 
 
 def test_leaving_bounds_terminates():
@@ -302,8 +337,8 @@ def test_leaving_bounds_terminates():
         if terminated:
             break
     assert terminated and info["out_of_bounds"] and not info["nta"]
-    assert env.state[0] > 5.0
-    assert info["reward_terminal"] == -env.config["out_of_bounds_penalty"]
+    assert env.state[0] == pytest.approx(5.0, abs=2e-4)  # the exit itself
+    assert info["rewards"]["out_of_bounds_penalty"] == -env.config["out_of_bounds_penalty"]
 
 
 def test_success_within_tolerance():
@@ -316,8 +351,8 @@ def test_success_within_tolerance():
         if terminated:
             break
     assert terminated and info["is_success"]
-    assert info["distance_to_goal"] <= 0.3
-    assert info["reward_success"] == env.config["success_bonus"]
+    assert info["distance_to_goal"] == pytest.approx(0.3, abs=2e-4)  # the pass itself
+    assert info["rewards"]["success_reward"] == env.config["success_reward"]
 
 
 def test_truncation_after_time_limit():
@@ -426,17 +461,25 @@ def test_goal_mode_compute_reward_batched_matches_steps():
     for k, info in enumerate(infos):
         before = np.hypot(*(np.array(info["previous_position"]) - new_goals[k]))
         after = np.hypot(*(achieved[k] - new_goals[k]))
+        goal_free = (
+            sum(
+                info["rewards"][name]
+                for name in ("control_cost", "traversability_cost", "speed_excess_cost")
+            )
+            + info["rewards"]["nta_penalty"]
+            + info["rewards"]["out_of_bounds_penalty"]
+        )
+        reached = after <= c["goal_tolerance"]
         expected = (
-            info["reward_stage"]
-            + info["reward_speed_excess"]
-            + info["reward_terminal"]
-            + c["w_progress"] * (before - after)
-            + (c["success_bonus"] if after <= c["goal_tolerance"] else 0.0)
+            goal_free
+            + c["progress_reward"] * (before - after)
+            + (c["success_reward"] if reached else 0.0)
+            - (c["timeout_penalty"] if info["time_limit_reached"] and not reached else 0.0)
         )
         assert relabelled[k] == pytest.approx(expected, rel=1e-12, abs=1e-12)
     # the last goal is the achieved position itself: the relabelled step is a success
     bonus_free = env.compute_reward(np.array(achieved[-1:]), new_goals[-1:] + 100.0, infos[-1:])
-    assert relabelled[-1] - bonus_free[0] >= c["success_bonus"]  # triangle inequality
+    assert relabelled[-1] - bonus_free[0] >= c["success_reward"]  # triangle inequality
     with pytest.raises(ValueError, match="copy_info_dict"):
         env.compute_reward(np.array(achieved), np.array(desired), [{} for _ in infos])
 
@@ -447,10 +490,10 @@ def test_goal_mode_compute_reward_batched_matches_steps():
 def test_paper_scenario():
     env = make(scenario="paper")
     env.reset(seed=0)
-    np.testing.assert_array_equal(env.scenario.start, PAPER["start"])
-    np.testing.assert_array_equal(env.scenario.goal, PAPER["goal"])
+    np.testing.assert_array_equal(env.scenario.start, PAPER.start)
+    np.testing.assert_array_equal(env.scenario.goal, PAPER.goal)
     assert env.scenario.name == "paper" and env.spline.fit == "paper"
-    np.testing.assert_array_equal(env.state, PAPER["start"])
+    np.testing.assert_array_equal(env.state, PAPER.start)
 
 
 def test_random_scenarios_and_seed_splits():

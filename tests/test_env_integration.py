@@ -1,4 +1,4 @@
-"""TravNav-v0 with the ecosystem: env checkers, spawned vector envs, rendering, SB3 HER, bench."""
+"""TravNav-v1 with the ecosystem: env checkers, spawned vector envs, rendering, SB3 HER, bench."""
 
 from __future__ import annotations
 
@@ -10,19 +10,19 @@ import numpy as np
 import pytest
 
 import trav_env  # noqa: F401
-from trav_env import cli
+from training import cli
 from trav_env.registration import ENVIRONMENTS
 
-ENV_ID = "trav_env:TravNav-v0"
+ENV_ID = "trav_env:TravNav-v1"
 
 
 def _supported_modes(env_id: str) -> list[str]:
-    """The obs modes that the config schema of ``env_id`` accepts."""
-    env_class = gym.envs.registration.load_env_creator(ENVIRONMENTS[env_id])
+    """The obs modes that the env's config accepts (its schema, through the entry point's
+    env class)."""
     modes = []
     for mode in ("vector", "goal"):
         try:
-            env_class.config_schema.make({"obs_mode": mode})
+            gym.make(env_id, obs_mode=mode, scenario="paper").close()
         except ValueError:
             continue
         modes.append(mode)
@@ -35,11 +35,11 @@ ID_MODES = [(env_id, mode) for env_id in sorted(ENVIRONMENTS) for mode in _suppo
 def test_every_package_env_is_registered():
     for env_id, entry_point in ENVIRONMENTS.items():
         assert gym.registry[env_id].entry_point == entry_point
-    assert gym.registry["TravNav-v0"].max_episode_steps is None
+    assert gym.registry["TravNav-v1"].max_episode_steps is None
 
 
 def test_travnav_offers_both_obs_modes():
-    assert ("TravNav-v0", "vector") in ID_MODES and ("TravNav-v0", "goal") in ID_MODES
+    assert ("TravNav-v1", "vector") in ID_MODES and ("TravNav-v1", "goal") in ID_MODES
 
 
 @pytest.mark.parametrize(("env_id", "obs_mode"), ID_MODES)

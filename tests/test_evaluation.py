@@ -13,8 +13,8 @@ from PIL import Image
 import trav_env  # noqa: F401  (registers the environments)
 from baselines.agents import PrivilegedAgent
 from baselines.heuristics import StraightToGoalAgent
+from training import cli
 from training.evaluation import OUTCOMES, evaluate, run_episode
-from trav_env import cli
 from trav_env.dynamics import DubinsCar
 from trav_env.maps import TraversabilityMap, grid_axes
 
@@ -61,7 +61,7 @@ class OnMap(gym.Wrapper):
     ],
 )
 def test_each_outcome_is_recorded(agent, start, goal, outcome):
-    env = OnMap(gym.make("TravNav-v0"), start, goal)
+    env = OnMap(gym.make("TravNav-v1"), start, goal)
     record = run_episode(agent, env, seed=0)
     assert record.outcome == outcome
     flags = {name: getattr(record, name) for name in OUTCOMES}
@@ -73,7 +73,7 @@ def test_each_outcome_is_recorded(agent, start, goal, outcome):
 
 def test_constant_control_path_and_cost_against_direct_integration():
     start = (-3.0, -3.0, 0.3)
-    env = OnMap(gym.make("TravNav-v0", time_limit=1.0), start, (-3.0, 4.0, 0.0))
+    env = OnMap(gym.make("TravNav-v1", time_limit=1.0), start, (-3.0, 4.0, 0.0))
     record = run_episode(ConstantControl(1.0, 0.2), env, seed=0)
     assert record.outcome == "timeout" and record.steps == 5
     car, state, dt = DubinsCar(), np.array(start), env.unwrapped.dt
@@ -88,7 +88,7 @@ def test_constant_control_path_and_cost_against_direct_integration():
 
 
 def test_evaluate_is_reproducible_over_seeds():
-    env = gym.make("TravNav-v0")
+    env = gym.make("TravNav-v1")
     first = evaluate(StraightToGoalAgent(), env, seeds=[3, 4])
     second = evaluate(StraightToGoalAgent(), env, episodes=2, seeds=[3, 4])
     assert [r.seed for r in first] == [3, 4]
@@ -101,7 +101,7 @@ def test_evaluate_is_reproducible_over_seeds():
 
 
 def test_evaluate_rejects_bad_arguments():
-    env = gym.make("TravNav-v0")
+    env = gym.make("TravNav-v1")
     with pytest.raises(ValueError, match="episodes, seeds"):
         evaluate(StraightToGoalAgent(), env)
     with pytest.raises(ValueError, match="2 seeds"):

@@ -18,9 +18,9 @@ from baselines.ipopt import (
     casadi_dubins_derivative,
     casadi_foh_step,
 )
-from baselines.result import PlanStatus
 from trav_env.dynamics import DubinsCar
 from trav_env.maps import TraversabilityMap
+from trav_env.plans import PlanStatus
 from trav_env.robot import RobotLimits
 from trav_env.spline import BSplineSurface
 
@@ -236,7 +236,7 @@ def test_missing_casadi_names_the_extra(monkeypatch):
 
 
 def test_bench_planner_prints_json(capsys):
-    from trav_env.cli import main
+    from training.cli import main
 
     assert main(["bench", "planner", "--repeats", "1", "--robustness", "2", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
@@ -261,7 +261,7 @@ def test_bench_planner_prints_json(capsys):
 
 
 def test_bench_planner_rejects_bad_arguments(capsys):
-    from trav_env.cli import main
+    from training.cli import main
 
     assert main(["bench", "planner", "--repeats", "0"]) == 2
     assert "--repeats" in capsys.readouterr().err

@@ -14,13 +14,13 @@ import pytest
 from PIL import Image
 from scipy.interpolate import RegularGridInterpolator
 
+from trav_env.compiled_terrain import bilinear_value_and_gradient_at
 from trav_env.maps import (
     PerlinTerrain,
     RasterTerrain,
     Terrain,
     TraversabilityMap,
     atomic_write,
-    bilinear_at,
     elevation_to_traversability,
     grid_axes,
 )
@@ -161,7 +161,8 @@ def test_bilinear_at_matches_regular_grid_interpolator_on_a_uniform_grid():
     )
     expected = reference(clipped)
     for (px, py), want in zip(points, expected, strict=True):
-        assert bilinear_at(values, x0, y0, 1.0 / h, px, py) == pytest.approx(want, abs=1e-14)
+        value, _, _ = bilinear_value_and_gradient_at(values, x0, y0, 1.0 / h, px, py)
+        assert value == pytest.approx(want, abs=1e-14)
 
 
 def test_map_terrain_is_bilinear():

@@ -8,8 +8,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from trav_env.maps import PerlinTerrain
+from trav_env.paper import PAPER
 from trav_env.robot import RobotLimits
-from trav_env.scenarios import PAPER, check_endpoint, paper_scenario, random_scenario
+from trav_env.scenarios import check_endpoint, paper_scenario, random_scenario
 
 
 def grid_components(free: np.ndarray) -> np.ndarray:
@@ -105,11 +106,11 @@ def test_paper_scenario(paper):
     assert paper.map.h == pytest.approx(0.2) and paper.map.shape == (76, 76)
     assert paper.terrain.octaves == 4 and paper.terrain.seed == 10
     assert paper.map.params["octaves"] == 4 and paper.map.params["seed"] == 10
-    limits = PAPER["limits"]
+    limits = RobotLimits()
     assert limits == RobotLimits() and (limits.tau0, limits.tau1) == (0.2, 0.9)
     assert (limits.speed_gain, limits.max_speed, limits.omega_max) == (5.0, 20 / 3.6, np.pi / 3)
-    assert PAPER["epsilon"] == 0.05 and PAPER["num_intervals"] == 40
-    assert PAPER["final_times"] == (8.0, 9.0, 10.0, 11.0)
+    assert PAPER.epsilon == 0.05 and PAPER.num_intervals == 40
+    assert PAPER.final_times == (8.0, 9.0, 10.0, 11.0)
     for point in (paper.start, paper.goal):
         assert paper.terrain.value_at(point[0], point[1]) < limits.tau1
     again = paper_scenario()

@@ -1,4 +1,4 @@
-"""``trav-env plan`` end to end, and :func:`baselines.scvx.robustness`."""
+"""``trav-env plan`` end to end, and :func:`training.commands.bench_planner.robustness`."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 
-from baselines.scvx import robustness
-from trav_env.cli import main
+from training.cli import main
+from training.commands.bench_planner import robustness
 from trav_env.dynamics import DubinsCar
 from trav_env.spline import BSplineSurface
 

@@ -20,7 +20,7 @@ def _traversability_subproblem():
     spline = BSplineSurface.from_map(scenario.map)
     planner = SCvxPlanner()
     problem = planner.problem(spline, scenario.start, scenario.goal, 9.0, 40)
-    X, U = planner.initial_guess(problem, scenario.map)
+    X, U = planner.initial_trajectories(problem, scenario.map)
     return planner._solver.subproblem(problem), problem, X, U
 
 
@@ -45,6 +45,7 @@ def _set_reference(sub, problem, X, U, radius):
     sub.set_bounds(problem)
     sub.set_reference(problem, X, U, disc.linearize(X, U))
     sub.set_radius(radius)
+    sub.push_values()  # cvxpy's own values, for ClarabelDirect(sub.problem) and cvxpy's solve
 
 
 def _cvxpy_data(problem):

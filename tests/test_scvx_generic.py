@@ -11,8 +11,8 @@ import cvxpy as cp
 import numpy as np
 
 import baselines.scvx.algorithm as algorithm
-from baselines.result import PlanStatus
 from baselines.scvx import SCPProblem, SCvxSettings, SCvxSolver, SubproblemTerms
+from trav_env.plans import PlanStatus
 
 CENTER = np.array([0.0, 0.3])
 RADIUS = 1.5
@@ -78,12 +78,12 @@ class AvoidObstacle:
             slacks=(slack,),
         )
 
-    def assign(self, parameters, X, U):
+    def assign(self, values, X, U):
         offset = X[:, :2] - CENTER
         normal = offset / np.linalg.norm(offset, axis=1, keepdims=True)
-        parameters["nx"].value = normal[:, 0]
-        parameters["ny"].value = normal[:, 1]
-        parameters["offset"].value = -normal @ CENTER
+        values["nx"] = normal[:, 0]
+        values["ny"] = normal[:, 1]
+        values["offset"] = -normal @ CENTER
 
     def _gaps(self, X):
         return np.maximum(RADIUS - np.linalg.norm(X[:, :2] - CENTER, axis=1), 0.0)

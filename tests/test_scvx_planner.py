@@ -8,15 +8,16 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from baselines.result import PlanStatus
-from baselines.scvx import SCvxConfig, SCvxPlanner, set_parameter
+from baselines.scvx import ParameterValues, SCvxConfig, SCvxPlanner
 from baselines.scvx.discretization import Discretizer
 from trav_env.dynamics import DubinsCar
 from trav_env.maps import TraversabilityMap
-from trav_env.scenarios import PAPER
+from trav_env.paper import PAPER
+from trav_env.plans import PlanStatus
+from trav_env.robot import RobotLimits
 
-EPSILON = PAPER["epsilon"]
-LIMITS = PAPER["limits"]
+EPSILON = PAPER.epsilon
+LIMITS = RobotLimits()
 TOL = 1e-6
 
 
@@ -31,7 +32,7 @@ def paper_plans(planner, paper, paper_spline):
         tf: planner.plan(
             paper_spline, paper.start, paper.goal, final_time=tf, traversability_map=paper.map
         )
-        for tf in PAPER["final_times"]
+        for tf in PAPER.final_times
     }
 
 
@@ -70,7 +71,7 @@ def _check_node_constraints(result, paper_spline) -> np.ndarray:
     assert np.all(U[:, 0] <= _speed_limit(t_nodes + EPSILON) + TOL)  # (14)
     assert np.all(U[:, 0] >= -TOL)
     assert np.all(np.abs(U[:, 1]) <= LIMITS.omega_max + TOL)
-    b = PAPER["bounds"]
+    b = PAPER.bounds
     assert np.all((X[:, 0] >= b[0] - TOL) & (X[:, 0] <= b[1] + TOL))
     assert np.all((X[:, 1] >= b[2] - TOL) & (X[:, 1] <= b[3] + TOL))
     # the planner's own margins agree with this independent check
@@ -78,7 +79,7 @@ def _check_node_constraints(result, paper_spline) -> np.ndarray:
     return t_nodes
 
 
-@pytest.mark.parametrize("tf", PAPER["final_times"])
+@pytest.mark.parametrize("tf", PAPER.final_times)
 def test_paper_plans_converge_and_satisfy_every_constraint(tf, paper_plans, paper, paper_spline):
     result = paper_plans[tf]
     assert result.status is PlanStatus.CONVERGED, result.settings.get("message")
@@ -124,7 +125,7 @@ def test_subproblem_curvatures_match_finite_differences(paper_plans, paper, pape
     planner = SCvxPlanner()
     problem = planner.problem(paper_spline, paper.start, paper.goal, 8.0, 40)
     X, U = paper_plans[8.0].X, paper_plans[8.0].U
-    p = problem.build(cp.Variable((41, 3)), cp.Variable((41, 2))).parameters
+    p = ParameterValues(problem.build(cp.Variable((41, 3)), cp.Variable((41, 2))).parameters)
     problem.assign(p, X, U)
     h = 1e-4
     x, y = X[:, 0], X[:, 1]
@@ -142,7 +143,7 @@ def test_subproblem_curvatures_match_finite_differences(paper_plans, paper, pape
     expected = np.maximum(
         -np.linalg.eigvalsh(hessian(lambda a, b: _speed_of_position(paper_spline, a, b)))[:, 0], 0.0
     )
-    c = 2.0 * p["speed_curvature"].value ** 2
+    c = 2.0 * p["speed_curvature"] ** 2
     assert np.allclose(c[away], expected[away], rtol=1e-3, atol=1e-3)
     assert np.all(c[level < LIMITS.tau0 - 0.02] == 0.0)  # flat limit, no curvature
     # cost: (r . d)^2 + w . d^2 = 1/2 d^T H+ d with H+ the PSD part of T~'s Hessian (k < N)
@@ -151,8 +152,8 @@ def test_subproblem_curvatures_match_finite_differences(paper_plans, paper, pape
     )
     psd = np.einsum("kij,kj,klj->kil", vectors, np.maximum(values, 0.0), vectors)
     d = np.random.default_rng(0).normal(size=(41, 2))
-    rank_one = p["cost_curvature_x"].value * d[:, 0] + p["cost_curvature_y"].value * d[:, 1]
-    model = rank_one**2 + np.sum(p["cost_curvature_weight"].value[:, :2] * d**2, axis=1)
+    rank_one = p["cost_curvature_x"] * d[:, 0] + p["cost_curvature_y"] * d[:, 1]
+    model = rank_one**2 + np.sum(p["cost_curvature_weight"][:, :2] * d**2, axis=1)
     expected = 0.5 * np.einsum("ki,kij,kj->k", d, psd, d)
     assert np.allclose(model[:40], expected[:40], rtol=1e-4, atol=1e-6)
 
@@ -187,7 +188,7 @@ def test_subproblem_is_dpp_and_cached_per_size(paper, paper_spline):
 def test_direct_clarabel_matches_cvxpy(initial_control, paper, paper_spline):
     planner = SCvxPlanner()
     problem = planner.problem(paper_spline, paper.start, paper.goal, 9.0, 40, initial_control)
-    X, U = planner.initial_guess(problem, paper.map)
+    X, U = planner.initial_trajectories(problem, paper.map)
     sub = planner._solver.subproblem(problem)
     disc = Discretizer(problem.model, problem.final_time / 40)
     sub.set_bounds(problem)
@@ -204,7 +205,11 @@ def test_direct_clarabel_matches_cvxpy(initial_control, paper, paper_spline):
     assert direct.multipliers.shape == (40, 3)
     assert np.allclose(direct.multipliers, through_cvxpy.multipliers, rtol=1e-4, atol=1e-3)
     with pytest.raises(ValueError, match="shape"):
-        set_parameter(sub.A, np.zeros((3, 3)))
+        sub.linear_values["A"] = np.zeros((3, 3))
+    with pytest.raises(ValueError, match="unknown parameter"):
+        sub.linear_values["D"] = np.zeros((3, 3))
+    with pytest.raises(ValueError, match="nonneg"):
+        sub.problem_values["speed_curvature"] = -np.ones(41)
 
 
 def test_solver_fallback_and_failure_end_in_a_result(paper, paper_spline):
@@ -399,7 +404,7 @@ def test_solver_rejects_bad_settings_overrides(planner, paper, paper_spline):
     from baselines.scvx import SCvxSettings, SCvxSolver
 
     problem = planner.problem(paper_spline, paper.start, paper.goal)
-    X, U = planner.initial_guess(problem, paper.map)
+    X, U = planner.initial_trajectories(problem, paper.map)
     solver = SCvxSolver()
     for name in ("step_tolerance", "predicted_reduction_tolerance", "defect_tolerance"):
         for bad in (0.0, -1.0, math.nan):
@@ -414,7 +419,7 @@ def test_clip_to_bounds_puts_a_reference_inside_every_bound(planner, paper, pape
     X = rng.uniform(-12.0, 12.0, (problem.num_intervals + 1, 3))
     U = rng.uniform(-8.0, 8.0, (problem.num_intervals + 1, 2))
     Xc, Uc = problem.clip_to_bounds(X, U)
-    b = PAPER["bounds"]
+    b = PAPER.bounds
     assert np.all((Xc[:, 0] >= b[0]) & (Xc[:, 0] <= b[1]) & (Xc[:, 1] >= b[2]) & (Xc[:, 1] <= b[3]))
     assert np.array_equal(Xc[1:-1, 2], X[1:-1, 2])  # the heading is free between the ends
     assert np.array_equal(Xc[[0, -1]], np.stack([problem.start, problem.goal]))
@@ -453,19 +458,24 @@ def test_planner_keeps_the_grid_search_of_the_last_map(paper, paper_spline):
     another map or another NTA bound; plans are the same either way."""
     planner = SCvxPlanner(max_iterations=1, continuation_smoothing=0.0)
     problem = planner.problem(paper_spline, paper.start, paper.goal)
-    first = planner.initial_guess(problem, paper.map)
-    search = planner._grid_search
+    first = planner.initial_trajectories(problem, paper.map)
+    search = planner.initial_trajectories._grid_search
     assert search is not None and search.map is paper.map
-    again = planner.initial_guess(problem, paper.map)
-    assert planner._grid_search is search
+    again = planner.initial_trajectories(problem, paper.map)
+    assert planner.initial_trajectories._grid_search is search
     assert all(np.array_equal(a, b) for a, b in zip(first, again, strict=True))
     other = TraversabilityMap(np.array(paper.map.values), paper.map.x, paper.map.y)
-    planner.initial_guess(problem, other)
-    assert planner._grid_search is not search and planner._grid_search.map is other
+    planner.initial_trajectories(problem, other)
+    assert (
+        planner.initial_trajectories._grid_search is not search
+        and planner.initial_trajectories._grid_search.map is other
+    )
     tighter = SCvxPlanner(epsilon=0.1, max_iterations=1)
-    tighter._grid_search = planner._grid_search
-    tighter.initial_guess(tighter.problem(paper_spline, paper.start, paper.goal), other)
-    assert tighter._grid_search.forbidden_above == pytest.approx(LIMITS.tau1 - 0.1)
+    tighter.initial_trajectories._grid_search = planner.initial_trajectories._grid_search
+    tighter.initial_trajectories(tighter.problem(paper_spline, paper.start, paper.goal), other)
+    assert tighter.initial_trajectories._grid_search.forbidden_above == pytest.approx(
+        LIMITS.tau1 - 0.1
+    )
 
 
 def test_map_values_follow_the_problems_spline(planner, paper, paper_spline):
@@ -474,7 +484,7 @@ def test_map_values_follow_the_problems_spline(planner, paper, paper_spline):
     import copy
 
     problem = planner.problem(paper_spline, paper.start, paper.goal)
-    X, U = planner.initial_guess(problem, paper.map)
+    X, U = planner.initial_trajectories(problem, paper.map)
     cost = problem.cost(X, U)
     smooth = copy.copy(problem)
     smooth.spline = paper_spline.smoothed(0.5)

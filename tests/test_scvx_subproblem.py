@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from test_scvx_generic import GOAL, START, AvoidObstacle
 
-from baselines.result import PlanStatus
 from baselines.scvx import SCvxPlanner, SCvxSettings, SCvxSolver
 from baselines.scvx.discretization import Discretizer
 from baselines.scvx.problem import variable_bounds
 from baselines.scvx.traversability import TraversabilityProblem
+from trav_env.plans import PlanStatus
 
 #: tight tolerances for the solutions compared entry by entry
 TIGHT = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}
@@ -122,8 +122,8 @@ class PlainSubproblem:
         p["X_radius"].value = np.broadcast_to(radius * problem.state_scale, X.shape)
         p["U_radius"].value = np.broadcast_to(radius * problem.control_scale, U.shape)
         for name, parameter in p.items():
-            if name in shared:
-                parameter.value = shared[name].value
+            if name in shared.parameters:
+                parameter.value = shared[name]
         hxx, hxy, hyy = problem.spline.hessian(X[:, 0], X[:, 1])
         values, vectors = np.linalg.eigh(
             np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)
@@ -139,7 +139,7 @@ class PlainSubproblem:
 
 def _reference_in_bounds(planner, problem, traversability_map):
     """The A* initial trajectory, clipped into the bounds as the planner does."""
-    X, U = planner.initial_guess(problem, traversability_map)
+    X, U = planner.initial_trajectories(problem, traversability_map)
     problem.goal = X[-1].copy()
     return problem.clip_to_bounds(X, U)
 
@@ -180,11 +180,12 @@ def test_subproblem_has_the_plain_formulations_optimum(
         sub.set_reference(problem, X, U, lin)
         for radius in (1.0, 0.3, 0.03):
             sub.set_radius(radius)
-            plain.set(problem, X, U, lin, radius, sub.terms.parameters)
+            plain.set(problem, X, U, lin, radius, sub.problem_values)
             plain.problem.solve(solver=cp.CLARABEL, **TIGHT)
             assert plain.problem.status == cp.OPTIMAL
             direct = sub.solve(("CLARABEL",), "direct")
             assert direct.objective == pytest.approx(plain.problem.value, rel=1e-6)
+            sub.push_values()
             sub.problem.solve(solver=cp.CLARABEL, **TIGHT)
             assert sub.problem.value == pytest.approx(plain.problem.value, rel=1e-9)
             # U is unique (the cost is strictly convex in it); X and V are when V = 0 (X is

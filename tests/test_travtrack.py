@@ -1,4 +1,4 @@
-"""TravTrack-v0: checkers, observation and reward against direct computations, config, cache."""
+"""TravTrack-v1: checkers, observation and reward against direct computations, config, cache."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import trav_env  # noqa: F401  (registers the environments)
 from baselines.expert import SCvxExpert
+from baselines.references import FallbackPlanner, make_travtrack_env
 from training.evaluation import run_episode
 from trav_env.envs.travtrack import TRAVTRACK_SCHEMA, TravTrackEnv
 
@@ -24,7 +25,7 @@ def cache_dir(tmp_path_factory):
 
 def make(cache_dir: str, **config) -> TravTrackEnv:
     config.setdefault("scenario", "paper")
-    return TravTrackEnv(plan_cache_dir=cache_dir, **config)
+    return make_travtrack_env(plan_cache_dir=cache_dir, **config)
 
 
 def body_frame(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -35,7 +36,7 @@ def body_frame(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
 
 
 def test_registered_and_made_through_gym(cache_dir):
-    env = gym.make("TravTrack-v0", scenario="paper", plan_cache_dir=cache_dir)
+    env = gym.make("TravTrack-v1", scenario="paper", plan_cache_dir=cache_dir)
     assert isinstance(env.unwrapped, TravTrackEnv)
     env.close()
 
@@ -52,31 +53,33 @@ def test_checkers_pass_without_warnings(cache_dir, config):
     config = {**config, "plan_cache_dir": cache_dir}
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        gym_check_env(gym.make("TravTrack-v0", **config).unwrapped)
-        gym_check_env(gym.make("TravTrack-v0", render_mode="rgb_array", **config).unwrapped)
-        sb3_check_env(gym.make("TravTrack-v0", **config).unwrapped, warn=True)
+        gym_check_env(gym.make("TravTrack-v1", **config).unwrapped)
+        gym_check_env(gym.make("TravTrack-v1", render_mode="rgb_array", **config).unwrapped)
+        sb3_check_env(gym.make("TravTrack-v1", **config).unwrapped, warn=True)
 
 
 def test_observation_matches_the_reference(cache_dir):
     env = make(cache_dir, preview_steps=3, preview_stride=2)
     obs, info = env.reset(seed=0)
     plan = env.reference
-    assert info["reference_status"] == plan.status.value
-    base = obs[: -5 - 9]
-    assert base.shape == (9 + env.config["patch_size"] ** 2,)
+    assert info["reference_converged"] == plan.converged
+    layout = env.observation_layout
+    assert layout.sizes["patch"] == env.config["patch_size"] ** 2
+    assert layout.sizes["preview"] == 3 * 3
     rng = np.random.default_rng(0)
     for _ in range(7):
         obs, *_ = env.step(rng.uniform([-0.2, -0.3], [0.4, 0.3]).astype(np.float32))
     pose, time = env.state, env.time
     k = round(time / env.dt)
     assert time == pytest.approx(k * env.dt)  # on a node: no interpolation needed
-    track = obs[-5 - 9 :]
-    np.testing.assert_allclose(track[:2], body_frame(plan.X[k : k + 1, :2], pose)[0], atol=1e-5)
+    now = np.array([obs[layout.slice(n)][0] for n in ("reference_ahead", "reference_left")])
+    np.testing.assert_allclose(now, body_frame(plan.X[k : k + 1, :2], pose)[0], atol=1e-5)
     heading = (plan.X[k, 2] - pose[2] + math.pi) % (2 * math.pi) - math.pi
-    assert track[2] == pytest.approx(heading, abs=1e-5)
-    np.testing.assert_allclose(track[3:5], plan.U[k], atol=1e-5)
+    assert obs[layout.slice("heading_error")][0] == pytest.approx(heading, abs=1e-5)
+    controls = [obs[layout.slice(n)][0] for n in ("reference_speed", "reference_turn_rate")]
+    np.testing.assert_allclose(controls, plan.U[k], atol=1e-5)
     ahead = plan.X[[k + 2, k + 4, k + 6]]
-    preview = track[5:].reshape(3, 3)
+    preview = obs[layout.slice("preview")].reshape(3, 3)
     np.testing.assert_allclose(preview[:, :2], body_frame(ahead[:, :2], pose), atol=1e-5)
     expected = (ahead[:, 2] - pose[2] + math.pi) % (2 * math.pi) - math.pi
     np.testing.assert_allclose(preview[:, 2], expected, atol=1e-5)
@@ -95,12 +98,47 @@ def test_reward_penalises_tracking_error_and_effort(cache_dir):
     heading = (ref[2] - pose[2] + math.pi) % (2 * math.pi) - math.pi
     effort = info["speed"] ** 2 + info["turn_rate"] ** 2
     expected = (
-        -(c["w_tracking"] * error**2 + c["w_heading"] * heading**2 + c["w_effort"] * effort)
+        -(
+            c["tracking_cost"] * min(error, c["tracking_clip"]) ** 2
+            + c["heading_cost"] * heading**2
+            + c["control_cost"] * effort
+        )
         * env.dt
     )
     assert reward == pytest.approx(expected, rel=1e-9)
     assert info["tracking_error"] == pytest.approx(error)
     assert error > 0.0 and effort > 0.0
+
+
+def test_ending_early_never_pays(cache_dir):
+    """At any point, driving out (a bounds exit or an NTA entry) returns less than stopping
+    there and standing still to the end: the early-end penalty charges the time left at the
+    worst tracking rate."""
+    ahead = np.array([1.0, 0.0], dtype=np.float32)
+    stop = np.array([-1.0, 0.0], dtype=np.float32)
+    env = make(cache_dir)
+    env.reset(seed=0)
+    prefix = 0
+    while True:  # full speed ahead until the step that ends the episode
+        *_, terminated, _, info = env.step(ahead)
+        if terminated:
+            break
+        prefix += 1
+    assert info["nta"] or info["out_of_bounds"]
+    assert info["rewards"]["early_end_penalty"] < 0.0
+    returns = {}
+    for name, then in (("exit", ahead), ("stand", stop)):
+        env.reset(seed=0)
+        total = 0.0
+        for _ in range(prefix):
+            total += env.step(ahead)[1]
+        while True:
+            _, reward, terminated, truncated, _ = env.step(then)
+            total += reward
+            if terminated or truncated:
+                break
+        returns[name] = total
+    assert returns["exit"] <= returns["stand"] - env.config["nta_penalty"] + 1e-9
 
 
 def test_goal_mode_reward_is_recomputed_for_any_goal(cache_dir):
@@ -118,15 +156,16 @@ def test_goal_mode_reward_is_recomputed_for_any_goal(cache_dir):
         assert reward == pytest.approx(vector_reward)  # same task, same reward
         tracking = 5 + 3 * env.config["preview_steps"]  # the same tracking entries in both
         np.testing.assert_array_equal(obs["observation"][-tracking:], vector_obs[-tracking:])
+        assert env.unwrapped.observation_layout.names[-6:] == vector.observation_layout.names[-6:]
         achieved.append(obs["achieved_goal"])
         desired.append(obs["desired_goal"])
         infos.append(info)
         rewards.append(reward)
     batch = env.compute_reward(np.array(achieved), np.array(desired), np.array(infos))
     np.testing.assert_array_equal(batch, rewards)
-    # relabelled onto the achieved positions: every step earns the success bonus
+    # relabelled onto the achieved positions: every step earns the success reward
     relabelled = env.compute_reward(np.array(achieved), np.array(achieved), np.array(infos))
-    np.testing.assert_allclose(relabelled - batch, env.config["success_bonus"])
+    np.testing.assert_allclose(relabelled - batch, env.config["success_reward"])
     with pytest.raises(ValueError, match="step info"):
         env.compute_reward(np.array(achieved), np.array(desired), [{} for _ in infos])
 
@@ -139,7 +178,8 @@ def test_nta_terminates_as_in_travnav(cache_dir):
         if terminated or truncated:
             break
     assert terminated and (info["nta"] or info["out_of_bounds"])
-    assert info["reward_terminal"] < 0 and reward <= info["reward_terminal"] + 1e-12
+    failure = info["rewards"]["nta_penalty"] + info["rewards"]["out_of_bounds_penalty"]
+    assert failure < 0 and reward <= failure + 1e-12
 
 
 def test_expert_succeeds_by_tf_plus_grace(cache_dir):
@@ -174,11 +214,34 @@ def test_reset_uses_the_plan_cache(cache_dir):
     env.reset(seed=0)
     first = env.reference
     env.reset(seed=1)
-    assert env.plan_cache.stats.memory_hits >= 1
+    assert env.reference_planner.stats.memory_hits >= 1
     fresh = make(cache_dir)  # a new env (a new process, in effect): read from disk
     fresh.reset(seed=0)
-    assert fresh.plan_cache.stats.disk_hits == 1 and fresh.plan_cache.stats.misses == 0
+    stats = fresh.reference_planner.stats
+    assert stats.disk_hits == 1 and stats.misses == 0
     assert fresh.reference.X.tobytes() == first.X.tobytes()
+
+
+def test_a_handed_planner_is_used_and_keyed_on_its_settings(cache_dir):
+    """TravTrack asks the planner it is handed; the cache keys on the planner's settings."""
+
+    class Recording(FallbackPlanner):
+        requests = 0
+
+        def plan(self, request, allow_turn=True):
+            type(self).requests += 1
+            assert request.time_budget_s == pytest.approx(2.0)
+            return super().plan(request, allow_turn)
+
+    env = make_travtrack_env(
+        scenario="paper", planner=Recording(max_iterations=45), plan_cache_disk=False
+    )
+    env.reset(seed=0)
+    assert Recording.requests == 1 and env.reference.settings["max_iterations"] == 45
+    other = make_travtrack_env(scenario="paper", planner=Recording(), plan_cache_dir=cache_dir)
+    other.reset(seed=0)
+    keys = {p.stem for p in __import__("pathlib").Path(cache_dir).glob("*.npz")}
+    assert len(keys) >= 1
 
 
 def test_config_validation(cache_dir):
@@ -188,8 +251,8 @@ def test_config_validation(cache_dir):
         make(cache_dir, obs_mode="dict")
     with pytest.raises(ValueError, match="time_limit"):
         make(cache_dir, time_limit=9.0)  # < final_time 8 + grace 2
-    with pytest.raises(ValueError, match="w_tracking"):
-        make(cache_dir, w_tracking=-1.0)
+    with pytest.raises(ValueError, match="tracking_cost"):
+        make(cache_dir, tracking_cost=-1.0)
     with pytest.raises(ValueError, match="unknown SCvxConfig"):
         make(cache_dir, planner={"iterations": 3})
     with pytest.raises(ValueError, match="env's own keys"):
@@ -200,3 +263,7 @@ def test_config_validation(cache_dir):
     assert "grace_time" in TRAVTRACK_SCHEMA.describe()
     with pytest.raises(RuntimeError, match="reset"):
         make(cache_dir).step(np.zeros(2, dtype=np.float32))
+    with pytest.raises(ValueError, match="reference planner"):
+        TravTrackEnv(scenario="paper")
+    with pytest.raises(ValueError, match="reference planner"):
+        make(cache_dir, planner=3)

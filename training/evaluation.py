@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.agents import Agent
-from baselines.result import PlanResult
+from trav_env.plans import PlanResult
 
 __all__ = ["OUTCOMES", "EpisodeRecord", "Outcome", "evaluate", "run_episode"]
 
@@ -208,7 +208,7 @@ def evaluate(
 
     Args:
         agent: any :class:`~baselines.agents.Agent`.
-        env: a TravNav-v0 or TravTrack-v0 env (from ``gym.make``, wrappers allowed).
+        env: a TravNav-v1 or TravTrack-v1 env (from ``gym.make``, wrappers allowed).
         episodes: number of episodes; with ``seeds`` it must equal ``len(seeds)``.
         seeds: one ``reset`` seed per episode (default ``0 .. episodes - 1``).
     """

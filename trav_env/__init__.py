@@ -1,7 +1,9 @@
 """trav-env: rough-terrain robot navigation with B-spline traversability maps.
 
-Importing the package registers its Gymnasium environments (``TravNav-v0``, ...).
+Importing the package registers its Gymnasium environments (``TravNav-v1``, ...).
 """
+
+from importlib.metadata import version
 
 from trav_env.dynamics import DubinsCar, VehicleModel
 from trav_env.maps import PerlinTerrain, RasterTerrain, Terrain, TraversabilityMap
@@ -10,7 +12,7 @@ from trav_env.robot import RobotLimits
 from trav_env.scenarios import Scenario, paper_scenario, random_scenario
 from trav_env.spline import BSplineSurface
 
-__version__ = "0.1.0"
+__version__ = version("trav-env")
 
 register_envs()
 

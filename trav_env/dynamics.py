@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "DubinsCar",
     "VehicleModel",
+    "dubins_arc",
     "dubins_exact_step",
     "nearest_turn",
     "rk4_step",
@@ -52,22 +53,32 @@ class VehicleModel(Protocol):
         ...
 
 
-@numba.njit(cache=True, fastmath=False)
-def dubins_exact_step(
-    x: float, y: float, theta: float, speed: float, turn_rate: float, dt: float
-) -> tuple[float, float, float]:
-    """Exact Dubins flow over ``dt`` seconds under constant ``(speed, turn_rate)``.
+@numba.njit(cache=True)
+def dubins_arc(theta: float, turn_rate: float, dt: float) -> tuple[float, float, float]:
+    """The exact Dubins arc over ``dt`` seconds per unit speed: ``(dx / v, dy / v, theta')``.
 
-    Scalar kernel (compiled with numba); :meth:`DubinsCar.step` is its array form.
-    Uses ``sinc``-style expressions that stay exact as ``turn_rate -> 0``.
+    Under constant ``(v, turn_rate)`` the car moves by ``v`` times the returned offsets and
+    ends with heading ``theta'``; ``sinc``-style expressions stay exact as
+    ``turn_rate -> 0``. The single implementation of the Dubins flow: every exact step of
+    the package (the env's physics, :func:`dubins_exact_step`) is built on it.
     """
     dtheta = turn_rate * dt
     half = 0.5 * dtheta
-    # chord length of the arc: speed * dt * sin(half) / half, with sin(half)/half -> 1
+    # chord length of the arc per unit speed: dt * sin(half) / half, with sin(half)/half -> 1
     factor = 1.0 - half * half / 6.0 if abs(half) < 1e-6 else np.sin(half) / half
-    chord = speed * dt * factor
+    chord = dt * factor
     mid = theta + half
-    return x + chord * np.cos(mid), y + chord * np.sin(mid), theta + dtheta
+    return chord * np.cos(mid), chord * np.sin(mid), theta + dtheta
+
+
+@numba.njit(cache=True)
+def dubins_exact_step(
+    x: float, y: float, theta: float, speed: float, turn_rate: float, dt: float
+) -> tuple[float, float, float]:
+    """Exact Dubins flow over ``dt`` seconds under constant ``(speed, turn_rate)``
+    (:func:`dubins_arc` times ``speed``); :meth:`DubinsCar.step` is its array form."""
+    ax, ay, heading = dubins_arc(theta, turn_rate, dt)
+    return x + speed * ax, y + speed * ay, heading
 
 
 @numba.njit(cache=True)

@@ -18,28 +18,37 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Literal, Protocol, runtime_checkable
+from typing import Any, Literal, Protocol, runtime_checkable
 
-import noise
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
+from trav_env.compiled_terrain import (
+    CompiledTerrain,
+    axis_coordinate,
+    bilinear_value_and_gradient_at,
+    terrain_value_and_gradient,
+    terrain_values,
+)
+from trav_env.fileio import atomic_write, read_npz
+from trav_env.paper import PAPER
+from trav_env.perlin import pnoise2_gradient_bound, pnoise2_smooth_grid
+
 __all__ = [
     "DEFAULT_PERLIN_SCALE",
+    "MAX_GRID_NODES",
     "PerlinTerrain",
     "RasterTerrain",
     "Terrain",
     "TraversabilityMap",
-    "atomic_write",
     "bilinear",
-    "bilinear_at",
     "check_bounds",
+    "compiled_terrain",
     "elevation_to_traversability",
     "grid_axes",
     "validate_grid",
@@ -50,6 +59,11 @@ Bounds = tuple[float, float, float, float]
 #: Default horizontal length scale of Perlin terrains, metres: on the paper's 15 m
 #: domain it gives a few non-traversable islands per map, as in the paper's Fig. 1.
 DEFAULT_PERLIN_SCALE = 4.0
+#: Largest number of nodes of a map grid (2048 x 2048): 32 MiB per float64 array.
+MAX_GRID_NODES = 2**22
+#: Perlin octaves are limited so that the finest octave's lattice coordinate stays within
+#: float32's integer precision (the noise is computed in float32, as the noise package's).
+_FLOAT32_INTEGERS = 2.0**24
 
 
 @runtime_checkable
@@ -65,6 +79,34 @@ class Terrain(Protocol):
     def value_at(self, x: float, y: float) -> float:
         """``T`` at one point, without array overhead."""
         ...
+
+
+def _evaluate(compiled: CompiledTerrain, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
+    """``T`` of a compiled terrain on arrays of any broadcast shape."""
+    xa, ya = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+    out = np.empty(xa.size)
+    terrain_values(
+        compiled.params,
+        compiled.values,
+        compiled.x,
+        compiled.y,
+        np.ascontiguousarray(xa).ravel(),
+        np.ascontiguousarray(ya).ravel(),
+        out,
+    )
+    return out.reshape(xa.shape)
+
+
+def compiled_terrain(terrain: Terrain) -> CompiledTerrain:
+    """``terrain`` for the compiled kernels: a :class:`PerlinTerrain` or
+    :class:`RasterTerrain` (``terrain.compiled()``); ValueError for any other."""
+    compiled = getattr(terrain, "compiled", None)
+    if not callable(compiled):
+        raise ValueError(
+            f"the environments drive on a PerlinTerrain or a RasterTerrain, got "
+            f"{type(terrain).__name__}; sample other fields into a RasterTerrain"
+        )
+    return compiled()
 
 
 def check_bounds(bounds: ArrayLike) -> Bounds:
@@ -90,16 +132,21 @@ def grid_axes(bounds: ArrayLike, h: float) -> tuple[NDArray[np.float64], NDArray
     b = check_bounds(bounds)
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"grid spacing h must be a positive number of metres, got {h!r}")
-    axes = []
+    counts = []
     for lo, hi, name in ((b[0], b[1], "x"), (b[2], b[3], "y")):
         steps = (hi - lo) / h
-        n = round(steps)
+        n = round(steps) if steps < 2**40 else 2**40
         if n < 1 or abs(steps - n) > 1e-6 * max(1.0, steps):
             raise ValueError(
                 f"the {name} extent {hi - lo:g} m is not a whole number of steps h={h:g} m"
             )
-        axes.append(lo + h * np.arange(n + 1))
-    return axes[0], axes[1]
+        counts.append(n + 1)
+    if counts[0] * counts[1] > MAX_GRID_NODES:
+        raise ValueError(
+            f"h={h:g} m over bounds {b} gives a {counts[0]} x {counts[1]} grid, more than "
+            f"MAX_GRID_NODES = {MAX_GRID_NODES} nodes"
+        )
+    return b[0] + h * np.arange(counts[0]), b[2] + h * np.arange(counts[1])
 
 
 def _check_axis(axis: ArrayLike, name: str) -> NDArray[np.float64]:
@@ -133,6 +180,10 @@ def validate_grid(
     """
     xa = _check_axis(x, "x")
     ya = _check_axis(y, "y")
+    if xa.size * ya.size > MAX_GRID_NODES:
+        raise ValueError(
+            f"a {xa.size} x {ya.size} grid has more than MAX_GRID_NODES = {MAX_GRID_NODES} nodes"
+        )
     v = _check_values(values, xa.size, ya.size)
     h = float(xa[-1] - xa[0]) / (xa.size - 1)
     for a, name in ((xa, "x"), (ya, "y")):
@@ -146,30 +197,6 @@ def validate_grid(
 
 
 @numba.njit(cache=True)
-def bilinear_at(
-    values: NDArray[np.float64], x0: float, y0: float, inv_h: float, px: float, py: float
-) -> float:
-    """Bilinear interpolation of a uniform grid at one point (numba scalar kernel).
-
-    ``values[i, j]`` (shape ``(nx, ny)``, both >= 2) is the value at
-    ``(x0 + i h, y0 + j h)`` with ``h = 1 / inv_h`` metres; a point outside the
-    grid takes the value of the nearest border point. The single implementation
-    of bilinear interpolation: :func:`bilinear` (any axes) and numba code such as
-    an environment's observation kernel call it.
-    """
-    nx, ny = values.shape
-    u = min(max((px - x0) * inv_h, 0.0), nx - 1.0)
-    v = min(max((py - y0) * inv_h, 0.0), ny - 1.0)
-    i = min(int(u), nx - 2)
-    j = min(int(v), ny - 2)
-    tu = u - i
-    tv = v - j
-    return (1.0 - tu) * ((1.0 - tv) * values[i, j] + tv * values[i, j + 1]) + tu * (
-        (1.0 - tv) * values[i + 1, j] + tv * values[i + 1, j + 1]
-    )
-
-
-@numba.njit(cache=True)
 def _bilinear(
     values: NDArray[np.float64],
     x: NDArray[np.float64],
@@ -178,22 +205,12 @@ def _bilinear(
     py: NDArray[np.float64],
     out: NDArray[np.float64],
 ) -> None:
-    """Bilinear interpolation of ``values`` on axes ``x, y``; points clamped to the raster.
-
-    Each point is mapped to fractional index coordinates (cell ``i`` plus the
-    fraction of the way across it, per axis), where the grid is uniform with unit
-    spacing, and interpolated there by :func:`bilinear_at`.
-    """
-    nx = x.shape[0]
-    ny = y.shape[0]
+    """Bilinear interpolation of ``values`` on axes ``x, y``; points clamped to the raster
+    (in index coordinates, where the grid is uniform with unit spacing)."""
     for k in range(px.shape[0]):
-        u = min(max(px[k], x[0]), x[nx - 1])
-        v = min(max(py[k], y[0]), y[ny - 1])
-        i = min(max(np.searchsorted(x, u, side="right") - 1, 0), nx - 2)
-        j = min(max(np.searchsorted(y, v, side="right") - 1, 0), ny - 2)
-        tu = (u - x[i]) / (x[i + 1] - x[i])
-        tv = (v - y[j]) / (y[j + 1] - y[j])
-        out[k] = bilinear_at(values, 0.0, 0.0, 1.0, i + tu, j + tv)
+        u, _ = axis_coordinate(x, px[k])
+        v, _ = axis_coordinate(y, py[k])
+        out[k] = bilinear_value_and_gradient_at(values, 0.0, 0.0, 1.0, u, v)[0]
 
 
 def bilinear(
@@ -235,28 +252,33 @@ class RasterTerrain:
             float(self.y[0]),
             float(self.y[-1]),
         )
-        self._px = np.empty(1)
-        self._py = np.empty(1)
-        self._out = np.empty(1)
+        self._compiled: CompiledTerrain | None = None
 
     def __call__(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
-        return bilinear(self.values, self.x, self.y, x, y)
+        return _evaluate(self.compiled(), x, y)
 
     def value_at(self, x: float, y: float) -> float:
-        self._px[0] = x
-        self._py[0] = y
-        _bilinear(self.values, self.x, self.y, self._px, self._py, self._out)
-        return float(self._out[0])
+        c = self.compiled()
+        return terrain_value_and_gradient(c.params, c.values, c.x, c.y, float(x), float(y))[0]
+
+    def compiled(self) -> CompiledTerrain:
+        """The terrain for the compiled kernels (:mod:`trav_env.compiled_terrain`)."""
+        if self._compiled is None:
+            self._compiled = CompiledTerrain.raster(self.values, self.x, self.y)
+        return self._compiled
 
 
 class PerlinTerrain:
-    """Perlin-noise traversability (paper, section III), built on :func:`noise.pnoise2`.
+    """Perlin-noise traversability (paper, section III): the ``noise`` package's ``pnoise2``.
 
     ``T(x, y) = clip((P(x, y) - P_min) / (P_max - P_min), 0, 1)`` with
     ``P(x, y) = pnoise2(x / scale + ox, y / scale + oy, octaves, persistence,
     lacunarity, base)``, where ``P_min`` and ``P_max`` are the extremes of ``P``
     on the map grid of spacing ``h`` over ``bounds``: the map is exactly
-    normalised to ``[0, 1]`` and the field between nodes is clipped to it.
+    normalised to ``[0, 1]`` and the field between nodes is clipped to it. ``P`` is the
+    smooth function the ``noise`` package's ``pnoise2`` rounds to float32, evaluated in
+    float64 by the compiled :mod:`trav_env.perlin` (the two differ by about 1e-7): the map's
+    values are this terrain at its nodes, exactly, and the physics drives on it.
 
     ``pnoise2``'s ``base`` alone repeats every 256 values, so the seed also sets
     a coordinate offset ``(ox, oy)`` in ``[0, 1)^2`` drawn from
@@ -266,34 +288,45 @@ class PerlinTerrain:
 
     Args:
         bounds: ``(x_min, x_max, y_min, y_max)`` in metres.
-        octaves: number of noise layers (more = finer detail), >= 1.
-        seed: non-negative integer.
+        octaves: number of noise layers (more = finer detail), >= 1; the finest layer's
+            lattice coordinate must stay below 2^24 (float32's integers) over ``bounds``.
+        seed: integer in ``[0, 2^63)``.
         scale: horizontal length in metres of one unit of noise input (larger = smoother).
         persistence: amplitude ratio between octaves, in (0, 1].
-        lacunarity: frequency ratio between octaves, >= 1.
+        lacunarity: frequency ratio between octaves, in [1, 16].
         h: spacing of the normalisation grid in metres.
     """
 
+    #: ``pnoise2``'s lattice repeat (the noise package's default).
+    REPEAT = 1024.0
+
     def __init__(
         self,
-        bounds: ArrayLike = (-7.5, 7.5, -7.5, 7.5),
-        octaves: int = 4,
-        seed: int = 10,
+        bounds: ArrayLike = PAPER.bounds,
+        octaves: int = PAPER.octaves,
+        seed: int = PAPER.seed,
         scale: float = DEFAULT_PERLIN_SCALE,
         persistence: float = 0.5,
         lacunarity: float = 2.0,
-        h: float = 0.2,
+        h: float = PAPER.h,
     ) -> None:
         if isinstance(octaves, bool) or not isinstance(octaves, (int, np.integer)) or octaves < 1:
             raise ValueError(f"octaves must be an integer >= 1, got {octaves!r}")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-        for name, value, ok in (
-            ("scale", scale, scale > 0),
-            ("persistence", persistence, 0 < persistence <= 1),
-            ("lacunarity", lacunarity, lacunarity >= 1),
+        if (
+            isinstance(seed, bool)
+            or not isinstance(seed, (int, np.integer))
+            or not 0 <= seed < 2**63
         ):
-            if not (np.isfinite(value) and ok):
+            raise ValueError(f"seed must be an integer in [0, 2^63), got {seed!r}")
+        for name, value, ok in (
+            ("scale", scale, lambda v: v > 0),
+            ("persistence", persistence, lambda v: 0 < v <= 1),
+            ("lacunarity", lacunarity, lambda v: 1 <= v <= 16),
+            ("h", h, lambda v: v > 0),
+        ):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+                raise ValueError(f"invalid {name}={value!r}: not a number")
+            if not (np.isfinite(value) and ok(float(value))):
                 raise ValueError(f"invalid {name}={value!r}")
         self.bounds: Bounds = check_bounds(bounds)
         self.octaves = int(octaves)
@@ -302,18 +335,38 @@ class PerlinTerrain:
         self.persistence = float(persistence)
         self.lacunarity = float(lacunarity)
         self.h = float(h)
+        reach = max(abs(v) for v in self.bounds) / self.scale + 1.0
+        finest = reach * self.lacunarity ** (self.octaves - 1)
+        if finest >= _FLOAT32_INTEGERS:
+            raise ValueError(
+                f"invalid octaves={octaves!r} for lacunarity {self.lacunarity:g} over bounds "
+                f"{self.bounds} at scale {self.scale:g} m: the finest octave's lattice "
+                f"coordinate reaches {finest:.3g}, beyond float32's integers (2^24)"
+            )
         # offsets within one noise lattice cell: noise works in float32, so larger
         # coordinates would quantise the terrain (at ~250, into 0.1 mm steps)
         offset = np.random.default_rng(self.seed).uniform(0.0, 1.0, size=2)
         self._ox, self._oy = float(offset[0]), float(offset[1])
         self._base = self.seed % 256
         self.x, self.y = grid_axes(self.bounds, self.h)
-        raw = self._raw(*np.meshgrid(self.x, self.y, indexing="ij"))
+        raw = np.empty((self.x.size, self.y.size))
+        inv_scale = 1.0 / self.scale  # as the compiled terrain evaluates points
+        pnoise2_smooth_grid(
+            self.x * inv_scale + self._ox,
+            self.y * inv_scale + self._oy,
+            self.octaves,
+            self.persistence,
+            self.lacunarity,
+            self.REPEAT,
+            self._base,
+            raw,
+        )
         self._low = float(raw.min())
         span = float(raw.max()) - self._low
         self._inv_span = 1.0 / span if span > 0 else 0.0
         #: ``T`` on the normalisation grid ``(x, y)``, shape ``(len(x), len(y))``.
         self.grid_values = np.clip((raw - self._low) * self._inv_span, 0.0, 1.0)
+        self._compiled: CompiledTerrain | None = None
 
     @property
     def params(self) -> dict[str, Any]:
@@ -329,32 +382,31 @@ class PerlinTerrain:
             "h": self.h,
         }
 
-    def _raw_at(self, x: float, y: float) -> float:
-        return noise.pnoise2(
-            x / self.scale + self._ox,
-            y / self.scale + self._oy,
-            octaves=self.octaves,
-            persistence=self.persistence,
-            lacunarity=self.lacunarity,
-            repeatx=1024,
-            repeaty=1024,
-            base=self._base,
-        )
-
-    def _raw(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
-        xa, ya = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
-        flat = [
-            self._raw_at(a, b)
-            for a, b in zip(xa.ravel().tolist(), ya.ravel().tolist(), strict=True)
-        ]
-        return np.asarray(flat, dtype=float).reshape(xa.shape)
+    def compiled(self) -> CompiledTerrain:
+        """The terrain for the compiled kernels (:mod:`trav_env.compiled_terrain`)."""
+        if self._compiled is None:
+            self._compiled = CompiledTerrain.perlin(
+                octaves=self.octaves,
+                persistence=self.persistence,
+                lacunarity=self.lacunarity,
+                repeat=self.REPEAT,
+                base=self._base,
+                scale=self.scale,
+                offset=(self._ox, self._oy),
+                low=self._low,
+                inv_span=self._inv_span,
+                gradient_bound=pnoise2_gradient_bound(
+                    self.octaves, self.persistence, self.lacunarity
+                ),
+            )
+        return self._compiled
 
     def __call__(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
-        return np.clip((self._raw(x, y) - self._low) * self._inv_span, 0.0, 1.0)
+        return _evaluate(self.compiled(), x, y)
 
     def value_at(self, x: float, y: float) -> float:
-        t = (self._raw_at(x, y) - self._low) * self._inv_span
-        return 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+        c = self.compiled()
+        return terrain_value_and_gradient(c.params, c.values, c.x, c.y, float(x), float(y))[0]
 
 
 # ---------------------------------------------------------------------------
@@ -460,26 +512,6 @@ def elevation_to_traversability(
 _NPZ_KEYS = ("x", "y", "T")
 
 
-def atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> None:
-    """Write ``path`` with ``write(handle)`` (a binary file), never leaving it half-written.
-
-    The data go to a temporary file in the same folder, flushed to disk, which then
-    replaces ``path`` (:func:`os.replace`); readers see the old file or the new one.
-    The folder is created if needed; on any error the temporary file is removed.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 @dataclass(frozen=True, eq=False)
 class TraversabilityMap:
     """A terrain sampled on a uniform grid: what a planner or a policy perceives.
@@ -569,27 +601,20 @@ class TraversabilityMap:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> TraversabilityMap:
-        """Read a map written by :meth:`save` (or any ``.npz`` with ``x``, ``y``, ``T``)."""
-        path = Path(path)
+        """Read a map written by :meth:`save` (or any ``.npz`` with ``x``, ``y``, ``T``).
+
+        Raises:
+            FileNotFoundError: if there is no file at ``path``.
+            ValueError: naming the file, for a file that is not such a map (not an
+                ``.npz``, truncated or corrupt, too large, missing arrays, bad values).
+        """
+        arrays = read_npz(path, required=_NPZ_KEYS)
         try:
-            with np.load(path, allow_pickle=False) as data:
-                missing = [k for k in _NPZ_KEYS if k not in data.files]
-                if missing:
-                    raise ValueError(f"{path}: not a traversability map, missing arrays {missing}")
-                x, y, values = (np.array(data[k], dtype=float) for k in _NPZ_KEYS)
-                params = json.loads(str(data["params"])) if "params" in data.files else {}
-        except FileNotFoundError:
-            raise
-        except ValueError as err:
-            if str(err).startswith(str(path)):
-                raise
-            raise ValueError(f"{path}: malformed map file ({err})") from None
-        except (OSError, EOFError, KeyError) as err:
-            raise ValueError(f"{path}: malformed map file ({err})") from None
-        try:
+            x, y, values = (np.asarray(arrays[k], dtype=float) for k in _NPZ_KEYS)
+            params = json.loads(str(arrays["params"])) if "params" in arrays else {}
             return cls(values, x, y, params)
-        except ValueError as err:
-            raise ValueError(f"{path}: {err}") from None
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{path}: not a traversability map ({err})") from None
 
     @classmethod
     def from_image(

@@ -1,6 +1,6 @@
 """Registration of the trav-env environments with Gymnasium.
 
-Called on ``import trav_env``, so ``gym.make("trav_env:TravNav-v0")`` works in any
+Called on ``import trav_env``, so ``gym.make("trav_env:TravNav-v1")`` works in any
 process (the ``module:`` prefix imports ``trav_env`` first). The environments keep
 their own time budget (config ``time_limit``), so no ``max_episode_steps`` is set.
 """
@@ -13,8 +13,9 @@ __all__ = ["ENVIRONMENTS", "register_envs"]
 
 #: id -> entry point of every environment of the package.
 ENVIRONMENTS: dict[str, str] = {
-    "TravNav-v0": "trav_env.envs.travnav:TravNavEnv",
-    "TravTrack-v0": "trav_env.envs.travtrack:TravTrackEnv",
+    "TravNav-v1": "trav_env.envs.travnav:TravNavEnv",
+    # the SCvx reference planner is wired in by its factory, one layer up
+    "TravTrack-v1": "baselines.references:make_travtrack_env",
 }
 
 

@@ -9,6 +9,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from trav_env.paper import PAPER
+
 __all__ = ["RobotLimits"]
 
 
@@ -24,11 +26,11 @@ class RobotLimits:
         tau1: traversability above which ground is non-traversable (NTA), in [0, 1] (paper: 0.9).
     """
 
-    max_speed: float = 20.0 / 3.6
-    omega_max: float = math.pi / 3.0
-    speed_gain: float = 5.0
-    tau0: float = 0.2
-    tau1: float = 0.9
+    max_speed: float = PAPER.max_speed
+    omega_max: float = PAPER.omega_max
+    speed_gain: float = PAPER.speed_gain
+    tau0: float = PAPER.tau0
+    tau1: float = PAPER.tau1
 
     def __post_init__(self) -> None:
         for name in ("max_speed", "omega_max"):

@@ -1,7 +1,7 @@
 """Scenarios: a terrain, its map, a start and a goal.
 
 :func:`paper_scenario` is the set-up of the paper's section V; :func:`random_scenario`
-is the generator behind ``TravNav-v0``'s ``scenario="random"``: every scenario it
+is the generator behind ``TravNav-v1``'s ``scenario="random"``: every scenario it
 returns is solvable on the grid (start and goal on free ground, connected through
 ground below ``tau1 - epsilon``).
 """
@@ -9,6 +9,7 @@ ground below ``tau1 - epsilon``).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,29 +18,14 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
 from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap
-from trav_env.robot import RobotLimits
+from trav_env.paper import PAPER
 
 __all__ = [
-    "PAPER",
     "Scenario",
     "check_endpoint",
     "paper_scenario",
     "random_scenario",
 ]
-
-#: The paper's section V set-up.
-PAPER: dict[str, Any] = {
-    "start": (-4.0, -7.0, 0.0),
-    "goal": (4.0, 5.0, 0.0),
-    "bounds": (-7.5, 7.5, -7.5, 7.5),
-    "h": 0.2,
-    "octaves": 4,
-    "seed": 10,
-    "num_intervals": 40,
-    "final_times": (8.0, 9.0, 10.0, 11.0),
-    "epsilon": 0.05,
-    "limits": RobotLimits(),
-}
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,14 +70,14 @@ def check_endpoint(
     return p
 
 
-def paper_scenario(h: float = PAPER["h"], **terrain_kwargs: Any) -> Scenario:
+def paper_scenario(h: float = PAPER.h, **terrain_kwargs: Any) -> Scenario:
     """The paper's map (octaves 4, seed 10, [-7.5, 7.5]^2), start (-4, -7, 0) and goal (4, 5, 0)."""
     traversability_map, terrain = TraversabilityMap.perlin(
-        octaves=PAPER["octaves"], seed=PAPER["seed"], h=h, bounds=PAPER["bounds"], **terrain_kwargs
+        octaves=PAPER.octaves, seed=PAPER.seed, h=h, bounds=PAPER.bounds, **terrain_kwargs
     )
-    tau1 = PAPER["limits"].tau1
-    start = check_endpoint(PAPER["start"], terrain, PAPER["bounds"], tau1, "start")
-    goal = check_endpoint(PAPER["goal"], terrain, PAPER["bounds"], tau1, "goal")
+    tau1 = PAPER.tau1
+    start = check_endpoint(PAPER.start, terrain, PAPER.bounds, tau1, "start")
+    goal = check_endpoint(PAPER.goal, terrain, PAPER.bounds, tau1, "goal")
     return Scenario(terrain, traversability_map, start, goal, "paper")
 
 
@@ -99,21 +85,23 @@ def random_scenario(
     rng: np.random.Generator | int,
     *,
     terrain_seed: int | None = None,
-    bounds: ArrayLike = PAPER["bounds"],
-    h: float = PAPER["h"],
-    octaves: int = PAPER["octaves"],
+    terrain_seeds: Sequence[int] | None = None,
+    bounds: ArrayLike = PAPER.bounds,
+    h: float = PAPER.h,
+    octaves: int = PAPER.octaves,
     scale: float = DEFAULT_PERLIN_SCALE,
-    tau0: float = 0.2,
-    tau1: float = 0.9,
-    epsilon: float = 0.05,
+    tau0: float = PAPER.tau0,
+    tau1: float = PAPER.tau1,
+    epsilon: float = PAPER.epsilon,
     min_distance: float = 8.0,
     border_margin: float = 1.0,
     max_tries: int = 20,
 ) -> Scenario:
     """Draw a solvable scenario.
 
-    The terrain is a :class:`PerlinTerrain` with ``terrain_seed`` (drawn from
-    ``rng`` if None; a new one on each retry). Start and goal are grid nodes
+    The terrain is a :class:`PerlinTerrain` with ``terrain_seed``, or else one drawn by
+    ``rng`` from ``terrain_seeds`` (a range or a list; default ``[0, 2^31 - 1)``), a new
+    one on each retry. Start and goal are grid nodes
     with ``T < tau0``, at least ``border_margin`` metres inside the bounds and
     ``min_distance`` metres apart, in the same 4-connected component of the
     nodes with ``T < tau1 - epsilon``; headings are uniform in ``[-pi, pi)``.
@@ -134,8 +122,11 @@ def random_scenario(
     if isinstance(max_tries, bool) or not isinstance(max_tries, (int, np.integer)) or max_tries < 1:
         raise ValueError(f"max_tries must be a positive integer, got {max_tries!r}")
     rng = np.random.default_rng(rng)
+    seeds = range(0, 2**31 - 1) if terrain_seeds is None else terrain_seeds
+    if len(seeds) == 0:
+        raise ValueError("terrain_seeds must not be empty")
     for _ in range(max_tries):
-        seed = int(rng.integers(0, 2**31 - 1)) if terrain_seed is None else int(terrain_seed)
+        seed = int(seeds[int(rng.integers(len(seeds)))]) if terrain_seed is None else terrain_seed
         traversability_map, terrain = TraversabilityMap.perlin(
             octaves=octaves, seed=seed, h=h, bounds=bounds, scale=scale
         )

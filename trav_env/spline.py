@@ -36,12 +36,19 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import solve_banded
 
+from trav_env.maps import Terrain, TraversabilityMap, validate_grid
+
 if TYPE_CHECKING:
     from scipy.interpolate import NdBSpline
 
-    from trav_env.maps import Terrain, TraversabilityMap
-
-__all__ = ["BASIS_MATRIX", "BSplineSurface", "Fit", "SplineErrorReport", "evaluate_kernel"]
+__all__ = [
+    "BASIS_MATRIX",
+    "BSplineSurface",
+    "Fit",
+    "SplineErrorReport",
+    "evaluate_kernel",
+    "surface_point",
+]
 
 Fit = Literal["paper", "interpolate"]
 
@@ -59,7 +66,64 @@ BASIS_MATRIX: NDArray[np.float64] = (
 )
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True)
+def _weights(t: float, m: NDArray[np.float64], a: int) -> tuple[float, float, float]:
+    """Column ``a`` of ``[1 t t^2 t^3] M`` (eq. (6)) and its first two t-derivatives."""
+    return (
+        m[0, a] + t * (m[1, a] + t * (m[2, a] + t * m[3, a])),
+        m[1, a] + t * (2.0 * m[2, a] + 3.0 * t * m[3, a]),
+        2.0 * m[2, a] + 6.0 * t * m[3, a],
+    )
+
+
+@numba.njit(cache=True)
+def surface_point(
+    coef: NDArray[np.float64], x0: float, y0: float, inv_h: float, px: float, py: float
+) -> tuple[float, float, float, float, float, float]:
+    """The surface of ``coef`` at one point: ``(S, dS/dx, dS/dy, d2S/dx2, d2S/dxdy, d2S/dy2)``.
+
+    The single implementation of the cubic B-spline surface (eq. (6)): in the cell of
+    ``(px, py)`` (the nearest border cell outside the grid), ``S = w(t) P w(s)^T`` with
+    ``w(t) = [1 t t^2 t^3] M``, ``P`` the cell's 4 x 4 control points; the derivatives
+    differentiate the power vectors (exact). Numba code (e.g. an environment's step
+    kernel) calls it directly with :attr:`BSplineSurface.coefficients`.
+
+    Args:
+        coef: padded control points, shape ``(nx + 2, ny + 2)``.
+        x0, y0: coordinates of the first map node, metres.
+        inv_h: ``1 / h``, the inverse node spacing, 1/m.
+        px, py: the point, metres, finite (not checked).
+    """
+    nx = coef.shape[0] - 2
+    ny = coef.shape[1] - 2
+    m = BASIS_MATRIX
+    u = (px - x0) * inv_h
+    i = min(max(int(np.floor(u)), 0), nx - 2)
+    t = u - i
+    v = (py - y0) * inv_h
+    j = min(max(int(np.floor(v)), 0), ny - 2)
+    s = v - j
+    value = d_x = d_y = d_xx = d_xy = d_yy = 0.0
+    for a in range(4):
+        wx0, wx1, wx2 = _weights(t, m, a)
+        r0 = r1 = r2 = 0.0  # row a of P times w(s) and its s-derivatives
+        for b in range(4):
+            c = coef[i + a, j + b]
+            wy0, wy1, wy2 = _weights(s, m, b)
+            r0 += c * wy0
+            r1 += c * wy1
+            r2 += c * wy2
+        value += wx0 * r0
+        d_x += wx1 * r0
+        d_y += wx0 * r1
+        d_xx += wx2 * r0
+        d_xy += wx1 * r1
+        d_yy += wx0 * r2
+    h2 = inv_h * inv_h
+    return value, d_x * inv_h, d_y * inv_h, d_xx * h2, d_xy * h2, d_yy * h2
+
+
+@numba.njit(cache=True)
 def evaluate_kernel(
     coef: NDArray[np.float64],
     x0: float,
@@ -70,88 +134,26 @@ def evaluate_kernel(
     order: int,
     out: NDArray[np.float64],
 ) -> None:
-    """Evaluate the surface of ``coef`` at points ``(px[k], py[k])`` into ``out[:, k]``.
-
-    The single implementation of the cubic B-spline surface (eq. (6)) behind every
-    :class:`BSplineSurface` method; numba code (e.g. an environment's step kernel) may
-    call it directly with :attr:`BSplineSurface.coefficients` and the surface's grid.
+    """:func:`surface_point` at points ``(px[k], py[k])`` into ``out[:, k]``.
 
     Args:
-        coef: padded control points, shape ``(nx + 2, ny + 2)`` (``BSplineSurface.coefficients``).
-        x0, y0: coordinates of the first map node, metres.
-        inv_h: ``1 / h``, the inverse node spacing, 1/m.
-        px, py: point coordinates, metres, shape ``(K,)``, finite (not checked). Points
-            outside the grid use the polynomial of the nearest border cell.
+        coef, x0, y0, inv_h: as :func:`surface_point`.
+        px, py: point coordinates, metres, shape ``(K,)``, finite (not checked).
         order: 0 (value), 1 (and gradient) or 2 (and Hessian).
         out: filled in place, shape ``(1, K)``, ``(3, K)`` or ``(6, K)`` at least: rows
             ``T``; then ``dT/dx, dT/dy`` (1/m) if ``order >= 1``; then ``d2T/dx2,
             d2T/dxdy, d2T/dy2`` (1/m^2) if ``order >= 2``.
     """
-    nx = coef.shape[0] - 2
-    ny = coef.shape[1] - 2
-    m = BASIS_MATRIX
-    # wx[d, a]: d-th t-derivative of [1 t t^2 t^3] @ M, column a (Horner form); wy likewise in s
-    wx = np.empty((3, 4))
-    wy = np.empty((3, 4))
-    rows = np.empty((3, 4))  # rows[d, a] = sum_b P[a, b] wy[d, b]
     for k in range(px.shape[0]):
-        u = (px[k] - x0) * inv_h
-        i = min(max(int(np.floor(u)), 0), nx - 2)
-        t = u - i
-        v = (py[k] - y0) * inv_h
-        j = min(max(int(np.floor(v)), 0), ny - 2)
-        s = v - j
-        for a in range(4):
-            wx[0, a] = m[0, a] + t * (m[1, a] + t * (m[2, a] + t * m[3, a]))
-            wy[0, a] = m[0, a] + s * (m[1, a] + s * (m[2, a] + s * m[3, a]))
-            wx[1, a] = m[1, a] + t * (2.0 * m[2, a] + 3.0 * t * m[3, a])
-            wy[1, a] = m[1, a] + s * (2.0 * m[2, a] + 3.0 * s * m[3, a])
-            wx[2, a] = 2.0 * m[2, a] + 6.0 * t * m[3, a]
-            wy[2, a] = 2.0 * m[2, a] + 6.0 * s * m[3, a]
-        for a in range(4):
-            r0 = 0.0
-            r1 = 0.0
-            r2 = 0.0
-            for b in range(4):
-                c = coef[i + a, j + b]
-                r0 += c * wy[0, b]
-                r1 += c * wy[1, b]
-                r2 += c * wy[2, b]
-            rows[0, a] = r0
-            rows[1, a] = r1
-            rows[2, a] = r2
-        value = 0.0
-        d_x = 0.0
-        d_y = 0.0
-        d_xx = 0.0
-        d_xy = 0.0
-        d_yy = 0.0
-        for a in range(4):
-            value += wx[0, a] * rows[0, a]
-            d_x += wx[1, a] * rows[0, a]
-            d_y += wx[0, a] * rows[1, a]
-            d_xx += wx[2, a] * rows[0, a]
-            d_xy += wx[1, a] * rows[1, a]
-            d_yy += wx[0, a] * rows[2, a]
+        value, d_x, d_y, d_xx, d_xy, d_yy = surface_point(coef, x0, y0, inv_h, px[k], py[k])
         out[0, k] = value
         if order >= 1:
-            out[1, k] = d_x * inv_h
-            out[2, k] = d_y * inv_h
+            out[1, k] = d_x
+            out[2, k] = d_y
         if order >= 2:
-            out[3, k] = d_xx * inv_h * inv_h
-            out[4, k] = d_xy * inv_h * inv_h
-            out[5, k] = d_yy * inv_h * inv_h
-
-
-@numba.njit(cache=True)
-def _value_and_gradient_scalar(
-    coef: NDArray[np.float64], x0: float, y0: float, inv_h: float, x: float, y: float
-) -> tuple[float, float, float]:
-    px = np.array([x])
-    py = np.array([y])
-    out = np.empty((3, 1))
-    evaluate_kernel(coef, x0, y0, inv_h, px, py, 1, out)
-    return out[0, 0], out[1, 0], out[2, 0]
+            out[3, k] = d_xx
+            out[4, k] = d_xy
+            out[5, k] = d_yy
 
 
 def _not_a_knot_system(n: int) -> NDArray[np.float64]:
@@ -229,8 +231,6 @@ class BSplineSurface:
     """
 
     def __init__(self, values: ArrayLike, x: ArrayLike, y: ArrayLike, fit: Fit = "paper") -> None:
-        from trav_env.maps import validate_grid
-
         values, x, y, h = validate_grid(values, x, y)
         if fit == "paper":
             coef = _paper_coefficients(values)
@@ -334,9 +334,10 @@ class BSplineSurface:
 
     def value_and_gradient_at(self, x: float, y: float) -> tuple[float, float, float]:
         """Scalar fast path of :meth:`value_and_gradient` for one point (no array overhead)."""
-        return _value_and_gradient_scalar(
+        value, d_x, d_y, _, _, _ = surface_point(
             self.coefficients, self._x0, self._y0, self._inv_h, float(x), float(y)
         )
+        return value, d_x, d_y
 
     def value_at(self, x: float, y: float) -> float:
         """Scalar fast path of :meth:`value`."""

@@ -59,19 +59,19 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any, Literal
 
 import cvxpy as cp
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.result import IterationRecord, PlanStatus
 from baselines.scvx.direct import TOLERANCE_SETTINGS, ClarabelDirect
 from baselines.scvx.discretization import DiscreteLinearization, Discretizer, Hold
-from baselines.scvx.problem import SCPProblem, SubproblemTerms, set_parameter, variable_bounds
+from baselines.scvx.problem import ParameterValues, SCPProblem, SubproblemTerms, variable_bounds
+from trav_env.plans import IterationRecord, PlanStatus
 
-__all__ = ["SCvxOutcome", "SCvxSettings", "SCvxSolver", "SubproblemSolution"]
+__all__ = ["SCvxOutcome", "SCvxRun", "SCvxSettings", "SCvxSolver", "SubproblemSolution"]
 
 Backend = Literal["direct", "cvxpy"]
 
@@ -248,7 +248,8 @@ class _Box:
     Entries whose bounds are equal are fixed by one equality (``fixed``, a parameter);
     every other entry lies in ``[max(ref - radius, lower), min(ref + radius, upper)]``
     (``lower``, ``upper``: parameters), two rows per entry, with ``ref`` the reference
-    clipped into the bounds, so that the box is never empty.
+    clipped into the bounds, so that the box is never empty. :attr:`values` holds the
+    parameters' values.
     """
 
     def __init__(
@@ -265,14 +266,16 @@ class _Box:
         self._free = np.flatnonzero(~flat_fixed)
         entries = cp.vec(variable, order="F")
         self.constraints: list[cp.Constraint] = []
+        parameters: dict[str, cp.Parameter] = {}
         if self._free.size:
-            self.lower = cp.Parameter(self._free.size, name=f"{name}_lower")
-            self.upper = cp.Parameter(self._free.size, name=f"{name}_upper")
+            parameters["lower"] = cp.Parameter(self._free.size, name=f"{name}_lower")
+            parameters["upper"] = cp.Parameter(self._free.size, name=f"{name}_upper")
             free = entries[self._free]
-            self.constraints += [self.lower <= free, free <= self.upper]
+            self.constraints += [parameters["lower"] <= free, free <= parameters["upper"]]
         if self._fixed.size:
-            self.fixed = cp.Parameter(self._fixed.size, name=f"{name}_fixed")
-            self.constraints.append(entries[self._fixed] == self.fixed)
+            parameters["fixed"] = cp.Parameter(self._fixed.size, name=f"{name}_fixed")
+            self.constraints.append(entries[self._fixed] == parameters["fixed"])
+        self.values = ParameterValues(parameters)
         self._reference = self._lower_bound = self._upper_bound = np.zeros(self._free.size)
         self._scale = np.ones(self._free.size)
         self._bounds = (np.full(self.shape, -np.inf), np.full(self.shape, np.inf))
@@ -291,7 +294,7 @@ class _Box:
         self._bounds = (lower, upper)
         lower, upper = lower.ravel(order="F"), upper.ravel(order="F")
         if self._fixed.size:
-            set_parameter(self.fixed, lower[self._fixed])
+            self.values["fixed"] = lower[self._fixed]
         self._lower_bound, self._upper_bound = lower[self._free], upper[self._free]
 
     def project(self, value: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -314,8 +317,8 @@ class _Box:
         """Set the box for the trust radius ``eta`` (in :meth:`set_scale` units)."""
         if self._free.size:
             r = eta * self._scale
-            set_parameter(self.lower, np.maximum(self._reference - r, self._lower_bound))
-            set_parameter(self.upper, np.minimum(self._reference + r, self._upper_bound))
+            self.values["lower"] = np.maximum(self._reference - r, self._lower_bound)
+            self.values["upper"] = np.minimum(self._reference + r, self._upper_bound)
 
 
 class _Subproblem:
@@ -331,7 +334,8 @@ class _Subproblem:
     The problem's bounds (:func:`~baselines.scvx.problem.variable_bounds`) and the trust
     region make one box, two rows per entry, and the fixed entries (boundary conditions)
     have no trust rows: the same optimum as separate bound rows and a trust region on
-    every entry, in fewer rows.
+    every entry, in fewer rows. Parameter values live in :class:`ParameterValues` (the
+    dynamics', the boxes' and the problem's), from which the solvers read them.
     """
 
     def __init__(self, problem: SCPProblem, weight: float, hold: Hold) -> None:
@@ -339,26 +343,37 @@ class _Subproblem:
         self.X = cp.Variable((num + 1, n), name="X")
         self.U = cp.Variable((num + 1, m), name="U")
         self.V = cp.Variable((num, n), name="V")
-        self.A = cp.Parameter((num, n * n), name="A")
-        self.B = cp.Parameter((num, n * m), name="B")
-        self.C = cp.Parameter((num, n * m), name="C")
-        self.z = cp.Parameter((num, n), name="z")
+        linear = {
+            "A": cp.Parameter((num, n * n), name="A"),
+            "B": cp.Parameter((num, n * m), name="B"),
+            "C": cp.Parameter((num, n * m), name="C"),
+            "z": cp.Parameter((num, n), name="z"),
+        }
+        self.linear_values = ParameterValues(linear)
         self.hold = hold
         X, U = self.X, self.U
+        A, B, C, z = linear["A"], linear["B"], linear["C"], linear["z"]
         dynamics = []
         for i in range(n):
-            rhs = self.z[:, i] + self.V[:, i]
+            rhs = z[:, i] + self.V[:, i]
             for j in range(n):
-                rhs = rhs + cp.multiply(self.A[:, i * n + j], X[:-1, j])
+                rhs = rhs + cp.multiply(A[:, i * n + j], X[:-1, j])
             for j in range(m):
-                rhs = rhs + cp.multiply(self.B[:, i * m + j], U[:-1, j])
+                rhs = rhs + cp.multiply(B[:, i * m + j], U[:-1, j])
                 if hold == "foh":
-                    rhs = rhs + cp.multiply(self.C[:, i * m + j], U[1:, j])
+                    rhs = rhs + cp.multiply(C[:, i * m + j], U[1:, j])
             dynamics.append(X[1:, i] == rhs)
         X_lower, X_upper, U_lower, U_upper = variable_bounds(problem)
         self._X_box = _Box(X, X_lower, X_upper, "X")
         self._U_box = _Box(U, U_lower, U_upper, "U")
         self.terms: SubproblemTerms = problem.build(X, U)
+        self.problem_values = ParameterValues(self.terms.parameters)
+        self._stores = (
+            self.linear_values,
+            self._X_box.values,
+            self._U_box.values,
+            self.problem_values,
+        )
         self.virtual_control_norm = cp.sum(cp.abs(self.V))
         objective = self.terms.cost + weight * self.virtual_control_norm + self.terms.penalty
         constraints = dynamics + self._X_box.constraints + self._U_box.constraints
@@ -373,6 +388,7 @@ class _Subproblem:
         self._direct: ClarabelDirect | None = None
         self._direct_columns: list[tuple[cp.Variable, slice]] = []
         self._dynamics_rows: NDArray[np.intp] = np.zeros((0, n), dtype=np.intp)
+        self._value_by_id: dict[int, NDArray[np.float64]] = {}
 
     def set_bounds(self, problem: SCPProblem) -> None:
         """Set ``problem``'s bounds, fixed entries and trust-region units (once per solve,
@@ -398,13 +414,14 @@ class _Subproblem:
         """Set the linearised dynamics and the problem's parameters for the reference
         ``(X, U)``; :meth:`set_radius` sets the trust region about it."""
         num = lin.A.shape[0]
-        set_parameter(self.A, lin.A.reshape(num, -1))
-        set_parameter(self.B, lin.B.reshape(num, -1))
-        set_parameter(self.C, lin.C.reshape(num, -1))
-        set_parameter(self.z, lin.z)
+        values = self.linear_values
+        values["A"] = lin.A.reshape(num, -1)
+        values["B"] = lin.B.reshape(num, -1)
+        values["C"] = lin.C.reshape(num, -1)
+        values["z"] = lin.z
         self._X_box.set_reference(X)
         self._U_box.set_reference(U)
-        problem.assign(self.terms.parameters, X, U)
+        problem.assign(self.problem_values, X, U)
 
     def set_radius(self, eta: float) -> None:
         """Set the trust region of radius ``eta`` (in the problem's ``state_scale`` and
@@ -414,12 +431,24 @@ class _Subproblem:
 
     # -- solving -------------------------------------------------------------------------
 
+    def _value_of(self, parameter: cp.Parameter) -> NDArray[np.float64]:
+        return self._value_by_id[parameter.id]
+
+    def push_values(self) -> None:
+        """Set cvxpy's parameter values from the stores (for cvxpy's compile or solve)."""
+        for store in self._stores:
+            store.push()
+
     def _solve_direct_clarabel(self, tolerance: float | None) -> tuple[bool, float]:
         """Clarabel on cvxpy's canonicalised data, updated in place
         (:class:`~baselines.scvx.direct.ClarabelDirect`); the solution is written back
         into the variables (without cvxpy's validation: cvxpy's own solve does the same)."""
+        self._value_by_id = {}
+        for store in self._stores:
+            self._value_by_id.update(store.by_id())
         if self._direct is None:
-            direct = ClarabelDirect(self.problem)
+            self.push_values()  # cvxpy compiles the problem with its parameters' values
+            direct = ClarabelDirect(self.problem, values=self._value_of)
             self._direct_columns = [(var, direct.columns(var)) for var in self.problem.variables()]
             rows = [direct.rows(con) for con in self._dynamics]
             self._dynamics_rows = np.column_stack([np.arange(r.start, r.stop) for r in rows])
@@ -436,6 +465,7 @@ class _Subproblem:
     def _solve_cvxpy(self, solver: str, tolerance: float | None) -> tuple[bool, float]:
         names = _TOLERANCE_OPTIONS.get(solver.upper(), ()) if tolerance is not None else ()
         options = dict.fromkeys(names, tolerance)
+        self.push_values()
         with warnings.catch_warnings():
             # an inaccurate solution is reported by the status, checked below
             warnings.simplefilter("ignore", UserWarning)
@@ -477,11 +507,88 @@ class _Subproblem:
         return "; ".join(failures)
 
 
+@dataclass
+class SCvxRun:
+    """The state of one run of Algorithm 1 (:meth:`SCvxSolver.start`, :meth:`SCvxSolver.step`).
+
+    Attributes:
+        problem: the problem being solved.
+        settings: the constants of this run.
+        X, U: the reference (the last accepted iterate), ``(N+1, n)`` and ``(N+1, m)``.
+        lin: the linearisation about the reference.
+        cost: ``J`` at the reference (with the merit weight of its acceptance).
+        defect_norm: L1 norm of the reference's nonlinear defects.
+        feasible: whether the reference is feasible to the tolerances.
+        radius: the trust radius of the next subproblem (scaled units).
+        iteration: iterations taken.
+        relinearize: whether the next subproblem is linearised about a new reference.
+        status: how the run ended (``None`` while it goes on).
+        message: why it ended, when that is not obvious from the status.
+        history, iteration_times_s: per-iteration records and wall times.
+        started: ``time.perf_counter()`` at the start.
+        deadline: ``time.perf_counter()`` value past which no iteration starts (``None``:
+            none).
+    """
+
+    problem: SCPProblem
+    settings: SCvxSettings
+    subproblem: _Subproblem
+    discretizer: Discretizer
+    X: NDArray[np.float64]
+    U: NDArray[np.float64]
+    lin: DiscreteLinearization
+    cost: float
+    defect_norm: float
+    feasible: bool
+    radius: float
+    started: float
+    deadline: float | None = None
+    iteration: int = 0
+    relinearize: bool = True
+    status: PlanStatus | None = None
+    message: str = ""
+    history: list[IterationRecord] = field(default_factory=list)
+    iteration_times_s: list[float] = field(default_factory=list)
+
+    @property
+    def done(self) -> bool:
+        """Whether the run has ended."""
+        return self.status is not None
+
+    def outcome(self) -> SCvxOutcome:
+        """What :meth:`SCvxSolver.solve` returns for this run."""
+        status = self.status if self.status is not None else PlanStatus.MAX_ITERATIONS
+        message = self.message
+        if status is PlanStatus.INFEASIBLE and not message:
+            message = "stationary at a point violating the dynamics or the constraints"
+        return SCvxOutcome(
+            status=status,
+            X=self.X,
+            U=self.U,
+            iterations=self.iteration,
+            history=self.history,
+            iteration_times_s=self.iteration_times_s,
+            solve_time_s=time.perf_counter() - self.started,
+            message=message,
+        )
+
+
+def merit_weight(settings: SCvxSettings, solution: SubproblemSolution) -> float:
+    """The defects' weight in the ratio test: ``min(w_vc, merit_weight_factor * max
+    |lambda|)`` with ``lambda`` the subproblem's dynamics multipliers (``w_vc`` without
+    them, or with ``merit_weight_factor=None``)."""
+    weight = settings.virtual_control_weight
+    if settings.merit_weight_factor is None or solution.multipliers is None:
+        return weight
+    return min(weight, settings.merit_weight_factor * float(np.abs(solution.multipliers).max()))
+
+
 class SCvxSolver:
     """Runs Algorithm 1 on any :class:`~baselines.scvx.problem.SCPProblem`.
 
     The convex subproblem of each problem structure is built on first use and cached
-    here: keep one solver to reuse it across plans of the same size.
+    here: keep one solver to reuse it across plans of the same size. :meth:`solve` runs
+    a whole plan; :meth:`start` and :meth:`step` run it one iteration at a time.
     """
 
     def __init__(self, settings: SCvxSettings | None = None) -> None:
@@ -498,29 +605,163 @@ class SCvxSolver:
             self._cache[key] = _Subproblem(problem, s.virtual_control_weight, s.hold)
         return self._cache[key]
 
+    @staticmethod
     def _penalized_cost(
-        self,
         problem: SCPProblem,
+        settings: SCvxSettings,
         lin: DiscreteLinearization,
         X: NDArray[np.float64],
         U: NDArray[np.float64],
-        weight: float | None = None,
-        settings: SCvxSettings | None = None,
+        weight: float,
     ) -> tuple[float, float, float]:
-        """``J(X, U)`` with defect weight ``weight`` (default ``w_vc``), the L1 norm of the
-        defects, and the infeasibility relative to the tolerances: the larger of the
-        largest defect over ``defect_tolerance`` and the largest violation over
-        ``constraint_tolerance`` (at most 1 when feasible); tolerances and ``w_vc`` from
-        ``settings`` (default the solver's). ``lin`` is the linearisation about ``(X, U)``
-        (its flow gives the defects; an accepted point is linearised about next)."""
-        s = self.settings if settings is None else settings
-        weight = s.virtual_control_weight if weight is None else weight
+        """``J(X, U)`` with defect weight ``weight``, the L1 norm of the defects, and the
+        infeasibility relative to the tolerances: the larger of the largest defect over
+        ``defect_tolerance`` and the largest violation over ``constraint_tolerance`` (at
+        most 1 when feasible). ``lin`` is the linearisation about ``(X, U)`` (its flow gives
+        the defects; an accepted point is linearised about next)."""
         defects = np.abs(lin.defects(X))
         defect_norm = float(defects.sum())
         penalty, largest = problem.violations(X, U)
         J = problem.cost(X, U) + weight * defect_norm + penalty
-        excess = max(float(defects.max()) / s.defect_tolerance, largest / s.constraint_tolerance)
+        excess = max(
+            float(defects.max()) / settings.defect_tolerance,
+            largest / settings.constraint_tolerance,
+        )
         return J, defect_norm, excess
+
+    def start(
+        self,
+        problem: SCPProblem,
+        X_init: NDArray[np.float64],
+        U_init: NDArray[np.float64],
+        trust_radius: float | None = None,
+        settings: SCvxSettings | None = None,
+        deadline: float | None = None,
+    ) -> SCvxRun:
+        """A run of Algorithm 1 from ``(X_init, U_init)``, before its first iteration
+        (arguments as :meth:`solve`)."""
+        if settings is not None:
+            settings.validate()
+        s = self.settings if settings is None else settings
+        started = time.perf_counter()
+        sub = self.subproblem(problem, s)
+        sub.set_bounds(problem)
+        disc = Discretizer(
+            problem.model, problem.final_time / problem.num_intervals, s.hold, s.substeps
+        )
+        X = np.array(X_init, dtype=float)
+        U = np.array(U_init, dtype=float)
+        lin = disc.linearize(X, U)
+        J, defect_norm, excess = self._penalized_cost(
+            problem, s, lin, X, U, s.virtual_control_weight
+        )
+        eta = s.trust_radius_init if trust_radius is None else float(trust_radius)
+        return SCvxRun(
+            problem=problem,
+            settings=s,
+            subproblem=sub,
+            discretizer=disc,
+            X=X,
+            U=U,
+            lin=lin,
+            cost=J,
+            defect_norm=defect_norm,
+            feasible=excess <= 1.0,
+            radius=min(max(eta, s.trust_radius_min), s.trust_radius_max),
+            started=started,
+            deadline=deadline,
+        )
+
+    def step(self, run: SCvxRun) -> None:
+        """One iteration of Algorithm 1 on ``run`` (see the module doc): solve the
+        subproblem about the reference, test the step, move the reference and the trust
+        radius, and set ``run.status`` when the run ends."""
+        s, sub, problem = run.settings, run.subproblem, run.problem
+        if run.iteration >= s.max_iterations:
+            run.status = PlanStatus.MAX_ITERATIONS
+            return
+        if run.deadline is not None and time.perf_counter() >= run.deadline:
+            run.status, run.message = PlanStatus.TIME_LIMIT, "time budget spent"
+            return
+        run.iteration += 1
+        t0 = time.perf_counter()
+        if run.relinearize:
+            sub.set_reference(problem, run.X, run.U, run.lin)
+        sub.set_radius(run.radius)
+        solution = sub.solve(s.solvers, s.backend, s.solver_tolerance)
+        if isinstance(solution, str):
+            run.iteration_times_s.append(time.perf_counter() - t0)
+            run.status, run.message = PlanStatus.SOLVER_ERROR, solution
+            return
+        # the ratio test in the merit weight (module doc): J and the model's L re-weighted
+        w = s.virtual_control_weight
+        merit = merit_weight(s, solution)
+        lin_new = run.discretizer.linearize(solution.X, solution.U)
+        J_new, defect_new, excess = self._penalized_cost(
+            problem, s, lin_new, solution.X, solution.U, merit
+        )
+        feasible_new = excess <= 1.0
+        J_merit_ref = run.cost - (w - merit) * run.defect_norm
+        model = solution.objective - (w - merit) * float(np.abs(solution.V).sum())
+        predicted = J_merit_ref - model
+        actual = J_merit_ref - J_new
+        J_new += (w - merit) * defect_new
+        scale = 1.0 + abs(run.cost)
+        small = predicted <= s.predicted_reduction_tolerance * scale
+        stalled = predicted <= s.stall_tolerance * scale
+        rho = actual / predicted if predicted > 0 else float("nan")
+        # from a feasible reference, a step predicted to gain that little is only worth
+        # taking if it lands on a feasible point: else the reference is the answer
+        accepted = (
+            (not stalled) and rho >= s.rho0 and not (small and run.feasible and not feasible_new)
+        )
+        step = max(
+            float(np.max(np.abs(solution.X - run.X) / problem.state_scale)),
+            float(np.max(np.abs(solution.U - run.U) / problem.control_scale)),
+        )
+        radius = run.radius
+        if accepted:
+            run.X, run.U, run.lin = solution.X, solution.U, lin_new
+            run.cost, run.defect_norm, run.feasible = J_new, defect_new, feasible_new
+            run.relinearize = True
+            if rho < s.rho1:
+                run.radius = max(min(run.radius, step) / s.shrink_factor, s.trust_radius_min)
+            elif rho >= s.rho2:
+                run.radius = min(run.radius * s.growth_factor, s.trust_radius_max)
+            if run.feasible and (small or step <= s.step_tolerance):
+                run.status = PlanStatus.CONVERGED
+            elif small:
+                # near-stationary but not yet feasible: the defects and violations are
+                # second order in the step, so cap the radius at the step that brings
+                # them to a quarter of their tolerances
+                run.radius = max(min(run.radius, 0.5 * step / np.sqrt(excess)), s.trust_radius_min)
+        elif stalled or (small and run.feasible):
+            # the model cannot improve on the reference: a stationary point
+            run.status = PlanStatus.CONVERGED if run.feasible else PlanStatus.INFEASIBLE
+        else:
+            run.relinearize = False
+            if run.radius <= s.trust_radius_min:
+                run.status = PlanStatus.CONVERGED if run.feasible else PlanStatus.INFEASIBLE
+                run.message = "trust region collapsed"
+            run.radius = max(min(run.radius, step) / s.shrink_factor, s.trust_radius_min)
+        run.iteration_times_s.append(time.perf_counter() - t0)
+        run.history.append(
+            IterationRecord(
+                iteration=run.iteration,
+                cost=run.cost,
+                predicted_reduction=predicted,
+                actual_reduction=actual,
+                ratio=rho,
+                trust_radius=radius,
+                virtual_control_norm=float(np.abs(solution.V).sum()),
+                slack_norm=solution.slack_norm,
+                accepted=accepted,
+                solve_time_s=run.iteration_times_s[-1],
+                solver=solution.solver,
+            )
+        )
+        if run.status is None and run.iteration >= s.max_iterations:
+            run.status = PlanStatus.MAX_ITERATIONS
 
     def solve(
         self,
@@ -529,127 +770,16 @@ class SCvxSolver:
         U_init: NDArray[np.float64],
         trust_radius: float | None = None,
         settings: SCvxSettings | None = None,
+        deadline: float | None = None,
     ) -> SCvxOutcome:
         """Algorithm 1 from ``(X_init, U_init)`` (shapes ``(N+1, n)``, ``(N+1, m)``), with the
         initial radius ``trust_radius`` (default ``trust_radius_init``), clipped to
         ``[trust_radius_min, trust_radius_max]``. ``settings`` replaces the solver's for this
         solve (e.g. looser stopping tolerances for a first phase); the built subproblems
-        are shared when its ``hold`` and ``virtual_control_weight`` are the solver's."""
-        if settings is not None:
-            settings.validate()
-        s = self.settings if settings is None else settings
-        start = time.perf_counter()
-        sub = self.subproblem(problem, s)
-        sub.set_bounds(problem)
-        disc = Discretizer(
-            problem.model, problem.final_time / problem.num_intervals, s.hold, s.substeps
-        )
-        X_ref = np.array(X_init, dtype=float)
-        U_ref = np.array(U_init, dtype=float)
-        lin_ref = disc.linearize(X_ref, U_ref)
-        J_ref, defect_ref, excess = self._penalized_cost(problem, lin_ref, X_ref, U_ref, settings=s)
-        feasible_ref = excess <= 1.0
-        eta = s.trust_radius_init if trust_radius is None else float(trust_radius)
-        eta = min(max(eta, s.trust_radius_min), s.trust_radius_max)
-        history: list[IterationRecord] = []
-        times: list[float] = []
-        relinearize = True
-        status: PlanStatus | None = None
-        message = ""
-        iteration = 0
-        while iteration < s.max_iterations and status is None:
-            iteration += 1
-            t0 = time.perf_counter()
-            if relinearize:
-                sub.set_reference(problem, X_ref, U_ref, lin_ref)
-            sub.set_radius(eta)
-            solution = sub.solve(s.solvers, s.backend, s.solver_tolerance)
-            if isinstance(solution, str):
-                times.append(time.perf_counter() - t0)
-                status, message = PlanStatus.SOLVER_ERROR, solution
-                break
-            w = s.virtual_control_weight
-            merit = w
-            if s.merit_weight_factor is not None and solution.multipliers is not None:
-                merit = min(w, s.merit_weight_factor * float(np.abs(solution.multipliers).max()))
-            lin_new = disc.linearize(solution.X, solution.U)
-            J_new, defect_new, excess = self._penalized_cost(
-                problem, lin_new, solution.X, solution.U, merit, s
-            )
-            feasible_new = excess <= 1.0
-            J_merit_ref = J_ref - (w - merit) * defect_ref
-            model = solution.objective - (w - merit) * float(np.abs(solution.V).sum())
-            predicted = J_merit_ref - model
-            actual = J_merit_ref - J_new
-            J_new += (w - merit) * defect_new
-            scale = 1.0 + abs(J_ref)
-            small = predicted <= s.predicted_reduction_tolerance * scale
-            stalled = predicted <= s.stall_tolerance * scale
-            rho = actual / predicted if predicted > 0 else float("nan")
-            # from a feasible reference, a step predicted to gain that little is only worth
-            # taking if it lands on a feasible point: else the reference is the answer
-            accepted = (
-                (not stalled)
-                and rho >= s.rho0
-                and not (small and feasible_ref and not feasible_new)
-            )
-            step = max(
-                float(np.max(np.abs(solution.X - X_ref) / problem.state_scale)),
-                float(np.max(np.abs(solution.U - U_ref) / problem.control_scale)),
-            )
-            radius = eta
-            if accepted:
-                X_ref, U_ref, J_ref, feasible_ref = solution.X, solution.U, J_new, feasible_new
-                lin_ref = lin_new
-                defect_ref = defect_new
-                relinearize = True
-                if rho < s.rho1:
-                    eta = max(min(eta, step) / s.shrink_factor, s.trust_radius_min)
-                elif rho >= s.rho2:
-                    eta = min(eta * s.growth_factor, s.trust_radius_max)
-                if feasible_ref and (small or step <= s.step_tolerance):
-                    status = PlanStatus.CONVERGED
-                elif small:
-                    # near-stationary but not yet feasible: the defects and violations are
-                    # second order in the step, so cap the radius at the step that brings
-                    # them to a quarter of their tolerances
-                    eta = max(min(eta, 0.5 * step / np.sqrt(excess)), s.trust_radius_min)
-            elif stalled or (small and feasible_ref):
-                # the model cannot improve on the reference: a stationary point
-                status = PlanStatus.CONVERGED if feasible_ref else PlanStatus.INFEASIBLE
-            else:
-                relinearize = False
-                if eta <= s.trust_radius_min:
-                    status = PlanStatus.CONVERGED if feasible_ref else PlanStatus.INFEASIBLE
-                    message = "trust region collapsed"
-                eta = max(min(eta, step) / s.shrink_factor, s.trust_radius_min)
-            times.append(time.perf_counter() - t0)
-            history.append(
-                IterationRecord(
-                    iteration=iteration,
-                    cost=J_ref,
-                    predicted_reduction=predicted,
-                    actual_reduction=actual,
-                    ratio=rho,
-                    trust_radius=radius,
-                    virtual_control_norm=float(np.abs(solution.V).sum()),
-                    slack_norm=solution.slack_norm,
-                    accepted=accepted,
-                    solve_time_s=times[-1],
-                    solver=solution.solver,
-                )
-            )
-        if status is None:
-            status = PlanStatus.MAX_ITERATIONS
-        if status is PlanStatus.INFEASIBLE and not message:
-            message = "stationary at a point violating the dynamics or the constraints"
-        return SCvxOutcome(
-            status=status,
-            X=X_ref,
-            U=U_ref,
-            iterations=iteration,
-            history=history,
-            iteration_times_s=times,
-            solve_time_s=time.perf_counter() - start,
-            message=message,
-        )
+        are shared when its ``hold`` and ``virtual_control_weight`` are the solver's. No
+        iteration starts after ``deadline`` (a ``time.perf_counter()`` value): the run then
+        ends with status ``time_limit`` and its reference so far."""
+        run = self.start(problem, X_init, U_init, trust_radius, settings, deadline)
+        while not run.done:
+            self.step(run)
+        return run.outcome()

@@ -17,6 +17,7 @@ sparsity pattern of the Clarabel solver it keeps. Each solve is then one gather 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -60,6 +61,10 @@ _SOLVED = ("Solved", "AlmostSolved")
 TOLERANCE_SETTINGS = ("tol_feas", "tol_gap_abs", "tol_gap_rel")
 
 
+def _public_value(parameter: cp.Parameter) -> NDArray[np.float64] | None:
+    return parameter.value
+
+
 @dataclass
 class DirectSolution:
     """A solution read back from Clarabel.
@@ -95,6 +100,8 @@ class ClarabelDirect:
     Args:
         problem: a DPP problem whose variables have no attributes (``nonneg``, ...).
         settings: Clarabel settings overriding :data:`CLARABEL_SETTINGS`.
+        values: a parameter's current value (default its cvxpy ``value``); the SCvx
+            subproblem passes its :class:`~baselines.scvx.problem.ParameterValues`.
 
     Raises:
         ValueError: for an unknown setting, a problem that is not DPP, a parameter without
@@ -102,12 +109,18 @@ class ClarabelDirect:
             it has no columns of its own).
     """
 
-    def __init__(self, problem: cp.Problem, settings: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        problem: cp.Problem,
+        settings: dict[str, Any] | None = None,
+        values: Callable[[cp.Parameter], NDArray[np.float64]] | None = None,
+    ) -> None:
+        self._value_of = values if values is not None else _public_value
         self._values = {**CLARABEL_SETTINGS, **(settings or {})}
         self.settings = self._settings(self._values)
         if not problem.is_dpp():
             raise ValueError("ClarabelDirect needs a DPP problem")
-        unset = [p.name() for p in problem.parameters() if p.value is None]
+        unset = [p.name() for p in problem.parameters() if self._value_of(p) is None]
         if unset:
             raise ValueError(f"parameters without a value: {unset}")
         data, _, _ = problem.get_problem_data(cp.CLARABEL)
@@ -208,7 +221,7 @@ class ClarabelDirect:
         """``theta`` from the parameters' current values (one buffer, overwritten)."""
         theta = self._theta
         for parameter, columns in self._parameters:
-            theta[columns] = parameter._value.ravel(order="F")
+            theta[columns] = np.asarray(self._value_of(parameter)).ravel(order="F")
         return theta
 
     def problem_data(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -11,20 +12,19 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.astar import GridSearch, astar_path
-from baselines.result import PlanResult, PlanStatus
+from baselines.astar import GridSearch
 from baselines.scvx.algorithm import SCvxOutcome, SCvxSettings, SCvxSolver
 from baselines.scvx.traversability import (
     TraversabilityProblem,
     path_initial,
     straight_line_initial,
 )
-from trav_env.dynamics import wrap_angle
 from trav_env.maps import TraversabilityMap
+from trav_env.plans import PlanResult, PlanStatus
 from trav_env.robot import RobotLimits
 from trav_env.spline import BSplineSurface
 
-__all__ = ["Init", "SCvxConfig", "SCvxPlanner", "robustness", "travel_time_estimate"]
+__all__ = ["Init", "InitialTrajectories", "SCvxConfig", "SCvxPlanner", "initial_trajectory"]
 
 Init = Literal["astar", "straight"]
 
@@ -154,7 +154,9 @@ class SCvxPlanner:
         self.config = dataclasses.replace(base, **overrides)
         self.config.validate()
         self._solver = SCvxSolver(self.config)
-        self._grid_search: GridSearch | None = None
+        self.initial_trajectories = InitialTrajectories(
+            self.config.init, self.config.astar_length_weight
+        )
 
     def problem(
         self,
@@ -179,58 +181,6 @@ class SCvxPlanner:
             initial_control=initial_control,
         )
 
-    def initial_guess(
-        self,
-        problem: TraversabilityProblem,
-        traversability_map: TraversabilityMap | None = None,
-        init: Init | None = None,
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The initial trajectory ``(X, U)`` of ``init`` (default the config's).
-
-        For ``"astar"`` without a map, the spline sampled at its nodes is searched; when
-        the grid has no path, the straight line is used. The controls are the problem's at
-        both ends (``initial_control`` at node 0, zero at node N).
-        """
-        init = self.config.init if init is None else init
-        args = (
-            problem.start,
-            problem.goal,
-            problem.final_time,
-            problem.num_intervals,
-            problem.limits,
-        )
-        if init == "straight":
-            X, U = straight_line_initial(*args)
-        elif init == "astar":
-            grid = (
-                traversability_map
-                if traversability_map is not None
-                else _spline_map(problem.spline)
-            )
-            search = self._grid_search
-            if (
-                search is None
-                or search.map is not grid
-                or search.forbidden_above != problem.nta_bound
-                or search.length_weight != self.config.astar_length_weight
-            ):
-                search = GridSearch(
-                    grid, problem.nta_bound, length_weight=self.config.astar_length_weight
-                )
-                self._grid_search = search
-            try:
-                path = search.path(problem.start[:2], problem.goal[:2])
-            except ValueError:
-                # no grid path (e.g. the start's nearest node is in the NTA margin): SCvx
-                # may still find one from the straight line
-                X, U = straight_line_initial(*args)
-            else:
-                X, U = path_initial(path, *args)
-        else:
-            raise ValueError(f"init must be 'astar' or 'straight', got {init!r}")
-        U[0] = problem.initial_control
-        return X, U
-
     def prepare(
         self,
         spline: BSplineSurface,
@@ -242,28 +192,19 @@ class SCvxPlanner:
         traversability_map: TraversabilityMap | None = None,
         initial_control: ArrayLike | None = None,
     ) -> tuple[TraversabilityProblem, NDArray[np.float64], NDArray[np.float64], str]:
-        """The validated problem and its initial trajectory, as :meth:`plan` starts a solve.
-
-        The arguments are :meth:`plan`'s. The initial trajectory is the warm start
-        ``initial`` or the config's ``init``; its final state becomes the problem's goal (the
-        goal's turn, ``goal + 2 pi k``), and it is clipped into the problem's bounds.
+        """The validated problem and its initial trajectory, as :meth:`plan` starts a solve
+        (arguments as :meth:`plan`; see :func:`initial_trajectory`).
 
         Returns:
-            ``(problem, X0 (N+1, 3), U0 (N+1, 2), init_name)``, ``init_name`` being
-            ``"warm"`` or the config's ``init``.
+            ``(problem, X0 (N+1, 3), U0 (N+1, 2), init_name)``.
 
         Raises:
             ValueError: on bad input.
         """
         problem = self.problem(spline, start, goal, final_time, num_intervals, initial_control)
-        if initial is not None:
-            X0, U0 = problem.warm_start(initial)
-            init_name = "warm"
-        else:
-            X0, U0 = self.initial_guess(problem, traversability_map)
-            init_name = self.config.init
-        problem.goal = X0[-1].copy()
-        X0, U0 = problem.clip_to_bounds(X0, U0)
+        X0, U0, init_name = initial_trajectory(
+            problem, self.initial_trajectories, initial, traversability_map
+        )
         return problem, X0, U0, init_name
 
     def plan(
@@ -277,6 +218,7 @@ class SCvxPlanner:
         initial: tuple[ArrayLike, ArrayLike] | None = None,
         traversability_map: TraversabilityMap | None = None,
         initial_control: ArrayLike | None = None,
+        time_limit_s: float | None = None,
     ) -> PlanResult:
         """Plan from ``start`` to ``goal`` (``(x, y, theta)``, metres and radians).
 
@@ -292,12 +234,20 @@ class SCvxPlanner:
                 ``(0, 0)``, the paper's ``u_0 = 0``): the control a moving car is applying
                 when it re-plans, so that the plan continues its motion. Must satisfy
                 ``0 <= u1 <= max_speed``, ``|u2| <= omega_max``.
+            time_limit_s: wall time in seconds after which no SCvx iteration starts
+                (``None``: none); a plan that runs out ends with status ``time_limit`` and
+                its best iterate (an iteration is a few milliseconds).
 
         Raises:
             ValueError: on bad input, before any solve. A subproblem the solvers cannot
                 solve ends in a status, not an exception.
         """
         t0 = time.perf_counter()
+        if time_limit_s is not None and not (math.isfinite(time_limit_s) and time_limit_s > 0):
+            raise ValueError(
+                f"time_limit_s must be a positive number of seconds, got {time_limit_s!r}"
+            )
+        deadline = None if time_limit_s is None else t0 + float(time_limit_s)
         problem, X0, U0, init_name = self.prepare(
             spline,
             start,
@@ -313,9 +263,9 @@ class SCvxPlanner:
         radius = c.warm_start_trust_radius if initial is not None else c.trust_radius_init
         continuation: dict[str, Any] | None = None
         if initial is None and self.config.continuation_smoothing > 0:
-            outcome, continuation = self._solve_with_continuation(problem, X0, U0, radius)
+            outcome, continuation = self._solve_with_continuation(problem, X0, U0, radius, deadline)
         else:
-            outcome = self._solver.solve(problem, X0, U0, trust_radius=radius)
+            outcome = self._solver.solve(problem, X0, U0, trust_radius=radius, deadline=deadline)
         margins = problem.plan_margins(outcome.X, outcome.U, c.defect_tolerance, c.hold, c.substeps)
         settings = {
             **self.config.as_dict(),
@@ -348,10 +298,12 @@ class SCvxPlanner:
         X0: NDArray[np.float64],
         U0: NDArray[np.float64],
         radius: float,
+        deadline: float | None,
     ) -> tuple[SCvxOutcome, dict[str, Any]]:
         """SCvx on the smoothed map from ``(X0, U0)``, then on the map itself from that plan
-        (or from ``(X0, U0)`` again if the first phase did not converge). The outcome holds
-        both phases: their iterations, times and history, numbered on."""
+        (or from ``(X0, U0)`` again if the first phase did not converge; from its last
+        iterate if it ran out of time). The outcome holds both phases: their iterations,
+        times and history, numbered on."""
         c = self.config
         smooth_problem = copy.copy(problem)
         smooth_problem.spline = problem.spline.smoothed(c.continuation_smoothing)
@@ -369,13 +321,14 @@ class SCvxPlanner:
                 constraint_tolerance=max(c.constraint_tolerance, c.continuation_feasibility),
                 solver_tolerance=max(c.solver_tolerance, c.continuation_solver_tolerance),
             ),
+            deadline=deadline,
         )
-        if first.status is PlanStatus.CONVERGED:
+        if first.status in (PlanStatus.CONVERGED, PlanStatus.TIME_LIMIT):
             second = self._solver.solve(
-                problem, first.X, first.U, trust_radius=c.warm_start_trust_radius
+                problem, first.X, first.U, trust_radius=c.warm_start_trust_radius, deadline=deadline
             )
         else:
-            second = self._solver.solve(problem, X0, U0, trust_radius=radius)
+            second = self._solver.solve(problem, X0, U0, trust_radius=radius, deadline=deadline)
         history = first.history + [
             dataclasses.replace(record, iteration=record.iteration + first.iterations)
             for record in second.history
@@ -391,7 +344,7 @@ class SCvxPlanner:
             "smoothing_m": c.continuation_smoothing,
             "status": first.status.value,
             "iterations": first.iterations,
-            "used": first.status is PlanStatus.CONVERGED,
+            "used": first.status in (PlanStatus.CONVERGED, PlanStatus.TIME_LIMIT),
         }
         return outcome, report
 
@@ -401,118 +354,102 @@ def _spline_map(spline: BSplineSurface) -> TraversabilityMap:
     return TraversabilityMap(np.clip(spline.value(gx, gy), 0.0, 1.0), spline.x, spline.y)
 
 
-def travel_time_estimate(
-    traversability_map: TraversabilityMap,
-    spline: BSplineSurface,
-    start: ArrayLike,
-    goal: ArrayLike,
-    limits: RobotLimits,
-    epsilon: float,
-) -> float:
-    """Seconds to drive the grid A* path at its speed limits (14), plus the turns on the spot
-    at both ends at ``omega_max``: a rough lower bound on a feasible ``tf``."""
-    start = np.asarray(start, dtype=float)
-    goal = np.asarray(goal, dtype=float)
-    path = astar_path(traversability_map, start[:2], goal[:2], limits.tau1 - epsilon)
-    steps = np.diff(path, axis=0)
-    lengths = np.hypot(steps[:, 0], steps[:, 1])
-    middle = 0.5 * (path[1:] + path[:-1])
-    speed = limits.speed_limit(spline.value(middle[:, 0], middle[:, 1]) + epsilon)
-    tangent = np.arctan2(steps[:, 1], steps[:, 0])
+class InitialTrajectories:
+    """The initial trajectories of problem (10): the grid A* path or the straight line.
 
-    turning = abs(wrap_angle(float(tangent[0] - start[2]))) + abs(
-        wrap_angle(float(goal[2] - tangent[-1]))
-    )
-    return float(np.sum(lengths / speed) + turning / limits.omega_max)
+    Keeps the A* graph of the last map searched (:class:`~baselines.astar.GridSearch`; map
+    values are read-only), so that plans on one map search it once. Shared by
+    :class:`SCvxPlanner` and the IPOPT baseline.
+
+    Args:
+        init: the default, ``"astar"`` (grid A* path, cells above ``tau1 - epsilon``
+            forbidden) or ``"straight"`` (the paper's straight line).
+        astar_length_weight: A*'s cost per metre on top of ``T`` per metre.
+    """
+
+    def __init__(self, init: Init = "astar", astar_length_weight: float = 1.0) -> None:
+        if init not in ("astar", "straight"):
+            raise ValueError(f"init must be 'astar' or 'straight', got {init!r}")
+        self.init: Init = init
+        self.astar_length_weight = float(astar_length_weight)
+        self._grid_search: GridSearch | None = None
+
+    def __call__(
+        self,
+        problem: TraversabilityProblem,
+        traversability_map: TraversabilityMap | None = None,
+        init: Init | None = None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The trajectory ``(X (N+1, 3), U (N+1, 2))`` of ``init`` (default :attr:`init`).
+
+        For ``"astar"`` without a map, the spline sampled at its nodes is searched; when
+        the grid has no path, the straight line is used. The controls are the problem's at
+        both ends (``initial_control`` at node 0, zero at node N).
+        """
+        init = self.init if init is None else init
+        args = (
+            problem.start,
+            problem.goal,
+            problem.final_time,
+            problem.num_intervals,
+            problem.limits,
+        )
+        if init == "straight":
+            X, U = straight_line_initial(*args)
+        elif init == "astar":
+            grid = (
+                traversability_map
+                if traversability_map is not None
+                else _spline_map(problem.spline)
+            )
+            search = self._grid_search
+            if (
+                search is None
+                or search.map is not grid
+                or search.forbidden_above != problem.nta_bound
+                or search.length_weight != self.astar_length_weight
+            ):
+                search = GridSearch(grid, problem.nta_bound, length_weight=self.astar_length_weight)
+                self._grid_search = search
+            try:
+                path = search.path(problem.start[:2], problem.goal[:2])
+            except ValueError:
+                # no grid path (e.g. the start's nearest node is in the NTA margin): SCvx
+                # may still find one from the straight line
+                X, U = straight_line_initial(*args)
+            else:
+                X, U = path_initial(path, *args)
+        else:
+            raise ValueError(f"init must be 'astar' or 'straight', got {init!r}")
+        U[0] = problem.initial_control
+        return X, U
 
 
-def robustness(
-    num_scenarios: int = 100,
-    init: Init | None = None,
-    seed: int = 0,
-    *,
-    final_time: float | None = None,
-    fit: str = "paper",
-    node_tolerance: float = 1e-6,
-    planner: SCvxPlanner | None = None,
-) -> dict[str, Any]:
-    """Plan on ``num_scenarios`` seeded random scenarios and count the successes.
+def initial_trajectory(
+    problem: TraversabilityProblem,
+    trajectories: InitialTrajectories,
+    initial: tuple[ArrayLike, ArrayLike] | None = None,
+    traversability_map: TraversabilityMap | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
+    """The initial trajectory of a solve of ``problem``, as every planner of (10) starts.
 
-    Scenario ``i`` is :func:`trav_env.scenarios.random_scenario` of
-    ``numpy.random.default_rng([seed, i])``. A success is a ``converged`` plan whose every
-    per-node margin is at least ``-node_tolerance``. Exceptions are caught and counted
-    (there should be none). ``final_time`` is ``tf`` in seconds for every scenario, or
-    None for ``max(8, 1.5 * travel_time_estimate)`` per scenario: random start and goal
-    headings and detours around the NTA make a fixed ``tf = 8`` s infeasible for some.
+    The warm start ``initial`` (``(X, U)``, e.g. a previous plan) or ``trajectories``'
+    default; its final state becomes the problem's goal (the goal's turn, ``goal + 2 pi
+    k``), and it is clipped into the problem's bounds.
 
     Returns:
-        ``{"init", "num_scenarios", "successes", "success_rate", "statuses" (status ->
-        count), "exceptions" (list of messages), "median_iterations", "median_time_s",
-        "enters_nta" (successes whose dense true-terrain check enters the NTA),
-        "final_time_s", "median_final_time_s"}``.
+        ``(X0 (N+1, 3), U0 (N+1, 2), init_name)``, ``init_name`` being ``"warm"`` or the
+        initialisation used.
+
+    Raises:
+        ValueError: for a malformed ``initial``.
     """
-    from collections import Counter
-
-    from trav_env.scenarios import random_scenario
-
-    if isinstance(num_scenarios, bool) or not isinstance(num_scenarios, int) or num_scenarios < 1:
-        raise ValueError(f"num_scenarios must be a positive integer, got {num_scenarios!r}")
-    planner = planner if planner is not None else SCvxPlanner()
-    init = planner.config.init if init is None else init
-    if init != planner.config.init:
-        planner = type(planner)(planner.config, init=init)
-    statuses: Counter[str] = Counter()
-    exceptions: list[str] = []
-    iterations: list[int] = []
-    times: list[float] = []
-    final_times: list[float] = []
-    successes = 0
-    enters = 0
-    for i in range(num_scenarios):
-        scenario = random_scenario(np.random.default_rng([seed, i]))
-        spline = BSplineSurface.from_map(scenario.map, fit=fit)
-        try:
-            tf = final_time
-            if tf is None:
-                estimate = travel_time_estimate(
-                    scenario.map,
-                    spline,
-                    scenario.start,
-                    scenario.goal,
-                    planner.config.limits,
-                    planner.config.epsilon,
-                )
-                tf = max(8.0, 1.5 * estimate)
-            final_times.append(tf)
-            result = planner.plan(
-                spline,
-                scenario.start,
-                scenario.goal,
-                final_time=tf,
-                traversability_map=scenario.map,
-            )
-        except Exception as err:  # counted, not hidden: the figure reports every one
-            exceptions.append(f"{scenario.name}: {type(err).__name__}: {err}")
-            continue
-        statuses[result.status.value] += 1
-        iterations.append(result.iterations)
-        times.append(result.solve_time_s)
-        ok = result.converged and all(
-            float(np.min(m)) >= -node_tolerance for m in result.margins.values()
-        )
-        if ok:
-            successes += 1
-            enters += result.verify(scenario.terrain, planner.config.limits).enters_nta
-    return {
-        "init": init,
-        "num_scenarios": num_scenarios,
-        "successes": successes,
-        "success_rate": successes / num_scenarios,
-        "statuses": dict(statuses),
-        "exceptions": exceptions,
-        "median_iterations": float(np.median(iterations)) if iterations else float("nan"),
-        "median_time_s": float(np.median(times)) if times else float("nan"),
-        "enters_nta": enters,
-        "final_time_s": final_time,
-        "median_final_time_s": float(np.median(final_times)) if final_times else float("nan"),
-    }
+    if initial is not None:
+        X0, U0 = problem.warm_start(initial)
+        init_name = "warm"
+    else:
+        X0, U0 = trajectories(problem, traversability_map)
+        init_name = trajectories.init
+    problem.goal = X0[-1].copy()
+    X0, U0 = problem.clip_to_bounds(X0, U0)
+    return X0, U0, init_name

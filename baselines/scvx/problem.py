@@ -12,12 +12,13 @@ are merged into the trust region's box, and an entry whose bounds are equal is f
 one equality); the problem owns everything else and
 expresses it in cvxpy with :class:`cvxpy.Parameter` s, so that the convex
 subproblem is built once (per :attr:`SCPProblem.structure_key`) and only its
-parameter values change between iterations and between problems of the same
-structure.
+parameter values (:class:`ParameterValues`) change between iterations and between
+problems of the same structure.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -27,23 +28,57 @@ from numpy.typing import NDArray
 
 from trav_env.dynamics import VehicleModel
 
-__all__ = ["SCPProblem", "SubproblemTerms", "set_parameter", "variable_bounds"]
+__all__ = ["ParameterValues", "SCPProblem", "SubproblemTerms", "variable_bounds"]
 
 
-def set_parameter(parameter: cp.Parameter, value: Any) -> None:
-    """``parameter.value = value`` without cvxpy's per-assignment validation (tens of
-    microseconds each, a fifth of an iteration over the planner's parameters): only the
-    shape is checked. The caller guarantees the sign of a ``nonneg`` parameter.
+class ParameterValues:
+    """The values of a set of cvxpy parameters, by name, kept as arrays of our own.
 
-    Raises:
-        ValueError: if ``value`` does not have the parameter's shape.
+    The SCvx subproblem is solved from these arrays (the direct backend gathers them into
+    its parameter vector); cvxpy's own ``Parameter.value`` is set from them, through its
+    public setter, only where cvxpy reads it (:meth:`push`: compiling the problem, or
+    cvxpy's own solve). An assignment checks the shape (and the sign of a ``nonneg``
+    parameter), not cvxpy's full validation: tens of microseconds saved per parameter and
+    iteration.
+
+    Args:
+        parameters: the parameters, by name.
     """
-    array = np.asarray(value, dtype=float)
-    if array.shape != parameter.shape:
-        raise ValueError(
-            f"parameter {parameter.name()!r} has shape {parameter.shape}, got {array.shape}"
-        )
-    parameter._value = array
+
+    def __init__(self, parameters: Mapping[str, cp.Parameter]) -> None:
+        self.parameters: dict[str, cp.Parameter] = dict(parameters)
+        self._arrays: dict[str, NDArray[np.float64]] = {}
+        self._nonneg = {name for name, p in self.parameters.items() if p.is_nonneg()}
+
+    def __setitem__(self, name: str, value: Any) -> None:
+        """Set parameter ``name`` to ``value``.
+
+        Raises:
+            ValueError: for an unknown name, a value of another shape, or a negative value
+                of a ``nonneg`` parameter.
+        """
+        parameter = self.parameters.get(name)
+        if parameter is None:
+            raise ValueError(f"unknown parameter {name!r}; known: {sorted(self.parameters)}")
+        array = np.asarray(value, dtype=float)
+        if array.shape != parameter.shape:
+            raise ValueError(f"parameter {name!r} has shape {parameter.shape}, got {array.shape}")
+        if name in self._nonneg and array.size and array.min() < 0.0:
+            raise ValueError(f"parameter {name!r} is nonneg, got a minimum of {array.min():g}")
+        self._arrays[name] = array
+
+    def __getitem__(self, name: str) -> NDArray[np.float64]:
+        """The value of parameter ``name`` (KeyError if never set)."""
+        return self._arrays[name]
+
+    def by_id(self) -> dict[int, NDArray[np.float64]]:
+        """The values keyed by the parameters' cvxpy ids."""
+        return {self.parameters[name].id: array for name, array in self._arrays.items()}
+
+    def push(self) -> None:
+        """Set every parameter's cvxpy ``value`` (validated by cvxpy) from these arrays."""
+        for name, array in self._arrays.items():
+            self.parameters[name].value = array
 
 
 @dataclass
@@ -54,7 +89,8 @@ class SubproblemTerms:
         cost: convex objective, the problem's cost linearised about the reference.
         penalty: non-negative convex penalty of the problem's slacks (weights included).
         constraints: convex constraints and the linearised non-convex ones (with slacks).
-        parameters: the problem's parameters by name; :meth:`SCPProblem.assign` sets them.
+        parameters: the problem's parameters by name; :meth:`SCPProblem.assign` sets their
+            values.
         slacks: the slack variables; the iteration history reports the sum of their
             magnitudes (their L1 norm).
     """
@@ -102,9 +138,10 @@ class SCPProblem(Protocol):
         ...
 
     def assign(
-        self, parameters: dict[str, cp.Parameter], X: NDArray[np.float64], U: NDArray[np.float64]
+        self, values: ParameterValues, X: NDArray[np.float64], U: NDArray[np.float64]
     ) -> None:
-        """Set ``parameters`` (from :meth:`build` of an equal-key problem) for the reference."""
+        """Set ``values[name]`` for every parameter of :meth:`build` (of an equal-key
+        problem), for the reference ``(X, U)``."""
         ...
 
     def cost(self, X: NDArray[np.float64], U: NDArray[np.float64]) -> float:

@@ -52,7 +52,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.scvx.discretization import Discretizer, Hold
-from baselines.scvx.problem import SubproblemTerms, set_parameter
+from baselines.scvx.problem import ParameterValues, SubproblemTerms
 from trav_env.dynamics import DubinsCar, VehicleModel, nearest_turn
 from trav_env.robot import RobotLimits
 from trav_env.scenarios import check_endpoint
@@ -308,7 +308,7 @@ class TraversabilityProblem:
         )
 
     def assign(
-        self, parameters: dict[str, cp.Parameter], X: NDArray[np.float64], U: NDArray[np.float64]
+        self, values: ParameterValues, X: NDArray[np.float64], U: NDArray[np.float64]
     ) -> None:
         """Set the map's values, gradients and curvatures at the reference ``X``."""
         del U
@@ -316,25 +316,25 @@ class TraversabilityProblem:
         t, gx, gy, hxx, hxy, hyy = self._map_at(X)
         speed, slope, curvature = self._speed_limit_derivatives(t)
         grad_dot_ref = gx * x + gy * y
-        set_parameter(parameters["nta_bound"], self.nta_bound)
-        set_parameter(parameters["t_offset"], t - grad_dot_ref)
-        set_parameter(parameters["grad_x"], gx)
-        set_parameter(parameters["grad_y"], gy)
-        set_parameter(parameters["speed_offset"], speed - slope * grad_dot_ref)
-        set_parameter(parameters["speed_grad_x"], slope * gx)
-        set_parameter(parameters["speed_grad_y"], slope * gy)
+        values["nta_bound"] = self.nta_bound
+        values["t_offset"] = t - grad_dot_ref
+        values["grad_x"] = gx
+        values["grad_y"] = gy
+        values["speed_offset"] = speed - slope * grad_dot_ref
+        values["speed_grad_x"] = slope * gx
+        values["speed_grad_y"] = slope * gy
         r, weight, root = _curvature_terms(hxx, hxy, hyy, slope, curvature, gx, gy)
-        set_parameter(parameters["cost_curvature_x"], r[:, 0])
-        set_parameter(parameters["cost_curvature_y"], r[:, 1])
-        set_parameter(parameters["cost_curvature_offset"], r[:, 0] * x + r[:, 1] * y)
+        values["cost_curvature_x"] = r[:, 0]
+        values["cost_curvature_y"] = r[:, 1]
+        values["cost_curvature_offset"] = r[:, 0] * x + r[:, 1] * y
         weights = np.zeros(X.shape)
         weights[: self.num_intervals, :2] = weight[: self.num_intervals]  # the cost's k < N
-        set_parameter(parameters["cost_curvature_weight"], weights)
-        set_parameter(parameters["cost_curvature_linear"], -2.0 * weights * X)
-        set_parameter(parameters["cost_curvature_constant"], float(np.sum(weights * X**2)))
-        set_parameter(parameters["speed_curvature"], root)  # non-negative, as required
-        set_parameter(parameters["speed_curvature_x"], root * x)
-        set_parameter(parameters["speed_curvature_y"], root * y)
+        values["cost_curvature_weight"] = weights
+        values["cost_curvature_linear"] = -2.0 * weights * X
+        values["cost_curvature_constant"] = float(np.sum(weights * X**2))
+        values["speed_curvature"] = root  # non-negative, as required
+        values["speed_curvature_x"] = root * x
+        values["speed_curvature_y"] = root * y
 
     def _speed_limit_derivatives(
         self, t: NDArray[np.float64]

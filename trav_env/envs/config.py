@@ -4,7 +4,7 @@ A configuration is a plain ``dict``. :func:`default_config` gives every key with
 its default (the paper's values, section V); :func:`make_config` merges a user's
 keys over them, rejects unknown keys (listing the valid ones) and raises
 :class:`ValueError` naming the key and the bad value for any invalid entry, before
-any heavy work. ``gym.make("trav_env:TravNav-v0", **user)`` goes through it.
+any heavy work. ``gym.make("trav_env:TravNav-v1", **user)`` goes through it.
 
 The schema is data (:class:`ConfigSchema`), so a derived environment extends it
 instead of copying it::
@@ -21,14 +21,22 @@ instead of copying it::
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from trav_env.maps import DEFAULT_PERLIN_SCALE, check_bounds, grid_axes
-from trav_env.scenarios import PAPER
+from trav_env.paper import PAPER
+from trav_env.suites import SPLITS, split_seeds
+
+#: Terrain seeds lie in ``[0, SEED_LIMIT)``.
+SEED_LIMIT = 2**63
 
 __all__ = [
+    "MAX_ENV_MAP_NODES",
+    "MAX_PERIODS",
+    "SEED_LIMIT",
     "TRAVNAV_SCHEMA",
     "ConfigSchema",
     "Option",
@@ -48,19 +56,22 @@ Derive = Callable[[dict[str, Any]], Any]
 # value checks (each returns the normalised value or raises ValueError with a reason)
 
 
+def _real(value: Any, what: str) -> float:
+    """``value`` as a float if it is a real number (numpy scalars included, bools not)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"must be {what}")
+    return float(value)
+
+
 def positive_float(value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError("must be a positive number")
-    v = float(value)
+    v = _real(value, "a positive number")
     if not (math.isfinite(v) and v > 0):
         raise ValueError("must be a positive finite number")
     return v
 
 
 def nonnegative_float(value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError("must be a non-negative number")
-    v = float(value)
+    v = _real(value, "a non-negative number")
     if not (math.isfinite(v) and v >= 0):
         raise ValueError("must be a non-negative finite number")
     return v
@@ -74,12 +85,35 @@ def unit_interval(value: Any) -> float:
 
 
 def positive_int(value: Any) -> int:
-    if isinstance(value, bool) or not hasattr(value, "__index__"):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ValueError("must be an integer >= 1")
     v = int(value)
     if v < 1:
         raise ValueError("must be an integer >= 1")
     return v
+
+
+def nonnegative_int(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError("must be an integer >= 0")
+    v = int(value)
+    if v < 0:
+        raise ValueError("must be an integer >= 0")
+    return v
+
+
+def at_most(check: Check, high: float, low: float | None = None) -> Check:
+    """``check``, then ``low <= value <= high`` (the documented limits of a key)."""
+
+    def bounded(value: Any) -> Any:
+        v = check(value)
+        if v is not None and (v > high or (low is not None and v < low)):
+            span = f"in [{low:g}, {high:g}]" if low is not None else f"at most {high:g}"
+            raise ValueError(f"must be {span} (the documented limit)")
+        return v
+
+    bounded.limits = (low, high)  # type: ignore[attr-defined]
+    return bounded
 
 
 def one_of(*choices: Any) -> Check:
@@ -95,20 +129,28 @@ def optional(check: Check) -> Check:
     def wrapped(value: Any) -> Any:
         return None if value is None else check(value)
 
+    wrapped.limits = getattr(check, "limits", None)  # type: ignore[attr-defined]
     return wrapped
 
 
 def _seed(value: Any) -> int:
-    if isinstance(value, bool) or not hasattr(value, "__index__") or int(value) < 0:
-        raise ValueError(f"terrain seeds must be non-negative integers, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"terrain seeds must be integers, got {value!r}")
+    if not 0 <= int(value) < SEED_LIMIT:
+        raise ValueError(f"terrain seeds must lie in [0, 2^63), got {value!r}")
     return int(value)
 
 
 def terrain_seeds_check(value: Any) -> range | list[int]:
-    """None, a ``range``, a ``(low, high)`` tuple (= ``range(low, high)``) or a list of seeds."""
+    """A split name (``"train"``, ``"val"``, ``"test"``), a ``range``, a ``(low, high)``
+    tuple (= ``range(low, high)``) or a list of seeds; None is the ``train`` split."""
+    if value is None:
+        return SPLITS["train"]
+    if isinstance(value, str):
+        return split_seeds(value)
     if isinstance(value, range):
-        if len(value) == 0 or value.start < 0:
-            raise ValueError("a range must be non-empty and non-negative")
+        if len(value) == 0 or value.start < 0 or value.stop > SEED_LIMIT:
+            raise ValueError("a range must be non-empty and within [0, 2^63)")
         return value
     if isinstance(value, tuple):
         if len(value) != 2:
@@ -116,15 +158,18 @@ def terrain_seeds_check(value: Any) -> range | list[int]:
                 "a tuple must be (low, high), the seed range [low, high); "
                 "use a list for explicit seeds"
             )
-        low, high = _seed(value[0]), _seed(value[1])
-        if high <= low:
-            raise ValueError("(low, high) needs low < high")
+        low = _seed(value[0])
+        if isinstance(value[1], bool) or not isinstance(value[1], numbers.Integral):
+            raise ValueError(f"(low, high) needs integers, got {value!r}")
+        high = int(value[1])
+        if not low < high <= SEED_LIMIT:
+            raise ValueError(f"(low, high) needs low < high <= 2^63, got {value!r}")
         return range(low, high)
     if isinstance(value, list):
         if not value:
             raise ValueError("a list of seeds must not be empty")
         return [_seed(v) for v in value]
-    raise ValueError("must be None, a list of seeds, a (low, high) tuple or a range")
+    raise ValueError("must be None, a split name, a list of seeds, a (low, high) tuple or a range")
 
 
 # ---------------------------------------------------------------------------
@@ -221,6 +266,12 @@ class ConfigSchema:
         return "\n".join(lines)
 
 
+#: Largest map of an environment, nodes (512 x 512): its reset and memory stay bounded.
+MAX_ENV_MAP_NODES = 2**18
+#: Largest number of control periods of an episode.
+MAX_PERIODS = 10**6
+
+
 def _check_relations(config: dict[str, Any]) -> None:
     """Relations between TravNav keys."""
     if not config["tau0"] < config["tau1"]:
@@ -233,26 +284,60 @@ def _check_relations(config: dict[str, Any]) -> None:
             f"tau1={config['tau1']!r}"
         )
     b = config["bounds"]
+    if config["scenario"] == "paper" and tuple(b) != PAPER.bounds:
+        raise ValueError(
+            f"invalid config bounds={b!r}: scenario='paper' is the paper's domain "
+            f"{PAPER.bounds}; use scenario='random' (or reset options) for other bounds"
+        )
     try:
         nodes = grid_axes(b, config["h"])
     except ValueError as err:
         raise ValueError(f"invalid config h={config['h']!r} for bounds {b}: {err}") from None
+    if nodes[0].size * nodes[1].size > MAX_ENV_MAP_NODES:
+        raise ValueError(
+            f"invalid config h={config['h']!r}: a {nodes[0].size} x {nodes[1].size} map over "
+            f"bounds {b}, more than MAX_ENV_MAP_NODES = {MAX_ENV_MAP_NODES} nodes"
+        )
     for axis, axis_nodes in zip("xy", nodes, strict=True):
         if axis_nodes.size < 5:
             raise ValueError(
                 f"invalid config h={config['h']!r}: the {axis} extent "
                 f"{axis_nodes[-1] - axis_nodes[0]:g} m of bounds must be at least 4 grid steps"
             )
-    if config["min_distance"] > math.hypot(b[1] - b[0], b[3] - b[2]):
+    margin = config["border_margin"]
+    inner_x, inner_y = b[1] - b[0] - 2 * margin, b[3] - b[2] - 2 * margin
+    if inner_x < 0 or inner_y < 0:
+        raise ValueError(
+            f"invalid config border_margin={margin!r}: no ground is left inside bounds {b}"
+        )
+    if config["min_distance"] > math.hypot(inner_x, inner_y):
         raise ValueError(
             f"invalid config min_distance={config['min_distance']!r}: longer than the "
-            f"domain diagonal"
+            f"diagonal {math.hypot(inner_x, inner_y):.3g} m of the bounds less border_margin, "
+            "so no random scenario exists"
+        )
+    if config["goal_tolerance"] > math.hypot(b[1] - b[0], b[3] - b[2]):
+        raise ValueError(
+            f"invalid config goal_tolerance={config['goal_tolerance']!r}: larger than the domain"
+        )
+    periods = math.ceil(config["time_limit"] / (config["final_time"] / config["num_intervals"]))
+    if periods > MAX_PERIODS:
+        raise ValueError(
+            f"invalid config time_limit={config['time_limit']!r}: {periods} control periods, "
+            f"more than MAX_PERIODS = {MAX_PERIODS}"
+        )
+    if abs(config["steering_bias"]) > config["omega_max"]:
+        raise ValueError(
+            f"invalid config steering_bias={config['steering_bias']!r}: beyond omega_max"
         )
 
 
-_limits = PAPER["limits"]
+def _weight(doc: str, default: float) -> Option:
+    return Option(default, doc, at_most(nonnegative_float, 1e6))
 
-#: The configuration of ``TravNav-v0``. Physical defaults are the paper's (section V).
+
+#: The configuration of ``TravNav-v1``. Physical defaults are the paper's (section V); the
+#: limits of the checks are documented in the README.
 TRAVNAV_SCHEMA = ConfigSchema(
     {
         # scenario
@@ -262,17 +347,22 @@ TRAVNAV_SCHEMA = ConfigSchema(
             one_of("random", "paper"),
         ),
         "bounds": Option(
-            PAPER["bounds"], "domain (x_min, x_max, y_min, y_max) of random maps, m", check_bounds
+            PAPER.bounds, "domain (x_min, x_max, y_min, y_max) of random maps, m", check_bounds
         ),
-        "h": Option(PAPER["h"], "map grid spacing h, m", positive_float),
-        "octaves": Option(PAPER["octaves"], "Perlin octaves of random terrains", positive_int),
+        "h": Option(PAPER.h, "map grid spacing h, m", positive_float),
+        "octaves": Option(
+            PAPER.octaves, "Perlin octaves of random terrains (<= 12)", at_most(positive_int, 12)
+        ),
         "terrain_scale": Option(
-            DEFAULT_PERLIN_SCALE, "Perlin length scale of random terrains, m", positive_float
+            DEFAULT_PERLIN_SCALE,
+            "Perlin length scale of random terrains, m (0.1 to 1000)",
+            at_most(positive_float, 1000.0, 0.1),
         ),
         "terrain_seeds": Option(
             None,
-            "None (any seed), a list of seeds, or (low, high) = range",
-            optional(terrain_seeds_check),
+            "terrain seeds: a split ('train', 'val', 'test'), a list, (low, high) or a range; "
+            "None: 'train'",
+            terrain_seeds_check,
         ),
         "min_distance": Option(
             8.0, "least start-goal distance of random scenarios, m", nonnegative_float
@@ -286,63 +376,104 @@ TRAVNAV_SCHEMA = ConfigSchema(
             one_of("paper", "interpolate"),
         ),
         # robot and time
-        "final_time": Option(8.0, "tf of the paper's problem, s", positive_float),
+        "final_time": Option(
+            PAPER.final_time, "tf of the paper's problem, s (<= 1000)", at_most(positive_float, 1e3)
+        ),
         "num_intervals": Option(
-            PAPER["num_intervals"], "N; control period dt = tf / N", positive_int
+            PAPER.num_intervals,
+            "N; control period dt = tf / N (<= 10000)",
+            at_most(positive_int, 10_000),
         ),
-        "substeps": Option(
-            2,
-            "substeps per control period: resolution of the NTA, bounds and "
-            "goal checks (the Dubins integration is exact)",
-            positive_int,
+        "max_speed": Option(
+            PAPER.max_speed, "unconstrained top speed, m/s (<= 100)", at_most(positive_float, 100.0)
         ),
-        "max_speed": Option(_limits.max_speed, "unconstrained top speed, m/s", positive_float),
-        "omega_max": Option(_limits.omega_max, "largest |turn rate|, rad/s", positive_float),
-        "speed_gain": Option(_limits.speed_gain, "K of eq. (9)", nonnegative_float),
-        "tau0": Option(_limits.tau0, "T below which speed is unrestricted", unit_interval),
-        "tau1": Option(
-            _limits.tau1, "T above which ground is non-traversable (NTA)", unit_interval
+        "omega_max": Option(
+            PAPER.omega_max, "largest |turn rate|, rad/s (<= 100)", at_most(positive_float, 100.0)
         ),
+        "speed_gain": Option(
+            PAPER.speed_gain, "K of eq. (9) (<= 1000)", at_most(nonnegative_float, 1e3)
+        ),
+        "tau0": Option(PAPER.tau0, "T below which speed is unrestricted", unit_interval),
+        "tau1": Option(PAPER.tau1, "T above which ground is non-traversable (NTA)", unit_interval),
         "epsilon": Option(
-            PAPER["epsilon"],
+            PAPER.epsilon,
             "spline error margin (eq. 15); random maps connect start and goal below tau1 - epsilon",
             nonnegative_float,
         ),
         "speed_limit_mode": Option(
             "clip", "'clip' u1 to eq. (9) or 'penalize' the excess", one_of("clip", "penalize")
         ),
+        "speed_limit_sampling": Option(
+            "continuous",
+            "'continuous': eq. (9) along the whole path; 'node': at the period's start, held "
+            "(the paper's discrete constraint)",
+            one_of("continuous", "node"),
+        ),
+        "integration_step": Option(
+            0.05,
+            "longest integration piece, m (0.001 to 1)",
+            at_most(positive_float, 1.0, 1e-3),
+        ),
+        "speed_tolerance": Option(
+            0.01,
+            "step-size control of the speed profile, m/s (1e-4 to 1)",
+            at_most(positive_float, 1.0, 1e-4),
+        ),
+        "event_tolerance": Option(
+            1e-4,
+            "localisation of NTA, bounds and goal events along the path, m (1e-6 to 0.01)",
+            at_most(positive_float, 1e-2, 1e-6),
+        ),
+        "steering_bias": Option(
+            0.0,
+            "constant added to the commanded turn rate (a perturbation), rad/s",
+            at_most(lambda v: _real(v, "a number"), 100.0, -100.0),
+        ),
         "goal_tolerance": Option(0.5, "success radius around the goal position, m", positive_float),
         "time_limit": Option(
             None,
-            "episode time budget, s (None: derived; TravNav-v0: 2 * final_time)",
-            optional(positive_float),
+            "episode time budget, s, rounded up to whole periods (None: derived; TravNav: "
+            "2 * final_time)",
+            optional(at_most(positive_float, 1e5)),
         ),
-        # reward
-        "w_control": Option(
-            0.05, "weight of (u1^2 + u2^2) dt in the stage cost", nonnegative_float
+        # reward: the weight of each term of trav_env.envs.kernel.REWARD_TERMS
+        "control_cost": _weight("weight of -(u1^2 + u2^2) dt (the paper's stage cost)", 1.0),
+        "traversability_cost": _weight("weight of -T dt (the paper's stage cost)", 1.0),
+        "speed_excess_cost": _weight(
+            "penalize mode: weight of -integral of max(u1 - limit, 0) dt", 10.0
         ),
-        "w_traversability": Option(1.0, "weight of T dt in the stage cost", nonnegative_float),
-        "w_progress": Option(
-            1.0, "reward per metre of decrease of the goal distance", nonnegative_float
-        ),
-        "success_bonus": Option(10.0, "reward on reaching the goal", nonnegative_float),
-        "nta_penalty": Option(10.0, "penalty on entering the NTA", nonnegative_float),
-        "out_of_bounds_penalty": Option(10.0, "penalty on leaving the bounds", nonnegative_float),
-        "w_speed_excess": Option(
-            1.0, "penalize mode: penalty per (m/s over the limit) * s", nonnegative_float
-        ),
+        "progress_reward": _weight("reward per metre of decrease of the goal distance", 3.0),
+        "success_reward": _weight("reward on reaching the goal", 40.0),
+        "nta_penalty": _weight("penalty on entering the NTA", 40.0),
+        "out_of_bounds_penalty": _weight("penalty on leaving the bounds", 40.0),
+        "timeout_penalty": _weight("penalty at the time limit without success", 40.0),
         # observation and rendering
         "obs_mode": Option(
             "vector", "'vector' (Box) or 'goal' (Dict for HER)", one_of("vector", "goal")
         ),
         "patch_size": Option(
-            9, "egocentric map patch is patch_size x patch_size samples", positive_int
+            9,
+            "egocentric map patch is patch_size x patch_size samples (<= 64)",
+            at_most(positive_int, 64),
         ),
-        "patch_spacing": Option(0.6, "spacing of the patch samples, m", positive_float),
+        "patch_spacing": Option(
+            0.6, "spacing of the patch samples, m (<= 100)", at_most(positive_float, 100.0)
+        ),
+        "coarse_patch_size": Option(
+            0,
+            "second, coarse patch of the map max-pooled over its cells: samples per side "
+            "(0: none; <= 64)",
+            at_most(nonnegative_int, 64),
+        ),
+        "coarse_patch_spacing": Option(
+            1.8, "spacing of the coarse patch, m (<= 100)", at_most(positive_float, 100.0)
+        ),
         "render_mode": Option(
             None, "None, 'rgb_array' or 'human'", one_of(None, "rgb_array", "human")
         ),
-        "render_size": Option(480, "side of rendered frames, pixels", positive_int),
+        "render_size": Option(
+            480, "side of rendered frames, pixels (16 to 4096)", at_most(positive_int, 4096, 16)
+        ),
     },
     checks=[_check_relations],
     derived={"time_limit": lambda config: 2.0 * config["final_time"]},
@@ -350,10 +481,10 @@ TRAVNAV_SCHEMA = ConfigSchema(
 
 
 def default_config() -> dict[str, Any]:
-    """Every ``TravNav-v0`` key with its default value."""
+    """Every ``TravNav-v1`` key with its default value."""
     return TRAVNAV_SCHEMA.defaults()
 
 
 def make_config(user: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Merge ``user`` over the ``TravNav-v0`` defaults and validate (see :class:`ConfigSchema`)."""
+    """Merge ``user`` over the ``TravNav-v1`` defaults and validate (see :class:`ConfigSchema`)."""
     return TRAVNAV_SCHEMA.make(user)

@@ -1,4 +1,4 @@
-"""``TravNav-v0``: drive a Dubins car to a goal across a traversability map (paper, sec. IV-V)."""
+"""``TravNav-v1``: drive a Dubins car to a goal across a traversability map (paper, sec. IV-V)."""
 
 from __future__ import annotations
 
@@ -7,91 +7,23 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
-import numba
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
 
-from trav_env.dynamics import dubins_exact_step
+from trav_env.envs import kernel
 from trav_env.envs.config import TRAVNAV_SCHEMA, ConfigSchema
-from trav_env.maps import Terrain, TraversabilityMap, bilinear_at
+from trav_env.envs.kernel import GOAL_HEAD, INFO, REWARD_TERMS, STATE, VECTOR_HEAD
+from trav_env.layout import Layout
+from trav_env.maps import Terrain, TraversabilityMap, compiled_terrain
+from trav_env.physics import PERIOD, PHYSICS
+from trav_env.plans import PlanRequest
 from trav_env.robot import RobotLimits
 from trav_env.scenarios import Scenario, check_endpoint, paper_scenario, random_scenario
-from trav_env.spline import BSplineSurface, evaluate_kernel
+from trav_env.spline import BSplineSurface
 
-__all__ = ["TravNavEnv"]
-
-#: Observation entries before the map patch.
-_HEAD = 9
-#: Header of the packed episode buffer: n_obs, n_patch, coef rows, coef cols, map nx, map ny,
-#: spline x0, spline y0, spline 1/h, goal x, goal y, goal mode (0 or 1).
-_HEADER = 12
-
-
-@numba.njit(cache=True, fastmath=True, error_model="numpy")
-def _observe(
-    out: NDArray[np.float32],
-    packed: NDArray[np.float64],
-    x: float,
-    y: float,
-    theta: float,
-    speed_limit: float,
-    time_left: float,
-) -> float:
-    """Fill the observation ``out`` (layout in :class:`TravNavEnv`); return ``S`` at the robot.
-
-    ``packed`` holds everything fixed during an episode (one array and few
-    arguments keep numba's call overhead low), laid out by
-    :meth:`TravNavEnv._pack_episode`: the header, the clip bounds ``low`` and
-    ``high`` (n_obs each), the body-frame patch offsets (n_patch, 2), a work
-    space (5,), the spline coefficients and the map values and axes.
-    """
-    n_obs, n_patch = int(packed[0]), int(packed[1])
-    ncx, ncy, nx, ny = int(packed[2]), int(packed[3]), int(packed[4]), int(packed[5])
-    o = _HEADER
-    low = packed[o : o + n_obs]
-    high = packed[o + n_obs : o + 2 * n_obs]
-    o += 2 * n_obs
-    offsets = packed[o : o + 2 * n_patch].reshape((n_patch, 2))
-    o += 2 * n_patch
-    work = packed[o : o + 5]
-    o += 5
-    coef = packed[o : o + ncx * ncy].reshape((ncx, ncy))
-    o += ncx * ncy
-    values = packed[o : o + nx * ny].reshape((nx, ny))
-    o += nx * ny
-    map_x = packed[o : o + nx]
-    map_y = packed[o + nx : o + nx + ny]
-
-    goal_x, goal_y, goal_mode = packed[9], packed[10], packed[11] != 0.0
-    c, s = np.cos(theta), np.sin(theta)
-    if goal_mode:
-        out[0], out[1], out[2], out[3] = s, c, 0.0, 0.0
-    else:
-        dx, dy = goal_x - x, goal_y - y
-        ahead, left = c * dx + s * dy, -s * dx + c * dy
-        dist = np.hypot(ahead, left)
-        out[0], out[1] = ahead, left
-        out[2] = left / dist if dist > 0.0 else 0.0
-        out[3] = ahead / dist if dist > 0.0 else 1.0
-    work[0], work[1] = x, y
-    evaluate_kernel(
-        coef, packed[6], packed[7], packed[8], work[0:1], work[1:2], 1, work[2:5].reshape((3, 1))
-    )
-    value = work[2]
-    out[4], out[5], out[6], out[7], out[8] = speed_limit, value, work[3], work[4], time_left
-    # bilinear samples of the map (uniform grid) on the rotated patch; outside reads 1.0
-    inv_h = 1.0 / (map_x[1] - map_x[0])
-    for k in range(n_patch):
-        px = x + c * offsets[k, 0] - s * offsets[k, 1]
-        py = y + s * offsets[k, 0] + c * offsets[k, 1]
-        if map_x[0] <= px <= map_x[nx - 1] and map_y[0] <= py <= map_y[ny - 1]:
-            out[_HEAD + k] = bilinear_at(values, map_x[0], map_y[0], inv_h, px, py)
-        else:
-            out[_HEAD + k] = 1.0
-    for k in range(n_obs):
-        out[k] = min(max(out[k], low[k]), high[k])
-    return value
+__all__ = ["TravNavEnv", "goal_distance", "read_step_infos"]
 
 
 def goal_distance(
@@ -122,6 +54,22 @@ def read_step_infos(
         ) from None
 
 
+#: Reward terms that depend on the goal (recomputed by ``compute_reward`` for HER).
+_GOAL_TERMS = ("progress_reward", "success_reward", "timeout_penalty")
+_I = INFO.at
+_P = PERIOD.at
+_S = STATE.at
+# the info array's entries read by _info_dict
+_EVENT = _I.period + _P.event
+_SPEED_LIMIT = _I.period + _P.speed_limit
+_MAX_EXCESS = _I.period + _P.max_speed_excess
+_CLIPPED_TIME = _I.period + _P.clipped_time
+_MAX_CLIP = _I.period + _P.max_clip
+_TRAVERSABILITY = _I.period + _P.traversability
+_MAX_TRAVERSABILITY = _I.period + _P.max_traversability
+_REWARDS = slice(_I.rewards, _I.rewards + len(REWARD_TERMS))
+
+
 class TravNavEnv(gym.Env):
     """Drive a Dubins car from a start to a goal across a traversability map.
 
@@ -129,93 +77,103 @@ class TravNavEnv(gym.Env):
     perceives it through a map (grid of spacing ``h``) and the map's cubic
     B-spline surface ``S``. Entering the non-traversable area (``T > tau1``) or
     leaving the bounds ends the episode; on constrained ground (``T > tau0``) the
-    speed is limited by eq. (9). Physical defaults are the paper's (section V).
+    speed is limited by eq. (9), continuously along the path. Physical defaults are the
+    paper's (section V).
 
     ## Action space
     ``Box(-1, 1, (2,), float32)``: ``u1 = (a0 + 1) / 2 * max_speed`` in
     ``[0, max_speed]`` m/s and ``u2 = a1 * omega_max`` in ``[-omega_max,
-    omega_max]`` rad/s. Finite actions outside the box are clipped into it; a
-    NaN or infinite action raises :class:`ValueError`.
+    omega_max]`` rad/s. Finite actions outside the box are clipped into it; an action
+    that is not 2 finite real numbers raises :class:`ValueError`.
 
     ## Observation space
-    ``obs_mode="vector"``: ``Box(float32)`` of ``9 + P*P`` entries, finite bounds,
-    every entry clipped into them:
+    ``obs_mode="vector"``: ``Box(float32)``, every entry clipped into finite bounds,
+    laid out by :attr:`observation_layout` (read entries by name:
+    ``obs[env.unwrapped.observation_layout.slice("speed_limit")]``):
 
-    | index | entry                                         | bounds             |
-    |-------|-----------------------------------------------|--------------------|
-    | 0, 1  | goal in the body frame (ahead, left), m       | +- domain diagonal |
-    | 2, 3  | sin, cos of the bearing to the goal           | [-1, 1]            |
-    | 4     | speed limit eq. (9) (true terrain), m/s       | [0, max_speed]     |
-    | 5     | S (spline of the map) at the robot            | [0, 1]             |
-    | 6, 7  | dS/dx, dS/dy at the robot, 1/m                | +- 4 / h           |
-    | 8     | time left, s                                  | [0, time_limit]    |
-    | 9 ... | map patch, P x P (default 9 x 9), row-major   | [0, 1]             |
+    | field                    | entry                                       | bounds          |
+    |--------------------------|---------------------------------------------|-----------------|
+    | goal_ahead, goal_left    | goal in the body frame, m                   | +- diagonal     |
+    | goal_bearing_sin, _cos   | of the bearing to the goal                  | [-1, 1]         |
+    | speed_limit              | eq. (9) on the true terrain at the robot    | [0, max_speed]  |
+    | spline_value             | S at the robot                              | [0, 1]          |
+    | spline_dx, spline_dy     | dS/dx, dS/dy at the robot, 1/m              | +- 4 / h        |
+    | time_left                | s                                           | [0, time_limit] |
+    | patch                    | map patch, P x P (default 9 x 9), row-major | [0, 1]          |
+    | coarse_patch             | max-pooled map, C x C (coarse_patch_size)   | [0, 1]          |
 
-    The patch samples the **map** bilinearly on a grid of ``P = patch_size``
-    points per side, ``patch_spacing`` metres apart, centred on the robot and
-    rotated with it: entry ``(a, b)`` lies ``(a - (P-1)/2) * spacing`` metres
-    ahead and ``(b - (P-1)/2) * spacing`` metres to the left. Points outside the
-    map read ``1.0`` (non-traversable).
+    The patch samples the **map** bilinearly on a grid of ``P = patch_size`` points per
+    side, ``patch_spacing`` metres apart, centred on the robot and rotated with it:
+    entry ``(a, b)`` lies ``(a - (P-1)/2) * spacing`` metres ahead and ``(b - (P-1)/2) *
+    spacing`` to the left. The coarse patch (``coarse_patch_size > 0``) samples alike the
+    map max-pooled over squares of side ``coarse_patch_spacing``, so a thin NTA between its
+    points is seen. Points outside the map read ``1.0`` (non-traversable).
 
-    ``obs_mode="goal"``: ``Dict(observation, achieved_goal, desired_goal)`` for
-    HER. ``observation`` has the same layout with entries 0-3 replaced by
-    ``(sin theta, cos theta, 0, 0)`` (goal-free); ``achieved_goal`` is the robot
-    position ``(x, y)`` and ``desired_goal`` the goal position, both
-    ``Box(float64)`` over the bounds. In this mode (only) the env has
-    ``compute_reward = goal_reward``, which recomputes the step reward for any
-    goal, batched; it needs the step ``info`` (use SB3's
-    ``HerReplayBuffer(copy_info_dict=True)``).
+    ``obs_mode="goal"``: ``Dict(observation, achieved_goal, desired_goal)`` for HER.
+    ``observation`` starts with ``heading_sin, heading_cos`` instead of the four goal
+    fields; ``achieved_goal`` is the robot position ``(x, y)`` and ``desired_goal`` the
+    goal position, both ``Box(float64)`` over the bounds. In this mode (only) the env
+    has ``compute_reward = goal_reward``, which recomputes the step reward for any
+    goal, batched; it needs the step ``info`` (SB3's ``HerReplayBuffer(copy_info_dict=True)``).
 
     ## Dynamics
-    The control is held over the control period ``dt = final_time /
-    num_intervals`` (0.2 s) and integrated in ``substeps`` exact Dubins arcs
-    (:func:`trav_env.dynamics.dubins_exact_step`). The speed limit of eq. (9) is
-    evaluated on the **true terrain** at the robot at the start of the period
-    (the node ``x_k``, as in the paper's constraint (10)). ``speed_limit_mode=
-    "clip"`` drives ``min(u1, limit)``; ``"penalize"`` drives the command and
-    charges the excess in the reward. As the integration is exact, ``substeps``
-    (default 2: every 0.1 s, at most 0.56 m apart at top speed) only sets how
-    often the NTA, the bounds and the goal are checked along the arc.
+    The command is held over the control period ``dt = final_time / num_intervals``
+    (0.2 s). The heading turns at ``u2`` (plus ``steering_bias``); the speed is
+    ``min(u1, limit(T(x(t))))`` with eq. (9) on the **true terrain** at every instant
+    (``speed_limit_mode="clip"``), or ``u1`` with the excess over the limit charged in
+    the reward (``"penalize"``); ``speed_limit_sampling="node"`` holds the limit at the
+    period's start instead (the paper's discrete constraint). The integration and the
+    event detection are :mod:`trav_env.physics`: pieces at most ``integration_step``
+    metres long, speed linear on each, step-size control of its interpolation error to
+    ``speed_tolerance`` m/s; an NTA entry, a bounds exit and a goal pass are certified by
+    the terrain's Lipschitz bound and located to ``event_tolerance`` metres of path.
 
     ## Rewards
-    Per step, with ``(u1, u2)`` the applied controls and ``T_k`` the true terrain
-    at the node::
+    The sum, over :data:`~trav_env.envs.kernel.REWARD_TERMS`, of each term times the
+    config key of the same name (``dt`` is the period, shorter when it ends at an
+    event):
 
-        reward = -(w_control (u1^2 + u2^2) + w_traversability T_k) dt   # paper stage cost
-                 - w_speed_excess max(u1 - limit, 0) dt                # penalize mode only
-                 - nta_penalty [NTA]  - out_of_bounds_penalty [left bounds]
-                 + w_progress (d_{k} - d_{k+1})                        # goal distance, m
-                 + success_bonus [reached the goal]
+    | term (config key)       | value                                    | default weight |
+    |-------------------------|------------------------------------------|----------------|
+    | control_cost            | -(u1^2 + u2^2) dt, applied controls      | 1              |
+    | traversability_cost     | -T(x_k) dt, true terrain at the node     | 1              |
+    | speed_excess_cost       | -integral of max(u1 - limit, 0) dt, m    | 10 (penalize)  |
+    | progress_reward         | decrease of the goal distance, m         | 3              |
+    | success_reward          | 1 on reaching the goal                   | 40             |
+    | nta_penalty             | -1 on entering the NTA                   | 40             |
+    | out_of_bounds_penalty   | -1 on leaving the bounds                 | 40             |
+    | timeout_penalty         | -1 at the time limit without success     | 40             |
 
-    ``info`` carries every component (``reward_stage``, ``reward_speed_excess``,
-    ``reward_terminal``, ``reward_progress``, ``reward_success``) and the raw
-    paper terms ``cost_control = u1^2 + u2^2`` and ``cost_traversability = T_k``
-    (``spline_traversability = S(x_k)``). The paper's objective of a rollout,
-    ``sum_k (u1_k^2 + u2_k^2 + T(x_k))``, is ``sum(info["cost_control"] +
-    info["cost_traversability"])`` over its steps (with ``S``:
-    ``spline_traversability``). Other keys: ``is_success``, ``nta``,
-    ``out_of_bounds``, ``speed_limit`` (m/s, at the node), ``speed_excess``
-    (command over the limit, m/s), ``speed`` and ``turn_rate`` (applied controls),
-    ``traversability`` (true T at the new position), ``max_traversability`` (over
-    the node and the substeps), ``distance_to_goal``, ``previous_position``,
-    ``time``.
+    The first two are the paper's stage cost, weighted 1:1 as the planner optimises it;
+    the others make it learnable. ``info["rewards"]`` holds each weighted term;
+    ``info["cost_control"] = u1^2 + u2^2`` and ``info["cost_traversability"] = T(x_k)``
+    are the paper's terms (``info["spline_traversability"]``: ``S(x_k)``), so the paper's
+    objective of a rollout is the sum of the two over its steps. Other keys:
+    ``is_success``, ``nta``, ``out_of_bounds``, ``speed_limit`` (at the new position,
+    m/s), ``speed`` (the period's mean applied speed), ``speed_command``, ``turn_rate``,
+    ``speed_excess`` (largest command over the limit, m/s), ``speed_clipped_time`` (s the
+    limit held the speed below the command) and ``speed_clip_max`` (m/s),
+    ``traversability`` (true T at the new position), ``max_traversability``,
+    ``distance_to_goal``, ``previous_position``, ``time``, ``time_limit_reached``. The
+    reset info has the same keys.
 
     ## Episode end
-    Terminated at the first substep that leaves the bounds, enters the NTA
-    (true ``T > tau1``) or comes within ``goal_tolerance`` metres of the goal
-    position (the goal heading is not required); the state is that substep's.
-    Truncated when the elapsed time reaches ``time_limit`` (default ``2 *
-    final_time`` = 16 s, 80 steps): the env keeps its own time budget, so it is
-    registered without ``max_episode_steps``.
+    Terminated at the first instant the robot leaves the bounds, enters the NTA (true
+    ``T > tau1``) or comes within ``goal_tolerance`` metres of the goal position (the
+    goal heading is not required); the state is that instant's. Truncated when the
+    elapsed control periods reach ``time_limit`` (rounded up to whole periods; default
+    ``2 * final_time`` = 16 s, 80 periods): the env keeps its own time budget, so it is
+    registered without ``max_episode_steps``. ``step`` after the end, before ``reset``,
+    raises.
 
     ## Scenarios and reset options
-    ``scenario="random"`` (default): each reset draws a new solvable terrain,
-    start and goal (:func:`trav_env.scenarios.random_scenario`), the terrain seed
-    taken from ``terrain_seeds`` (a list, or a ``(low, high)`` range) if given.
-    ``scenario="paper"``: the paper's map, start and goal. ``reset(options=
-    {"map": m, "start": s, "goal": g})`` uses your own map: ``m`` a
-    :class:`TraversabilityMap` (its bilinear interpolation is the terrain), a
-    :class:`~trav_env.maps.Terrain` (sampled at ``h``) or a :class:`Scenario`;
+    ``scenario="random"`` (default): each reset draws a new solvable terrain, start and
+    goal (:func:`trav_env.scenarios.random_scenario`), the terrain seed from
+    ``terrain_seeds`` (default the ``train`` split, :mod:`trav_env.suites`).
+    ``scenario="paper"``: the paper's map, start and goal. ``reset(options={"map": m,
+    "start": s, "goal": g})`` uses your own map: ``m`` a :class:`TraversabilityMap` (its
+    bilinear interpolation is the terrain), a :class:`~trav_env.maps.PerlinTerrain` or
+    :class:`~trav_env.maps.RasterTerrain` (sampled at ``h``) or a :class:`Scenario`;
     ``start``/``goal`` are ``(x, y, theta)``, required with a map and optional
     otherwise; a start or goal in the NTA or out of bounds raises ValueError.
 
@@ -225,13 +183,27 @@ class TravNavEnv(gym.Env):
     (:class:`RobotLimits`), ``config`` (the merged config dict), ``dt`` (control
     period, s), ``final_time`` (tf, s), ``state`` (copy of ``(x, y, theta)``,
     theta unwrapped), ``time`` (elapsed, s), ``control_from_action(action) ->
-    (u1, u2)`` and ``action_from_control(control) -> action``.
+    (u1, u2)``, ``action_from_control(control) -> action`` and ``plan_request()`` (the
+    episode as a :class:`~trav_env.plans.PlanRequest`).
 
     ## Arguments
-    ``gym.make("trav_env:TravNav-v0", render_mode=None, **config)``: every key
+    ``gym.make("trav_env:TravNav-v1", render_mode=None, **config)``: every key
     of :func:`trav_env.envs.config.default_config` (unknown keys and invalid
     values raise ValueError). ``render_mode`` is ``"rgb_array"`` or ``"human"``
     (a window only if matplotlib has an interactive backend).
+
+    ## Version History
+    * v1: the speed limit (9) holds along the whole path (it was read at the period's
+      start and held), NTA entries, bounds exits and goal passes are detected anywhere
+      in a period with a certified bound (they were checked at 2 substeps), the reward is
+      a dict of named terms with the paper's stage cost weighted 1:1 and a timeout
+      penalty (the control was weighted 0.05), ``substeps`` is replaced by
+      ``integration_step``, ``speed_tolerance`` and ``event_tolerance``, the
+      ``speed_limit_sampling``, ``steering_bias`` and ``coarse_patch_*`` keys are new,
+      the goal-mode observation drops its two constant entries, and ``step`` after the
+      end of an episode raises. The old behaviour of the limit is
+      ``speed_limit_sampling="node"``.
+    * v0: initial version (removed; ``gym.make("TravNav-v0")`` names its successor).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 5}  # noqa: RUF012
@@ -253,92 +225,117 @@ class TravNavEnv(gym.Env):
         self.final_time: float = c["final_time"]
         self.dt: float = c["final_time"] / c["num_intervals"]
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.dt}
+        self._period_budget = math.ceil(c["time_limit"] / self.dt - 1e-9)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-
-        patch = c["patch_size"]
-        b = c["bounds"]
-        reach = math.hypot(b[1] - b[0], b[3] - b[2])
-        gradient = 4.0 / c["h"]
-        low = [-reach, -reach, -1.0, -1.0, 0.0, 0.0, -gradient, -gradient, 0.0]
-        high = [reach, reach, 1.0, 1.0, c["max_speed"], 1.0, gradient, gradient, c["time_limit"]]
-        self._low = np.array(low + [0.0] * patch**2, dtype=np.float32)
-        self._high = np.array(high + [1.0] * patch**2, dtype=np.float32)
         self._goal_mode = c["obs_mode"] == "goal"
+        #: The layout of the (vector) observation: ``observation_layout.slice(name)``.
+        self.observation_layout: Layout = self._observation_layout()
+        low, high = self._observation_bounds()
+        self._low = np.array([low[n] for n in self._expand(self.observation_layout)], np.float32)
+        self._high = np.array([high[n] for n in self._expand(self.observation_layout)], np.float32)
+        b = c["bounds"]
+        self._position_low = np.array([b[0], b[2]])
+        self._position_high = np.array([b[1], b[3]])
+        vector = spaces.Box(self._low, self._high, dtype=np.float32)
         if self._goal_mode:
             # only goal-mode envs have compute_reward: SB3 takes its presence for a GoalEnv
             self.compute_reward = self.goal_reward
-            self._low[:4] = -1.0  # (sin theta, cos theta, 0, 0) instead of the goal entries
-            self._high[:4] = 1.0
-            position = spaces.Box(np.array([b[0], b[2]]), np.array([b[1], b[3]]), dtype=np.float64)
+            position = spaces.Box(self._position_low, self._position_high, dtype=np.float64)
             self.observation_space = spaces.Dict(
-                {
-                    "observation": spaces.Box(self._low, self._high, dtype=np.float32),
-                    "achieved_goal": position,
-                    "desired_goal": position,
-                }
+                {"observation": vector, "achieved_goal": position, "desired_goal": position}
             )
         else:
-            self.observation_space = spaces.Box(self._low, self._high, dtype=np.float32)
-        self._position_low = np.array([b[0], b[2]])
-        self._position_high = np.array([b[1], b[3]])
-
-        ticks = (np.arange(patch) - 0.5 * (patch - 1)) * c["patch_spacing"]
-        ahead, left = np.meshgrid(ticks, ticks, indexing="ij")
-        self._patch_offsets = np.ascontiguousarray(np.stack([ahead.ravel(), left.ravel()], axis=1))
+            self.observation_space = vector
+        self._patch_offsets = _patch_offsets(c["patch_size"], c["patch_spacing"])
+        self._coarse_offsets = _patch_offsets(c["coarse_patch_size"], c["coarse_patch_spacing"])
+        self._weights = np.array([float(c.get(name, 0.0)) for name in REWARD_TERMS])
         self._obs = np.zeros(self._low.shape, dtype=np.float32)
-
-        self._substeps: int = c["substeps"]
-        self._substep_dt = self.dt / self._substeps
-        self._substep_budget = math.ceil(c["time_limit"] / self._substep_dt - 1e-9)
-        self._clip_speed = c["speed_limit_mode"] == "clip"
-        self._tau1 = c["tau1"]
-        self._max_speed, self._omega_max = c["max_speed"], c["omega_max"]
-        self._goal_tolerance = c["goal_tolerance"]
-        self._reward_weights = tuple(
-            c[k]
-            for k in (
-                "w_control",
-                "w_traversability",
-                "w_speed_excess",
-                "w_progress",
-                "success_bonus",
-                "nta_penalty",
-                "out_of_bounds_penalty",
-            )
-        )
+        self._work = np.zeros(STATE.size + INFO.size)  # the kernel's state, then its info
+        self._state = self._work[: STATE.size]
+        self._info = self._work[STATE.size :]
+        self._state[_S.done] = 1.0
         self._paper: Scenario | None = None
-        self._spline_map: TraversabilityMap | None = None
+        self._map_cache: tuple[TraversabilityMap, BSplineSurface, NDArray | None] | None = None
+        self._episode = np.zeros(0)
         self._renderer = None
         self._window = None
         self.scenario: Scenario | None = None
         self.spline: BSplineSurface | None = None
+
+    # ------------------------------------------------------------------ layout
+
+    def _observation_layout(self) -> Layout:
+        """The fields of the vector observation (a subclass appends its own)."""
+        c = self.config
+        head = GOAL_HEAD if self._goal_mode else VECTOR_HEAD
+        fields = [(name, 1) for name in head.names]
+        fields.append(("patch", c["patch_size"] ** 2))
+        if c["coarse_patch_size"]:
+            fields.append(("coarse_patch", c["coarse_patch_size"] ** 2))
+        return Layout("observation", fields)
+
+    def _observation_bounds(self) -> tuple[dict[str, float], dict[str, float]]:
+        """``(low, high)`` of every observation field."""
+        c = self.config
+        b = c["bounds"]
+        reach = math.hypot(b[1] - b[0], b[3] - b[2])
+        gradient = 4.0 / c["h"]
+        bounds = {
+            "goal_ahead": (-reach, reach),
+            "goal_left": (-reach, reach),
+            "goal_bearing_sin": (-1.0, 1.0),
+            "goal_bearing_cos": (-1.0, 1.0),
+            "heading_sin": (-1.0, 1.0),
+            "heading_cos": (-1.0, 1.0),
+            "speed_limit": (0.0, c["max_speed"]),
+            "spline_value": (0.0, 1.0),
+            "spline_dx": (-gradient, gradient),
+            "spline_dy": (-gradient, gradient),
+            "time_left": (0.0, self._period_budget * self.dt),
+            "patch": (0.0, 1.0),
+            "coarse_patch": (0.0, 1.0),
+        }
+        return {k: v[0] for k, v in bounds.items()}, {k: v[1] for k, v in bounds.items()}
+
+    @staticmethod
+    def _expand(layout: Layout) -> list[str]:
+        """Each field's name once per entry."""
+        return [name for name in layout.names for _ in range(layout.sizes[name])]
 
     # ------------------------------------------------------------------ public API
 
     @property
     def state(self) -> NDArray[np.float64]:
         """Copy of the robot state ``(x, y, theta)``: metres, metres, radians (unwrapped)."""
-        return np.array([self._x, self._y, self._theta])
+        return self._state[_S.x : _S.theta + 1].copy()
 
     @property
     def time(self) -> float:
         """Elapsed time of the episode, s."""
-        return self._substeps_done * self._substep_dt
+        return float(self._state[_S.time])
+
+    def plan_request(self, time_budget_s: float | None = None) -> PlanRequest:
+        """The current episode as a :class:`~trav_env.plans.PlanRequest`: its scenario and
+        spline, the env's limits and margin ``epsilon``, over ``[0, final_time]`` with
+        ``num_intervals`` intervals (the env's control instants)."""
+        if self.scenario is None or self.spline is None:
+            raise RuntimeError("call reset() before plan_request()")
+        return PlanRequest(
+            scenario=self.scenario,
+            spline=self.spline,
+            limits=self.limits,
+            epsilon=float(self.config["epsilon"]),
+            final_time=float(self.final_time),
+            num_intervals=int(self.config["num_intervals"]),
+            time_budget_s=time_budget_s,
+        )
 
     def control_from_action(self, action: ArrayLike) -> tuple[float, float]:
         """``(u1, u2)`` in (m/s, rad/s) of an action (clipped into ``[-1, 1]^2``)."""
-        if type(action) is np.ndarray and action.shape == (2,):
-            a_speed, a_turn = action.tolist()
-        else:
-            a = np.asarray(action, dtype=float)
-            if a.shape != (2,):
-                raise ValueError(f"action must have shape (2,), got {a.shape}: {action!r}")
-            a_speed, a_turn = a.tolist()
-        if not (math.isfinite(a_speed) and math.isfinite(a_turn)):
-            raise ValueError(f"action must be finite, got {action!r}")
-        a_speed = -1.0 if a_speed < -1.0 else (1.0 if a_speed > 1.0 else a_speed)
-        a_turn = -1.0 if a_turn < -1.0 else (1.0 if a_turn > 1.0 else a_turn)
-        return 0.5 * (a_speed + 1.0) * self._max_speed, a_turn * self._omega_max
+        a_speed, a_turn = _check_action(action)
+        return kernel.action_to_control(
+            a_speed, a_turn, self.limits.max_speed, self.limits.omega_max
+        )
 
     def action_from_control(self, control: ArrayLike) -> NDArray[np.float32]:
         """The action in ``[-1, 1]^2`` (float32) of ``(u1, u2)``, clipped into the box."""
@@ -354,127 +351,63 @@ class TravNavEnv(gym.Env):
         self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"reset options must be a mapping, got {type(options).__name__}")
         self.scenario = self._make_scenario(options or {})
-        if self.spline is None or self._spline_map is not self.scenario.map:
-            # a map is immutable: its spline is rebuilt only for a new map
-            self.spline = BSplineSurface.from_map(self.scenario.map, fit=self.config["fit"])
-            self._spline_map = self.scenario.map
+        self.spline, _ = self._spline_and_pooled(self.scenario.map)
+        self._terrain = compiled_terrain(self.scenario.terrain)
         start, goal = self.scenario.start, self.scenario.goal
-        self._x, self._y, self._theta = float(start[0]), float(start[1]), float(start[2])
-        self._goal_x, self._goal_y = float(goal[0]), float(goal[1])
-        self._desired_goal = np.clip(
-            (self._goal_x, self._goal_y), self._position_low, self._position_high
-        )
-        self._pack_episode()
-        self._bounds = self.scenario.map.bounds
-        self._terrain_at = self.scenario.terrain.value_at
-        self._traversability = self._terrain_at(self._x, self._y)
-        self._speed_limit = self.limits.speed_limit(self._traversability)
-        self._distance = math.hypot(self._goal_x - self._x, self._goal_y - self._y)
-        self._substeps_done = 0
-        self._path_x, self._path_y = [self._x], [self._y]
+        self._episode = self._pack_episode(goal)
+        state = self._state
+        state[:] = 0.0
+        state[_S.x], state[_S.y], state[_S.theta] = start
+        t = self._terrain_value(start[0], start[1])
+        state[_S.traversability] = t
+        state[_S.speed_limit] = self.limits.speed_limit(t)
+        state[_S.distance] = math.hypot(goal[0] - start[0], goal[1] - start[1])
+        tracking_error, heading_error = kernel.observe(self._episode, state, self._obs)
+        self._desired_goal = np.clip(goal[:2], self._position_low, self._position_high)
+        self._path_x, self._path_y = [float(start[0])], [float(start[1])]
         if self._renderer is not None:
             self._renderer.start_episode(self.scenario)
-        observation = self._observation()
-        info = {
-            "scenario": self.scenario.name,
-            "speed_limit": self._speed_limit,
-            "traversability": self._traversability,
-            "distance_to_goal": self._distance,
-        }
+        self._info[:] = 0.0
+        self._info[_I.distance_to_goal] = state[_S.distance]
+        self._info[_I.previous_x], self._info[_I.previous_y] = start[0], start[1]
+        self._info[_I.period + _P.x], self._info[_I.period + _P.y] = start[0], start[1]
+        self._info[_I.period + _P.traversability] = t
+        self._info[_I.period + _P.speed_limit] = state[_S.speed_limit]
+        self._info[_I.period + _P.max_traversability] = t
+        self._info[_I.tracking_error], self._info[_I.heading_error] = tracking_error, heading_error
+        info = self._info_dict()
         if self.render_mode == "human":
             self.render()
-        return observation, info
+        return self._observation(), info
 
     def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self.scenario is None:
             raise RuntimeError("call reset() before step()")
-        speed_command, turn_rate = self.control_from_action(action)
-        speed_limit, t_node, s_node = self._speed_limit, self._traversability, self._spline_value
-        speed_excess = speed_command - speed_limit if speed_command > speed_limit else 0.0
-        speed = speed_command - speed_excess if self._clip_speed else speed_command
-
-        x0, y0, goal_x, goal_y = self._x, self._y, self._goal_x, self._goal_y
-        x, y, theta, t_max = x0, y0, self._theta, t_node
-        x_lo, x_hi, y_lo, y_hi = self._bounds
-        nta = out_of_bounds = success = False
-        substeps, substep_dt, terrain_at = 0, self._substep_dt, self._terrain_at
-        for _ in range(self._substeps):
-            x, y, theta = dubins_exact_step(x, y, theta, speed, turn_rate, substep_dt)
-            substeps += 1
-            t_here = terrain_at(x, y)
-            t_max = t_here if t_here > t_max else t_max
-            if not (x_lo <= x <= x_hi and y_lo <= y <= y_hi):
-                out_of_bounds = True
-                break
-            if t_here > self._tau1:
-                nta = True
-                break
-            if math.hypot(goal_x - x, goal_y - y) <= self._goal_tolerance:
-                success = True
-                break
-        self._x, self._y, self._theta, self._traversability = x, y, theta, t_here
-        self._substeps_done += substeps
-        self._speed_limit = self.limits.speed_limit(t_here)
-        distance = math.hypot(goal_x - x, goal_y - y)
-
-        w_control, w_traversability, w_excess, w_progress, bonus, nta_penalty, oob_penalty = (
-            self._reward_weights
-        )
-        cost_control = speed * speed + turn_rate * turn_rate
-        reward_stage = -(w_control * cost_control + w_traversability * t_node) * self.dt
-        reward_excess = 0.0 if self._clip_speed else -w_excess * speed_excess * self.dt
-        reward_terminal = -nta_penalty if nta else (-oob_penalty if out_of_bounds else 0.0)
-        reward_progress = w_progress * (self._distance - distance)
-        reward_success = bonus if success else 0.0
-        self._distance = distance
-        terminated = nta or out_of_bounds or success
-        truncated = not terminated and self._substeps_done >= self._substep_budget
-
+        if self._state[_S.done]:
+            raise RuntimeError("the episode has ended (terminated or truncated); call reset()")
+        a_speed, a_turn = _check_action(action)
+        kernel.step(self._episode, self._terrain.values, self._work, self._obs, a_speed, a_turn)
+        info = self._info_dict()
         observation = self._observation()
-        info = {
-            "is_success": success,
-            "nta": nta,
-            "out_of_bounds": out_of_bounds,
-            "speed_limit": speed_limit,
-            "speed_excess": speed_excess,
-            "speed": speed,
-            "turn_rate": turn_rate,
-            "traversability": t_here,
-            "max_traversability": t_max,
-            "cost_control": cost_control,
-            "cost_traversability": t_node,
-            "spline_traversability": s_node,
-            "reward_stage": reward_stage,
-            "reward_speed_excess": reward_excess,
-            "reward_terminal": reward_terminal,
-            "reward_progress": reward_progress,
-            "reward_success": reward_success,
-            "distance_to_goal": distance,
-            "previous_position": (x0, y0),
-            "time": self._substeps_done * self._substep_dt,
-        }
-        observation, reward = self._finish_step(observation, info)
+        reward = float(self._info[_I.reward])
+        if self._goal_mode:
+            reward = float(
+                self.goal_reward(observation["achieved_goal"], observation["desired_goal"], info)
+            )
         if self.render_mode is not None:
-            self._path_x.append(x)
-            self._path_y.append(y)
+            self._path_x.append(float(self._state[_S.x]))
+            self._path_y.append(float(self._state[_S.y]))
             if self.render_mode == "human":
                 self.render()
-        return observation, reward, terminated, truncated, info
-
-    def _finish_step(self, observation: Any, info: dict[str, Any]) -> tuple[Any, float]:
-        """The step's ``(observation, reward)`` from the new ``observation`` and the step
-        ``info`` (reward terms in the class doc); a subclass may extend both and ``info``."""
-        if self._goal_mode:
-            return observation, self.goal_reward(
-                observation["achieved_goal"], observation["desired_goal"], info
-            )
-        return observation, (
-            info["reward_stage"]
-            + info["reward_speed_excess"]
-            + info["reward_terminal"]
-            + info["reward_progress"]
-            + info["reward_success"]
+        return (
+            observation,
+            reward,
+            bool(self._info[_I.terminated]),
+            bool(self._info[_I.truncated]),
+            info,
         )
 
     def goal_reward(
@@ -482,36 +415,35 @@ class TravNavEnv(gym.Env):
     ) -> float | NDArray[np.float64]:
         """The step reward for goal positions ``(..., 2)`` (metres), batched over leading axes.
 
-        ``info`` is the step's info dict, or an array/sequence of them (one per
-        batch entry). The goal-free terms (``reward_stage``, ``reward_speed_excess``,
-        ``reward_terminal``) come from ``info``; the progress from
-        ``info["previous_position"]`` to ``achieved_goal`` and the success bonus are
-        recomputed for ``desired_goal``.
+        ``info`` is the step's info dict, or an array/sequence of them (one per batch
+        entry). The goal-free terms come from ``info["rewards"]``; the progress from
+        ``info["previous_position"]`` to ``achieved_goal``, the success reward and the
+        timeout penalty are recomputed for ``desired_goal``.
         """
         achieved = np.asarray(achieved_goal, dtype=float)
         desired = np.asarray(desired_goal, dtype=float)
         rows = read_step_infos(
             info,
             lambda i: (
-                i["reward_stage"] + i["reward_speed_excess"] + i["reward_terminal"],
+                sum(v for k, v in i["rewards"].items() if k not in _GOAL_TERMS),
                 *i["previous_position"],
+                float(i["time_limit_reached"]),
             ),
-            "reward terms and 'previous_position'",
+            "'rewards', 'previous_position' and 'time_limit_reached'",
         )
         shape = np.broadcast_shapes(achieved.shape, desired.shape)[:-1]
-        previous = rows[:, 1:].reshape(*shape, 2)
+        previous = rows[:, 1:3].reshape(*shape, 2)
+        timed_out = rows[:, 3].reshape(shape) > 0.5
         d_after = goal_distance(achieved, desired)
+        c = self.config
+        reached = d_after <= c["goal_tolerance"]
         reward = (
             rows[:, 0].reshape(shape)
-            + self.config["w_progress"] * (goal_distance(previous, desired) - d_after)
-            + self._success_bonus(d_after)
+            + c["progress_reward"] * (goal_distance(previous, desired) - d_after)
+            + np.where(reached, c["success_reward"], 0.0)
+            - np.where(timed_out & ~reached, c["timeout_penalty"], 0.0)
         )
         return float(reward) if reward.ndim == 0 else reward
-
-    def _success_bonus(self, distance: ArrayLike) -> NDArray[np.float64]:
-        """The success bonus at distances to the goal ``distance`` (metres), any shape."""
-        c = self.config
-        return np.where(np.asarray(distance) <= c["goal_tolerance"], c["success_bonus"], 0.0)
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode is None:
@@ -520,13 +452,13 @@ class TravNavEnv(gym.Env):
         if self.scenario is None:
             raise RuntimeError("call reset() before render()")
         if self._renderer is None:
-            from trav_env.envs.rendering import EpisodeRenderer
+            from trav_env.envs.rendering import EpisodeRenderer  # matplotlib, on first use
 
             self._renderer = EpisodeRenderer(
                 self.config["render_size"], self.limits.tau1, self.config["goal_tolerance"]
             )
             self._renderer.start_episode(self.scenario)
-        frame = self._renderer.frame(self._path_x, self._path_y, self._theta)
+        frame = self._renderer.frame(self._path_x, self._path_y, float(self._state[_S.theta]))
         if self.render_mode == "rgb_array":
             return frame
         if self._window is None:
@@ -544,53 +476,119 @@ class TravNavEnv(gym.Env):
 
     # ------------------------------------------------------------------ internals
 
-    def _pack_episode(self) -> None:
-        """Pack the episode's fixed arrays for :func:`_observe` (layout in its docstring)."""
-        coef = self.spline.coefficients
-        m = self.scenario.map
-        header = [
-            self._low.size,
-            self._patch_offsets.shape[0],
-            *coef.shape,
-            *m.shape,
-            self.spline.x[0],
-            self.spline.y[0],
-            1.0 / self.spline.h,
-            self._goal_x,
-            self._goal_y,
-            float(self._goal_mode),
-        ]
-        self._packed = np.concatenate(
-            [
-                np.array(header, dtype=float),
-                self._low,
-                self._high,
-                self._patch_offsets.ravel(),
-                np.zeros(5),
-                coef.ravel(),
-                m.values.ravel(),
-                m.x,
-                m.y,
-            ]
+    def _terrain_value(self, x: float, y: float) -> float:
+        return float(self.scenario.terrain.value_at(float(x), float(y)))
+
+    def _spline_and_pooled(
+        self, traversability_map: TraversabilityMap
+    ) -> tuple[BSplineSurface, NDArray[np.float64] | None]:
+        """The map's spline (and max-pooled values for the coarse patch), rebuilt only for a
+        new map (maps are immutable)."""
+        cached = self._map_cache
+        if cached is not None and cached[0] is traversability_map:
+            return cached[1], cached[2]
+        spline = BSplineSurface.from_map(traversability_map, fit=self.config["fit"])
+        pooled = None
+        if self.config["coarse_patch_size"]:
+            cells = max(1, round(self.config["coarse_patch_spacing"] / traversability_map.h))
+            pooled = ndimage.maximum_filter(traversability_map.values, size=cells, mode="nearest")
+        self._map_cache = (traversability_map, spline, pooled)
+        return spline, pooled
+
+    def _physics(self, goal: NDArray[np.float64]) -> NDArray[np.float64]:
+        c = self.config
+        b = self.scenario.map.bounds
+        return PHYSICS.pack(
+            max_speed=c["max_speed"],
+            speed_gain=c["speed_gain"],
+            tau0=c["tau0"],
+            tau1=c["tau1"],
+            clip=float(c["speed_limit_mode"] == "clip"),
+            node_limit=float(c["speed_limit_sampling"] == "node"),
+            integration_step=c["integration_step"],
+            speed_tolerance=c["speed_tolerance"],
+            event_tolerance=c["event_tolerance"],
+            goal_x=goal[0],
+            goal_y=goal[1],
+            goal_tolerance=c["goal_tolerance"],
+            x_min=b[0],
+            x_max=b[1],
+            y_min=b[2],
+            y_max=b[3],
+        )
+
+    def _reference_arrays(self) -> tuple[Any, NDArray[np.float64], float, float]:
+        """``(reference (t, X, U) or None, preview times, tracking clip, worst tracking
+        rate)``: none for TravNav; TravTrack overrides."""
+        return None, np.zeros(0), 0.0, 0.0
+
+    def _pack_episode(self, goal: NDArray[np.float64]) -> NDArray[np.float64]:
+        m, spline = self.scenario.map, self.spline
+        _, pooled = self._spline_and_pooled(m)
+        reference, preview, clip, worst = self._reference_arrays()
+        return kernel.pack_episode(
+            physics=self._physics(goal),
+            terrain_params=self._terrain.params,
+            terrain_x=self._terrain.x,
+            terrain_y=self._terrain.y,
+            dt=self.dt,
+            period_budget=self._period_budget,
+            omega_max=self.limits.omega_max,
+            steering_bias=self.config["steering_bias"],
+            weights=self._weights,
+            tracking_clip=clip,
+            worst_tracking_rate=worst,
+            goal_mode=self._goal_mode,
+            obs_low=self._low,
+            obs_high=self._high,
+            patch_offsets=self._patch_offsets,
+            coarse_offsets=self._coarse_offsets,
+            coefficients=spline.coefficients,
+            spline_origin=(float(spline.x[0]), float(spline.y[0])),
+            spline_h=spline.h,
+            map_values=m.values,
+            map_origin=(float(m.x[0]), float(m.y[0])),
+            map_h=m.h,
+            pooled=pooled,
+            reference=reference,
+            preview_times=preview,
         )
 
     def _observation(self) -> Any:
-        time_left = (self._substep_budget - self._substeps_done) * self._substep_dt
-        self._spline_value = _observe(
-            self._obs,
-            self._packed,
-            self._x,
-            self._y,
-            self._theta,
-            self._speed_limit,
-            time_left,
-        )
         if not self._goal_mode:
             return self._obs.copy()
+        position = self._state[_S.x : _S.y + 1]
         return {
             "observation": self._obs.copy(),
-            "achieved_goal": np.clip((self._x, self._y), self._position_low, self._position_high),
+            "achieved_goal": np.clip(position, self._position_low, self._position_high),
             "desired_goal": self._desired_goal.copy(),
+        }
+
+    def _info_dict(self) -> dict[str, Any]:
+        """The ``info`` dict of the last step (or reset) from the kernel's array."""
+        v = self._info.tolist()  # Python floats, in one pass
+        event = v[_EVENT]
+        return {
+            "is_success": event == 3.0,
+            "nta": event == 2.0,
+            "out_of_bounds": event == 1.0,
+            "time_limit_reached": v[_I.truncated] != 0.0,
+            "speed_limit": v[_SPEED_LIMIT],
+            "speed": v[_I.speed],
+            "speed_command": v[_I.speed_command],
+            "turn_rate": v[_I.turn_rate],
+            "speed_excess": v[_MAX_EXCESS],
+            "speed_clipped_time": v[_CLIPPED_TIME],
+            "speed_clip_max": v[_MAX_CLIP],
+            "traversability": v[_TRAVERSABILITY],
+            "max_traversability": v[_MAX_TRAVERSABILITY],
+            "cost_control": v[_I.cost_control],
+            "cost_traversability": v[_I.cost_traversability],
+            "spline_traversability": v[_I.spline_traversability],
+            "distance_to_goal": v[_I.distance_to_goal],
+            "previous_position": (v[_I.previous_x], v[_I.previous_y]),
+            "time": float(self._state[_S.time]),
+            "rewards": dict(zip(REWARD_TERMS, v[_REWARDS], strict=True)),
         }
 
     def _make_scenario(self, options: Mapping[str, Any]) -> Scenario:
@@ -606,6 +604,7 @@ class TravNavEnv(gym.Env):
         elif source is not None:
             base = source
         if source is not None:
+            compiled_terrain(base.terrain)  # a terrain the physics can drive on
             # the observation space (goal positions, relative-goal range) is declared over
             # the config's bounds: a map beyond them would be observed clipped
             inner, outer = base.map.bounds, self.config["bounds"]
@@ -646,8 +645,9 @@ class TravNavEnv(gym.Env):
 
     def _random_scenario(self) -> Scenario:
         c = self.config
-        seeds = c["terrain_seeds"]
-        kwargs = dict(
+        return random_scenario(
+            self.np_random,
+            terrain_seeds=c["terrain_seeds"],
             bounds=c["bounds"],
             h=c["h"],
             octaves=c["octaves"],
@@ -658,16 +658,30 @@ class TravNavEnv(gym.Env):
             min_distance=c["min_distance"],
             border_margin=c["border_margin"],
         )
-        if seeds is None:
-            return random_scenario(self.np_random, **kwargs)
-        tried = []
-        for _ in range(20):
-            terrain_seed = seeds[int(self.np_random.integers(len(seeds)))]
-            try:
-                return random_scenario(self.np_random, terrain_seed=terrain_seed, **kwargs)
-            except RuntimeError:
-                tried.append(terrain_seed)
-        raise RuntimeError(
-            f"terrain seeds {sorted(set(tried))} give no solvable start/goal pair; "
-            f"relax min_distance, tau0 or border_margin"
-        )
+
+
+def _patch_offsets(size: int, spacing: float) -> NDArray[np.float64]:
+    """Body-frame offsets ``(size^2, 2)`` (ahead, left), metres, of a square patch."""
+    ticks = (np.arange(size) - 0.5 * (size - 1)) * spacing
+    ahead, left = np.meshgrid(ticks, ticks, indexing="ij")
+    return np.ascontiguousarray(np.stack([ahead.ravel(), left.ravel()], axis=1))
+
+
+def _check_action(action: ArrayLike) -> tuple[float, float]:
+    """An action's two entries as floats; ValueError unless 2 finite real numbers."""
+    if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
+        a_speed, a_turn = action.tolist()
+    else:
+        try:
+            a = np.asarray(action)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be 2 finite numbers, got {action!r}") from None
+        if a.shape != (2,) or a.dtype.kind not in "fiu" or a.dtype == np.bool_:
+            raise ValueError(
+                f"action must be 2 finite real numbers, shape (2,), got {action!r} "
+                f"(shape {a.shape}, dtype {a.dtype})"
+            )
+        a_speed, a_turn = (float(v) for v in a)
+    if not (math.isfinite(a_speed) and math.isfinite(a_turn)):
+        raise ValueError(f"action must be finite, got {action!r}")
+    return a_speed, a_turn

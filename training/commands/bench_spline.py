@@ -19,7 +19,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy.interpolate import RectBivariateSpline
 
-from trav_env.scenarios import PAPER
+from trav_env.maps import TraversabilityMap
+from trav_env.paper import PAPER
 from trav_env.spline import BSplineSurface
 
 
@@ -57,10 +58,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--points must be >= 1, got {args.points}")
     if args.repeats < 1:
         raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
-    from trav_env.maps import TraversabilityMap
 
     traversability_map, _ = TraversabilityMap.perlin(
-        octaves=PAPER["octaves"], seed=PAPER["seed"], h=PAPER["h"], bounds=PAPER["bounds"]
+        octaves=PAPER.octaves, seed=PAPER.seed, h=PAPER.h, bounds=PAPER.bounds
     )
     surface = BSplineSurface.from_map(traversability_map, args.fit)
     reference = RectBivariateSpline(

@@ -12,8 +12,8 @@ as the problem is non-convex they may stop at different local optima, so IPOPT i
 started from SCvx's plan (``ipopt_from_scvx``): a cost gap near 0 there says SCvx's
 plan is a local optimum of the NLP and the first gap is a matter of basins.
 
-Robustness: :func:`baselines.scvx.robustness` for each initialisation ("straight",
-"astar") on ``--robustness`` seeded random scenarios of TravNav-v0's generator
+Robustness: :func:`robustness` for each initialisation ("straight",
+"astar") on ``--robustness`` seeded random scenarios of TravNav-v1's generator
 (:func:`trav_env.scenarios.random_scenario` of ``numpy.random.default_rng([0, i])``),
 with that function's per-scenario final time ``tf = max(8 s, 1.5 x
 travel_time_estimate)`` (the grid A* path driven at its speed limits plus the turns on
@@ -33,12 +33,23 @@ import json
 import statistics
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+from numpy.typing import ArrayLike
 from tqdm import tqdm
 
-from trav_env.scenarios import PAPER, Scenario, paper_scenario
+from baselines.astar import astar_path
+from baselines.ipopt import IpoptPlanner
+from baselines.scvx import SCvxConfig, SCvxPlanner
+from baselines.scvx.planner import Init
+from trav_env.dynamics import wrap_angle
+from trav_env.maps import TraversabilityMap
+from trav_env.paper import PAPER
+from trav_env.robot import RobotLimits
+from trav_env.scenarios import Scenario, paper_scenario, random_scenario
 from trav_env.spline import BSplineSurface
 
 #: final time of the paper scenario in the timing comparison, seconds
@@ -121,9 +132,121 @@ def _time_planners(
     return report, plans, ratios
 
 
+def travel_time_estimate(
+    traversability_map: TraversabilityMap,
+    spline: BSplineSurface,
+    start: ArrayLike,
+    goal: ArrayLike,
+    limits: RobotLimits,
+    epsilon: float,
+) -> float:
+    """Seconds to drive the grid A* path at its speed limits (14), plus the turns on the spot
+    at both ends at ``omega_max``: a rough lower bound on a feasible ``tf``."""
+    start = np.asarray(start, dtype=float)
+    goal = np.asarray(goal, dtype=float)
+    path = astar_path(traversability_map, start[:2], goal[:2], limits.tau1 - epsilon)
+    steps = np.diff(path, axis=0)
+    lengths = np.hypot(steps[:, 0], steps[:, 1])
+    middle = 0.5 * (path[1:] + path[:-1])
+    speed = limits.speed_limit(spline.value(middle[:, 0], middle[:, 1]) + epsilon)
+    tangent = np.arctan2(steps[:, 1], steps[:, 0])
+
+    turning = abs(wrap_angle(float(tangent[0] - start[2]))) + abs(
+        wrap_angle(float(goal[2] - tangent[-1]))
+    )
+    return float(np.sum(lengths / speed) + turning / limits.omega_max)
+
+
+def robustness(
+    num_scenarios: int = 100,
+    init: Init | None = None,
+    seed: int = 0,
+    *,
+    final_time: float | None = None,
+    fit: str = "paper",
+    node_tolerance: float = 1e-6,
+    planner: SCvxPlanner | None = None,
+) -> dict[str, Any]:
+    """Plan on ``num_scenarios`` seeded random scenarios and count the successes.
+
+    Scenario ``i`` is :func:`trav_env.scenarios.random_scenario` of
+    ``numpy.random.default_rng([seed, i])``. A success is a ``converged`` plan whose every
+    per-node margin is at least ``-node_tolerance``. Exceptions are caught and counted
+    (there should be none). ``final_time`` is ``tf`` in seconds for every scenario, or
+    None for ``max(8, 1.5 * travel_time_estimate)`` per scenario: random start and goal
+    headings and detours around the NTA make a fixed ``tf = 8`` s infeasible for some.
+
+    Returns:
+        ``{"init", "num_scenarios", "successes", "success_rate", "statuses" (status ->
+        count), "exceptions" (list of messages), "median_iterations", "median_time_s",
+        "enters_nta" (successes whose dense true-terrain check enters the NTA),
+        "final_time_s", "median_final_time_s"}``.
+    """
+    if isinstance(num_scenarios, bool) or not isinstance(num_scenarios, int) or num_scenarios < 1:
+        raise ValueError(f"num_scenarios must be a positive integer, got {num_scenarios!r}")
+    planner = planner if planner is not None else SCvxPlanner()
+    init = planner.config.init if init is None else init
+    if init != planner.config.init:
+        planner = type(planner)(planner.config, init=init)
+    statuses: Counter[str] = Counter()
+    exceptions: list[str] = []
+    iterations: list[int] = []
+    times: list[float] = []
+    final_times: list[float] = []
+    successes = 0
+    enters = 0
+    for i in range(num_scenarios):
+        scenario = random_scenario(np.random.default_rng([seed, i]))
+        spline = BSplineSurface.from_map(scenario.map, fit=fit)
+        try:
+            tf = final_time
+            if tf is None:
+                estimate = travel_time_estimate(
+                    scenario.map,
+                    spline,
+                    scenario.start,
+                    scenario.goal,
+                    planner.config.limits,
+                    planner.config.epsilon,
+                )
+                tf = max(8.0, 1.5 * estimate)
+            final_times.append(tf)
+            result = planner.plan(
+                spline,
+                scenario.start,
+                scenario.goal,
+                final_time=tf,
+                traversability_map=scenario.map,
+            )
+        except Exception as err:  # counted, not hidden: the figure reports every one
+            exceptions.append(f"{scenario.name}: {type(err).__name__}: {err}")
+            continue
+        statuses[result.status.value] += 1
+        iterations.append(result.iterations)
+        times.append(result.solve_time_s)
+        ok = result.converged and all(
+            float(np.min(m)) >= -node_tolerance for m in result.margins.values()
+        )
+        if ok:
+            successes += 1
+            enters += result.verify(scenario.terrain, planner.config.limits).enters_nta
+    return {
+        "init": init,
+        "num_scenarios": num_scenarios,
+        "successes": successes,
+        "success_rate": successes / num_scenarios,
+        "statuses": dict(statuses),
+        "exceptions": exceptions,
+        "median_iterations": float(np.median(iterations)) if iterations else float("nan"),
+        "median_time_s": float(np.median(times)) if times else float("nan"),
+        "enters_nta": enters,
+        "final_time_s": final_time,
+        "median_final_time_s": float(np.median(final_times)) if final_times else float("nan"),
+    }
+
+
 def _robustness(num_scenarios: int) -> dict[str, Any]:
-    """:func:`baselines.scvx.robustness` for each initialisation, with a progress bar."""
-    from baselines.scvx import SCvxPlanner, robustness
+    """:func:`robustness` for each initialisation, with a progress bar."""
 
     class ProgressPlanner(SCvxPlanner):
         """An :class:`SCvxPlanner` that ticks the progress bar after each plan."""
@@ -157,7 +280,7 @@ def _robustness(num_scenarios: int) -> dict[str, Any]:
 def _print_tables(report: dict[str, Any], repeats: int) -> None:
     print(
         f"Planner benchmark: paper scenario, tf = {PAPER_FINAL_TIME:g} s, "
-        f"N = {PAPER['num_intervals']}, warm = median of {repeats} plans each, alternating"
+        f"N = {PAPER.num_intervals}, warm = median of {repeats} plans each, alternating"
     )
     print(
         f"{'planner':<8} {'status':<15} {'cold (s)':>9} {'warm (s)':>9} {'iterations':>10} "
@@ -221,9 +344,6 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
     if args.robustness < 0:
         raise ValueError(f"--robustness must be >= 0, got {args.robustness}")
-    from baselines.ipopt import IpoptPlanner
-    from baselines.scvx import SCvxConfig, SCvxPlanner
-
     scenario = paper_scenario()
     spline = BSplineSurface.from_map(scenario.map)
     spline.value_and_gradient(scenario.start[:2], scenario.goal[:2])  # load numba kernels
@@ -254,7 +374,7 @@ def run(args: argparse.Namespace) -> int:
         "scenario": {
             "name": "paper",
             "final_time": PAPER_FINAL_TIME,
-            "num_intervals": PAPER["num_intervals"],
+            "num_intervals": PAPER.num_intervals,
             "repeats": args.repeats,
         },
     }

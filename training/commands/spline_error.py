@@ -33,7 +33,7 @@ from trav_env.maps import (
     TraversabilityMap,
     grid_axes,
 )
-from trav_env.scenarios import PAPER
+from trav_env.paper import PAPER
 from trav_env.spline import BSplineSurface
 
 FITS = ("paper", "interpolate")
@@ -113,10 +113,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--octaves",
         type=int,
         nargs="+",
-        default=[PAPER["octaves"]],
+        default=[PAPER.octaves],
         help="Perlin octaves, one sweep each (default 4)",
     )
-    parser.add_argument("--seed", type=int, default=PAPER["seed"], help="Perlin seed (default 10)")
+    parser.add_argument("--seed", type=int, default=PAPER.seed, help="Perlin seed (default 10)")
     parser.add_argument(
         "--scale",
         type=float,
@@ -127,7 +127,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--bounds",
         type=float,
         nargs=4,
-        default=list(PAPER["bounds"]),
+        default=list(PAPER.bounds),
         metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
         help="extent, metres (default -7.5 7.5 -7.5 7.5)",
     )

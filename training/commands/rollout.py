@@ -5,7 +5,7 @@ Examples::
     trav-env rollout --agent scvx                     # the paper's scenario, tf = 8 s
     trav-env rollout --agent scvx --tf 11 --plot scvx.png
     trav-env rollout --agent astar-pp --seed 3        # a random scenario (reset seed 3)
-    trav-env rollout --agent mppi --env TravTrack-v0 --json
+    trav-env rollout --agent mppi --env TravTrack-v1 --json
 
 The outcome is one of success, nta (entered the non-traversable area), out_of_bounds or
 timeout. The paper's cost is ``sum_k u1_k^2 + u2_k^2 + T(x_k)`` over the driven steps,
@@ -21,11 +21,16 @@ import math
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
+
+import trav_env  # noqa: F401  (registers the environments)
+from baselines.registry import AGENTS, make_agent
+from training.evaluation import run_episode
+from trav_env.plotting import map_axes, map_legend, save_figure
 from trav_env.registration import ENVIRONMENTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from baselines.registry import AGENTS
 
     parser.add_argument(
         "--agent", default="scvx", choices=sorted(AGENTS), help="agent to roll out (default: scvx)"
@@ -50,9 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--env",
-        default="TravNav-v0",
+        default="TravNav-v1",
         choices=sorted(ENVIRONMENTS),
-        help="environment id (default: TravNav-v0)",
+        help="environment id (default: TravNav-v1)",
     )
     parser.add_argument(
         "--plot",
@@ -78,7 +83,6 @@ def _config(args: argparse.Namespace) -> dict[str, Any]:
 
 def plot_rollout(record: Any, env: Any, path: Path, reference_label: str = "plan") -> None:
     """Write a PNG: the map, the NTA, the driven path, the agent's reference, start and goal."""
-    from trav_env.plotting import map_axes, map_legend, save_figure
 
     unwrapped = env.unwrapped
     env_id = env.spec.id if env.spec is not None else type(unwrapped).__name__
@@ -109,11 +113,6 @@ def plot_rollout(record: Any, env: Any, path: Path, reference_label: str = "plan
 
 
 def run(args: argparse.Namespace) -> int:
-    import gymnasium as gym
-
-    import trav_env  # noqa: F401  (registers the environments)
-    from baselines.registry import make_agent
-    from training.evaluation import run_episode
 
     config = _config(args)
     if args.plot is not None and args.plot.suffix.lower() != ".png":

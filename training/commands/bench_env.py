@@ -1,4 +1,4 @@
-"""Steps/s of TravNav-v0 against gymnasium's Pendulum-v1 (both via gym.make), and reset time.
+"""Steps/s of TravNav-v1 against gymnasium's Pendulum-v1 (both via gym.make), and reset time.
 
 Both environments run in the same process, in alternating rounds, with random
 actions; step time excludes resets (the time of a reset that draws a new
@@ -18,9 +18,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-import trav_env  # noqa: F401  (registers TravNav-v0)
+import trav_env  # noqa: F401  (registers TravNav-v1)
 
-ENV_ID = "trav_env:TravNav-v0"
+ENV_ID = "trav_env:TravNav-v1"
 REFERENCE_ID = "Pendulum-v1"
 
 
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(figures, indent=2))
         return 0
     print(
-        f"TravNav-v0   {figures['travnav_steps_per_s']:10.0f} steps/s "
+        f"TravNav-v1   {figures['travnav_steps_per_s']:10.0f} steps/s "
         f"({1e6 / figures['travnav_steps_per_s']:.2f} us/step, resets excluded)"
     )
     print(

@@ -28,12 +28,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap
+from trav_env.paper import PAPER
 from trav_env.plotting import check_figure_path, map_figure, map_panel_figure, save_figure
-from trav_env.scenarios import PAPER, paper_scenario
+from trav_env.scenarios import paper_scenario
 from trav_env.spline import BSplineSurface
 
-DEFAULT_OCTAVES = PAPER["octaves"]
-DEFAULT_SEED = PAPER["seed"]
+DEFAULT_OCTAVES = PAPER.octaves
+DEFAULT_SEED = PAPER.seed
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -56,7 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--persistence", type=float, default=0.5, help="Perlin persistence")
     source.add_argument("--lacunarity", type=float, default=2.0, help="Perlin lacunarity")
     source.add_argument(
-        "--h", type=float, default=PAPER["h"], help="grid spacing, metres (default 0.2)"
+        "--h", type=float, default=PAPER.h, help="grid spacing, metres (default 0.2)"
     )
     source.add_argument(
         "--bounds",
@@ -90,7 +91,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tau1",
         type=float,
-        default=PAPER["limits"].tau1,
+        default=PAPER.tau1,
         help="NTA threshold drawn and counted (default 0.9)",
     )
     parser.add_argument(
@@ -149,7 +150,7 @@ def _build(args: argparse.Namespace) -> list[_Built]:
         return [
             _Built("paper scenario", scenario.map, scenario.terrain, scenario.start, scenario.goal)
         ]
-    bounds = PAPER["bounds"] if args.bounds is None else tuple(args.bounds)
+    bounds = PAPER.bounds if args.bounds is None else tuple(args.bounds)
     seed = DEFAULT_SEED if args.seed is None else args.seed
     built = []
     for octaves in args.octaves or [DEFAULT_OCTAVES]:

@@ -3,7 +3,7 @@
 On the paper's scenario (map octaves 4, seed 10; start [-4, -7, 0], goal [4, 5, 0]):
 
 1. draws a Fig. 1-style panel of Perlin maps (octaves 1 to 6, seed 10);
-2. rolls out each agent in ``TravNav-v0`` with ``tf`` seconds (default 8) and prints,
+2. rolls out each agent in ``TravNav-v1`` with ``tf`` seconds (default 8) and prints,
    per agent, the outcome (success, nta, out_of_bounds, timeout), the paper's cost
    ``sum_k u1_k^2 + u2_k^2 + T_k``, the final distance to the goal, the largest
    traversability met, and the planning and wall times;
@@ -18,11 +18,19 @@ import argparse
 import math
 from pathlib import Path
 
+import gymnasium as gym
+
+import trav_env  # noqa: F401  (registers the environments)
+from baselines.registry import AGENTS, make_agent
+from training.evaluation import run_episode
+from trav_env.maps import TraversabilityMap
+from trav_env.paper import PAPER
+from trav_env.plotting import map_axes, map_legend, map_panel_figure, save_figure
+
 DEFAULT_AGENTS = ("scvx", "scvx-openloop", "astar-pp", "mppi", "straight", "random")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from baselines.registry import AGENTS
 
     parser.add_argument(
         "--out", type=Path, default=Path("out"), help="figure folder (default out/)"
@@ -39,14 +47,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import gymnasium as gym
-
-    import trav_env  # noqa: F401  (registers the environments)
-    from baselines.registry import make_agent
-    from training.evaluation import run_episode
-    from trav_env.maps import TraversabilityMap
-    from trav_env.plotting import map_axes, map_legend, map_panel_figure, save_figure
-    from trav_env.scenarios import PAPER
 
     if not (math.isfinite(args.tf) and args.tf > 0):
         raise ValueError(f"--tf must be a positive number of seconds, got {args.tf!r}")
@@ -54,16 +54,14 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--out must be a folder, got the file {str(args.out)!r}")
 
     octaves = range(1, 7)
-    maps = [TraversabilityMap.perlin(octaves=o, seed=PAPER["seed"])[0] for o in octaves]
+    maps = [TraversabilityMap.perlin(octaves=o, seed=PAPER.seed)[0] for o in octaves]
     panel = args.out / "maps.png"
-    save_figure(
-        map_panel_figure(maps, [f"octaves {o}, seed {PAPER['seed']}" for o in octaves]), panel
-    )
+    save_figure(map_panel_figure(maps, [f"octaves {o}, seed {PAPER.seed}" for o in octaves]), panel)
     print(f"example maps: {panel}")
 
-    env = gym.make("trav_env:TravNav-v0", scenario="paper", final_time=args.tf)
+    env = gym.make("trav_env:TravNav-v1", scenario="paper", final_time=args.tf)
     records = []
-    print(f"\nTravNav-v0, paper scenario, tf = {args.tf:g} s")
+    print(f"\nTravNav-v1, paper scenario, tf = {args.tf:g} s")
     header = (
         f"{'agent':<14} {'outcome':<14} {'paper cost':>10} {'goal err [m]':>12} "
         f"{'max T':>6} {'plan [s]':>8} {'wall [s]':>8}"
@@ -89,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         tau1,
         scenario.start,
         scenario.goal,
-        title=f"TravNav-v0, paper scenario, tf = {args.tf:g} s",
+        title=f"TravNav-v1, paper scenario, tf = {args.tf:g} s",
         figsize=(7.2, 6.2),
     )
     for record in records:

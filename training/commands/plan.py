@@ -16,8 +16,11 @@ import argparse
 import json
 from pathlib import Path
 
-from trav_env.maps import atomic_write
-from trav_env.scenarios import PAPER, paper_scenario, random_scenario
+from baselines.plotting import plot_figures
+from baselines.scvx import SCvxConfig, SCvxPlanner
+from trav_env.fileio import atomic_write
+from trav_env.paper import PAPER
+from trav_env.scenarios import paper_scenario, random_scenario
 from trav_env.spline import BSplineSurface
 
 
@@ -38,11 +41,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--tf",
         type=float,
         nargs="+",
-        default=list(PAPER["final_times"]),
+        default=list(PAPER.final_times),
         help="final times in seconds (default 8 9 10 11)",
     )
     parser.add_argument(
-        "--num-intervals", type=int, default=PAPER["num_intervals"], help="N (default 40)"
+        "--num-intervals", type=int, default=PAPER.num_intervals, help="N (default 40)"
     )
     parser.add_argument(
         "--init",
@@ -80,7 +83,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from baselines.scvx import SCvxConfig, SCvxPlanner
 
     if any(tf <= 0 for tf in args.tf):
         raise ValueError(f"--tf values must be positive seconds, got {args.tf}")
@@ -151,8 +153,6 @@ def run(args: argparse.Namespace) -> int:
             }
         )
     if args.plot is not None:
-        from baselines.plotting import plot_figures
-
         paths = plot_figures(
             results,
             scenario.map,

@@ -7,7 +7,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-#: command name -> module in :mod:`trav_env.commands`
+#: command name -> module in :mod:`training.commands`
 COMMANDS: dict[str, str] = {
     "demo": "demo",
     "map": "map",
@@ -15,7 +15,7 @@ COMMANDS: dict[str, str] = {
     "plan": "plan",
     "rollout": "rollout",
 }
-#: ``trav-env bench <target>`` -> module in :mod:`trav_env.commands`
+#: ``trav-env bench <target>`` -> module in :mod:`training.commands`
 BENCHMARKS: dict[str, str] = {
     "env": "bench_env",
     "spline": "bench_spline",
@@ -24,7 +24,7 @@ BENCHMARKS: dict[str, str] = {
 
 
 def _add(subparsers: argparse._SubParsersAction, name: str, module_name: str) -> None:
-    module = importlib.import_module(f"trav_env.commands.{module_name}")
+    module = importlib.import_module(f"training.commands.{module_name}")
     summary = (module.__doc__ or "").strip().splitlines()[0] if module.__doc__ else ""
     parser = subparsers.add_parser(
         name,

@@ -1,0 +1,581 @@
+"""The step of ``TravNav`` and ``TravTrack`` as one compiled call: physics, rewards,
+observation.
+
+Everything fixed during an episode is packed in one float64 *episode* array: the
+:data:`EPISODE` header (named fields, offsets of the arrays that follow) and those arrays
+(observation bounds, patch offsets, spline control points, map values, the reference
+plan). Everything that changes is a :data:`STATE` array. :func:`step` advances one
+episode by one control period and writes the observation and an :data:`INFO` array;
+:func:`step_batch` does it for many episodes (the native vector env). Both envs, single
+and batched, run these two functions: there is one copy of the physics
+(:func:`trav_env.physics.advance`), of the rewards and of the observation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from trav_env.compiled_terrain import PARAMETERS as TERRAIN_PARAMETERS
+from trav_env.compiled_terrain import bilinear_value_and_gradient_at
+from trav_env.layout import Layout
+from trav_env.physics import (
+    EVENT_GOAL,
+    EVENT_NTA,
+    EVENT_OUT_OF_BOUNDS,
+    PERIOD,
+    PHYSICS,
+    advance,
+)
+from trav_env.spline import surface_point
+
+__all__ = [
+    "EPISODE",
+    "GOAL_HEAD",
+    "INFO",
+    "REWARD_TERMS",
+    "STATE",
+    "TRACKING_HEAD",
+    "VECTOR_HEAD",
+    "action_to_control",
+    "observe",
+    "step",
+    "step_batch",
+]
+
+#: The reward terms, each a per-unit-weight contribution; the reward is the sum of each
+#: term times the config key of the same name (both envs; a term an env does not use
+#: has weight 0 there). Times ``dt`` are the period's (shorter if it ends at an event).
+REWARD_TERMS = (
+    "control_cost",  # -(u1^2 + u2^2) dt: applied controls (u1 the period's mean speed)
+    "traversability_cost",  # -T(x_k) dt: the true terrain at the period's start node
+    "speed_excess_cost",  # -integral of max(u1 - limit(T(x(t))), 0) dt, m (penalize mode)
+    "progress_reward",  # d_k - d_{k+1}: decrease of the distance to the goal, m
+    "success_reward",  # 1 on reaching the goal
+    "nta_penalty",  # -1 on entering the NTA
+    "out_of_bounds_penalty",  # -1 on leaving the bounds
+    "timeout_penalty",  # -1 at the time limit without success
+    "tracking_cost",  # TravTrack: -min(|p - p_ref|, tracking_clip)^2 dt
+    "heading_cost",  # TravTrack: -wrap(theta_ref - theta)^2 dt
+    "early_end_penalty",  # TravTrack: -(time left) x the largest tracking cost rate, on NTA
+    # or out of bounds: ending early never pays
+)
+
+#: The per-episode header; array fields hold the offset of an array in the episode.
+EPISODE = Layout(
+    "episode",
+    [
+        ("physics", PHYSICS.size),
+        ("terrain", TERRAIN_PARAMETERS),
+        ("terrain_x", 1),  # offset of a raster terrain's x axis (the values are apart)
+        ("terrain_nx", 1),
+        ("terrain_y", 1),
+        ("terrain_ny", 1),
+        ("dt", 1),  # control period, s
+        ("period_budget", 1),  # periods before truncation
+        ("omega_max", 1),
+        ("steering_bias", 1),  # added to the commanded turn rate, rad/s (a perturbation)
+        ("weights", len(REWARD_TERMS)),
+        ("tracking_clip", 1),  # m
+        ("worst_tracking_rate", 1),  # largest tracking cost per second (early_end_penalty)
+        ("goal_mode", 1),  # 1: goal-free head (HER)
+        ("obs_size", 1),
+        ("obs_low", 1),  # offset of (obs_size,) lower bounds
+        ("obs_high", 1),  # offset of (obs_size,) upper bounds
+        ("patch_count", 1),
+        ("patch", 1),  # offset of (patch_count, 2) body-frame offsets (ahead, left), m
+        ("coarse_count", 1),
+        ("coarse", 1),  # offset of (coarse_count, 2) offsets of the coarse patch
+        ("coef", 1),  # offset of the spline's control points
+        ("coef_nx", 1),
+        ("coef_ny", 1),
+        ("spline_x0", 1),
+        ("spline_y0", 1),
+        ("spline_inv_h", 1),
+        ("map", 1),  # offset of the map values (nx, ny)
+        ("pooled", 1),  # offset of the max-pooled map (coarse patch), same shape
+        ("map_nx", 1),
+        ("map_ny", 1),
+        ("map_x0", 1),
+        ("map_y0", 1),
+        ("map_inv_h", 1),
+        ("reference_nodes", 1),  # 0: no reference (TravNav)
+        ("reference", 1),  # offset of the reference: t (n,), X (n, 3), U (n, 2)
+        ("preview_count", 1),
+        ("preview", 1),  # offset of (preview_count,) preview times ahead, s
+    ],
+)
+
+#: What changes during an episode.
+STATE = Layout(
+    "state",
+    [
+        ("x", 1),
+        ("y", 1),
+        ("theta", 1),  # unwrapped, rad
+        ("time", 1),  # s
+        ("periods", 1),  # control periods taken
+        ("distance", 1),  # to the goal, m
+        ("traversability", 1),  # true T at the robot
+        ("speed_limit", 1),  # eq. (9) at the robot, m/s
+        ("spline_value", 1),  # S at the robot
+        ("done", 1),  # 1 once terminated or truncated
+    ],
+)
+
+#: What :func:`step` reports (after the state, in its ``work`` array); the env's ``info``
+#: dict is built from it.
+INFO = Layout(
+    "info",
+    [
+        ("period", PERIOD.size),  # trav_env.physics.PERIOD fields
+        ("speed_command", 1),  # u1 commanded, m/s
+        ("speed", 1),  # mean applied speed over the period, m/s
+        ("turn_rate", 1),  # u2, rad/s
+        ("rewards", len(REWARD_TERMS)),  # weighted terms
+        ("reward", 1),
+        ("terminated", 1),
+        ("truncated", 1),
+        ("distance_to_goal", 1),
+        ("previous_x", 1),
+        ("previous_y", 1),
+        ("cost_control", 1),  # u1^2 + u2^2: the paper's control term
+        ("cost_traversability", 1),  # T at the node: the paper's map term, on the terrain
+        ("spline_traversability", 1),  # S at the node: the paper's map term, on the spline
+        ("tracking_error", 1),  # TravTrack, m
+        ("heading_error", 1),  # TravTrack, rad
+    ],
+)
+
+#: Observation entries before the patch, ``obs_mode="vector"``.
+VECTOR_HEAD = Layout(
+    "vector_head",
+    [
+        ("goal_ahead", 1),  # goal in the body frame, m
+        ("goal_left", 1),
+        ("goal_bearing_sin", 1),  # of the bearing to the goal
+        ("goal_bearing_cos", 1),
+        ("speed_limit", 1),  # eq. (9) on the true terrain at the robot, m/s
+        ("spline_value", 1),  # S at the robot
+        ("spline_dx", 1),  # dS/dx, 1/m
+        ("spline_dy", 1),
+        ("time_left", 1),  # s
+    ],
+)
+#: Observation entries before the patch, ``obs_mode="goal"`` (the goal is apart, for HER).
+GOAL_HEAD = Layout(
+    "goal_head",
+    [
+        ("heading_sin", 1),
+        ("heading_cos", 1),
+        ("speed_limit", 1),
+        ("spline_value", 1),
+        ("spline_dx", 1),
+        ("spline_dy", 1),
+        ("time_left", 1),
+    ],
+)
+#: TravTrack's entries after the patches: the reference now, then previewed states.
+TRACKING_HEAD = Layout(
+    "tracking_head",
+    [
+        ("reference_ahead", 1),  # reference position now, body frame, m
+        ("reference_left", 1),
+        ("heading_error", 1),  # wrap(theta_ref - theta), rad
+        ("reference_speed", 1),  # u1_ref now, m/s
+        ("reference_turn_rate", 1),  # u2_ref now, rad/s
+    ],
+)
+#: Entries per previewed reference state: ahead, left (m), heading difference (rad).
+PREVIEW_WIDTH = 3
+
+_E = EPISODE.at
+_STATE_SIZE = STATE.size
+_PH = PHYSICS.at
+_PO = PERIOD.at
+_PERIOD_SIZE = PERIOD.size
+_S = STATE.at
+_I = INFO.at
+_V = VECTOR_HEAD.at
+_G = GOAL_HEAD.at
+_T = TRACKING_HEAD.at
+_R = {name: i for i, name in enumerate(REWARD_TERMS)}
+_R_CONTROL, _R_TRAVERSABILITY = _R["control_cost"], _R["traversability_cost"]
+_R_EXCESS = _R["speed_excess_cost"]
+_R_PROGRESS, _R_SUCCESS, _R_NTA = _R["progress_reward"], _R["success_reward"], _R["nta_penalty"]
+_R_OOB, _R_TIMEOUT = _R["out_of_bounds_penalty"], _R["timeout_penalty"]
+_R_TRACKING, _R_HEADING = _R["tracking_cost"], _R["heading_cost"]
+_R_EARLY = _R["early_end_penalty"]
+_NUM_TERMS = len(REWARD_TERMS)
+
+
+@numba.njit(cache=True)
+def action_to_control(
+    a_speed: float, a_turn: float, max_speed: float, omega_max: float
+) -> tuple[float, float]:
+    """``(u1, u2)`` (m/s, rad/s) of an action in ``[-1, 1]^2`` (clipped into it)."""
+    a_speed = min(max(a_speed, -1.0), 1.0)
+    a_turn = min(max(a_turn, -1.0), 1.0)
+    return 0.5 * (a_speed + 1.0) * max_speed, a_turn * omega_max
+
+
+@numba.njit(cache=True)
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@numba.njit(cache=True)
+def _reference_at(
+    episode: NDArray[np.float64], time: float
+) -> tuple[float, float, float, float, float]:
+    """The reference at ``time`` s: states linear between nodes, controls first-order hold,
+    held outside ``[t_0, t_N]`` (as :meth:`trav_env.plans.PlanResult.at`)."""
+    n = int(episode[_E.reference_nodes])
+    o = int(episode[_E.reference])
+    t = episode[o : o + n]
+    X = episode[o + n : o + 4 * n].reshape((n, 3))
+    U = episode[o + 4 * n : o + 6 * n].reshape((n, 2))
+    if time <= t[0]:
+        return X[0, 0], X[0, 1], X[0, 2], U[0, 0], U[0, 1]
+    if time >= t[n - 1]:
+        return X[n - 1, 0], X[n - 1, 1], X[n - 1, 2], U[n - 1, 0], U[n - 1, 1]
+    k = min(max(np.searchsorted(t, time, side="right") - 1, 0), n - 2)
+    s = (time - t[k]) / (t[k + 1] - t[k])
+    return (
+        X[k, 0] + s * (X[k + 1, 0] - X[k, 0]),
+        X[k, 1] + s * (X[k + 1, 1] - X[k, 1]),
+        X[k, 2] + s * (X[k + 1, 2] - X[k, 2]),
+        U[k, 0] + s * (U[k + 1, 0] - U[k, 0]),
+        U[k, 1] + s * (U[k + 1, 1] - U[k, 1]),
+    )
+
+
+@numba.njit(cache=True)
+def _sample_patch(
+    episode: NDArray[np.float64],
+    grid_at: int,
+    offsets_at: int,
+    count: int,
+    x: float,
+    y: float,
+    c: float,
+    s: float,
+    out: NDArray[np.float32],
+    start: int,
+) -> None:
+    """Bilinear samples of a map-shaped grid on the rotated patch; outside the map: 1."""
+    nx, ny = int(episode[_E.map_nx]), int(episode[_E.map_ny])
+    x0, y0, inv_h = episode[_E.map_x0], episode[_E.map_y0], episode[_E.map_inv_h]
+    x1, y1 = x0 + (nx - 1) / inv_h, y0 + (ny - 1) / inv_h
+    values = episode[grid_at : grid_at + nx * ny].reshape((nx, ny))
+    offsets = episode[offsets_at : offsets_at + 2 * count].reshape((count, 2))
+    for k in range(count):
+        px = x + c * offsets[k, 0] - s * offsets[k, 1]
+        py = y + s * offsets[k, 0] + c * offsets[k, 1]
+        if x0 <= px <= x1 and y0 <= py <= y1:
+            out[start + k] = bilinear_value_and_gradient_at(values, x0, y0, inv_h, px, py)[0]
+        else:
+            out[start + k] = 1.0
+
+
+@numba.njit(cache=True)
+def observe(
+    episode: NDArray[np.float64], state: NDArray[np.float64], out: NDArray[np.float32]
+) -> tuple[float, float]:
+    """Write the observation of ``state`` into ``out`` (clipped into its bounds); return the
+    tracking error (m) and heading error (rad) to the reference (0 without one).
+
+    Also stores ``S`` at the robot in ``state``."""
+    x, y, theta = state[_S.x], state[_S.y], state[_S.theta]
+    c, s = np.cos(theta), np.sin(theta)
+    at, nx, ny = int(episode[_E.coef]), int(episode[_E.coef_nx]), int(episode[_E.coef_ny])
+    value, d_x, d_y, _, _, _ = surface_point(
+        episode[at : at + nx * ny].reshape((nx, ny)),
+        episode[_E.spline_x0],
+        episode[_E.spline_y0],
+        episode[_E.spline_inv_h],
+        x,
+        y,
+    )
+    state[_S.spline_value] = value
+    time_left = max(episode[_E.period_budget] * episode[_E.dt] - state[_S.time], 0.0)
+    if episode[_E.goal_mode] != 0.0:
+        out[_G.heading_sin], out[_G.heading_cos] = s, c
+        out[_G.speed_limit], out[_G.spline_value] = state[_S.speed_limit], value
+        out[_G.spline_dx], out[_G.spline_dy], out[_G.time_left] = d_x, d_y, time_left
+        head = _G.size
+    else:
+        p = _PH
+        dx = episode[_E.physics + p.goal_x] - x
+        dy = episode[_E.physics + p.goal_y] - y
+        ahead, left = c * dx + s * dy, -s * dx + c * dy
+        dist = np.hypot(ahead, left)
+        out[_V.goal_ahead], out[_V.goal_left] = ahead, left
+        out[_V.goal_bearing_sin] = left / dist if dist > 0.0 else 0.0
+        out[_V.goal_bearing_cos] = ahead / dist if dist > 0.0 else 1.0
+        out[_V.speed_limit], out[_V.spline_value] = state[_S.speed_limit], value
+        out[_V.spline_dx], out[_V.spline_dy], out[_V.time_left] = d_x, d_y, time_left
+        head = _V.size
+    patch = int(episode[_E.patch_count])
+    _sample_patch(
+        episode, int(episode[_E.map]), int(episode[_E.patch]), patch, x, y, c, s, out, head
+    )
+    coarse = int(episode[_E.coarse_count])
+    if coarse > 0:
+        _sample_patch(
+            episode,
+            int(episode[_E.pooled]),
+            int(episode[_E.coarse]),
+            coarse,
+            x,
+            y,
+            c,
+            s,
+            out,
+            head + patch,
+        )
+    tracking_error = heading_error = 0.0
+    if episode[_E.reference_nodes] > 0:
+        o = head + patch + coarse
+        time = state[_S.time]
+        rx, ry, rth, ru1, ru2 = _reference_at(episode, time)
+        dx, dy = rx - x, ry - y
+        heading_error = _wrap(rth - theta)
+        tracking_error = np.hypot(dx, dy)
+        out[o + _T.reference_ahead] = c * dx + s * dy
+        out[o + _T.reference_left] = -s * dx + c * dy
+        out[o + _T.heading_error] = heading_error
+        out[o + _T.reference_speed], out[o + _T.reference_turn_rate] = ru1, ru2
+        o += _T.size
+        count = int(episode[_E.preview_count])
+        times = episode[int(episode[_E.preview]) : int(episode[_E.preview]) + count]
+        for k in range(count):
+            px, py, pth, _, _ = _reference_at(episode, time + times[k])
+            dx, dy = px - x, py - y
+            out[o + PREVIEW_WIDTH * k] = c * dx + s * dy
+            out[o + PREVIEW_WIDTH * k + 1] = -s * dx + c * dy
+            out[o + PREVIEW_WIDTH * k + 2] = _wrap(pth - theta)
+    n = int(episode[_E.obs_size])
+    low_at, high_at = int(episode[_E.obs_low]), int(episode[_E.obs_high])
+    for k in range(n):
+        out[k] = min(max(out[k], episode[low_at + k]), episode[high_at + k])
+    return tracking_error, heading_error
+
+
+@numba.njit(cache=True)
+def step(
+    episode: NDArray[np.float64],
+    terrain: NDArray[np.float64],
+    work: NDArray[np.float64],
+    obs: NDArray[np.float32],
+    a_speed: float,
+    a_turn: float,
+) -> None:
+    """One control period of an episode: the action ``(a_speed, a_turn)`` in ``[-1, 1]^2``
+    (finite), the physics of :func:`trav_env.physics.advance`, the reward terms of
+    :data:`REWARD_TERMS`, the observation.
+
+    Args:
+        episode: the episode array (:func:`pack_episode`).
+        terrain: a raster terrain's values (its axes are in ``episode``); ``(1, 1)`` for
+            a Perlin terrain.
+        work: the :data:`STATE` fields, then the :data:`INFO` fields; both are written.
+        obs: the observation, written.
+    """
+    state = work[:_STATE_SIZE]
+    info = work[_STATE_SIZE:]
+    ph = _E.physics
+    p = _PH
+    omega_max = episode[_E.omega_max]
+    speed_command, turn_rate = action_to_control(
+        a_speed, a_turn, episode[ph + p.max_speed], omega_max
+    )
+    turn_rate = min(max(turn_rate + episode[_E.steering_bias], -omega_max), omega_max)
+    x0, y0 = state[_S.x], state[_S.y]
+    period = info[_I.period : _I.period + _PERIOD_SIZE]
+    tx, ty = int(episode[_E.terrain_x]), int(episode[_E.terrain_y])
+    advance(
+        episode[_E.terrain : _E.terrain + TERRAIN_PARAMETERS],
+        terrain,
+        episode[tx : tx + int(episode[_E.terrain_nx])],
+        episode[ty : ty + int(episode[_E.terrain_ny])],
+        episode[ph : ph + _PH.size],
+        x0,
+        y0,
+        state[_S.theta],
+        speed_command,
+        turn_rate,
+        episode[_E.dt],
+        period,
+        np.empty((0, 5)),
+    )
+    o = _PO
+    duration = period[o.duration]
+    event = int(period[o.event])
+    spline_node = state[_S.spline_value]
+    state[_S.x], state[_S.y], state[_S.theta] = period[o.x], period[o.y], period[o.theta]
+    state[_S.time] += duration
+    state[_S.periods] += 1.0
+    state[_S.traversability] = period[o.traversability]
+    state[_S.speed_limit] = period[o.speed_limit]
+    distance_before = state[_S.distance]
+    distance = np.hypot(episode[ph + p.goal_x] - state[_S.x], episode[ph + p.goal_y] - state[_S.y])
+    state[_S.distance] = distance
+    terminated = event != 0
+    truncated = (not terminated) and state[_S.periods] >= episode[_E.period_budget] - 1e-9
+    state[_S.done] = 1.0 if (terminated or truncated) else 0.0
+    tracking_error, heading_error = observe(episode, state, obs)
+
+    speed = period[o.distance] / duration if duration > 0.0 else 0.0
+    cost_control = speed * speed + turn_rate * turn_rate
+    terms = info[_I.rewards : _I.rewards + _NUM_TERMS]
+    terms[_R_CONTROL] = -cost_control * duration
+    terms[_R_TRAVERSABILITY] = -period[o.start_traversability] * duration
+    terms[_R_EXCESS] = -period[o.speed_excess] if episode[ph + p.clip] == 0.0 else 0.0
+    terms[_R_PROGRESS] = distance_before - distance
+    terms[_R_SUCCESS] = 1.0 if event == EVENT_GOAL else 0.0
+    terms[_R_NTA] = -1.0 if event == EVENT_NTA else 0.0
+    terms[_R_OOB] = -1.0 if event == EVENT_OUT_OF_BOUNDS else 0.0
+    terms[_R_TIMEOUT] = -1.0 if truncated else 0.0
+    clip = episode[_E.tracking_clip]
+    terms[_R_TRACKING] = -(min(tracking_error, clip) ** 2) * duration
+    terms[_R_HEADING] = -(heading_error**2) * duration
+    failed = event in (EVENT_NTA, EVENT_OUT_OF_BOUNDS)
+    time_left = max(episode[_E.period_budget] * episode[_E.dt] - state[_S.time], 0.0)
+    terms[_R_EARLY] = -time_left * episode[_E.worst_tracking_rate] if failed else 0.0
+    reward = 0.0
+    for k in range(_NUM_TERMS):
+        terms[k] *= episode[_E.weights + k]
+        reward += terms[k]
+    info[_I.speed_command] = speed_command
+    info[_I.speed] = speed
+    info[_I.turn_rate] = turn_rate
+    info[_I.reward] = reward
+    info[_I.terminated] = 1.0 if terminated else 0.0
+    info[_I.truncated] = 1.0 if truncated else 0.0
+    info[_I.distance_to_goal] = distance
+    info[_I.previous_x], info[_I.previous_y] = x0, y0
+    info[_I.cost_control] = cost_control
+    info[_I.cost_traversability] = period[o.start_traversability]
+    info[_I.spline_traversability] = spline_node
+    info[_I.tracking_error] = tracking_error
+    info[_I.heading_error] = heading_error
+
+
+@numba.njit(cache=True, parallel=True)
+def step_batch(
+    episodes: NDArray[np.float64],
+    terrains: NDArray[np.float64],
+    works: NDArray[np.float64],
+    obs: NDArray[np.float32],
+    actions: NDArray[np.float32],
+    active: NDArray[np.bool_],
+) -> None:
+    """:func:`step` for every row ``i`` with ``active[i]`` (rows: sub-envs; ``terrains`` is
+    ``(M, nx, ny)``), in parallel over numba's threads."""
+    for i in numba.prange(episodes.shape[0]):
+        if active[i]:
+            step(
+                episodes[i],
+                terrains[i],
+                works[i],
+                obs[i],
+                np.float64(actions[i, 0]),
+                np.float64(actions[i, 1]),
+            )
+
+
+def pack_episode(
+    *,
+    physics: NDArray[np.float64],
+    terrain_params: NDArray[np.float64],
+    terrain_x: NDArray[np.float64],
+    terrain_y: NDArray[np.float64],
+    dt: float,
+    period_budget: int,
+    omega_max: float,
+    steering_bias: float,
+    weights: NDArray[np.float64],
+    tracking_clip: float,
+    worst_tracking_rate: float,
+    goal_mode: bool,
+    obs_low: NDArray[np.float32],
+    obs_high: NDArray[np.float32],
+    patch_offsets: NDArray[np.float64],
+    coarse_offsets: NDArray[np.float64],
+    coefficients: NDArray[np.float64],
+    spline_origin: tuple[float, float],
+    spline_h: float,
+    map_values: NDArray[np.float64],
+    map_origin: tuple[float, float],
+    map_h: float,
+    pooled: NDArray[np.float64] | None,
+    reference: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None,
+    preview_times: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """The episode array of :func:`step`: the :data:`EPISODE` header and its arrays.
+
+    Shapes: ``physics (PHYSICS.size,)``, ``terrain_params (TERRAIN_PARAMETERS,)`` and a
+    raster terrain's axes ``terrain_x (nx,)``, ``terrain_y (ny,)`` (Perlin: ``(1,)`` each),
+    ``weights (len(REWARD_TERMS),)``, ``obs_low``/``obs_high (n,)``, ``patch_offsets
+    (P, 2)`` and ``coarse_offsets (C, 2)`` body-frame (ahead, left) metres, the spline's
+    ``coefficients (nx + 2, ny + 2)``, ``map_values (nx, ny)`` and ``pooled`` (its
+    max-pooled twin, or ``None`` without a coarse patch), the reference ``(t (n,), X (n, 3),
+    U (n, 2))`` or ``None``, ``preview_times (K,)`` seconds ahead.
+    """
+    arrays: list[tuple[str, NDArray[np.float64]]] = [
+        ("terrain_x", np.asarray(terrain_x, dtype=float)),
+        ("terrain_y", np.asarray(terrain_y, dtype=float)),
+        ("obs_low", np.asarray(obs_low, dtype=float)),
+        ("obs_high", np.asarray(obs_high, dtype=float)),
+        ("patch", np.asarray(patch_offsets, dtype=float).ravel()),
+        ("coarse", np.asarray(coarse_offsets, dtype=float).ravel()),
+        ("coef", np.asarray(coefficients, dtype=float).ravel()),
+        ("map", np.asarray(map_values, dtype=float).ravel()),
+        ("pooled", np.zeros(0) if pooled is None else np.asarray(pooled, dtype=float).ravel()),
+        (
+            "reference",
+            np.zeros(0)
+            if reference is None
+            else np.concatenate([np.asarray(a, dtype=float).ravel() for a in reference]),
+        ),
+        ("preview", np.asarray(preview_times, dtype=float)),
+    ]
+    offsets, at = {}, EPISODE.size
+    for name, array in arrays:
+        offsets[name] = at
+        at += array.size
+    header = EPISODE.pack(
+        physics=physics,
+        terrain=terrain_params,
+        terrain_nx=len(terrain_x),
+        terrain_ny=len(terrain_y),
+        dt=dt,
+        period_budget=period_budget,
+        omega_max=omega_max,
+        steering_bias=steering_bias,
+        weights=weights,
+        tracking_clip=tracking_clip,
+        worst_tracking_rate=worst_tracking_rate,
+        goal_mode=float(goal_mode),
+        obs_size=len(obs_low),
+        patch_count=len(patch_offsets),
+        coarse_count=len(coarse_offsets),
+        coef_nx=coefficients.shape[0],
+        coef_ny=coefficients.shape[1],
+        spline_x0=spline_origin[0],
+        spline_y0=spline_origin[1],
+        spline_inv_h=1.0 / spline_h,
+        map_nx=map_values.shape[0],
+        map_ny=map_values.shape[1],
+        map_x0=map_origin[0],
+        map_y0=map_origin[1],
+        map_inv_h=1.0 / map_h,
+        reference_nodes=0 if reference is None else len(reference[0]),
+        preview_count=len(preview_times),
+        **offsets,
+    )
+    return np.concatenate([header, *(array for _, array in arrays)])

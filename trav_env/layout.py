@@ -1,0 +1,74 @@
+"""Named layouts of packed float arrays, declared once for the packer and the kernel.
+
+A :class:`Layout` names the fields of a flat array (a field may hold several entries).
+Its :attr:`~Layout.at` is a namedtuple of the fields' offsets, which numba code reads as
+compile-time constants (``settings[PHYSICS.at.tau1]``); Python code packs and reads the
+same array through :meth:`~Layout.pack` and :meth:`~Layout.slice`.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["Layout"]
+
+
+class Layout:
+    """The fields of a packed array: ``Layout("physics", [("max_speed", 1), ...])``.
+
+    Args:
+        name: a label (and the namedtuple's type name).
+        fields: ``(name, size)`` in order; a size is a positive number of entries.
+
+    Attributes:
+        at: namedtuple of each field's offset (and ``size``, the total), for numba code.
+        sizes: field name -> number of entries.
+    """
+
+    def __init__(self, name: str, fields: Sequence[tuple[str, int]]) -> None:
+        names = [field for field, _ in fields]
+        if len(set(names)) != len(names) or "size" in names:
+            raise ValueError(f"layout {name!r}: field names must be unique and not 'size'")
+        offsets, offset = [], 0
+        for field, size in fields:
+            if int(size) < 1:
+                raise ValueError(f"layout {name!r}: field {field!r} has size {size}")
+            offsets.append(offset)
+            offset += int(size)
+        self.name = name
+        self.names: tuple[str, ...] = tuple(names)
+        self.sizes: dict[str, int] = {field: int(size) for field, size in fields}
+        self.at = namedtuple(name, [*names, "size"])(*offsets, offset)
+
+    @property
+    def size(self) -> int:
+        """Entries in all."""
+        return int(self.at.size)
+
+    def slice(self, field: str) -> slice:
+        """The entries of ``field``."""
+        start = getattr(self.at, field)
+        return slice(start, start + self.sizes[field])
+
+    def pack(self, **values: ArrayLike) -> NDArray[np.float64]:
+        """A new float64 array with every field set from ``values`` (all fields required)."""
+        missing = sorted(set(self.names) - set(values))
+        unknown = sorted(set(values) - set(self.names))
+        if missing or unknown:
+            raise ValueError(f"layout {self.name!r}: missing {missing}, unknown {unknown}")
+        out = np.empty(self.size)
+        for field, value in values.items():
+            out[self.slice(field)] = np.ravel(np.asarray(value, dtype=float))
+        return out
+
+    def read(self, array: NDArray[Any]) -> dict[str, Any]:
+        """The fields of ``array`` by name: floats for single entries, else arrays."""
+        return {
+            field: (float(array[self.slice(field)][0]) if size == 1 else array[self.slice(field)])
+            for field, size in self.sizes.items()
+        }

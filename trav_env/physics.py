@@ -1,0 +1,356 @@
+"""One control period of the robot on the true terrain: the speed limit (9) along the whole
+path, and every event inside it.
+
+The car of Example 1 holds the command ``(u1, u2)`` for the period. Its heading turns at
+``u2`` exactly; its speed is ``v(t) = min(u1, limit(T(x(t))))`` (``clip``: the speed
+limit of eq. (9) on the true terrain, continuously) or ``u1`` (``penalize``: the excess
+over the limit is integrated instead). :func:`advance` integrates this on *pieces*:
+
+* on each piece the speed is linear in time between its values at the piece's ends, and
+  the position is the exact Dubins arc at the piece's mean speed (the distance travelled
+  is exact for the linear speed; the arc differs from the linear-speed path by at most
+  ``|dv| |u2| tau^2 / 12``, below 1e-6 m);
+* the end speed comes from a predictor (the speed's slope along the heading, from the
+  terrain's gradient) and a trapezoidal corrector; its deviation from the start's linear
+  extrapolation estimates the piece's interpolation error (``|v''| ds^2 / 8``), which
+  step-size control keeps below ``speed_tolerance`` m/s, halving a piece until it holds
+  (down to ``event_tolerance * 10`` m); a piece is never longer than
+  ``integration_step`` metres. Where the limit does not bind the speed is exactly ``u1``.
+
+Events are certified, not sampled. The event function
+``G(p) = max((T(p) - tau1) / L, goal_tolerance - |p - goal|, outside(p))`` (``L`` the
+terrain's Lipschitz constant, ``outside`` the signed distance beyond the bounds) is
+1-Lipschitz in position, so along a piece of length ``ds`` with ends ``G_a, G_b <= 0`` it
+stays below ``(G_a + G_b + ds) / 2``; where that bound is positive the piece is bisected,
+earliest half first, down to ``event_tolerance`` metres. Hence an NTA entry, a bounds exit
+or a goal pass (``|p - goal| <= goal_tolerance``) inside a period is found, and the state
+reported is the state at the event to within ``event_tolerance`` metres of path; only an
+excursion shorter than ``event_tolerance`` (an NTA peak below ``tau1 + L *
+event_tolerance / 2``) can go unseen. Simultaneous events rank bounds, NTA, goal.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from trav_env.compiled_terrain import LIPSCHITZ, terrain_value_and_gradient
+from trav_env.dynamics import dubins_arc, dubins_exact_step
+from trav_env.layout import Layout
+
+__all__ = [
+    "EVENTS",
+    "EVENT_GOAL",
+    "EVENT_NONE",
+    "EVENT_NTA",
+    "EVENT_OUT_OF_BOUNDS",
+    "PERIOD",
+    "PHYSICS",
+    "TRACE_COLUMNS",
+    "advance",
+    "speed_limit",
+]
+
+EVENT_NONE, EVENT_OUT_OF_BOUNDS, EVENT_NTA, EVENT_GOAL = 0, 1, 2, 3
+#: event code -> name
+EVENTS = ("none", "out_of_bounds", "nta", "goal")
+
+#: What :func:`advance` reads: the robot, the scheme and the task.
+PHYSICS = Layout(
+    "physics",
+    [
+        ("max_speed", 1),  # m/s
+        ("speed_gain", 1),  # K of eq. (9)
+        ("tau0", 1),
+        ("tau1", 1),
+        ("clip", 1),  # 1: v = min(u1, limit); 0: v = u1 (penalize)
+        ("node_limit", 1),  # 1: the limit at the period's start, held (the paper's nodes)
+        ("integration_step", 1),  # longest piece, m
+        ("speed_tolerance", 1),  # step-size control of the speed's interpolation, m/s
+        ("event_tolerance", 1),  # event localisation, m of path
+        ("goal_x", 1),
+        ("goal_y", 1),
+        ("goal_tolerance", 1),  # m
+        ("x_min", 1),
+        ("x_max", 1),
+        ("y_min", 1),
+        ("y_max", 1),
+    ],
+)
+
+#: What :func:`advance` writes: the state after the period (or at its event) and the
+#: period's figures.
+PERIOD = Layout(
+    "period",
+    [
+        ("x", 1),
+        ("y", 1),
+        ("theta", 1),
+        ("duration", 1),  # s: the period, or the time of its event
+        ("event", 1),  # EVENT_*
+        ("start_traversability", 1),  # T at the period's start (the node)
+        ("traversability", 1),  # T at the end
+        ("speed_limit", 1),  # eq. (9) at the end, m/s
+        ("max_traversability", 1),  # over the pieces' ends
+        ("speed_excess", 1),  # integral of max(u1 - limit, 0) dt, m (penalize)
+        ("max_speed_excess", 1),  # largest u1 - limit at the pieces' ends, m/s
+        ("clipped_time", 1),  # time the limit held the speed below u1, s (clip)
+        ("clipped_distance", 1),  # integral of (u1 - v) dt, m (clip)
+        ("max_clip", 1),  # largest u1 - v, m/s
+        ("distance", 1),  # m
+        ("pieces", 1),
+        ("evaluations", 1),  # terrain evaluations
+    ],
+)
+
+_P = PHYSICS.at  # the offsets, as numba constants
+_O = PERIOD.at
+
+#: Columns of a trace row: time in the period (s), x, y (m), theta (rad), speed (m/s).
+TRACE_COLUMNS = ("t", "x", "y", "theta", "speed")
+_STACK = 96
+
+
+@numba.njit(cache=True)
+def speed_limit(traversability: float, max_speed: float, gain: float, tau0: float) -> float:
+    """Eq. (9): ``max_speed / (1 + K max(T - tau0, 0))``, m/s."""
+    return max_speed / (1.0 + gain * max(traversability - tau0, 0.0))
+
+
+@numba.njit(cache=True)
+def _limit_and_slope(t: float, max_speed: float, gain: float, tau0: float) -> tuple[float, float]:
+    """Eq. (9) and its derivative in ``T`` (0 below ``tau0``)."""
+    if t <= tau0:
+        return max_speed, 0.0
+    q = 1.0 + gain * (t - tau0)
+    return max_speed / q, -max_speed * gain / (q * q)
+
+
+@numba.njit(cache=True)
+def _event_value(
+    settings: NDArray[np.float64], lipschitz: float, x: float, y: float, t: float
+) -> tuple[float, int]:
+    """``(G, kind)`` of the module doc at a point with terrain value ``t``; ``kind`` is the
+    component that is largest among the positive ones (bounds, NTA, goal), else none."""
+    p = _P
+    outside = max(
+        settings[p.x_min] - x, x - settings[p.x_max], settings[p.y_min] - y, y - settings[p.y_max]
+    )
+    nta = (t - settings[p.tau1]) / lipschitz
+    goal = settings[p.goal_tolerance] - np.hypot(x - settings[p.goal_x], y - settings[p.goal_y])
+    value = max(outside, nta, goal)
+    kind = EVENT_NONE
+    if outside > 0.0:
+        kind = EVENT_OUT_OF_BOUNDS
+    elif nta > 0.0:
+        kind = EVENT_NTA
+    elif goal > 0.0:
+        kind = EVENT_GOAL
+    return value, kind
+
+
+@numba.njit(cache=True)
+def advance(
+    terrain_params: NDArray[np.float64],
+    terrain_values: NDArray[np.float64],
+    terrain_x: NDArray[np.float64],
+    terrain_y: NDArray[np.float64],
+    settings: NDArray[np.float64],
+    x: float,
+    y: float,
+    theta: float,
+    command_speed: float,
+    turn_rate: float,
+    duration: float,
+    out: NDArray[np.float64],
+    trace: NDArray[np.float64],
+) -> int:
+    """Drive one control period (module doc) from ``(x, y, theta)`` under the command
+    ``(command_speed >= 0, turn_rate)`` (m/s, rad/s) for ``duration`` seconds.
+
+    Args:
+        terrain_params, terrain_values, terrain_x, terrain_y: the fields of a
+            :class:`~trav_env.compiled_terrain.CompiledTerrain`.
+        settings: :data:`PHYSICS` fields.
+        out: :data:`PERIOD` fields, written.
+        trace: ``(rows, 5)`` rows of :data:`TRACE_COLUMNS` at the start and each piece's
+            end, written while there is room (``(0, 5)`` records nothing).
+
+    Returns:
+        The number of trace rows the period has (written or not).
+    """
+    p = _P
+    max_speed, gain, tau0 = settings[p.max_speed], settings[p.speed_gain], settings[p.tau0]
+    clip = settings[p.clip] != 0.0
+    node_limit = settings[p.node_limit] != 0.0
+    step_max = settings[p.integration_step]
+    tolerance = settings[p.speed_tolerance]
+    event_tolerance = settings[p.event_tolerance]
+    piece_min = 10.0 * event_tolerance
+    lipschitz = max(terrain_params[LIPSCHITZ], 1e-12)
+    v_cmd = max(command_speed, 0.0)
+
+    t_a, gx_a, gy_a = terrain_value_and_gradient(
+        terrain_params, terrain_values, terrain_x, terrain_y, x, y
+    )
+    evaluations = 1
+    start_t = t_a
+    lim_a, dlim_a = _limit_and_slope(t_a, max_speed, gain, tau0)
+    held = min(v_cmd, lim_a) if clip else v_cmd  # the speed of the node_limit mode
+    v_a = held if node_limit else (min(v_cmd, lim_a) if clip else v_cmd)
+    g_a, kind = _event_value(settings, lipschitz, x, y, t_a)
+
+    rows = trace.shape[0]
+    count = 0
+    if count < rows:
+        trace[count, 0], trace[count, 1], trace[count, 2] = 0.0, x, y
+        trace[count, 3], trace[count, 4] = theta, v_a
+    count += 1
+
+    now = 0.0
+    event = kind if g_a > 0.0 else EVENT_NONE
+    max_t = t_a
+    excess = clipped_time = clipped_distance = distance = 0.0
+    max_excess = v_cmd - lim_a
+    max_clip = v_cmd - v_a
+    pieces = 0
+    tau = duration if v_a <= 0.0 else min(duration, step_max / v_a)
+    while event == EVENT_NONE and now < duration - 1e-12:
+        tau = min(tau, duration - now)
+        if v_a > 0.0:
+            tau = min(tau, step_max / v_a)
+        limited = clip and not node_limit and lim_a < v_cmd
+        along_a = gx_a * np.cos(theta) + gy_a * np.sin(theta)  # dT/ds along the heading
+        slope_a = dlim_a * along_a if limited else 0.0
+        while True:
+            # the piece's arc per unit speed (the predictor and the corrector share it)
+            ax, ay, thc = dubins_arc(theta, turn_rate, tau)
+            # predictor: dv/dt = slope * v along the heading
+            s_pred = max(v_a * tau * (1.0 + 0.5 * slope_a * tau), 0.0)
+            xb, yb = x + (s_pred / tau) * ax, y + (s_pred / tau) * ay
+            t_b, gx_b, gy_b = terrain_value_and_gradient(
+                terrain_params, terrain_values, terrain_x, terrain_y, xb, yb
+            )
+            evaluations += 1
+            lim_b, _ = _limit_and_slope(t_b, max_speed, gain, tau0)
+            v_b = held if node_limit else (min(v_cmd, lim_b) if clip else v_cmd)
+            # corrector: the trapezoid, and the end values moved to its end point
+            v_mean = 0.5 * (v_a + v_b)
+            xc, yc = x + v_mean * ax, y + v_mean * ay
+            t_c = min(max(t_b + gx_b * (xc - xb) + gy_b * (yc - yb), 0.0), 1.0)
+            lim_c, dlim_c = _limit_and_slope(t_c, max_speed, gain, tau0)
+            v_c = held if node_limit else (min(v_cmd, lim_c) if clip else v_cmd)
+            # the interpolation error of the speed on the piece, from the end's deviation
+            # from the start's linear extrapolation (penalize: of min(u1, limit), whose
+            # excess is integrated)
+            if clip:
+                deviation = abs(v_c - v_a - slope_a * v_mean * tau)
+            else:
+                slope_lim = dlim_a * along_a
+                lo_a, lo_c = min(v_cmd, lim_a), min(v_cmd, lim_c)
+                slope_lo = slope_lim if lim_a < v_cmd else 0.0
+                deviation = abs(lo_c - lo_a - slope_lo * v_mean * tau)
+            error = 0.25 * deviation
+            if error <= tolerance or tau * max(v_a, v_c) <= piece_min:
+                break
+            tau *= 0.5
+        length = v_mean * tau
+        g_c, kind_c = _event_value(settings, lipschitz, xc, yc, t_c)
+        v_hi = max(v_a, v_c)
+        end = tau
+        if g_c > 0.0 or 0.5 * (g_a + g_c + v_hi * tau) > 0.0:
+            # certified search for the first time G > 0 in (0, tau], earliest half first;
+            # a row is a pending interval (s_a, G_a, s_b, G_b, kind at s_b)
+            stack = np.empty((_STACK, 5))
+            stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = (
+                0.0,
+                g_a,
+                tau,
+                g_c,
+                kind_c,
+            )
+            top = 1
+            found, found_kind = -1.0, EVENT_NONE
+            while top > 0:
+                top -= 1
+                sa, ga, sb, gb = stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3]
+                small = (sb - sa) * v_hi <= event_tolerance
+                if gb > 0.0 and small:
+                    found, found_kind = sb, int(stack[top, 4])
+                    break
+                if gb <= 0.0 and (small or 0.5 * (ga + gb + v_hi * (sb - sa)) <= 0.0):
+                    continue
+                if top + 2 > _STACK:
+                    break
+                sm = 0.5 * (sa + sb)
+                v_eff = v_a + 0.5 * (v_c - v_a) * sm / tau
+                xm, ym, _ = dubins_exact_step(x, y, theta, v_eff, turn_rate, sm)
+                t_m, _, _ = terrain_value_and_gradient(
+                    terrain_params, terrain_values, terrain_x, terrain_y, xm, ym
+                )
+                evaluations += 1
+                g_m, kind_m = _event_value(settings, lipschitz, xm, ym, t_m)
+                stack[top, 0], stack[top, 1], stack[top, 2] = sm, g_m, sb
+                stack[top, 3], stack[top, 4] = gb, stack[top, 4]
+                stack[top + 1, 0], stack[top + 1, 1], stack[top + 1, 2] = sa, ga, sm
+                stack[top + 1, 3], stack[top + 1, 4] = g_m, kind_m
+                top += 2
+            if found >= 0.0:
+                end = found
+                v_c = v_a + (v_c - v_a) * end / tau
+                v_mean = 0.5 * (v_a + v_c)
+                xc, yc, thc = dubins_exact_step(x, y, theta, v_mean, turn_rate, end)
+                t_c, gx_b, gy_b = terrain_value_and_gradient(
+                    terrain_params, terrain_values, terrain_x, terrain_y, xc, yc
+                )
+                evaluations += 1
+                lim_c, dlim_c = _limit_and_slope(t_c, max_speed, gain, tau0)
+                g_c, _ = _event_value(settings, lipschitz, xc, yc, t_c)
+                length = v_mean * end
+                event = found_kind
+        # the piece's integrals (trapezoid) and extremes
+        excess += 0.5 * (max(v_cmd - lim_a, 0.0) + max(v_cmd - lim_c, 0.0)) * end
+        clip_a, clip_c = v_cmd - v_a, v_cmd - v_c
+        clipped_distance += 0.5 * (clip_a + clip_c) * end
+        if clip_a > 1e-12 or clip_c > 1e-12:
+            clipped_time += end
+        max_clip = max(max_clip, clip_c)
+        max_excess = max(max_excess, v_cmd - lim_c)
+        max_t = max(max_t, t_c)
+        distance += length
+        pieces += 1
+        x, y, theta = xc, yc, thc
+        t_a, gx_a, gy_a, lim_a, dlim_a, v_a, g_a = t_c, gx_b, gy_b, lim_c, dlim_c, v_c, g_c
+        now += end
+        if count < rows:
+            trace[count, 0], trace[count, 1], trace[count, 2] = now, x, y
+            trace[count, 3], trace[count, 4] = theta, v_a
+        count += 1
+        if error > 0.0:
+            tau *= min(2.0, max(0.5, 0.9 * np.sqrt(tolerance / error)))
+        else:
+            tau *= 2.0
+    if event == EVENT_NONE:
+        # the final state's values, exactly (the corrector's are first-order moved)
+        t_a, _, _ = terrain_value_and_gradient(
+            terrain_params, terrain_values, terrain_x, terrain_y, x, y
+        )
+        evaluations += 1
+    o = _O
+    out[o.x], out[o.y], out[o.theta] = x, y, theta
+    out[o.duration] = now
+    out[o.event] = event
+    out[o.start_traversability] = start_t
+    out[o.traversability] = t_a
+    out[o.speed_limit] = speed_limit(t_a, max_speed, gain, tau0)
+    out[o.max_traversability] = max(max_t, t_a)
+    out[o.speed_excess] = excess
+    out[o.max_speed_excess] = max(max_excess, 0.0)
+    out[o.clipped_time] = clipped_time
+    out[o.clipped_distance] = clipped_distance
+    out[o.max_clip] = max(max_clip, 0.0)
+    out[o.distance] = distance
+    out[o.pieces] = pieces
+    out[o.evaluations] = evaluations
+    return count

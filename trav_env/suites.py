@@ -1,0 +1,53 @@
+"""Named, disjoint terrain-seed splits and the seeded scenario suites built on them.
+
+Policies are trained on ``train`` terrains, selected on ``val`` ones and scored on
+``test`` ones; the three seed ranges never overlap, so no scored terrain is ever trained
+on. A *suite* fixes each episode's scenario by its index alone: episode ``i`` of suite
+``s`` is the env's ``reset(seed=i)`` with ``terrain_seeds=s`` (its terrain seed drawn from
+the split by the reset's generator), the same for every agent, worker and backend.
+``paper`` is the paper's scenario at its four final times.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from trav_env.paper import PAPER
+
+__all__ = ["SPLITS", "SUITES", "split_seeds", "suite_episode"]
+
+#: Terrain seeds of each split.
+SPLITS: dict[str, range] = {
+    "train": range(0, 2**31),
+    "val": range(2**31, 2**31 + 2**24),
+    "test": range(2**32, 2**32 + 2**24),
+}
+#: Suites of the evaluation: the splits, and ``paper``.
+SUITES = (*SPLITS, "paper")
+
+
+def split_seeds(name: str) -> range:
+    """The terrain seeds of split ``name``; ValueError naming the valid ones otherwise."""
+    if name not in SPLITS:
+        raise ValueError(f"unknown seed split {name!r}; splits are {sorted(SPLITS)}")
+    return SPLITS[name]
+
+
+def suite_episode(suite: str, index: int) -> tuple[dict[str, Any], int]:
+    """``(env config overrides, reset seed)`` of episode ``index`` of ``suite``.
+
+    Raises:
+        ValueError: for an unknown suite or an index out of its range (``paper`` has
+            one episode per final time of the paper).
+    """
+    if isinstance(index, bool) or not isinstance(index, int) or index < 0:
+        raise ValueError(f"episode index must be a non-negative integer, got {index!r}")
+    if suite == "paper":
+        if index >= len(PAPER.final_times):
+            raise ValueError(
+                f"suite 'paper' has {len(PAPER.final_times)} episodes (tf = "
+                f"{', '.join(f'{t:g}' for t in PAPER.final_times)} s), got index {index}"
+            )
+        return {"scenario": "paper", "final_time": PAPER.final_times[index]}, 0
+    split_seeds(suite)
+    return {"scenario": "random", "terrain_seeds": suite}, index
