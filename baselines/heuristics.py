@@ -64,6 +64,11 @@ class RandomAgent(Agent):
         self.rng = np.random.default_rng(seed)
         self._space: gym.spaces.Box | None = None
 
+    def seed(self, seed: int | None) -> None:
+        """Restart the generator from ``seed`` (an evaluation seeds each episode by its
+        index, so an episode's actions do not depend on the episodes before it)."""
+        self.rng = np.random.default_rng(seed)
+
     def reset(self, env: gym.Env, info: dict[str, Any]) -> None:
         space = env.action_space
         if not isinstance(space, gym.spaces.Box):

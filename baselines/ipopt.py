@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines.scvx.algorithm import MAX_SUBSTEPS
 from baselines.scvx.planner import Init, InitialTrajectories, SCvxConfig, initial_trajectory
 from baselines.scvx.traversability import TraversabilityProblem
 from trav_env.maps import TraversabilityMap
@@ -90,7 +91,8 @@ class IpoptConfig:
         limits: speed and turn-rate limits, ``K``, ``tau0``, ``tau1``.
         init: initial guess when none is given, ``"astar"`` or ``"straight"`` (SCvx's). "astar".
         astar_length_weight: A*'s cost per metre on top of ``T`` per metre (SCvx's). 1.0.
-        substeps: RK4 steps per interval of the first-order-hold integration (SCvx's). 10.
+        substeps: RK4 steps per interval of the first-order-hold integration (SCvx's), at
+            most :data:`~baselines.scvx.algorithm.MAX_SUBSTEPS` (1000). 10.
         max_iterations: IPOPT ``max_iter``. 1000.
         tolerance: IPOPT ``tol`` (scaled NLP error). 1e-8.
         constraint_tolerance: IPOPT ``constr_viol_tol`` (absolute). 1e-8.
@@ -115,6 +117,10 @@ class IpoptConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.substeps > MAX_SUBSTEPS:
+            raise ValueError(
+                f"substeps must be at most {MAX_SUBSTEPS} (MAX_SUBSTEPS), got {self.substeps!r}"
+            )
         for name in ("tolerance", "constraint_tolerance", "feasibility_tolerance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):

@@ -21,12 +21,14 @@ import numpy as np
 from baselines.scvx import SCvxConfig, SCvxPlanner
 from trav_env.dynamics import wrap_angle
 from trav_env.envs.travtrack import TravTrackEnv
+from trav_env.envs.vector import TravTrackVectorEnv
 from trav_env.plans import PlanRequest, PlanResult, ReferencePlanner, plan_defect
 
 __all__ = [
     "RESERVED_FIELDS",
     "FallbackPlanner",
     "make_travtrack_env",
+    "make_travtrack_vector_env",
     "reference_planner",
 ]
 
@@ -290,3 +292,13 @@ def make_travtrack_env(
         config: the env's configuration keys.
     """
     return TravTrackEnv(render_mode=render_mode, planner=reference_planner(planner), **config)
+
+
+def make_travtrack_vector_env(
+    num_envs: int = 1,
+    planner: ReferencePlanner | Mapping[str, Any] | None = None,
+    **kwargs: Any,
+) -> TravTrackVectorEnv:
+    """The native batched ``TravTrack`` with SCvx references (the registration's vector
+    entry point: ``gym.make_vec(..., vectorization_mode="vector_entry_point")``)."""
+    return TravTrackVectorEnv(num_envs=num_envs, planner=reference_planner(planner), **kwargs)

@@ -235,7 +235,7 @@ def test_bench_spline_json(capsys):
         (["map", "--tau1", "2"], "tau1"),
         (["map", "--bounds", "1", "0", "0", "1"], "x_min < x_max"),
         (["map", "--plot", "map.xyz"], "suffix must be one of"),
-        (["map", "--out", "."], "is a directory"),
+        (["map", "--out", "."], "is a folder"),
         (["map", "--plot", "."], "suffix"),
         (["spline-error", "--h", "0.5"], "at least 2"),
         (["spline-error", "--h", "0.4", "0.2"], "whole number"),

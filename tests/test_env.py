@@ -448,11 +448,12 @@ def test_goal_mode_compute_reward_batched_matches_steps():
         desired.append(obs["desired_goal"])
         infos.append(info)
         rewards.append(reward)
-        assert reward == env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        recomputed = env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        assert reward == pytest.approx(recomputed, rel=1e-12, abs=1e-12)
         if terminated or truncated:
             break
     batch = env.compute_reward(np.array(achieved), np.array(desired), np.array(infos))
-    np.testing.assert_array_equal(batch, rewards)
+    np.testing.assert_allclose(batch, rewards, rtol=1e-12, atol=1e-12)
     # relabelled goals: independent recomputation
     c = env.config
     new_goals = rng.uniform(-7, 7, size=(len(infos), 2))

@@ -49,7 +49,7 @@ def test_plan_command_rejects_bad_input(capsys):
     assert main(["plan", "--tf", "-1"]) == 2
     assert "tf" in capsys.readouterr().err
     assert main(["plan", "--tf", "9", "--smoothing", "-0.5"]) == 2
-    assert "continuation_smoothing" in capsys.readouterr().err
+    assert "--smoothing must be >= 0" in capsys.readouterr().err
 
 
 def test_plan_command_without_continuation(tmp_path, capsys):

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from importlib.metadata import requires, version
+
 import cvxpy as cp
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from packaging.requirements import Requirement
+from packaging.specifiers import SpecifierSet
 from test_scvx_generic import GOAL, START, AvoidObstacle
 
 from baselines.scvx import SCvxPlanner, SCvxSettings, SCvxSolver
-from baselines.scvx.direct import ClarabelDirect
+from baselines.scvx.direct import CVXPY_TESTED, ClarabelDirect
 from baselines.scvx.discretization import Discretizer
 from trav_env.scenarios import paper_scenario
 from trav_env.spline import BSplineSurface
@@ -194,3 +198,11 @@ def test_loose_solutions_are_projected_onto_the_bounds():
     assert np.array_equal(solution.X[-1], problem.goal)
     assert np.array_equal(solution.U[0], problem.initial_control)
     assert np.array_equal(solution.U[-1], np.zeros(2))
+
+
+def test_cvxpy_is_pinned_to_the_tested_range():
+    """The direct backend reads cvxpy internals: the package pins the range its tests run
+    on, and the installed cvxpy lies in it."""
+    pins = [Requirement(r) for r in requires("trav-env") if r.startswith("cvxpy")]
+    assert len(pins) == 1 and pins[0].specifier == SpecifierSet(CVXPY_TESTED)
+    assert version("cvxpy") in SpecifierSet(CVXPY_TESTED)

@@ -15,6 +15,8 @@ from trav_env.maps import TraversabilityMap
 from trav_env.paper import PAPER
 from trav_env.plans import PlanStatus
 from trav_env.robot import RobotLimits
+from trav_env.scenarios import random_scenario
+from trav_env.spline import BSplineSurface
 
 EPSILON = PAPER.epsilon
 LIMITS = RobotLimits()
@@ -524,3 +526,22 @@ def test_cost_curvature_is_half_the_psd_part_of_the_hessian():
     expected = 0.5 * np.einsum("kij,kj,klj->kil", vectors, np.maximum(values, 0.0), vectors)
     assert np.allclose(model, expected, atol=1e-12, rtol=1e-12)
     assert np.all(w >= 0.0)
+
+
+def test_a_plan_does_not_depend_on_the_plans_before_it(paper, paper_spline):
+    """Bitwise the same plan planned first in a fresh planner or after other plans (the
+    Clarabel solver is made anew per run): datasets and evaluations do not depend on how
+    episodes were spread over workers."""
+    other = random_scenario(3)
+    other_spline = BSplineSurface.from_map(other.map)
+
+    def paper_plan(planner):
+        return planner.plan(paper_spline, paper.start, paper.goal, final_time=8.0)
+
+    fresh = paper_plan(SCvxPlanner())
+    used = SCvxPlanner()
+    used.plan(other_spline, other.start, other.goal, final_time=9.0)
+    after = paper_plan(used)
+    again = paper_plan(used)
+    for plan in (after, again):
+        assert plan.X.tobytes() == fresh.X.tobytes() and plan.U.tobytes() == fresh.U.tobytes()

@@ -162,7 +162,7 @@ def test_goal_mode_reward_is_recomputed_for_any_goal(cache_dir):
         infos.append(info)
         rewards.append(reward)
     batch = env.compute_reward(np.array(achieved), np.array(desired), np.array(infos))
-    np.testing.assert_array_equal(batch, rewards)
+    np.testing.assert_allclose(batch, rewards, rtol=1e-12, atol=1e-12)
     # relabelled onto the achieved positions: every step earns the success reward
     relabelled = env.compute_reward(np.array(achieved), np.array(achieved), np.array(infos))
     np.testing.assert_allclose(relabelled - batch, env.config["success_reward"])

@@ -1,9 +1,21 @@
-"""The ``trav-env`` command line: ``trav-env <command> --help`` for each command."""
+"""The ``trav-env`` command line: ``trav-env <command> --help`` for each command.
+
+Every command checks its arguments and output paths before any long work. A bad value
+(a :class:`ValueError`) or a file-system error (an :class:`OSError`, e.g. a full disk
+while writing) ends the command with a one-line ``trav-env <command>: error: ...`` on
+stderr and exit code 2; Ctrl-C ends it with ``trav-env <command>: interrupted`` and exit
+code 130. Files are written atomically (:mod:`trav_env.fileio`): an interrupted or failed
+write leaves an existing file as it was.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import math
+import numbers
+import os
 import sys
 from collections.abc import Sequence
 
@@ -14,13 +26,65 @@ COMMANDS: dict[str, str] = {
     "spline-error": "spline_error",
     "plan": "plan",
     "rollout": "rollout",
+    "train": "train",
+    "imitate": "imitate",
+    "evaluate": "evaluate",
+    "dataset": "dataset",
 }
 #: ``trav-env bench <target>`` -> module in :mod:`training.commands`
 BENCHMARKS: dict[str, str] = {
     "env": "bench_env",
     "spline": "bench_spline",
     "planner": "bench_planner",
+    "fidelity": "bench_fidelity",
+    "vec": "bench_vec",
+    "train": "bench_train",
 }
+
+
+#: exit code of a command ended by Ctrl-C (128 + SIGINT, as a shell reports it)
+EXIT_INTERRUPTED = 130
+#: exit code of a command given a bad value, or stopped by a file-system error
+EXIT_ERROR = 2
+
+
+def check_int(value: int, option: str, low: int, high: int | None = None, why: str = "") -> int:
+    """``value`` if ``low <= value <= high``; ValueError naming ``option``, the value and the
+    limit otherwise (``why`` says why the upper limit exists)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{option} must be an integer, got {value!r}")
+    value = int(value)
+    if value < low:
+        raise ValueError(f"{option} must be >= {low}, got {value}")
+    if high is not None and value > high:
+        reason = f" ({why})" if why else ""
+        raise ValueError(f"{option} must be <= {high}{reason}, got {value}")
+    return value
+
+
+def check_number(
+    value: float,
+    option: str,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    positive: bool = False,
+    unit: str = "",
+    why: str = "",
+) -> float:
+    """``value`` as a float if finite and within ``[low, high]`` (``> 0`` with ``positive``);
+    ValueError naming ``option``, the value and the limit otherwise."""
+    units = f" {unit}" if unit else ""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise ValueError(f"{option} must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise ValueError(f"{option} must be positive, got {value:g}{units}")
+    if low is not None and value < low:
+        raise ValueError(f"{option} must be >= {low:g}{units}, got {value:g}")
+    if high is not None and value > high:
+        reason = f" ({why})" if why else ""
+        raise ValueError(f"{option} must be <= {high:g}{units}{reason}, got {value:g}")
+    return float(value)
 
 
 def _add(subparsers: argparse._SubParsersAction, name: str, module_name: str) -> None:
@@ -51,13 +115,63 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _name(args: argparse.Namespace | None) -> str:
+    """``trav-env``, ``trav-env plan``, ``trav-env bench planner``: the prefix of messages."""
+    parts = ["trav-env"]
+    if args is not None:
+        parts += [getattr(args, key) for key in ("command", "target") if getattr(args, key, None)]
+    return " ".join(parts)
+
+
+def _os_message(err: OSError) -> str:
+    """One line for a file-system error, naming the path when the error has one."""
+    reason = err.strerror or str(err) or type(err).__name__
+    if err.filename is None:
+        return reason
+    where = repr(os.fsdecode(err.filename))
+    if err.filename2 is not None:
+        where += f" -> {os.fsdecode(err.filename2)!r}"
+    return f"{where}: {reason}"
+
+
+def _one_line(text: str) -> str:
+    return "; ".join(line.strip() for line in str(text).splitlines() if line.strip())
+
+
+def _report(message: str) -> None:
+    with contextlib.suppress(OSError, ValueError):  # stderr closed: the exit code says it
+        print(message, file=sys.stderr, flush=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run ``trav-env`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code.
+
+    0 on success, 2 for a bad argument (argparse's own errors exit 2 through SystemExit)
+    or an error while writing, 130 on Ctrl-C.
+    """
+    args = None
     try:
-        return int(args._run(args) or 0)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"trav-env {args.command}: error: {err}", file=sys.stderr)
-        return 2
+        args = build_parser().parse_args(argv)
+        try:
+            return int(args._run(args) or 0)
+        except BrokenPipeError:
+            # the reader of stdout went away (``trav-env ... | head``): stop quietly
+            try:
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, sys.stdout.fileno())
+                os.close(devnull)
+            except (OSError, ValueError):  # no real stdout (captured): nothing to silence
+                pass
+            return EXIT_ERROR
+        except OSError as err:
+            _report(f"{_name(args)}: error: {_os_message(err)}")
+            return EXIT_ERROR
+        except ValueError as err:
+            _report(f"{_name(args)}: error: {_one_line(str(err))}")
+            return EXIT_ERROR
+    except KeyboardInterrupt:
+        _report(f"{_name(args)}: interrupted")
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -61,6 +61,13 @@ class EpisodeRecord:
         plan_deviation: largest distance between the driven position and the agent's plan at
             the same time (the plan's positions interpolated linearly between its nodes),
             over the plan's duration, metres (NaN without a plan).
+        path_length: length of the driven path (straight segments between the periods'
+            states), metres.
+        decision_time_s: median wall time of the agent's ``predict`` over the steps, seconds.
+        clipped_steps: fraction of the steps in which the speed limit held the speed below
+            the command.
+        max_speed_clip: largest command minus applied speed, m/s.
+        mean_speed_clip: mean over the clipped steps of the period's largest clip, m/s.
         reference_path: the agent's plan or waypoints ``(K, 2)`` if it has one.
     """
 
@@ -88,8 +95,13 @@ class EpisodeRecord:
     wall_time_s: float
     goal_error_at_tf: float
     plan_deviation: float
-    path: NDArray[np.float64] = field(repr=False)
-    times: NDArray[np.float64] = field(repr=False)
+    path_length: float = math.nan
+    decision_time_s: float = math.nan
+    clipped_steps: float = 0.0
+    max_speed_clip: float = 0.0
+    mean_speed_clip: float = 0.0
+    path: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
+    times: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
     reference_path: NDArray[np.float64] | None = field(default=None, repr=False)
 
     def summary(self) -> dict[str, Any]:
@@ -141,16 +153,22 @@ def run_episode(
     episode_start = np.ones((1,), dtype=bool)
     cost_control = cost_traversability = spline_traversability = total_reward = 0.0
     max_traversability = max_speed_excess = -math.inf
+    clips: list[float] = []
+    decisions: list[float] = []
     terminated = truncated = False
     steps = 0
     while not (terminated or truncated):
         if steps >= max_steps:
             raise RuntimeError(f"episode did not end within max_steps={max_steps}")
+        decided = time.perf_counter()
         action, state = agent.predict(
             observation, state=state, episode_start=episode_start, deterministic=True
         )
+        decisions.append(time.perf_counter() - decided)
         episode_start = np.zeros((1,), dtype=bool)
         observation, reward, terminated, truncated, info = env.step(action)
+        if info["speed_clipped_time"] > 0.0:
+            clips.append(float(info["speed_clip_max"]))
         steps += 1
         total_reward += float(reward)
         cost_control += float(info["cost_control"])
@@ -192,6 +210,11 @@ def run_episode(
         reset_time_s=reset_time,
         wall_time_s=time.perf_counter() - started,
         plan_deviation=plan_deviation,
+        path_length=float(np.sum(np.hypot(*np.diff(driven[:, :2], axis=0).T))),
+        decision_time_s=float(np.median(decisions)) if decisions else math.nan,
+        clipped_steps=len(clips) / max(steps, 1),
+        max_speed_clip=max(clips, default=0.0),
+        mean_speed_clip=float(np.mean(clips)) if clips else 0.0,
         path=driven,
         times=stamps,
         reference_path=None if reference is None else np.array(reference, dtype=float),

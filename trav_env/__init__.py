@@ -5,6 +5,7 @@ Importing the package registers its Gymnasium environments (``TravNav-v1``, ...)
 
 from importlib.metadata import version
 
+from trav_env import _numba  # noqa: F401  (first: numba can cache before any kernel)
 from trav_env.dynamics import DubinsCar, VehicleModel
 from trav_env.maps import PerlinTerrain, RasterTerrain, Terrain, TraversabilityMap
 from trav_env.registration import register_envs

@@ -9,17 +9,27 @@ through :func:`read_npz`, which turns a truncated, corrupt or oversized archive 
 
 from __future__ import annotations
 
+import errno
+import math
 import os
 import tempfile
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["MAX_NPZ_BYTES", "atomic_write", "check_writable_file", "read_npz", "umask"]
+__all__ = [
+    "MAX_NPZ_BYTES",
+    "atomic_savefig",
+    "atomic_write",
+    "check_writable_file",
+    "check_writable_folder",
+    "read_npz",
+    "umask",
+]
 
 #: Largest total size of the arrays of an ``.npz`` that :func:`read_npz` loads, bytes.
 MAX_NPZ_BYTES = 2**31
@@ -38,9 +48,23 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], objec
     The data go to a temporary file in the same folder, flushed to disk, which then
     replaces ``path`` (:func:`os.replace`); readers see the old file or the new one. The
     folder is created if needed; on any error (Ctrl-C included) the temporary file is
-    removed. The file is created with mode ``0o666 & ~umask``, as ``open`` would.
+    removed and an existing file at ``path`` is left as it was. The file is created with
+    mode ``0o666 & ~umask``, as ``open`` would. A symbolic link at ``path`` is kept: its
+    target is written.
+
+    Raises:
+        IsADirectoryError: if ``path`` is a folder.
+        ValueError: if ``path`` is an existing device, pipe or socket (``/dev/null`` is
+            never replaced by a file).
+        OSError: from the file system (the folder is not writable, the disk is full...),
+            naming ``path`` when the error names no file.
     """
     path = Path(path)
+    if path.is_symlink():
+        path = Path(os.path.realpath(path))
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
+    _check_replaceable(path, "cannot write")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -50,28 +74,85 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], objec
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        if err.filename is None and err.errno is not None:  # e.g. a full disk: name the file
+            raise OSError(err.errno, err.strerror, str(path)) from err
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_savefig(
+    fig: Any, path: str | os.PathLike[str], dpi: float = 120, **savefig_kwargs: Any
+) -> None:
+    """Save the matplotlib figure ``fig`` to ``path`` through :func:`atomic_write`.
+
+    The format is the suffix of ``path`` (``.png``, ``.pdf``, ``.svg``...): matplotlib
+    writes to the temporary file's handle, so a failure while drawing or writing leaves
+    an existing file at ``path`` intact, and the file gets the user's umask.
+    """
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if not fmt:
+        raise ValueError(f"cannot draw to {str(path)!r}: give a file name with a suffix (.png)")
+    atomic_write(path, lambda handle: fig.savefig(handle, format=fmt, dpi=dpi, **savefig_kwargs))
+
+
+def _check_replaceable(path: Path, label: str) -> None:
+    """ValueError if ``path`` exists and is a folder or not a regular file."""
+    if path.is_dir():
+        raise ValueError(f"{label} {str(path)!r} is a folder; give a file path")
+    if path.exists() and not path.is_file():
+        raise ValueError(
+            f"{label} {str(path)!r} is not a regular file (a device, pipe or socket); "
+            "give a file path"
+        )
+
+
+def _check_parent_folder(path: Path, label: str) -> None:
+    """ValueError unless the nearest existing ancestor of ``path`` is a writable folder."""
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"{label} {str(path)!r}: {str(parent)!r} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{label} {str(path)!r}: the folder {str(parent)!r} is not writable")
 
 
 def check_writable_file(path: str | os.PathLike[str], label: str) -> Path:
     """``path`` as a :class:`Path` if a file can be written there; ValueError otherwise.
 
     Checked before any long work, so that a bad output path fails at once: ``path`` must
-    not be a folder, and its nearest existing parent must be a writable folder (missing
-    folders are created on writing).
+    not be a folder (nor a device, pipe or socket), and its nearest existing parent must
+    be a writable folder (missing folders are created on writing). ``label`` (e.g.
+    ``"--json"``) starts the message.
     """
     path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{label} {str(path)!r} is a folder; give a file path")
-    parent = path.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise ValueError(f"{label} {str(path)!r}: {str(parent)!r} is a file, not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"{label} {str(path)!r}: the folder {str(parent)!r} is not writable")
+    if path.is_symlink():
+        path = Path(os.path.realpath(path))
+    _check_replaceable(path, label)
+    _check_parent_folder(path, label)
+    return path
+
+
+def check_writable_folder(path: str | os.PathLike[str], label: str) -> Path:
+    """``path`` as a :class:`Path` if files can be written into it; ValueError otherwise.
+
+    The sibling of :func:`check_writable_file` for output folders: ``path`` must be a
+    writable folder, or not exist yet with a writable folder as its nearest existing
+    ancestor (it is created on writing), never a file.
+    """
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise ValueError(f"{label} {str(path)!r} is a file; give a folder")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise ValueError(f"{label} {str(path)!r}: the folder is not writable")
+        return path
+    _check_parent_folder(path, label)
     return path
 
 
@@ -85,7 +166,7 @@ def _member_bytes(archive: zipfile.ZipFile, name: str) -> int:
             shape, _, dtype = np.lib.format.read_array_header_2_0(handle)
     if dtype.hasobject:
         raise ValueError(f"array {name!r} holds Python objects")
-    return int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    return math.prod(int(n) for n in shape) * dtype.itemsize  # Python ints: no wrap-around
 
 
 def read_npz(

@@ -41,9 +41,14 @@ class Layout:
             offsets.append(offset)
             offset += int(size)
         self.name = name
+        self._fields = [(field, int(size)) for field, size in fields]
         self.names: tuple[str, ...] = tuple(names)
         self.sizes: dict[str, int] = {field: int(size) for field, size in fields}
         self.at = namedtuple(name, [*names, "size"])(*offsets, offset)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # the offsets' namedtuple type is made per layout: pickle the declaration instead
+        return (Layout, (self.name, self._fields))
 
     @property
     def size(self) -> int:
@@ -62,8 +67,13 @@ class Layout:
         if missing or unknown:
             raise ValueError(f"layout {self.name!r}: missing {missing}, unknown {unknown}")
         out = np.empty(self.size)
+        at, sizes = self.at, self.sizes
         for field, value in values.items():
-            out[self.slice(field)] = np.ravel(np.asarray(value, dtype=float))
+            start = getattr(at, field)
+            if sizes[field] == 1:
+                out[start] = value
+            else:
+                out[start : start + sizes[field]] = np.ravel(value)
         return out
 
     def read(self, array: NDArray[Any]) -> dict[str, Any]:

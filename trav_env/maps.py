@@ -16,7 +16,9 @@ least traversable.
 
 from __future__ import annotations
 
+import functools
 import json
+import numbers
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -48,6 +50,7 @@ __all__ = [
     "TraversabilityMap",
     "bilinear",
     "check_bounds",
+    "check_perlin_range",
     "compiled_terrain",
     "elevation_to_traversability",
     "grid_axes",
@@ -125,13 +128,19 @@ def check_bounds(bounds: ArrayLike) -> Bounds:
 
 
 def grid_axes(bounds: ArrayLike, h: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Node coordinates ``(x, y)`` of a uniform grid of spacing ``h`` metres over ``bounds``.
+    """Node coordinates ``(x, y)`` of a uniform grid of spacing ``h`` metres over ``bounds``
+    (read-only arrays, shared by the calls with the same arguments).
 
     The extent of each axis must be a whole number of steps ``h``.
     """
     b = check_bounds(bounds)
-    if not (np.isfinite(h) and h > 0):
+    if isinstance(h, bool) or not isinstance(h, numbers.Real) or not (np.isfinite(h) and h > 0):
         raise ValueError(f"grid spacing h must be a positive number of metres, got {h!r}")
+    return _grid_axes(b, float(h))
+
+
+@functools.lru_cache(maxsize=32)
+def _grid_axes(b: Bounds, h: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     counts = []
     for lo, hi, name in ((b[0], b[1], "x"), (b[2], b[3], "y")):
         steps = (hi - lo) / h
@@ -146,16 +155,19 @@ def grid_axes(bounds: ArrayLike, h: float) -> tuple[NDArray[np.float64], NDArray
             f"h={h:g} m over bounds {b} gives a {counts[0]} x {counts[1]} grid, more than "
             f"MAX_GRID_NODES = {MAX_GRID_NODES} nodes"
         )
-    return b[0] + h * np.arange(counts[0]), b[2] + h * np.arange(counts[1])
+    x, y = b[0] + h * np.arange(counts[0]), b[2] + h * np.arange(counts[1])
+    x.setflags(write=False)
+    y.setflags(write=False)
+    return x, y
 
 
 def _check_axis(axis: ArrayLike, name: str) -> NDArray[np.float64]:
     a = np.asarray(axis, dtype=float)
     if a.ndim != 1 or a.size < 2:
         raise ValueError(f"axis {name} must be 1-D with at least 2 nodes, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"axis {name} contains NaN or infinite values")
-    if not np.all(np.diff(a) > 0):
+    if not (a[1:] > a[:-1]).all():
         raise ValueError(f"axis {name} must be strictly increasing")
     return a
 
@@ -164,7 +176,7 @@ def _check_values(values: ArrayLike, nx: int, ny: int) -> NDArray[np.float64]:
     v = np.asarray(values, dtype=float)
     if v.shape != (nx, ny):
         raise ValueError(f"values must have shape (len(x), len(y)) = {(nx, ny)}, got {v.shape}")
-    if not np.all(np.isfinite(v)):
+    if not np.isfinite(v).all():
         bad = int(np.count_nonzero(~np.isfinite(v)))
         raise ValueError(f"values contain {bad} NaN or infinite entries")
     return np.ascontiguousarray(v)
@@ -187,7 +199,8 @@ def validate_grid(
     v = _check_values(values, xa.size, ya.size)
     h = float(xa[-1] - xa[0]) / (xa.size - 1)
     for a, name in ((xa, "x"), (ya, "y")):
-        if not np.allclose(np.diff(a), h, rtol=1e-6, atol=1e-9 * h):
+        # |diff - h| <= atol + rtol h, as np.allclose(diff, h, rtol=1e-6, atol=1e-9 h)
+        if np.abs((a[1:] - a[:-1]) - h).max() > (1e-9 + 1e-6) * h:
             raise ValueError(f"axis {name} must be uniform with the same spacing as x (h={h:g} m)")
     return v, xa, ya, h
 
@@ -268,6 +281,34 @@ class RasterTerrain:
         return self._compiled
 
 
+@numba.njit(cache=True)
+def _normalise(raw: NDArray[np.float64]) -> tuple[float, float]:
+    """Rescale ``raw`` in place to ``[0, 1]`` by its range: ``clip((raw - low) * inv_span,
+    0, 1)``; returns ``(low, inv_span)`` (``inv_span`` 0 for a constant grid)."""
+    low, high = raw.flat[0], raw.flat[0]
+    for v in raw.flat:
+        low, high = min(low, v), max(high, v)
+    span = high - low
+    inv_span = 1.0 / span if span > 0 else 0.0
+    for k in range(raw.size):
+        raw.flat[k] = min(max((raw.flat[k] - low) * inv_span, 0.0), 1.0)
+    return low, inv_span
+
+
+def check_perlin_range(bounds: Bounds, octaves: int, scale: float, lacunarity: float = 2.0) -> None:
+    """ValueError unless the finest octave's lattice coordinate of a :class:`PerlinTerrain`
+    stays below 2^24 (float32's integers) over ``bounds``: too many octaves, too large
+    bounds or too small a scale. Cheap: what a config checks before any terrain is made."""
+    reach = max(abs(v) for v in bounds) / scale + 1.0
+    finest = reach * lacunarity ** (int(octaves) - 1)
+    if finest >= _FLOAT32_INTEGERS:
+        raise ValueError(
+            f"invalid octaves={octaves!r} for lacunarity {lacunarity:g} over bounds "
+            f"{tuple(bounds)} at scale {scale:g} m: the finest octave's lattice "
+            f"coordinate reaches {finest:.3g}, beyond float32's integers (2^24)"
+        )
+
+
 class PerlinTerrain:
     """Perlin-noise traversability (paper, section III): the ``noise`` package's ``pnoise2``.
 
@@ -335,14 +376,7 @@ class PerlinTerrain:
         self.persistence = float(persistence)
         self.lacunarity = float(lacunarity)
         self.h = float(h)
-        reach = max(abs(v) for v in self.bounds) / self.scale + 1.0
-        finest = reach * self.lacunarity ** (self.octaves - 1)
-        if finest >= _FLOAT32_INTEGERS:
-            raise ValueError(
-                f"invalid octaves={octaves!r} for lacunarity {self.lacunarity:g} over bounds "
-                f"{self.bounds} at scale {self.scale:g} m: the finest octave's lattice "
-                f"coordinate reaches {finest:.3g}, beyond float32's integers (2^24)"
-            )
+        check_perlin_range(self.bounds, octaves, self.scale, self.lacunarity)
         # offsets within one noise lattice cell: noise works in float32, so larger
         # coordinates would quantise the terrain (at ~250, into 0.1 mm steps)
         offset = np.random.default_rng(self.seed).uniform(0.0, 1.0, size=2)
@@ -361,11 +395,9 @@ class PerlinTerrain:
             self._base,
             raw,
         )
-        self._low = float(raw.min())
-        span = float(raw.max()) - self._low
-        self._inv_span = 1.0 / span if span > 0 else 0.0
+        self._low, self._inv_span = _normalise(raw)
         #: ``T`` on the normalisation grid ``(x, y)``, shape ``(len(x), len(y))``.
-        self.grid_values = np.clip((raw - self._low) * self._inv_span, 0.0, 1.0)
+        self.grid_values = raw
         self._compiled: CompiledTerrain | None = None
 
     @property
@@ -447,22 +479,32 @@ def elevation_to_traversability(
         step_limit: highest step it climbs, metres.
         window: odd neighbourhood size in nodes, >= 3.
     """
-    z = np.asarray(heights, dtype=float)
+    try:
+        z = np.asarray(heights, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"heights must be a 2-D grid of numbers, got {heights!r}") from None
     if z.ndim != 2 or min(z.shape) < 2:
         raise ValueError(
             f"heights must be a 2-D grid with at least 2 x 2 nodes, got shape {z.shape}"
         )
+    if z.size > MAX_GRID_NODES:
+        raise ValueError(
+            f"heights: a {z.shape[0]} x {z.shape[1]} grid has more than MAX_GRID_NODES = "
+            f"{MAX_GRID_NODES} nodes"
+        )
     if not np.all(np.isfinite(z)):
-        raise ValueError("heights contain NaN or infinite values")
-    if not (np.isfinite(h) and h > 0):
-        raise ValueError(f"h must be a positive number of metres, got {h!r}")
+        bad = int(np.count_nonzero(~np.isfinite(z)))
+        raise ValueError(f"heights contain {bad} NaN or infinite values")
     for name, value in (
+        ("h", h),
         ("slope_limit", slope_limit),
         ("roughness_limit", roughness_limit),
         ("step_limit", step_limit),
     ):
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be positive, got {value!r}")
+        number = not isinstance(value, bool) and isinstance(value, (int, float, np.number))
+        if not (number and np.isfinite(value) and value > 0):
+            unit = " of metres" if name == "h" else ""
+            raise ValueError(f"{name} must be a positive number{unit}, got {value!r}")
     if (
         isinstance(window, bool)
         or not isinstance(window, (int, np.integer))
@@ -581,7 +623,27 @@ class TraversabilityMap:
     ) -> tuple[TraversabilityMap, PerlinTerrain]:
         """A Perlin map and its terrain; ``kwargs`` go to :class:`PerlinTerrain`."""
         terrain = PerlinTerrain(bounds=bounds, octaves=octaves, seed=seed, h=h, **kwargs)
-        return cls(terrain.grid_values, terrain.x, terrain.y, terrain.params), terrain
+        return cls._of_valid_grid(
+            terrain.grid_values, terrain.x, terrain.y, terrain.params
+        ), terrain
+
+    @classmethod
+    def _of_valid_grid(
+        cls,
+        values: NDArray[np.float64],
+        x: NDArray[np.float64],
+        y: NDArray[np.float64],
+        params: Mapping[str, Any],
+    ) -> TraversabilityMap:
+        """A map of arrays the package made itself (a generator's grid, already valid: uniform
+        axes of :func:`grid_axes`, finite values in ``[0, 1]``, JSON-able params), without
+        re-checking them: a random scenario's reset makes one."""
+        self = object.__new__(cls)
+        for name, arr in (("values", values), ("x", x), ("y", y)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "params", dict(params))
+        return self
 
     def terrain(self) -> RasterTerrain:
         """The map as a terrain (bilinear between nodes), for maps that come from data."""
@@ -635,16 +697,44 @@ class TraversabilityMap:
         intensity range linearly onto ``height_range`` metres and applies
         :func:`elevation_to_traversability` with ``dem_limits``.
         """
+        import warnings
+
         from PIL import Image, UnidentifiedImageError
 
         if kind not in ("traversability", "dem"):
             raise ValueError(f"kind must be 'traversability' or 'dem', got {kind!r}")
         b = check_bounds(bounds)
+        try:
+            lo, hi = (float(v) for v in height_range)
+        except (TypeError, ValueError):
+            lo = hi = float("nan")
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            raise ValueError(f"height_range must be 2 finite heights, metres, got {height_range!r}")
+        known = ("slope_limit", "roughness_limit", "step_limit", "window")
+        unknown = sorted(set(dem_limits) - set(known))
+        if unknown:
+            raise ValueError(f"unknown DEM limits {unknown}: give some of {', '.join(known)}")
         path = Path(path)
         try:
-            with Image.open(path) as image:
+            with warnings.catch_warnings():
+                # PIL's own bomb warning (at 89 M pixels) is moot: the limit here is lower
+                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+                image = Image.open(path)
+            with image:
+                # the size comes from the header: check it before decoding any pixel
+                width, height = image.size
+                if width * height > MAX_GRID_NODES:
+                    raise ValueError(
+                        f"{path}: a {width} x {height} image ({width * height} pixels) gives "
+                        f"more than MAX_GRID_NODES = {MAX_GRID_NODES} map nodes"
+                    )
                 mode = image.mode
                 pixels = np.asarray(image)
+        except Image.DecompressionBombError as err:  # beyond PIL's own limit, at open
+            raise ValueError(
+                f"{path}: image too large ({err}); the limit is MAX_GRID_NODES = "
+                f"{MAX_GRID_NODES} pixels"
+            ) from None
         except UnidentifiedImageError:
             raise ValueError(f"{path}: not a readable image") from None
         except FileNotFoundError:
@@ -683,7 +773,6 @@ class TraversabilityMap:
         if kind == "traversability":
             values = grid
         else:
-            lo, hi = (float(v) for v in height_range)
             heights = lo + (hi - lo) * grid
             values = elevation_to_traversability(heights, hx, **dem_limits)
             params.update(height_range=[lo, hi], **dem_limits)

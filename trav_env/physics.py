@@ -10,12 +10,17 @@ over the limit is integrated instead). :func:`advance` integrates this on *piece
   the position is the exact Dubins arc at the piece's mean speed (the distance travelled
   is exact for the linear speed; the arc differs from the linear-speed path by at most
   ``|dv| |u2| tau^2 / 12``, below 1e-6 m);
-* the end speed comes from a predictor (the speed's slope along the heading, from the
-  terrain's gradient) and a trapezoidal corrector; its deviation from the start's linear
-  extrapolation estimates the piece's interpolation error (``|v''| ds^2 / 8``), which
-  step-size control keeps below ``speed_tolerance`` m/s, halving a piece until it holds
-  (down to ``event_tolerance * 10`` m); a piece is never longer than
-  ``integration_step`` metres. Where the limit does not bind the speed is exactly ``u1``.
+* the end point comes from a predictor (the speed's slope along the heading, from the
+  terrain's gradient) and a trapezoidal corrector, and the end speed is read on the true
+  terrain there. Step-size control halves a piece (down to ``event_tolerance`` m)
+  until two errors are below ``speed_tolerance`` m/s: the end speed against the
+  predictor's (the distance was covered at their mean, so a piece ends within
+  ``speed_tolerance * tau / 2`` m of the linear-speed distance) and, where the limit binds
+  at an end, ``min(u1, limit)`` at the piece's half time against the mean of its ends (the
+  interpolation error), and where the limit binds at one end only, half the change of
+  ``min(u1, limit)`` over the piece (a bound of the error at the kink where the limit
+  starts or stops binding, wherever it lies in the piece). A piece is never longer than
+  ``integration_step`` metres; where the limit binds at neither end the speed is ``u1``.
 
 Events are certified, not sampled. The event function
 ``G(p) = max((T(p) - tau1) / L, goal_tolerance - |p - goal|, outside(p))`` (``L`` the
@@ -187,7 +192,7 @@ def advance(
     step_max = settings[p.integration_step]
     tolerance = settings[p.speed_tolerance]
     event_tolerance = settings[p.event_tolerance]
-    piece_min = 10.0 * event_tolerance
+    piece_min = event_tolerance
     lipschitz = max(terrain_params[LIPSCHITZ], 1e-12)
     v_cmd = max(command_speed, 0.0)
 
@@ -229,29 +234,36 @@ def advance(
             # predictor: dv/dt = slope * v along the heading
             s_pred = max(v_a * tau * (1.0 + 0.5 * slope_a * tau), 0.0)
             xb, yb = x + (s_pred / tau) * ax, y + (s_pred / tau) * ay
-            t_b, gx_b, gy_b = terrain_value_and_gradient(
+            t_b, _, _ = terrain_value_and_gradient(
                 terrain_params, terrain_values, terrain_x, terrain_y, xb, yb
             )
-            evaluations += 1
             lim_b, _ = _limit_and_slope(t_b, max_speed, gain, tau0)
             v_b = held if node_limit else (min(v_cmd, lim_b) if clip else v_cmd)
-            # corrector: the trapezoid, and the end values moved to its end point
+            # corrector: the trapezoid's end point, where the terrain is read exactly
             v_mean = 0.5 * (v_a + v_b)
             xc, yc = x + v_mean * ax, y + v_mean * ay
-            t_c = min(max(t_b + gx_b * (xc - xb) + gy_b * (yc - yb), 0.0), 1.0)
+            t_c, gx_c, gy_c = terrain_value_and_gradient(
+                terrain_params, terrain_values, terrain_x, terrain_y, xc, yc
+            )
+            evaluations += 2
             lim_c, dlim_c = _limit_and_slope(t_c, max_speed, gain, tau0)
             v_c = held if node_limit else (min(v_cmd, lim_c) if clip else v_cmd)
-            # the interpolation error of the speed on the piece, from the end's deviation
-            # from the start's linear extrapolation (penalize: of min(u1, limit), whose
-            # excess is integrated)
-            if clip:
-                deviation = abs(v_c - v_a - slope_a * v_mean * tau)
-            else:
-                slope_lim = dlim_a * along_a
-                lo_a, lo_c = min(v_cmd, lim_a), min(v_cmd, lim_c)
-                slope_lo = slope_lim if lim_a < v_cmd else 0.0
-                deviation = abs(lo_c - lo_a - slope_lo * v_mean * tau)
-            error = 0.25 * deviation
+            # the error of the linear speed: the end speed against the one the distance
+            # was covered with, and the limited speed min(u1, limit) at the half time
+            # against the mean of its ends (clip: the speed; penalize: the excess's base)
+            error = abs(v_c - v_b)
+            if not node_limit and (lim_a < v_cmd or lim_b < v_cmd or lim_c < v_cmd):
+                q_a, q_c = min(v_cmd, lim_a), min(v_cmd, lim_c)
+                v_half = v_a + 0.25 * (v_c - v_a)  # mean speed over the first half
+                xm, ym, _ = dubins_exact_step(x, y, theta, v_half, turn_rate, 0.5 * tau)
+                t_m, _, _ = terrain_value_and_gradient(
+                    terrain_params, terrain_values, terrain_x, terrain_y, xm, ym
+                )
+                evaluations += 1
+                lim_m, _ = _limit_and_slope(t_m, max_speed, gain, tau0)
+                error = max(error, abs(min(v_cmd, lim_m) - 0.5 * (q_a + q_c)))
+                if (lim_a < v_cmd) != (lim_c < v_cmd):  # a kink of min(u1, limit) inside
+                    error = max(error, 0.5 * abs(q_c - q_a))
             if error <= tolerance or tau * max(v_a, v_c) <= piece_min:
                 break
             tau *= 0.5
@@ -301,7 +313,7 @@ def advance(
                 v_c = v_a + (v_c - v_a) * end / tau
                 v_mean = 0.5 * (v_a + v_c)
                 xc, yc, thc = dubins_exact_step(x, y, theta, v_mean, turn_rate, end)
-                t_c, gx_b, gy_b = terrain_value_and_gradient(
+                t_c, gx_c, gy_c = terrain_value_and_gradient(
                     terrain_params, terrain_values, terrain_x, terrain_y, xc, yc
                 )
                 evaluations += 1
@@ -321,7 +333,7 @@ def advance(
         distance += length
         pieces += 1
         x, y, theta = xc, yc, thc
-        t_a, gx_a, gy_a, lim_a, dlim_a, v_a, g_a = t_c, gx_b, gy_b, lim_c, dlim_c, v_c, g_c
+        t_a, gx_a, gy_a, lim_a, dlim_a, v_a, g_a = t_c, gx_c, gy_c, lim_c, dlim_c, v_c, g_c
         now += end
         if count < rows:
             trace[count, 0], trace[count, 1], trace[count, 2] = now, x, y
@@ -331,12 +343,6 @@ def advance(
             tau *= min(2.0, max(0.5, 0.9 * np.sqrt(tolerance / error)))
         else:
             tau *= 2.0
-    if event == EVENT_NONE:
-        # the final state's values, exactly (the corrector's are first-order moved)
-        t_a, _, _ = terrain_value_and_gradient(
-            terrain_params, terrain_values, terrain_x, terrain_y, x, y
-        )
-        evaluations += 1
     o = _O
     out[o.x], out[o.y], out[o.theta] = x, y, theta
     out[o.duration] = now

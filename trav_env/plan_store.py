@@ -181,6 +181,10 @@ class PlanStore:
         if self._total_bytes() > self.max_bytes:
             self.evict()
 
+    def size_bytes(self) -> int:
+        """The plan files' total size, bytes (measured now)."""
+        return sum(size for _, size, _ in self._files()) if self.directory.is_dir() else 0
+
     def _total_bytes(self) -> int:
         if self._bytes is None:
             self._bytes = sum(size for _, size, _ in self._files())

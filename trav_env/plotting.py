@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from trav_env.fileio import atomic_savefig
+
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
@@ -225,10 +227,9 @@ def check_figure_path(path: str | os.PathLike[str]) -> Path:
 
 
 def save_figure(fig: Figure, path: str | os.PathLike[str], dpi: int = 120) -> None:
-    """Save ``fig`` (format from the file suffix), creating the folder if needed."""
+    """Save ``fig`` (format from the file suffix) atomically, creating the folder if needed."""
     path = check_figure_path(path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=dpi)
+        atomic_savefig(fig, path, dpi=dpi)
     except OSError as err:
         raise ValueError(f"cannot write {path}: {err}") from None

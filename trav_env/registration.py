@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-__all__ = ["ENVIRONMENTS", "register_envs"]
+__all__ = ["ENVIRONMENTS", "VECTOR_ENVIRONMENTS", "register_envs"]
 
 #: id -> entry point of every environment of the package.
 ENVIRONMENTS: dict[str, str] = {
@@ -17,10 +17,19 @@ ENVIRONMENTS: dict[str, str] = {
     # the SCvx reference planner is wired in by its factory, one layer up
     "TravTrack-v1": "baselines.references:make_travtrack_env",
 }
+#: id -> entry point of the native batched version (``gym.make_vec``).
+VECTOR_ENVIRONMENTS: dict[str, str] = {
+    "TravNav-v1": "trav_env.envs.vector:TravNavVectorEnv",
+    "TravTrack-v1": "baselines.references:make_travtrack_vector_env",
+}
 
 
 def register_envs() -> None:
     """Register every id of :data:`ENVIRONMENTS` (idempotent)."""
     for env_id, entry_point in ENVIRONMENTS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry_point)
+            gym.register(
+                id=env_id,
+                entry_point=entry_point,
+                vector_entry_point=VECTOR_ENVIRONMENTS[env_id],
+            )

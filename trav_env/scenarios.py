@@ -13,9 +13,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import ndimage
 
 from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap
 from trav_env.paper import PAPER
@@ -55,8 +55,15 @@ def check_endpoint(
     Returns it as a float array of shape ``(3,)``; raises :class:`ValueError` naming
     ``label`` and the bad value otherwise.
     """
-    p = np.asarray(point, dtype=float)
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
+    p = None
+    if not isinstance(point, (str, bytes)):
+        try:  # numbers only: no strings ("1"), None, booleans or ragged nested lists
+            raw = np.asarray(point)
+            if raw.dtype.kind in "iuf":
+                p = raw.astype(float)
+        except (TypeError, ValueError, OverflowError):
+            pass
+    if p is None or p.shape != (3,) or not np.all(np.isfinite(p)):
         raise ValueError(f"{label} must be 3 finite numbers (x, y, theta), got {point!r}")
     b = tuple(float(v) for v in bounds)
     if not (b[0] <= p[0] <= b[1] and b[2] <= p[1] <= b[3]):
@@ -130,33 +137,120 @@ def random_scenario(
         traversability_map, terrain = TraversabilityMap.perlin(
             octaves=octaves, seed=seed, h=h, bounds=bounds, scale=scale
         )
-        values = traversability_map.values
-        labels, _ = ndimage.label(values < tau1 - epsilon)
-        gx, gy = np.meshgrid(traversability_map.x, traversability_map.y, indexing="ij")
+        x, y = traversability_map.x, traversability_map.y
         b = traversability_map.bounds
-        inside = (
-            (gx >= b[0] + border_margin)
-            & (gx <= b[1] - border_margin)
-            & (gy >= b[2] + border_margin)
-            & (gy <= b[3] - border_margin)
+        m = border_margin
+        draws = rng.random(2)
+        si, sj, gi, gj = _draw_endpoints(
+            traversability_map.values,
+            x,
+            y,
+            tau0,
+            tau1 - epsilon,
+            (b[0] + m, b[1] - m, b[2] + m, b[3] - m),
+            min_distance,
+            draws[0],
+            draws[1],
         )
-        candidates = np.flatnonzero((values < tau0) & inside & (labels > 0))
-        if candidates.size >= 2:
-            start_idx = int(rng.choice(candidates))
-            same = candidates[labels.flat[candidates] == labels.flat[start_idx]]
-            far = same[
-                np.hypot(gx.flat[same] - gx.flat[start_idx], gy.flat[same] - gy.flat[start_idx])
-                >= min_distance
-            ]
-            if far.size:
-                goal_idx = int(rng.choice(far))
-                headings = rng.uniform(-math.pi, math.pi, size=2)
-                start = np.array([gx.flat[start_idx], gy.flat[start_idx], headings[0]])
-                goal = np.array([gx.flat[goal_idx], gy.flat[goal_idx], headings[1]])
-                return Scenario(terrain, traversability_map, start, goal, f"random-{seed}")
+        if si >= 0:
+            headings = rng.uniform(-math.pi, math.pi, size=2)
+            start = np.array([x[si], y[sj], headings[0]])
+            goal = np.array([x[gi], y[gj], headings[1]])
+            return Scenario(terrain, traversability_map, start, goal, f"random-{seed}")
         if terrain_seed is not None:
             break
     raise RuntimeError(
         f"no start/goal pair at least {min_distance} m apart on connected free ground "
         f"after {max_tries} terrains; relax min_distance, tau0 or border_margin"
     )
+
+
+@numba.njit(cache=True)
+def _draw_endpoints(
+    values: NDArray[np.float64],
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+    tau0: float,
+    free_below: float,
+    inner: tuple[float, float, float, float],
+    min_distance: float,
+    draw_start: float,
+    draw_goal: float,
+) -> tuple[int, int, int, int]:
+    """Grid indices ``(si, sj, gi, gj)`` of a start and a goal (``-1`` each if none).
+
+    The candidates are the nodes with ``T < tau0`` inside ``inner = (x_lo, x_hi, y_lo,
+    y_hi)``. The start is the candidate at ``draw_start`` in ``[0, 1)`` of their scan
+    order; the goal, the one at ``draw_goal`` among the candidates at least
+    ``min_distance`` metres from it in its 4-connected component of the nodes with ``T <
+    free_below`` (flood-filled from the start)."""
+    nx, ny = values.shape
+    count = 0
+    for i in range(nx):
+        if inner[0] <= x[i] <= inner[1]:
+            for j in range(ny):
+                if inner[2] <= y[j] <= inner[3] and values[i, j] < tau0:
+                    count += 1
+    if count < 2:
+        return -1, -1, -1, -1
+    pick = min(int(draw_start * count), count - 1)
+    si = sj = -1
+    for i in range(nx):
+        if si >= 0:
+            break
+        if inner[0] <= x[i] <= inner[1]:
+            for j in range(ny):
+                if inner[2] <= y[j] <= inner[3] and values[i, j] < tau0:
+                    if pick == 0:
+                        si, sj = i, j
+                        break
+                    pick -= 1
+    reached = np.zeros((nx, ny), np.bool_)
+    stack_i = np.empty(nx * ny, np.int32)
+    stack_j = np.empty(nx * ny, np.int32)
+    reached[si, sj] = True
+    stack_i[0], stack_j[0] = si, sj
+    top = 1
+    while top > 0:
+        top -= 1
+        i, j = stack_i[top], stack_j[top]
+        if i + 1 < nx and not reached[i + 1, j] and values[i + 1, j] < free_below:
+            reached[i + 1, j] = True
+            stack_i[top], stack_j[top] = i + 1, j
+            top += 1
+        if i > 0 and not reached[i - 1, j] and values[i - 1, j] < free_below:
+            reached[i - 1, j] = True
+            stack_i[top], stack_j[top] = i - 1, j
+            top += 1
+        if j + 1 < ny and not reached[i, j + 1] and values[i, j + 1] < free_below:
+            reached[i, j + 1] = True
+            stack_i[top], stack_j[top] = i, j + 1
+            top += 1
+        if j > 0 and not reached[i, j - 1] and values[i, j - 1] < free_below:
+            reached[i, j - 1] = True
+            stack_i[top], stack_j[top] = i, j - 1
+            top += 1
+    min_squared = min_distance * min_distance
+    far = 0
+    for phase in range(2):  # count the goal candidates, then take the drawn one
+        if phase == 1:
+            if far == 0:
+                return -1, -1, -1, -1
+            pick = min(int(draw_goal * far), far - 1)
+        for i in range(nx):
+            if not inner[0] <= x[i] <= inner[1]:
+                continue
+            for j in range(ny):
+                if (
+                    reached[i, j]
+                    and values[i, j] < tau0
+                    and inner[2] <= y[j] <= inner[3]
+                    and (x[i] - x[si]) ** 2 + (y[j] - y[sj]) ** 2 >= min_squared
+                ):
+                    if phase == 0:
+                        far += 1
+                    elif pick == 0:
+                        return si, sj, i, j
+                    else:
+                        pick -= 1
+    return -1, -1, -1, -1

@@ -188,9 +188,16 @@ def _interpolation_coefficients(values: NDArray[np.float64]) -> NDArray[np.float
 
 
 def _paper_coefficients(values: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Control points equal to the map values, padded by linear extrapolation."""
-    coef = np.pad(values, 1, mode="reflect", reflect_type="odd")
-    return np.ascontiguousarray(coef)
+    """Control points equal to the map values, padded by linear extrapolation
+    (``c[-1] = 2 c[0] - c[1]`` on each side; numpy's odd reflection)."""
+    nx, ny = values.shape
+    coef = np.empty((nx + 2, ny + 2))
+    coef[1:-1, 1:-1] = values
+    coef[0, 1:-1] = 2.0 * values[0] - values[1]
+    coef[-1, 1:-1] = 2.0 * values[-1] - values[-2]
+    coef[:, 0] = 2.0 * coef[:, 1] - coef[:, 2]
+    coef[:, -1] = 2.0 * coef[:, -2] - coef[:, -3]
+    return coef
 
 
 @dataclass(frozen=True)
@@ -232,6 +239,16 @@ class BSplineSurface:
 
     def __init__(self, values: ArrayLike, x: ArrayLike, y: ArrayLike, fit: Fit = "paper") -> None:
         values, x, y, h = validate_grid(values, x, y)
+        self._fit_grid(values, x, y, h, fit)
+
+    def _fit_grid(
+        self,
+        values: NDArray[np.float64],
+        x: NDArray[np.float64],
+        y: NDArray[np.float64],
+        h: float,
+        fit: Fit,
+    ) -> None:
         if fit == "paper":
             coef = _paper_coefficients(values)
         elif fit == "interpolate":
@@ -255,8 +272,11 @@ class BSplineSurface:
 
     @classmethod
     def from_map(cls, traversability_map: TraversabilityMap, fit: Fit = "paper") -> BSplineSurface:
-        """The surface of a :class:`~trav_env.maps.TraversabilityMap`."""
-        return cls(traversability_map.values, traversability_map.x, traversability_map.y, fit)
+        """The surface of a :class:`~trav_env.maps.TraversabilityMap` (a valid grid already)."""
+        self = object.__new__(cls)
+        m = traversability_map
+        self._fit_grid(m.values, m.x, m.y, m.h, fit)
+        return self
 
     def smoothed(self, sigma: float) -> BSplineSurface:
         """This surface with its control points Gaussian-filtered, ``sigma`` in metres.

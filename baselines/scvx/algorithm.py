@@ -75,6 +75,10 @@ __all__ = ["SCvxOutcome", "SCvxRun", "SCvxSettings", "SCvxSolver", "SubproblemSo
 
 Backend = Literal["direct", "cvxpy"]
 
+#: Largest :attr:`SCvxSettings.substeps` (as ``trav-env plan --verify-substeps``): each
+#: iteration integrates ``N x substeps`` RK4 steps of the variational system.
+MAX_SUBSTEPS = 1000
+
 #: the options of a solver that :attr:`SCvxSettings.solver_tolerance` sets
 _TOLERANCE_OPTIONS: dict[str, tuple[str, ...]] = {
     "CLARABEL": TOLERANCE_SETTINGS,
@@ -120,7 +124,8 @@ class SCvxSettings:
         constraint_tolerance: largest non-convex constraint violation of a feasible point
             (the problem's units). 1e-6.
         hold: control interpolation of the discretisation, ``"foh"`` or ``"zoh"``. "foh".
-        substeps: RK4 steps per interval of the discretisation. 10.
+        substeps: RK4 steps per interval of the discretisation, 1 to
+            :data:`MAX_SUBSTEPS` (1000). 10.
         solver_tolerance: feasibility and duality-gap tolerances of the convex solves
             (Clarabel's ``tol_feas``, ``tol_gap_abs``, ``tol_gap_rel``; ECOS's ``feastol``,
             ``abstol``, ``reltol``; other solvers keep their own). The solutions are
@@ -200,6 +205,16 @@ class SCvxSettings:
         factor = self.merit_weight_factor
         if factor is not None and not (np.isfinite(factor) and factor >= 1.0):
             raise ValueError(f"merit_weight_factor must be None or at least 1, got {factor!r}")
+        substeps = self.substeps
+        if (
+            isinstance(substeps, bool)
+            or not isinstance(substeps, (int, np.integer))
+            or not 1 <= substeps <= MAX_SUBSTEPS
+        ):
+            raise ValueError(
+                f"substeps must be an integer in [1, {MAX_SUBSTEPS}] (MAX_SUBSTEPS), got "
+                f"{substeps!r}"
+            )
         if self.hold not in ("foh", "zoh"):
             raise ValueError(f"hold must be 'foh' or 'zoh', got {self.hold!r}")
         if not self.solvers:
@@ -434,6 +449,12 @@ class _Subproblem:
     def _value_of(self, parameter: cp.Parameter) -> NDArray[np.float64]:
         return self._value_by_id[parameter.id]
 
+    def new_run(self) -> None:
+        """Start a run: Clarabel's solver is made anew at its first solve (an updated solver
+        keeps state of earlier problems, so a plan would depend on the plans before it)."""
+        if self._direct is not None:
+            self._direct.new_solver()
+
     def push_values(self) -> None:
         """Set cvxpy's parameter values from the stores (for cvxpy's compile or solve)."""
         for store in self._stores:
@@ -645,6 +666,7 @@ class SCvxSolver:
         s = self.settings if settings is None else settings
         started = time.perf_counter()
         sub = self.subproblem(problem, s)
+        sub.new_run()
         sub.set_bounds(problem)
         disc = Discretizer(
             problem.model, problem.final_time / problem.num_intervals, s.hold, s.substeps

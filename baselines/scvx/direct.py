@@ -29,30 +29,24 @@ from cvxpy.lin_ops.lin_op import CONSTANT_ID
 from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import dims_to_solver_cones
 from numpy.typing import NDArray
 
-__all__ = ["CLARABEL_SETTINGS", "TOLERANCE_SETTINGS", "ClarabelDirect", "DirectSolution"]
+__all__ = [
+    "CLARABEL_SETTINGS",
+    "CVXPY_TESTED",
+    "TOLERANCE_SETTINGS",
+    "ClarabelDirect",
+    "DirectSolution",
+]
 
-#: Clarabel settings of :class:`ClarabelDirect`; the others are Clarabel's defaults
-#: (tolerances 1e-8 included). Iterative refinement is off. Measured on the SCvx
-#: subproblem as first built (N = 40: 769 variables, 1637 rows, 82 second-order cones; 349
-#: subproblems, every iteration of the paper's plans for tf = 8 to 11 s and of 20 random
-#: scenarios):
-#: a solve takes 3.7 ms against 6.3 ms with refinement (median), in the same number of
-#: interior-point iterations (16.5 on average); the objectives agree with a solve to
-#: 1e-11 to 6e-9 relative (5e-9 with refinement). Fewer refinement steps do not pay
-#: (one step: 6.1 ms), nor do looser refinement tolerances (1e-8: 4.8 ms); other
-#: regularisation and equilibration settings and the ``faer`` factorisation are no
-#: faster than 3.7 ms. Whole plans converge in the same iterations: their costs are
-#: within 1.2e-7 of those with 1e-11 tolerances (4.5e-7 with refinement), and on 100
-#: other random scenarios 99 plans end with the same status, iterations and cost
-#: (within 1e-6; the other fails either way). A solve that fails with these settings
-#: is retried once with Clarabel's defaults. On the subproblem as built now (567 variables,
-#: 1087 rows, 41 cones of dimension 4; 92 subproblems of paper and random plans) a solve
-#: takes 2.1 ms against 3.7 ms with refinement; presolve off, a static regularisation of
-#: 1e-7, ``max_step_fraction`` 0.995 or ``faer`` are within 3 % of it. The tolerances are
-#: set per solve (:meth:`ClarabelDirect.solve`; SCvx's ``solver_tolerance``): at 1e-4 a
-#: solve takes about 10 interior-point iterations, 1.5 ms. Other settings measured then
-#: (equilibration, regularisation, step fractions, line search) change no iteration count
-#: by more than 4 %, nor does removing the 396 explicit zeros of the data.
+#: The cvxpy versions whose canonicalised-data internals (``ParamConeProg``'s tensors and
+#: column maps) this module reads: the range the tests run on, pinned in ``pyproject.toml``
+#: (``tests/test_scvx_direct.py`` checks the two agree and the installed cvxpy is in it).
+CVXPY_TESTED = ">=1.9,<1.10"
+
+#: Clarabel settings of :class:`ClarabelDirect`; the others are Clarabel's defaults.
+#: Iterative refinement is off: on the SCvx subproblem it makes a solve about 1.7x slower
+#: for the same interior-point iterations and plans within 1e-7 of the same cost (the
+#: measurements are in the README, "SCvx planner"). A failed solve is retried once with
+#: Clarabel's defaults; the tolerances are set per solve (SCvx's ``solver_tolerance``).
 CLARABEL_SETTINGS: dict[str, Any] = {"verbose": False, "iterative_refinement_enable": False}
 
 _SOLVED = ("Solved", "AlmostSolved")
@@ -236,6 +230,13 @@ class ClarabelDirect:
         return P, data[self._slices["q"]], float(data[-1]), A, data[self._slices["b"]]
 
     # -- solving --------------------------------------------------------------------------
+
+    def new_solver(self) -> None:
+        """Make Clarabel's solver anew at the next solve, as on the first (the compiled data
+        maps are kept). Solves that follow an update differ from a fresh solver's in the
+        last bits; a caller that needs results independent of the earlier problems starts
+        each sequence of solves with this."""
+        self._solver, self._tolerance = None, None
 
     def _settings_for(self, tolerance: float | None) -> Any:
         """The settings with :data:`TOLERANCE_SETTINGS` set to ``tolerance`` (None: as they

@@ -23,7 +23,7 @@ least -1e-6; an exception is counted, never raised. Target: >= 95 % with the def
 initialisation.
 
 ``--json`` prints one JSON object instead of the tables (the progress bar goes to
-stderr).
+stderr). Limits: ``--repeats`` 1 to 1000, ``--robustness`` 0 to 1000.
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from baselines.astar import astar_path
 from baselines.ipopt import IpoptPlanner
 from baselines.scvx import SCvxConfig, SCvxPlanner
 from baselines.scvx.planner import Init
+from training.cli import check_int
 from trav_env.dynamics import wrap_angle
 from trav_env.maps import TraversabilityMap
 from trav_env.paper import PAPER
@@ -58,6 +59,10 @@ PAPER_FINAL_TIME = 8.0
 INITS = ("straight", "astar")
 #: a node margin above -this counts as satisfied (SCvx's feasibility tolerance)
 NODE_TOLERANCE = 1e-6
+#: largest ``--repeats`` (about a second per pair of warm plans)
+MAX_REPEATS = 1000
+#: largest ``--robustness`` (two plans per scenario, one per initialisation)
+MAX_ROBUSTNESS = 1000
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -67,14 +72,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=15,
         metavar="R",
-        help="warm plans per planner, alternating, the median is reported (default 15)",
+        help="warm plans per planner, alternating, the median is reported, 1 to "
+        f"{MAX_REPEATS} (default 15)",
     )
     parser.add_argument(
         "--robustness",
         type=int,
         default=100,
         metavar="N",
-        help="random scenarios of the robustness figure (default 100; 0 skips it)",
+        help=f"random scenarios of the robustness figure, up to {MAX_ROBUSTNESS} "
+        "(default 100; 0 skips it)",
     )
 
 
@@ -340,10 +347,8 @@ def _print_tables(report: dict[str, Any], repeats: int) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.repeats < 1:
-        raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
-    if args.robustness < 0:
-        raise ValueError(f"--robustness must be >= 0, got {args.robustness}")
+    check_int(args.repeats, "--repeats", 1, MAX_REPEATS, "MAX_REPEATS")
+    check_int(args.robustness, "--robustness", 0, MAX_ROBUSTNESS, "MAX_ROBUSTNESS")
     scenario = paper_scenario()
     spline = BSplineSurface.from_map(scenario.map)
     spline.value_and_gradient(scenario.start[:2], scenario.goal[:2])  # load numba kernels

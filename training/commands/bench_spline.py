@@ -5,7 +5,8 @@ On the paper's map (octaves 4, seed 10, h = 0.2 m), ``BSplineSurface.value_and_g
 (value only, cubic interpolating spline of the same map) are timed on the same
 ``--points`` random points in the map, in the same run, after a warm-up (numba
 compilation). Each time is the median of ``--repeats`` runs; ``ratio`` is the scipy
-time over ours (the speed-up; target >= 3).
+time over ours (the speed-up; target >= 3). ``--points`` is at most 10^7 (about 80 MB
+per coordinate array, a few seconds per timed run) and ``--repeats`` at most 1000.
 """
 
 from __future__ import annotations
@@ -19,9 +20,15 @@ from collections.abc import Callable
 import numpy as np
 from scipy.interpolate import RectBivariateSpline
 
+from training.cli import check_int
 from trav_env.maps import TraversabilityMap
 from trav_env.paper import PAPER
 from trav_env.spline import BSplineSurface
+
+#: largest ``--points`` (10 x the default)
+MAX_POINTS = 10**7
+#: largest ``--repeats``
+MAX_REPEATS = 1000
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,16 +36,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--points",
         type=int,
         default=1_000_000,
-        help="number of random evaluation points (default 10^6)",
+        help="number of random evaluation points, 1 to 10^7 (default 10^6)",
     )
-    parser.add_argument("--repeats", type=int, default=5, help="timed runs, median (default 5)")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=5,
+        help=f"timed runs, median, 1 to {MAX_REPEATS} (default 5)",
+    )
     parser.add_argument(
         "--fit",
         choices=["paper", "interpolate"],
         default="paper",
         help="fit of our surface (same kernel either way)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random points")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random points, >= 0")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -54,10 +66,9 @@ def median_time(call: Callable[[], object], repeats: int) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.points < 1:
-        raise ValueError(f"--points must be >= 1, got {args.points}")
-    if args.repeats < 1:
-        raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
+    check_int(args.points, "--points", 1, MAX_POINTS, "MAX_POINTS")
+    check_int(args.repeats, "--repeats", 1, MAX_REPEATS, "MAX_REPEATS")
+    check_int(args.seed, "--seed", 0)
 
     traversability_map, _ = TraversabilityMap.perlin(
         octaves=PAPER.octaves, seed=PAPER.seed, h=PAPER.h, bounds=PAPER.bounds

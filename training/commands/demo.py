@@ -9,7 +9,8 @@ On the paper's scenario (map octaves 4, seed 10; start [-4, -7, 0], goal [4, 5, 
    traversability met, and the planning and wall times;
 3. draws every driven path over the map.
 
-Figures go to ``--out`` (default ``out/``). Nothing is downloaded; it runs on the CPU.
+Figures go to ``--out`` (default ``out/``; checked before any work, written atomically).
+Nothing is downloaded; it runs on the CPU.
 """
 
 from __future__ import annotations
@@ -23,11 +24,14 @@ import gymnasium as gym
 import trav_env  # noqa: F401  (registers the environments)
 from baselines.registry import AGENTS, make_agent
 from training.evaluation import run_episode
+from trav_env.fileio import atomic_savefig, check_writable_file, check_writable_folder
 from trav_env.maps import TraversabilityMap
 from trav_env.paper import PAPER
-from trav_env.plotting import map_axes, map_legend, map_panel_figure, save_figure
+from trav_env.plotting import map_axes, map_legend, map_panel_figure
 
 DEFAULT_AGENTS = ("scvx", "scvx-openloop", "astar-pp", "mppi", "straight", "random")
+#: the figures written into ``--out``
+FIGURES = ("maps.png", "rollouts.png")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,11 +56,16 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--tf must be a positive number of seconds, got {args.tf!r}")
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out must be a folder, got the file {str(args.out)!r}")
+    check_writable_folder(args.out, "--out")
+    for name in FIGURES:
+        check_writable_file(args.out / name, "--out")
 
     octaves = range(1, 7)
     maps = [TraversabilityMap.perlin(octaves=o, seed=PAPER.seed)[0] for o in octaves]
-    panel = args.out / "maps.png"
-    save_figure(map_panel_figure(maps, [f"octaves {o}, seed {PAPER.seed}" for o in octaves]), panel)
+    panel = args.out / FIGURES[0]
+    atomic_savefig(
+        map_panel_figure(maps, [f"octaves {o}, seed {PAPER.seed}" for o in octaves]), panel
+    )
     print(f"example maps: {panel}")
 
     env = gym.make("trav_env:TravNav-v1", scenario="paper", final_time=args.tf)
@@ -95,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
             record.path[:, 0], record.path[:, 1], lw=1.8, label=f"{record.agent}: {record.outcome}"
         )
     map_legend(ax, tau1)
-    paths = args.out / "rollouts.png"
-    save_figure(fig, paths)
+    paths = args.out / FIGURES[1]
+    atomic_savefig(fig, paths)
     print(f"\ndriven paths: {paths}")
     return 0

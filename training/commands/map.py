@@ -11,6 +11,12 @@ also loads with ``TraversabilityMap.load``. ``--plot F.png`` draws the map with
 its non-traversable area (``T > tau1``); several ``--octaves`` give a Fig. 1-style
 panel, one map per octave count.
 
+Limits, checked before any map is built: the map grid (from ``--bounds`` and ``--h``, or
+the image's size) has at most ``MAX_GRID_NODES`` (2048 x 2048) nodes; ``1 <=
+--oversample <= 64`` and the dense grid of the error report has at most 4096 x 4096
+points; a panel has at most 24 maps. ``--out`` and ``--plot`` (two different files) are
+checked first and written atomically.
+
 Examples::
 
     trav-env map --scenario paper --plot paper.png --out paper.npz
@@ -21,20 +27,41 @@ Examples::
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+import os
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap
+from training.cli import check_int, check_number
+from trav_env.fileio import atomic_savefig, check_writable_file
+from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap, grid_axes
 from trav_env.paper import PAPER
-from trav_env.plotting import check_figure_path, map_figure, map_panel_figure, save_figure
+from trav_env.plotting import check_figure_path, map_figure, map_panel_figure
 from trav_env.scenarios import paper_scenario
 from trav_env.spline import BSplineSurface
 
 DEFAULT_OCTAVES = PAPER.octaves
 DEFAULT_SEED = PAPER.seed
+#: largest ``--oversample`` (dense samples per cell and axis of the error report)
+MAX_OVERSAMPLE = 64
+#: largest dense grid of an error report, points (4096 x 4096, about 0.8 GB of work arrays)
+MAX_DENSE_POINTS = 2**24
+#: most maps in one ``--octaves`` panel (8 rows of 3)
+MAX_PANEL_MAPS = 24
+
+
+def check_oversample(oversample: int, shape: tuple[int, int], option: str = "--oversample") -> int:
+    """``oversample`` if within ``[1, MAX_OVERSAMPLE]`` and the dense grid of the error
+    report of a map of ``shape`` nodes has at most ``MAX_DENSE_POINTS`` points."""
+    check_int(oversample, option, 1, MAX_OVERSAMPLE, "MAX_OVERSAMPLE")
+    nx, ny = ((n - 1) * oversample + 1 for n in shape)
+    if nx * ny > MAX_DENSE_POINTS:
+        raise ValueError(
+            f"{option} {oversample} on a {shape[0]} x {shape[1]} map gives a {nx} x {ny} dense "
+            f"grid, more than MAX_DENSE_POINTS = {MAX_DENSE_POINTS} points; lower it"
+        )
+    return oversample
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -98,7 +125,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--oversample",
         type=int,
         default=8,
-        help="dense samples per cell and axis of the error report (default 8)",
+        help=f"dense samples per cell and axis of the error report, 1 to {MAX_OVERSAMPLE} "
+        "(default 8)",
     )
     parser.add_argument("--out", metavar="F.npz", help="write map, knots and coefficients")
     parser.add_argument("--plot", metavar="F.png", help="draw the map (or a panel of maps)")
@@ -118,14 +146,34 @@ def _check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--{files[0]} reads the map from a file: drop --octaves and --seed")
     if args.out and args.octaves and len(args.octaves) > 1:
         raise ValueError("--out writes one map: give a single --octaves value")
+    if args.octaves and len(args.octaves) > MAX_PANEL_MAPS:
+        raise ValueError(
+            f"--octaves: at most {MAX_PANEL_MAPS} maps in a panel (MAX_PANEL_MAPS), "
+            f"got {len(args.octaves)}"
+        )
     if not 0.0 <= args.tau1 <= 1.0:
         raise ValueError(f"--tau1 must lie in [0, 1], got {args.tau1}")
-    if args.oversample < 1:
-        raise ValueError(f"--oversample must be >= 1, got {args.oversample}")
-    if args.out and Path(args.out).is_dir():
-        raise ValueError(f"--out {args.out} is a directory, give a file name (F.npz)")
+    check_int(args.oversample, "--oversample", 1, MAX_OVERSAMPLE, "MAX_OVERSAMPLE")
+    if args.seed is not None and args.seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
+    for name in ("scale", "persistence", "lacunarity"):
+        check_number(getattr(args, name), f"--{name}")
+    for value in args.height_range:
+        check_number(value, "--height-range", unit="m")
+    if not files:  # the grid, from the bounds and h, before building anything
+        bounds = PAPER.bounds if args.bounds is None else tuple(args.bounds)
+        check_number(args.h, "--h", positive=True, unit="m")
+        x, y = grid_axes(bounds, args.h)
+        check_oversample(args.oversample, (x.size, y.size))
+    if args.out:
+        check_writable_file(args.out, "--out")
     if args.plot:
         check_figure_path(args.plot)
+        check_writable_file(args.plot, "--plot")
+    if args.out and args.plot and os.path.realpath(args.out) == os.path.realpath(args.plot):
+        raise ValueError(
+            f"--out and --plot name the same file {args.out!r}: the figure would replace the map"
+        )
 
 
 class _Built(NamedTuple):
@@ -182,17 +230,14 @@ def save_map_and_spline(
 ) -> None:
     """Write the map and the spline (``tx``, ``ty``, ``c``, ``fit``) to ``path``, atomically."""
     tx, ty = surface.knots
-    try:
-        traversability_map.save(
-            path, tx=tx, ty=ty, c=surface.coefficients, fit=np.array(surface.fit)
-        )
-    except OSError as err:
-        raise ValueError(f"cannot write {path}: {err}") from None
+    traversability_map.save(path, tx=tx, ty=ty, c=surface.coefficients, fit=np.array(surface.fit))
 
 
 def run(args: argparse.Namespace) -> int:
     _check_args(args)
     built = _build(args)
+    for item in built:  # an image's grid is known once read (its size was checked first)
+        check_oversample(args.oversample, item.map.shape)
     for item in built:
         surface = BSplineSurface.from_map(item.map, args.fit)
         report = surface.error_report(item.terrain, oversample=args.oversample)
@@ -206,6 +251,6 @@ def run(args: argparse.Namespace) -> int:
             figure = map_figure(item.map, args.tau1, item.start, item.goal, title=item.title)
         else:
             figure = map_panel_figure([b.map for b in built], [b.title for b in built], args.tau1)
-        save_figure(figure, args.plot)
+        atomic_savefig(figure, args.plot)
         print(f"  wrote {args.plot}")
     return 0

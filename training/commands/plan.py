@@ -4,24 +4,60 @@ Examples::
 
     trav-env plan --scenario paper --tf 8 9 10 11 --plot figures/ --json plans.json
     trav-env plan --seed 3 --tf 8 --init straight --solver ECOS
+    trav-env plan --suite train --episodes 1000 --workers 2
+
+With ``--suite``, the references of ``TravTrack-v1``'s episodes ``0 .. episodes-1`` of that
+suite (``reset(seed=i)``, at each ``--tf``, default the env's 8 s) are planned ahead, in
+parallel, into the plan store ``--out``; a ``TravTrack-v1`` made with ``plan_cache_dir=OUT``
+(and ``episode_pool=N`` to draw its training episodes among them) then resets from the
+store without planning. Episodes already in the store are not planned again.
 
 The table has, per final time: status, iterations, wall time, the paper's cost, the
 largest spline value T~ at the nodes, and the largest true T along the continuous
 path (the plan's controls integrated densely on the true terrain).
+
+Every argument and both output paths are checked before any planning: ``--tf`` finite
+and positive, ``--seed`` >= 0, ``2 <= --num-intervals <= 1000``, ``1 <=
+--verify-substeps <= 1000``, ``0 <= --smoothing <=`` the domain size (15 m), ``--solver``
+one of CLARABEL, ECOS. ``--json`` is written (atomically) before the figures.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
 
 from baselines.plotting import plot_figures
 from baselines.scvx import SCvxConfig, SCvxPlanner
-from trav_env.fileio import atomic_write
+from training.backends import BACKENDS, map_tasks
+from training.cli import check_int, check_number
+from trav_env.fileio import atomic_write, check_writable_file, check_writable_folder
 from trav_env.paper import PAPER
+from trav_env.plan_store import DEFAULT_MAX_BYTES, PlanStore, default_cache_dir
 from trav_env.scenarios import paper_scenario, random_scenario
 from trav_env.spline import BSplineSurface
+from trav_env.suites import SPLITS
+
+#: convex solvers SCvx supports (``--solver`` puts one first, the others follow)
+SOLVERS: tuple[str, ...] = tuple(SCvxConfig().solvers)
+#: largest ``--num-intervals``: 25 x the paper's N = 40; the subproblem grows with N and a
+#: plan at N = 200 already takes seconds per final time
+MAX_NUM_INTERVALS = 1000
+#: largest ``--verify-substeps`` (the check integrates 2 x substeps pieces per interval)
+MAX_VERIFY_SUBSTEPS = 1000
+#: largest ``--smoothing``, metres: the size of the scenarios' domain (the paper's 15 m);
+#: a Gaussian wider than the map only flattens it further, at a cost growing with sigma
+MAX_SMOOTHING = max(PAPER.bounds[1] - PAPER.bounds[0], PAPER.bounds[3] - PAPER.bounds[2])
+#: largest ``--episodes`` of ``--suite``
+MAX_SUITE_EPISODES = 10**7
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,17 +71,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--seed",
         type=int,
         default=None,
-        help="seed of a random scenario (implies --scenario random)",
+        help="seed of a random scenario, >= 0 (implies --scenario random)",
     )
     parser.add_argument(
         "--tf",
         type=float,
         nargs="+",
-        default=list(PAPER.final_times),
-        help="final times in seconds (default 8 9 10 11)",
+        default=None,
+        help="final times in seconds, positive (default 8 9 10 11; with --suite, 8)",
     )
     parser.add_argument(
-        "--num-intervals", type=int, default=PAPER.num_intervals, help="N (default 40)"
+        "--num-intervals",
+        type=int,
+        default=PAPER.num_intervals,
+        help=f"N, from 2 to {MAX_NUM_INTERVALS} (default 40)",
     )
     parser.add_argument(
         "--init",
@@ -58,13 +97,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="METRES",
-        help="map smoothing of the first (continuation) phase, 0 for none "
-        "(default: the planner's, 0.3)",
+        help="map smoothing of the first (continuation) phase, 0 for none, at most "
+        f"{MAX_SMOOTHING:g} (the domain size; default: the planner's, 0.3)",
     )
     parser.add_argument(
         "--solver",
+        type=str.upper,
+        choices=SOLVERS,
         default=None,
-        help="first convex solver to try, e.g. CLARABEL or ECOS (the others follow)",
+        help=f"first convex solver to try: {' or '.join(SOLVERS)} (the others follow; any case)",
     )
     parser.add_argument(
         "--fit",
@@ -78,14 +119,82 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--verify-substeps",
         type=int,
         default=20,
-        help="integration pieces per interval of the true-terrain check",
+        help="integration pieces per interval of the true-terrain check, from 1 to "
+        f"{MAX_VERIFY_SUBSTEPS} (default 20)",
+    )
+
+    suite = parser.add_argument_group("planning a suite ahead (for TravTrack-v1)")
+    suite.add_argument("--suite", choices=tuple(SPLITS), default=None, help="a seed split")
+    suite.add_argument("--episodes", type=int, default=None, help="its episodes 0..N-1")
+    suite.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="the plan store folder (default the plan cache TravTrack-v1 reads by default: "
+        "$TRAV_ENV_CACHE_DIR or ~/.cache/trav-env/plans)",
+    )
+    suite.add_argument("--workers", type=int, default=1, help="worker processes (1)")
+    suite.add_argument("--backend", choices=BACKENDS, default="local", help="local or ray")
+    suite.add_argument("--address", default=None, help="a Ray cluster host:port")
+    suite.add_argument(
+        "--max-mb",
+        type=float,
+        default=DEFAULT_MAX_BYTES / 2**20,
+        help=f"size bound of the store, MiB (default {DEFAULT_MAX_BYTES // 2**20})",
     )
 
 
-def run(args: argparse.Namespace) -> int:
+def check_args(args: argparse.Namespace) -> None:
+    """Every argument and output path, before any work; ValueError naming the bad one."""
+    if args.tf is None:
+        args.tf = [PAPER.final_time] if args.suite else list(PAPER.final_times)
+    for tf in args.tf:
+        if not (math.isfinite(tf) and tf > 0):
+            raise ValueError(f"--tf values must be positive finite seconds, got {tf!r}")
+    if args.seed is not None and args.seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
+    check_int(
+        args.num_intervals,
+        "--num-intervals",
+        2,
+        MAX_NUM_INTERVALS,
+        "MAX_NUM_INTERVALS, 25 x the paper's N = 40",
+    )
+    check_int(args.verify_substeps, "--verify-substeps", 1, MAX_VERIFY_SUBSTEPS)
+    if args.smoothing is not None:
+        check_number(
+            args.smoothing,
+            "--smoothing",
+            low=0.0,
+            high=MAX_SMOOTHING,
+            unit="m",
+            why="the size of the domain",
+        )
+    if args.solver is not None and args.solver.upper() not in SOLVERS:
+        raise ValueError(f"--solver must be one of {', '.join(SOLVERS)}, got {args.solver!r}")
+    if args.suite is not None:
+        if args.episodes is None:
+            raise ValueError("--suite needs --episodes N")
+        if args.out is None:
+            args.out = default_cache_dir()
+        check_int(args.episodes, "--episodes", 1, MAX_SUITE_EPISODES)
+        check_int(args.workers, "--workers", 1, 1024)
+        check_number(args.max_mb, "--max-mb", positive=True, high=2**20, unit="MiB")
+        check_writable_folder(args.out, "--out")
+        if args.plot is not None or args.json is not None or args.seed is not None:
+            raise ValueError("--suite plans into --out; --plot, --json and --seed do not apply")
+    elif args.episodes is not None or args.out is not None:
+        raise ValueError("--episodes and --out plan a suite ahead: give --suite too")
+    if args.json is not None:
+        check_writable_file(args.json, "--json")
+    if args.plot is not None:
+        check_writable_folder(args.plot, "--plot")
 
-    if any(tf <= 0 for tf in args.tf):
-        raise ValueError(f"--tf values must be positive seconds, got {args.tf}")
+
+def run(args: argparse.Namespace) -> int:
+    check_args(args)
+    if args.suite is not None:
+        return plan_suite(args)
     if args.seed is not None or args.scenario == "random":
         scenario = random_scenario(0 if args.seed is None else args.seed)
     else:
@@ -152,6 +261,11 @@ def run(args: argparse.Namespace) -> int:
                 "scenario": scenario.name,
             }
         )
+    if args.json is not None:
+        path = Path(args.json)
+        text = json.dumps(rows, indent=1).encode()
+        atomic_write(path, lambda handle: handle.write(text))
+        print(f"plans: {path}")
     if args.plot is not None:
         paths = plot_figures(
             results,
@@ -163,9 +277,87 @@ def run(args: argparse.Namespace) -> int:
             terrain=scenario.terrain,
         )
         print("figures: " + ", ".join(str(p) for p in paths))
-    if args.json is not None:
-        path = Path(args.json)
-        text = json.dumps(rows, indent=1).encode()
-        atomic_write(path, lambda handle: handle.write(text))
-        print(f"plans: {path}")
+    return 0
+
+
+@dataclass(frozen=True)
+class _SuiteTask:
+    """Episode ``index`` of ``suite`` at final time ``tf``, planned into ``store``."""
+
+    suite: str
+    index: int
+    tf: float
+    store: str
+    max_mb: float
+    planner: tuple[tuple[str, Any], ...] = ()
+
+
+_ENVS: dict[tuple[str, float, str, float, tuple[tuple[str, Any], ...]], gym.Env] = {}
+
+
+def _plan_episode(task: _SuiteTask) -> dict[str, Any]:
+    """Reset ``TravTrack-v1`` on the task's episode: its reference is planned (or found)
+    in the store. One env per setting per worker process."""
+    key = (task.suite, task.tf, task.store, task.max_mb, task.planner)
+    env = _ENVS.get(key)
+    if env is None:
+        env = gym.make(
+            "trav_env:TravTrack-v1",
+            terrain_seeds=task.suite,
+            final_time=task.tf,
+            plan_cache_dir=task.store,
+            plan_cache_max_mb=task.max_mb,
+            reference_time_budget=60.0,
+            planner=dict(task.planner) or None,
+        )
+        _ENVS[key] = env
+    cache = env.unwrapped.reference_planner
+    misses = cache.stats.misses
+    _, info = env.reset(seed=task.index)
+    return {
+        "planned": cache.stats.misses > misses,
+        "converged": bool(info["reference_converged"]),
+        "solve_time_s": float(env.unwrapped.reference.solve_time_s),
+    }
+
+
+def plan_suite(args: argparse.Namespace) -> int:
+    """``--suite``: plan the suite's references ahead into the store ``--out``."""
+    overrides: dict[str, Any] = {}
+    if args.init is not None:
+        overrides["init"] = args.init
+    if args.solver is not None:
+        overrides["solvers"] = (args.solver, *(s for s in SOLVERS if s != args.solver))
+    tasks = [
+        _SuiteTask(args.suite, i, float(tf), str(args.out), args.max_mb, tuple(overrides.items()))
+        for tf in args.tf
+        for i in range(args.episodes)
+    ]
+    results = map_tasks(
+        _plan_episode,
+        tasks,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        num_cpus=args.workers if args.backend == "ray" and args.address is None else None,
+        description="plans",
+    )
+    planned = [r for r in results if r["planned"]]
+    times = np.array([r["solve_time_s"] for r in planned]) if planned else np.zeros(1)
+    store = PlanStore(args.out, max_bytes=int(args.max_mb * 2**20))
+    print(
+        f"suite {args.suite}, episodes 0..{args.episodes - 1}, tf {args.tf}: "
+        f"{len(planned)} planned, {len(results) - len(planned)} already in the store; "
+        f"{sum(r['converged'] for r in results)}/{len(results)} converged"
+    )
+    print(
+        f"planning time per episode: median {np.median(times):.3f} s, max {times.max():.3f} s; "
+        f"store {args.out}: {len(store)} plans, {store.size_bytes() / 2**20:.1f} MiB "
+        f"(bound {args.max_mb:g} MiB)"
+    )
+    if len(store) < len(results):
+        print(
+            f"warning: the store holds {len(store)} of {len(results)} plans: raise --max-mb",
+            file=sys.stderr,
+        )
     return 0

@@ -10,7 +10,8 @@ Examples::
 The outcome is one of success, nta (entered the non-traversable area), out_of_bounds or
 timeout. The paper's cost is ``sum_k u1_k^2 + u2_k^2 + T(x_k)`` over the driven steps,
 with ``T`` the true terrain at the nodes (and, as a planner computes it, with the spline).
-``--plot`` draws the driven path over the map, with the agent's plan (or waypoints).
+``--plot`` draws the driven path over the map, with the agent's plan (or waypoints); its
+path is checked before the episode and the PNG is written atomically.
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ import gymnasium as gym
 import trav_env  # noqa: F401  (registers the environments)
 from baselines.registry import AGENTS, make_agent
 from training.evaluation import run_episode
-from trav_env.plotting import map_axes, map_legend, save_figure
+from trav_env.fileio import atomic_savefig, check_writable_file
+from trav_env.plotting import map_axes, map_legend
 from trav_env.registration import ENVIRONMENTS
 
 
@@ -109,14 +111,16 @@ def plot_rollout(record: Any, env: Any, path: Path, reference_label: str = "plan
         ax.plot(ref[:, 0], ref[:, 1], "--", color="black", lw=1.2, label=reference_label)
         ax.plot(ref[:, 0], ref[:, 1], ".", color="black", ms=2.5)
     map_legend(ax, tau1, fontsize=8)
-    save_figure(fig, path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
 
 
 def run(args: argparse.Namespace) -> int:
 
     config = _config(args)
-    if args.plot is not None and args.plot.suffix.lower() != ".png":
-        raise ValueError(f"--plot must name a .png file, got {str(args.plot)!r}")
+    if args.plot is not None:
+        if args.plot.suffix.lower() != ".png":
+            raise ValueError(f"--plot must name a .png file, got {str(args.plot)!r}")
+        check_writable_file(args.plot, "--plot")
     env = gym.make(args.env, **config)
     try:
         agent = make_agent(args.agent)

@@ -10,6 +10,10 @@ the terrain over a grid ``--oversample`` times finer than the map, whether Prop.
 convergence order: the least-squares slope of log(error) against log(h). On
 smooth data the paper fit is O(h^2) and the interpolating fit O(h^4).
 
+Limits, checked before any sweep: each ``h`` gives a grid of at most ``MAX_GRID_NODES``
+nodes, ``1 <= --oversample <= 64`` and the dense grid of the finest ``h`` has at most
+4096 x 4096 points (as for ``trav-env map``). Output goes to stdout only.
+
 Example::
 
     trav-env spline-error --h 0.5 0.3 0.2 0.1 0.05 --octaves 4 --seed 10
@@ -25,6 +29,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from training.cli import check_number
+from training.commands.map import MAX_OVERSAMPLE, check_oversample
 from trav_env.maps import (
     DEFAULT_PERLIN_SCALE,
     Bounds,
@@ -132,7 +138,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="extent, metres (default -7.5 7.5 -7.5 7.5)",
     )
     parser.add_argument(
-        "--oversample", type=int, default=4, help="dense samples per cell and axis (default 4)"
+        "--oversample",
+        type=int,
+        default=4,
+        help=f"dense samples per cell and axis, 1 to {MAX_OVERSAMPLE} (default 4)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -164,10 +173,12 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--h needs at least 2 distinct spacings to fit an order, got {args.h}")
     if min(hs) <= 0 or not np.all(np.isfinite(hs)):
         raise ValueError(f"--h values must be positive metres, got {args.h}")
-    if args.oversample < 1:
-        raise ValueError(f"--oversample must be >= 1, got {args.oversample}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
+    check_number(args.scale, "--scale", positive=True, unit="m")
     for h in hs:  # every h must fit the extent: fail before the heavy work
         x, y = grid_axes(args.bounds, h)
+    check_oversample(args.oversample, (x.size, y.size))  # the finest h's dense grid
     bounds: Bounds = (float(x[0]), float(x[-1]), float(y[0]), float(y[-1]))
     terrains: list[tuple[str, Terrain]] = []
     if "perlin" in args.terrain:

@@ -26,7 +26,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from trav_env.maps import DEFAULT_PERLIN_SCALE, check_bounds, grid_axes
+from trav_env.maps import DEFAULT_PERLIN_SCALE, check_bounds, check_perlin_range, grid_axes
 from trav_env.paper import PAPER
 from trav_env.suites import SPLITS, split_seeds
 
@@ -316,6 +316,8 @@ def _check_relations(config: dict[str, Any]) -> None:
             f"diagonal {math.hypot(inner_x, inner_y):.3g} m of the bounds less border_margin, "
             "so no random scenario exists"
         )
+    if config["scenario"] == "random":
+        _check_random_scenarios_exist(config, nodes)
     if config["goal_tolerance"] > math.hypot(b[1] - b[0], b[3] - b[2]):
         raise ValueError(
             f"invalid config goal_tolerance={config['goal_tolerance']!r}: larger than the domain"
@@ -326,9 +328,41 @@ def _check_relations(config: dict[str, Any]) -> None:
             f"invalid config time_limit={config['time_limit']!r}: {periods} control periods, "
             f"more than MAX_PERIODS = {MAX_PERIODS}"
         )
+    if config["progress_metric"] == "geodesic" and config["obs_mode"] == "goal":
+        raise ValueError(
+            "invalid config progress_metric='geodesic' with obs_mode='goal': HER recomputes "
+            "the progress for other goals, which needs the straight-line distance"
+        )
     if abs(config["steering_bias"]) > config["omega_max"]:
         raise ValueError(
             f"invalid config steering_bias={config['steering_bias']!r}: beyond omega_max"
+        )
+
+
+def _check_random_scenarios_exist(config: dict[str, Any], nodes: tuple[Any, Any]) -> None:
+    """What :func:`~trav_env.scenarios.random_scenario` needs of any terrain: grid nodes
+    with ``T < tau0`` (so ``tau0 > 0``, as ``T >= 0``), at least ``border_margin`` inside
+    the bounds, two of them ``min_distance`` apart; Perlin terrains that float32 can draw
+    over the bounds. Otherwise every reset would raise."""
+    try:
+        check_perlin_range(config["bounds"], config["octaves"], config["terrain_scale"])
+    except ValueError as err:
+        raise ValueError(f"invalid config for random terrains: {err}") from None
+    if config["tau0"] <= 0.0:
+        raise ValueError(
+            f"invalid config tau0={config['tau0']!r}: random starts and goals are nodes with "
+            "T < tau0, and T >= 0, so no random scenario exists"
+        )
+    m = config["border_margin"]
+    x, y = nodes
+    x = x[(x >= x[0] + m) & (x <= x[-1] - m)]
+    y = y[(y >= y[0] + m) & (y <= y[-1] - m)]
+    reach = math.hypot(x[-1] - x[0], y[-1] - y[0]) if x.size and y.size else 0.0
+    if x.size * y.size < 2 or reach < config["min_distance"]:
+        raise ValueError(
+            f"invalid config border_margin={m!r}, min_distance={config['min_distance']!r}: "
+            f"the {x.size} x {y.size} grid nodes at least border_margin inside the bounds are "
+            f"at most {reach:.3g} m apart, so no random scenario exists"
         )
 
 
@@ -369,6 +403,13 @@ TRAVNAV_SCHEMA = ConfigSchema(
         ),
         "border_margin": Option(
             1.0, "least distance of random start/goal to the border, m", nonnegative_float
+        ),
+        "episode_pool": Option(
+            None,
+            "draw each reset's scenario among episodes 0..n-1 of the terrain_seeds suite "
+            "(reset(seed=i) of a pool-less env), so a planned-ahead reference store covers "
+            "them all; None: a new scenario each reset (<= 10^7)",
+            optional(at_most(positive_int, 10**7)),
         ),
         "fit": Option(
             "paper",
@@ -443,6 +484,12 @@ TRAVNAV_SCHEMA = ConfigSchema(
             "penalize mode: weight of -integral of max(u1 - limit, 0) dt", 10.0
         ),
         "progress_reward": _weight("reward per metre of decrease of the goal distance", 3.0),
+        "progress_metric": Option(
+            "euclidean",
+            "distance of the progress reward: 'euclidean' (straight line) or 'geodesic' "
+            "(shortest path through free ground; vector obs mode only)",
+            one_of("euclidean", "geodesic"),
+        ),
         "success_reward": _weight("reward on reaching the goal", 40.0),
         "nta_penalty": _weight("penalty on entering the NTA", 40.0),
         "out_of_bounds_penalty": _weight("penalty on leaving the bounds", 40.0),

@@ -41,6 +41,7 @@ __all__ = [
     "TRACKING_HEAD",
     "VECTOR_HEAD",
     "action_to_control",
+    "goal_distance",
     "observe",
     "step",
     "step_batch",
@@ -97,6 +98,7 @@ EPISODE = Layout(
         ("spline_inv_h", 1),
         ("map", 1),  # offset of the map values (nx, ny)
         ("pooled", 1),  # offset of the max-pooled map (coarse patch), same shape
+        ("geodesic", 1),  # offset of the geodesic distance to the goal, map-shaped (0: none)
         ("map_nx", 1),
         ("map_ny", 1),
         ("map_x0", 1),
@@ -251,6 +253,24 @@ def _reference_at(
         U[k, 0] + s * (U[k + 1, 0] - U[k, 0]),
         U[k, 1] + s * (U[k + 1, 1] - U[k, 1]),
     )
+
+
+@numba.njit(cache=True)
+def goal_distance(episode: NDArray[np.float64], x: float, y: float) -> float:
+    """The progress reward's distance to the goal from ``(x, y)``, metres: the geodesic field
+    interpolated bilinearly (``progress_metric="geodesic"``), else the straight line; from
+    the position clipped into the bounds (as goal observations are), so that goal mode's
+    ``compute_reward`` recomputes exactly this progress."""
+    p = _PH
+    cx = min(max(x, episode[_E.physics + p.x_min]), episode[_E.physics + p.x_max])
+    cy = min(max(y, episode[_E.physics + p.y_min]), episode[_E.physics + p.y_max])
+    at = int(episode[_E.geodesic])
+    if at == 0:
+        return np.hypot(episode[_E.physics + p.goal_x] - cx, episode[_E.physics + p.goal_y] - cy)
+    nx, ny = int(episode[_E.map_nx]), int(episode[_E.map_ny])
+    field = episode[at : at + nx * ny].reshape((nx, ny))
+    x0, y0, inv_h = episode[_E.map_x0], episode[_E.map_y0], episode[_E.map_inv_h]
+    return bilinear_value_and_gradient_at(field, x0, y0, inv_h, cx, cy)[0]
 
 
 @numba.njit(cache=True)
@@ -422,7 +442,7 @@ def step(
     state[_S.traversability] = period[o.traversability]
     state[_S.speed_limit] = period[o.speed_limit]
     distance_before = state[_S.distance]
-    distance = np.hypot(episode[ph + p.goal_x] - state[_S.x], episode[ph + p.goal_y] - state[_S.y])
+    distance = goal_distance(episode, state[_S.x], state[_S.y])
     state[_S.distance] = distance
     terminated = event != 0
     truncated = (not terminated) and state[_S.periods] >= episode[_E.period_budget] - 1e-9
@@ -513,6 +533,7 @@ def pack_episode(
     map_origin: tuple[float, float],
     map_h: float,
     pooled: NDArray[np.float64] | None,
+    geodesic: NDArray[np.float64] | None,
     reference: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None,
     preview_times: NDArray[np.float64],
 ) -> NDArray[np.float64]:
@@ -536,6 +557,7 @@ def pack_episode(
         ("coef", np.asarray(coefficients, dtype=float).ravel()),
         ("map", np.asarray(map_values, dtype=float).ravel()),
         ("pooled", np.zeros(0) if pooled is None else np.asarray(pooled, dtype=float).ravel()),
+        ("geodesic", np.zeros(0) if geodesic is None else np.ravel(geodesic)),
         (
             "reference",
             np.zeros(0)
@@ -548,6 +570,8 @@ def pack_episode(
     for name, array in arrays:
         offsets[name] = at
         at += array.size
+    if geodesic is None:
+        offsets["geodesic"] = 0
     header = EPISODE.pack(
         physics=physics,
         terrain=terrain_params,

@@ -15,9 +15,10 @@ from scipy import ndimage
 from trav_env.envs import kernel
 from trav_env.envs.config import TRAVNAV_SCHEMA, ConfigSchema
 from trav_env.envs.kernel import GOAL_HEAD, INFO, REWARD_TERMS, STATE, VECTOR_HEAD
+from trav_env.geodesic import geodesic_distance
 from trav_env.layout import Layout
 from trav_env.maps import Terrain, TraversabilityMap, compiled_terrain
-from trav_env.physics import PERIOD, PHYSICS
+from trav_env.physics import PERIOD, PHYSICS, advance
 from trav_env.plans import PlanRequest
 from trav_env.robot import RobotLimits
 from trav_env.scenarios import Scenario, check_endpoint, paper_scenario, random_scenario
@@ -330,6 +331,41 @@ class TravNavEnv(gym.Env):
             time_budget_s=time_budget_s,
         )
 
+    def period_trace(
+        self, state: ArrayLike, action: ArrayLike, max_rows: int = 4096
+    ) -> tuple[NDArray[np.float64], dict[str, float]]:
+        """The integration of one control period from ``state`` under ``action``, as the
+        env's step runs it on the current episode (:func:`trav_env.physics.advance`): its
+        pieces' ends ``(rows, 5)`` with columns :data:`~trav_env.physics.TRACE_COLUMNS`
+        (time s, x, y m, theta rad, speed m/s; the speed is linear in time between rows),
+        and the period's :data:`~trav_env.physics.PERIOD` figures. The env's state is not
+        changed. For checking the physics against an independent integration."""
+        if self.scenario is None:
+            raise RuntimeError("call reset() before period_trace()")
+        x, y, theta = (float(v) for v in np.asarray(state, dtype=float).reshape(3))
+        u1, u2 = self.control_from_action(action)
+        omega = self.limits.omega_max
+        u2 = min(max(u2 + self.config["steering_bias"], -omega), omega)
+        trace = np.zeros((max_rows, 5))
+        out = np.zeros(PERIOD.size)
+        ep = self._episode
+        rows = advance(
+            self._terrain.params,
+            self._terrain.values,
+            self._terrain.x,
+            self._terrain.y,
+            ep[kernel.EPISODE.slice("physics")],
+            x,
+            y,
+            theta,
+            u1,
+            u2,
+            self.dt,
+            out,
+            trace,
+        )
+        return trace[: min(rows, max_rows)].copy(), PERIOD.read(out)
+
     def control_from_action(self, action: ArrayLike) -> tuple[float, float]:
         """``(u1, u2)`` in (m/s, rad/s) of an action (clipped into ``[-1, 1]^2``)."""
         a_speed, a_turn = _check_action(action)
@@ -364,7 +400,7 @@ class TravNavEnv(gym.Env):
         t = self._terrain_value(start[0], start[1])
         state[_S.traversability] = t
         state[_S.speed_limit] = self.limits.speed_limit(t)
-        state[_S.distance] = math.hypot(goal[0] - start[0], goal[1] - start[1])
+        state[_S.distance] = kernel.goal_distance(self._episode, start[0], start[1])
         tracking_error, heading_error = kernel.observe(self._episode, state, self._obs)
         self._desired_goal = np.clip(goal[:2], self._position_low, self._position_high)
         self._path_x, self._path_y = [float(start[0])], [float(start[1])]
@@ -392,11 +428,7 @@ class TravNavEnv(gym.Env):
         kernel.step(self._episode, self._terrain.values, self._work, self._obs, a_speed, a_turn)
         info = self._info_dict()
         observation = self._observation()
-        reward = float(self._info[_I.reward])
-        if self._goal_mode:
-            reward = float(
-                self.goal_reward(observation["achieved_goal"], observation["desired_goal"], info)
-            )
+        reward = float(self._info[_I.reward])  # goal mode: goal_reward of the actual goal
         if self.render_mode is not None:
             self._path_x.append(float(self._state[_S.x]))
             self._path_y.append(float(self._state[_S.y]))
@@ -517,6 +549,21 @@ class TravNavEnv(gym.Env):
             y_max=b[3],
         )
 
+    def _geodesic_field(self, goal: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """The progress reward's geodesic distance field (``progress_metric="geodesic"``)."""
+        if self.config["progress_metric"] != "geodesic":
+            return None
+        m, c = self.scenario.map, self.config
+        return geodesic_distance(
+            m.values,
+            float(m.x[0]),
+            float(m.y[0]),
+            m.h,
+            float(goal[0]),
+            float(goal[1]),
+            c["tau1"] - c["epsilon"],
+        )
+
     def _reference_arrays(self) -> tuple[Any, NDArray[np.float64], float, float]:
         """``(reference (t, X, U) or None, preview times, tracking clip, worst tracking
         rate)``: none for TravNav; TravTrack overrides."""
@@ -550,6 +597,7 @@ class TravNavEnv(gym.Env):
             map_origin=(float(m.x[0]), float(m.y[0])),
             map_h=m.h,
             pooled=pooled,
+            geodesic=self._geodesic_field(goal),
             reference=reference,
             preview_times=preview,
         )
@@ -645,8 +693,11 @@ class TravNavEnv(gym.Env):
 
     def _random_scenario(self) -> Scenario:
         c = self.config
+        rng = self.np_random
+        if c["episode_pool"] is not None:  # episode i: the generator reset(seed=i) seeds
+            rng = np.random.default_rng(int(rng.integers(c["episode_pool"])))
         return random_scenario(
-            self.np_random,
+            rng,
             terrain_seeds=c["terrain_seeds"],
             bounds=c["bounds"],
             h=c["h"],

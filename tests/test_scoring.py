@@ -1,0 +1,198 @@
+"""Scoring: the metrics against hand-computed cases, paired suites, every output with every
+metric, reproducibility across runs and workers, and bad agents or models."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy import stats
+
+import trav_env  # noqa: F401  (registers the environments)
+from training import cli
+from training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
+from training.scoring import evaluate_suite, parse_agent, seed_runs, summarise
+from trav_env.suites import SPLITS, suite_episode
+
+
+def test_barn_score_by_hand():
+    assert barn_score(True, 8.0, 8.0) == 0.5  # AT clipped up to 2 OT
+    assert barn_score(True, 16.0, 8.0) == 0.5
+    assert barn_score(True, 32.0, 8.0) == pytest.approx(0.25)
+    assert barn_score(True, 100.0, 8.0) == pytest.approx(1 / 8)  # clipped at 8 OT
+    assert barn_score(False, 4.0, 8.0) == 0.0
+    with pytest.raises(ValueError, match="optimal_time"):
+        barn_score(True, 1.0, 0.0)
+
+
+def test_iqm_is_scipys_trimmed_mean():
+    rng = np.random.default_rng(0)
+    for size in (4, 7, 10, 101):
+        values = rng.normal(size=size)
+        assert iqm(values) == pytest.approx(stats.trim_mean(values, 0.25), rel=1e-12)
+    assert iqm([1, 2, 3, 100]) == pytest.approx(2.5)
+
+
+def test_bootstrap_interval_by_hand():
+    # one run: resampling runs changes nothing, the interval is the point
+    low, high = bootstrap_interval(np.array([[0.2, 0.4, 0.9, 1.0]]), reps=50)
+    assert low == high == pytest.approx(iqm([0.2, 0.4, 0.9, 1.0]))
+    # identical runs too; different runs give an interval that contains the point
+    scores = np.array([[0.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0], [0.0, 0.0, 1.0, 1.0]])
+    low, high = bootstrap_interval(scores, np.mean, reps=4000, seed=1)
+    assert low < scores.mean() < high and low >= 0.0 and high <= 1.0
+    # a column is resampled over runs: every bootstrap mean lies in the span of run means
+    assert low >= scores.mean(axis=1).min() - 1e-12
+    assert mean_and_std([1.0, 3.0]) == (2.0, 1.0)
+
+
+def test_suites_are_disjoint_and_fix_the_scenario():
+    assert (
+        SPLITS["train"].stop <= SPLITS["val"].start and SPLITS["val"].stop <= SPLITS["test"].start
+    )
+    overrides, seed = suite_episode("test", 7)
+    assert overrides["terrain_seeds"] == "test" and seed == 7
+    a = gym.make("trav_env:TravNav-v1", **overrides).unwrapped
+    b = gym.make("trav_env:TravNav-v1", **overrides).unwrapped
+    a.reset(seed=seed)
+    b.reset(seed=seed)
+    assert a.scenario.name == b.scenario.name
+    assert int(a.scenario.name.split("-")[1]) in SPLITS["test"]
+    with pytest.raises(ValueError, match="4 episodes"):
+        suite_episode("paper", 4)
+
+
+def test_agents_are_parsed_and_bad_names_raise(tmp_path):
+    assert parse_agent("scvx").kind == "scvx" and not parse_agent("scvx").is_policy
+    spec = parse_agent("ppo:runs/ppo/TravNav-v1_2")
+    assert spec.is_policy and spec.group == "ppo:runs/ppo/TravNav-v1"
+    for bad, match in (
+        ("nonsense", "unknown agent"),
+        ("dqn:x", "unknown policy kind"),
+        ("ppo:", "path"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            parse_agent(bad)
+    for n in (1, 2, 3):
+        (tmp_path / f"TravNav-v1_{n}").mkdir()
+    runs = seed_runs(parse_agent(f"ppo:{tmp_path / 'TravNav-v1_1'}"), 3)
+    assert [r.path.rsplit("_", 1)[1] for r in runs] == ["1", "2", "3"]
+    with pytest.raises(ValueError, match="4 but 3"):
+        seed_runs(parse_agent(f"ppo:{tmp_path / 'TravNav-v1_1'}"), 4)
+
+
+def test_the_same_suite_gives_the_same_numbers_locally_and_across_workers():
+    agents = [parse_agent(name) for name in ("straight", "random")]
+    first = evaluate_suite(agents, "TravNav-v1", "val", 4, progress=False)
+    again = evaluate_suite(agents, "TravNav-v1", "val", 4, progress=False)
+    parallel = evaluate_suite(agents, "TravNav-v1", "val", 4, workers=2, progress=False)
+    timing = {"wall_time_s", "reset_time_s", "decision_time_s"}
+
+    def untimed(result):  # repr: nan equals nan
+        return repr({k: v for k, v in result.row().items() if k not in timing})
+
+    for a, b, c in zip(first, again, parallel, strict=True):
+        assert untimed(a) == untimed(b) == untimed(c)
+        assert a.record.path.tobytes() == c.record.path.tobytes()
+        assert (a.record.cost, a.record.outcome) == (c.record.cost, c.record.outcome)
+    # paired: episode i is one scenario for every agent
+    for i in range(4):
+        names = {r.record.scenario for r in first if r.task.index == i}
+        assert len(names) == 1
+
+
+def test_summary_rates_and_costs_are_the_records(tmp_path):
+    results = evaluate_suite(
+        [parse_agent(name) for name in ("scvx", "straight")],
+        "TravNav-v1",
+        "paper",
+        2,
+        progress=False,
+    )
+    summaries = {s.agent: s for s in summarise(results)}
+    straight = [r.record for r in results if r.task.agent.name == "straight"]
+    s = summaries["straight"]
+    assert s.rates["success"] == np.mean([r.success for r in straight])
+    assert sum(s.rates.values()) == pytest.approx(1.0)
+    wins = [r for r in straight if r.success]
+    if wins:
+        assert s.cost == pytest.approx(np.mean([r.cost for r in wins]))
+    assert summaries["scvx"].cost_vs_scvx == pytest.approx(1.0)
+    assert 0.0 <= s.barn <= 0.5 and s.decision_time_s > 0
+
+
+def test_the_command_writes_every_file_with_every_metric(tmp_path, capsys):
+    out = tmp_path / "out"
+    code = cli.main(
+        [
+            "evaluate",
+            "--agents",
+            "straight",
+            "random",
+            "--suite",
+            "val",
+            "--episodes",
+            "2",
+            "--out",
+            str(out),
+            "--json",
+            str(tmp_path / "scores.json"),
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "straight" in printed and "BARN" in printed
+    for name in ("summary.md", "episodes.csv", "results.json", "scores.png", "paths_val_0.png"):
+        assert (out / name).is_file(), name
+    document = json.loads((out / "results.json").read_text())
+    summary = document["summary"][0]
+    for key in (
+        "rates",
+        "cost",
+        "path_length",
+        "time_to_goal_s",
+        "barn",
+        "clipped_steps",
+        "max_speed_clip",
+        "decision_time_s",
+        "planning_time_s",
+        "cost_vs_scvx",
+    ):
+        assert key in summary, key
+    with open(out / "episodes.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 4 and {"agent", "episode", "barn", "cost", "outcome"} <= set(rows[0])
+    assert json.loads((tmp_path / "scores.json").read_text())["suite"] == "val"
+
+
+@pytest.mark.parametrize(
+    ("agents", "match"),
+    [
+        (["teleport"], "unknown agent"),
+        (["ppo:/nonexistent/model.zip"], "no model"),
+        (["bc:/nonexistent/bc.zip"], "no cloned policy"),
+    ],
+)
+def test_bad_agents_exit_2_with_nothing_written(tmp_path, capsys, agents, match):
+    out = tmp_path / "out"
+    code = cli.main(["evaluate", "--agents", *agents, "--episodes", "1", "--out", str(out)])
+    assert code == 2
+    assert match in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_corrupt_and_foreign_models_are_clear_errors(tmp_path, capsys):
+    from stable_baselines3 import PPO
+
+    corrupt = tmp_path / "corrupt.zip"
+    corrupt.write_bytes(b"PK\x03\x04 not really a zip")
+    assert cli.main(["evaluate", "--agents", f"ppo:{corrupt}", "--episodes", "1"]) == 2
+    assert "not a PPO model" in capsys.readouterr().err
+    foreign = tmp_path / "pendulum.zip"
+    PPO("MlpPolicy", gym.make("Pendulum-v1"), n_steps=64, device="cpu").save(foreign)
+    assert cli.main(["evaluate", "--agents", f"ppo:{foreign}", "--episodes", "1"]) == 2
+    assert "another env" in capsys.readouterr().err

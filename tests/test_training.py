@@ -1,0 +1,206 @@
+"""Training: the zoo-format settings, a run's layout, resume to the same result, imitation,
+and bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+import yaml
+
+import trav_env  # noqa: F401  (registers the environments)
+from baselines.registry import make_agent
+from training.hyperparams import HYPERPARAMS_DIR, load_hyperparams, parse_value
+from training.imitation import (
+    clone,
+    collect_demonstrations,
+    dagger,
+    load_cloned_policy,
+    save_cloned_policy,
+)
+from training.train import resume, train
+
+TINY = """
+TravNav-v1:
+  n_timesteps: 1024
+  policy: 'MlpPolicy'
+  n_envs: 4
+  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  env_kwargs: {patch_size: 3}
+  monitor_kwargs: "dict(info_keywords=('is_success',))"
+  n_steps: 64
+  batch_size: 64
+  n_epochs: 1
+  learning_rate: lin_3e-4
+  policy_kwargs: "dict(net_arch=[16, 16], activation_fn=nn.Tanh)"
+"""
+
+
+@pytest.fixture
+def tiny_config(tmp_path) -> Path:
+    path = tmp_path / "tiny.yml"
+    path.write_text(TINY)
+    return path
+
+
+def test_the_package_files_are_read_as_the_zoo_reads_them():
+    for algo in ("ppo", "sac", "tqc"):
+        params = load_hyperparams(algo, "TravNav-v1")
+        raw = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())["TravNav-v1"]
+        assert params.n_timesteps == int(float(raw["n_timesteps"]))
+        assert params.policy == raw["policy"] and params.n_envs == raw.get("n_envs", 1)
+        assert params.monitor_kwargs["info_keywords"] == (
+            "is_success",
+        )  # a tuple, as the zoo needs
+    assert load_hyperparams("ppo", "TravTrack-v1").env_kwargs["steering_bias"] == 0.2
+
+
+def test_values_as_the_zoo_evaluates_them():
+    kwargs = parse_value("policy_kwargs", "dict(net_arch=[64, 64], activation_fn=nn.ReLU)")
+    assert kwargs == {"net_arch": [64, 64], "activation_fn": torch.nn.ReLU}
+    assert parse_value("normalize", "{'norm_obs': True, 'norm_reward': False}")["norm_obs"]
+    schedule = parse_value("learning_rate", "lin_3e-4")
+    assert schedule(1.0) == pytest.approx(3e-4) and schedule(0.5) == pytest.approx(1.5e-4)
+    for bad in ("__import__('os').system('true')", "dict(1, 2)", "nn.NotAModule", "open('x')"):
+        with pytest.raises(ValueError):
+            parse_value("policy_kwargs", bad)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("TravNav-v1:\n  n_timesteps: 10\n  policy: MlpPolicy\n  bogus_key: 1\n", "bogus_key"),
+        ("TravNav-v1:\n  n_timesteps: -5\n  policy: MlpPolicy\n", "n_timesteps"),
+        ("TravNav-v1:\n  n_timesteps: 10\n  policy: 3\n", "policy"),
+        ("TravNav-v1:\n  n_timesteps: 10\n  policy: MlpPolicy\n  n_envs: 0\n", "n_envs"),
+        ("TravNav-v1:\n  n_timesteps: 10\n  policy: MlpPolicy\n  env_kwargs: [1]\n", "env_kwargs"),
+        ("OtherEnv-v0:\n  n_timesteps: 10\n", "no settings"),
+        ("[unbalanced", "not a YAML"),
+        ("- a list", "mapping"),
+    ],
+)
+def test_bad_settings_name_the_file_and_key(tmp_path, text, match):
+    path = tmp_path / "bad.yml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=match):
+        load_hyperparams("ppo", "TravNav-v1", path)
+
+
+def test_unknown_algorithm_and_missing_file(tmp_path):
+    with pytest.raises(ValueError, match="unknown algorithm"):
+        load_hyperparams("dqn", "TravNav-v1")
+    with pytest.raises(FileNotFoundError):
+        load_hyperparams("ppo", "TravNav-v1", tmp_path / "none.yml")
+
+
+def _params(run: Path) -> torch.Tensor:
+    from stable_baselines3 import PPO
+
+    model = PPO.load(run / "TravNav-v1.zip", device="cpu")
+    return torch.cat([t.flatten() for t in model.policy.state_dict().values()])
+
+
+def test_a_run_writes_the_zoo_layout_and_resumes_to_the_same_result(tmp_path, tiny_config):
+    common = dict(config=tiny_config, seed=3, eval_freq=256, eval_episodes=2, progress=False)
+    whole = train("ppo", "TravNav-v1", out=tmp_path / "a", checkpoint_freq=0, **common)
+    assert whole == tmp_path / "a" / "ppo" / "TravNav-v1_1"
+    for name in ("TravNav-v1.zip", "best_model.zip", "evaluations.npz", "run.json"):
+        assert (whole / name).is_file(), name
+    for name in ("config.yml", "args.yml", "vecnormalize.pkl"):
+        assert (whole / "TravNav-v1" / name).is_file(), name
+    assert any((whole / "tb").rglob("events.out.tfevents.*"))
+    with np.load(whole / "evaluations.npz") as data:
+        assert list(data["timesteps"]) == [256, 512, 768, 1024]
+        assert data["successes"].shape == (4, 2)
+    # the same run, checkpointed every 256 steps and "killed" after 512: resumed, the same
+    broken = train("ppo", "TravNav-v1", out=tmp_path / "b", checkpoint_freq=256, **common)
+    checkpoints = sorted((broken / "checkpoints").glob("*_state.pkl"))
+    assert len(checkpoints) == 3
+    for late in sorted((broken / "checkpoints").glob("checkpoint_00000007*")):
+        late.unlink()
+    (broken / "TravNav-v1.zip").unlink()
+    resumed = resume(broken, progress=False)
+    assert torch.equal(_params(whole), _params(resumed))
+    with np.load(whole / "evaluations.npz") as a, np.load(resumed / "evaluations.npz") as b:
+        np.testing.assert_array_equal(a["results"], b["results"])
+    second = train("ppo", "TravNav-v1", out=tmp_path / "a", checkpoint_freq=0, **common)
+    assert second.name == "TravNav-v1_2"  # the zoo's next run number
+
+
+def test_bad_runs_and_checkpoints(tmp_path, tiny_config):
+    with pytest.raises(ValueError, match="not a trav-env run"):
+        resume(tmp_path)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "run.json").write_text("{}")
+    with pytest.raises(ValueError, match="no checkpoint"):
+        resume(run)
+    (run / "checkpoints").mkdir()
+    (run / "checkpoints" / "checkpoint_0000000001_state.pkl").write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="corrupt checkpoint"):
+        resume(run)
+    with pytest.raises(ValueError, match="tau1"):
+        bad = tmp_path / "bad.yml"
+        bad.write_text(TINY.replace("{patch_size: 3}", "{tau1: 3.0}"))
+        train("ppo", "TravNav-v1", config=bad, out=tmp_path / "c", progress=False)
+    assert not (tmp_path / "c").exists()  # nothing written for a bad config
+    with pytest.raises(ValueError, match="init_from"):
+        train(
+            "ppo",
+            "TravNav-v1",
+            config=tiny_config,
+            out=tmp_path / "d",
+            init_from="ppo:x",
+            progress=False,
+        )
+
+
+def test_behaviour_cloning_lowers_its_loss_and_starts_ppo(tmp_path, tiny_config):
+    env = gym.make("trav_env:TravNav-v1", patch_size=3, scenario="paper")
+    demos = collect_demonstrations(make_agent("straight"), env, seeds=[0, 1])
+    assert len(demos) > 10 and demos.episode_starts[0]
+    result = clone(demos, env, epochs=40, batch_size=32, learning_rate=3e-3, net_arch=(16, 16))
+    assert result.losses[-1] < 0.7 * result.losses[0]
+    path = tmp_path / "bc.zip"
+    save_cloned_policy(result, path, {"env_id": "TravNav-v1", "env_kwargs": {"patch_size": 3}})
+    policy, obs_rms = load_cloned_policy(path)
+    observation = demos.observations[:5]
+
+    def normalized(rms):
+        return ((observation - rms.mean) / np.sqrt(rms.var + 1e-8)).astype(np.float32)
+
+    a = policy.predict(normalized(obs_rms), deterministic=True)[0]
+    b = result.policy.predict(normalized(result.obs_rms), deterministic=True)[0]
+    np.testing.assert_array_equal(a, b)
+    run = train(
+        "ppo",
+        "TravNav-v1",
+        config=tiny_config,
+        out=tmp_path / "runs",
+        init_from=f"bc:{path}",
+        timesteps=256,
+        eval_freq=0,
+        checkpoint_freq=0,
+        progress=False,
+    )
+    assert (run / "TravNav-v1.zip").is_file()
+    (tmp_path / "broken.zip").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="not a cloned policy"):
+        load_cloned_policy(tmp_path / "broken.zip")
+
+
+def test_dagger_aggregates_expert_labels_on_the_policys_states():
+    env = gym.make("trav_env:TravNav-v1", patch_size=3, scenario="paper")
+    expert = make_agent("straight")
+    demos = collect_demonstrations(expert, env, seeds=[0])
+    result, data = dagger(
+        expert, env, demos, rounds=2, episodes_per_round=1, epochs=2, net_arch=(8, 8)
+    )
+    assert len(data) > len(demos)
+    added = data.observations[len(demos) :]
+    assert not np.array_equal(added[: len(demos)], demos.observations[: len(added)])
+    assert np.all(np.abs(data.actions) <= 1.0)  # labels are actions of the action space
+    assert result.losses and np.all(np.isfinite(result.losses))

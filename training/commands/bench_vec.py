@@ -1,0 +1,228 @@
+"""Env steps/s of the native vector env (M sub-envs) at 1 and 2 numba threads, against the
+single TravNav-v1 env, with resets.
+
+The vector env is ``gym.make_vec("trav_env:TravNav-v1", num_envs=M,
+vectorization_mode="vector_entry_point")`` (``--num-envs`` M, default 1024): random
+scenarios, a new random terrain every episode, gymnasium's default ``NextStep`` autoreset,
+uniform random actions in the action box. The reference is one ``gym.make`` TravNav-v1 env
+with the same kind of scenarios and actions, reset when an episode ends. All run in the same
+process, in alternating rounds (single env, then the vector env at each thread count);
+every figure is a median over ``--rounds``. Episodes continue across rounds, so every
+reset is timed (none is done outside a round).
+
+Env steps are real transitions: a ``NextStep`` autoreset slot (a sub-env that only
+resets, with reward 0) is not counted. ``with resets`` is env steps over the wall time of
+the ``step`` calls (the autoresets inside them included); ``steps only`` is env steps over
+that time less the time of the sub-env resets inside the calls (each timed), i.e. the
+batched step itself: the compiled kernel, the infos and the observations. The single env
+takes ``min(M * --steps, 20000)`` steps per round, its resets included. ``ratio`` is vector
+with resets over single with resets, per round, then the median (target >= 8x); the
+headline ``ratio_with_resets`` is that of the better thread count. A thread count above
+numba's ``NUMBA_NUM_THREADS`` is skipped.
+
+``--json`` prints one JSON object instead of text. Limits: ``--num-envs`` 1 to 8192
+(about 100 kB of packed episode per sub-env), ``--steps`` 1 to 10^5, ``--rounds`` 1 to 100,
+``--seed`` >= 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numba
+import numpy as np
+
+import trav_env  # noqa: F401  (registers TravNav-v1)
+from training.cli import check_int
+
+ENV_ID = "trav_env:TravNav-v1"
+#: numba thread counts of the vector env's step
+THREADS = (1, 2)
+#: upper limits of the options
+MAX_NUM_ENVS = 8192
+MAX_STEPS = 10**5
+MAX_ROUNDS = 100
+#: steps per round of the single env: at most this (else ``num_envs * steps``)
+MAX_SINGLE_STEPS = 20_000
+#: bytes of pre-drawn vector actions (cycled through when a round is longer)
+ACTION_POOL_BYTES = 2**24
+TARGET_RATIO = 8.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--num-envs",
+        type=int,
+        default=1024,
+        help=f"sub-envs M of the vector env, 1 to {MAX_NUM_ENVS} (default 1024)",
+    )
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=100,
+        help="vector steps per round and thread count, 1 to 10^5 (default 100)",
+    )
+    parser.add_argument(
+        "--rounds", type=int, default=5, help=f"alternating rounds, 1 to {MAX_ROUNDS} (default 5)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed, >= 0 (default 0)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+class _ResetTimer:
+    """Wraps the vector env's per-sub-env reset and adds up its wall time."""
+
+    def __init__(self, reset: Callable[[int, int | None], None]) -> None:
+        self._reset = reset
+        self.seconds = 0.0
+        self.count = 0
+
+    def __call__(self, i: int, seed: int | None) -> None:
+        start = time.perf_counter()
+        self._reset(i, seed)
+        self.seconds += time.perf_counter() - start
+        self.count += 1
+
+
+def _single_round(env: gym.Env, actions: np.ndarray, needs_reset: bool) -> tuple[float, bool]:
+    """Steps/s of ``env`` over ``actions``, its resets included; and whether it needs a reset
+    now (the episode goes on into the next round)."""
+    start = time.perf_counter()
+    for action in actions:
+        if needs_reset:
+            env.reset()
+        _, _, terminated, truncated, _ = env.step(action)
+        needs_reset = terminated or truncated
+    return len(actions) / (time.perf_counter() - start), needs_reset
+
+
+def _vector_round(
+    vec: Any, timer: _ResetTimer, pool: np.ndarray, steps: int, resetting: np.ndarray
+) -> tuple[float, float, int, int, np.ndarray]:
+    """``(steps/s with resets, steps/s steps only, env steps, episodes ended, resetting)``
+    over ``steps`` vector steps; ``resetting`` marks the sub-envs whose next slot is a
+    ``NextStep`` autoreset (carried across rounds)."""
+    timer.seconds = 0.0
+    env_steps = ended = 0
+    start = time.perf_counter()
+    for s in range(steps):
+        _, _, terminated, truncated, _ = vec.step(pool[s % len(pool)])
+        env_steps += resetting.size - int(np.count_nonzero(resetting))
+        resetting = terminated | truncated
+        ended += int(np.count_nonzero(resetting))
+    wall = time.perf_counter() - start
+    stepping = max(wall - timer.seconds, 1e-12)
+    return env_steps / wall, env_steps / stepping, env_steps, ended, resetting
+
+
+def measure(num_envs: int, steps: int, rounds: int, seed: int) -> dict[str, Any]:
+    """Run the benchmark and return its figures (see the module docstring)."""
+    check_int(num_envs, "--num-envs", 1, MAX_NUM_ENVS, "MAX_NUM_ENVS")
+    check_int(steps, "--steps", 1, MAX_STEPS, "MAX_STEPS")
+    check_int(rounds, "--rounds", 1, MAX_ROUNDS, "MAX_ROUNDS")
+    check_int(seed, "--seed", 0)
+    threads = [k for k in THREADS if k <= numba.config.NUMBA_NUM_THREADS]
+    rng = np.random.default_rng(seed)
+    single_steps = min(num_envs * steps, MAX_SINGLE_STEPS)
+    single_actions = rng.uniform(-1.0, 1.0, size=(single_steps, 2)).astype(np.float32)
+    pool_size = min(steps, max(1, ACTION_POOL_BYTES // (num_envs * 2 * 4)))
+    pool = rng.uniform(-1.0, 1.0, size=(pool_size, num_envs, 2)).astype(np.float32)
+
+    saved_threads = numba.get_num_threads()
+    single = gym.make(ENV_ID)
+    vec = gym.make_vec(
+        ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point", num_threads=1
+    )
+    try:
+        base = getattr(vec, "unwrapped", vec)
+        if not callable(getattr(base, "_reset_env", None)):
+            raise RuntimeError("the vector env has no _reset_env to time its resets by")
+        timer = _ResetTimer(base._reset_env)
+        base._reset_env = timer  # the instance attribute shadows the method
+        single.action_space.seed(seed)
+        single.reset(seed=seed)
+        vec.reset(seed=seed + 1)
+        # warm-up: numba's compilation, its thread pool, the caches
+        _, single_needs_reset = _single_round(single, single_actions[:500], False)
+        resetting = np.zeros(num_envs, dtype=bool)
+        for k in threads:
+            base.num_threads = k
+            *_, resetting = _vector_round(vec, timer, pool, min(steps, 5), resetting)
+
+        single_rates: list[float] = []
+        with_resets: dict[int, list[float]] = {k: [] for k in threads}
+        steps_only: dict[int, list[float]] = {k: [] for k in threads}
+        ratios: dict[int, list[float]] = {k: [] for k in threads}
+        reset_share: dict[int, list[float]] = {k: [] for k in threads}
+        env_steps = ended = 0
+        for _ in range(rounds):
+            rate, single_needs_reset = _single_round(single, single_actions, single_needs_reset)
+            single_rates.append(rate)
+            for k in threads:
+                base.num_threads = k
+                wall_rate, step_rate, n, e, resetting = _vector_round(
+                    vec, timer, pool, steps, resetting
+                )
+                with_resets[k].append(wall_rate)
+                steps_only[k].append(step_rate)
+                ratios[k].append(wall_rate / rate)
+                reset_share[k].append(1.0 - wall_rate / step_rate)
+                env_steps, ended = env_steps + n, ended + e
+    finally:
+        single.close()
+        vec.close()
+        numba.set_num_threads(saved_threads)
+
+    figures: dict[str, Any] = {
+        "num_envs": num_envs,
+        "steps_per_round": steps,
+        "single_steps_per_round": single_steps,
+        "rounds": rounds,
+        "threads": threads,
+        "single_steps_per_s_with_resets": statistics.median(single_rates),
+    }
+    for k in threads:
+        suffix = f"{k}_thread" if k == 1 else f"{k}_threads"
+        figures[f"vector_steps_per_s_{suffix}"] = statistics.median(steps_only[k])
+        figures[f"vector_steps_per_s_with_resets_{suffix}"] = statistics.median(with_resets[k])
+        figures[f"ratio_with_resets_{suffix}"] = statistics.median(ratios[k])
+        figures[f"reset_time_share_{suffix}"] = statistics.median(reset_share[k])
+    best = max(threads, key=lambda k: statistics.median(ratios[k]))
+    figures["best_threads"] = best
+    figures["ratio_with_resets"] = statistics.median(ratios[best])
+    figures["vector_mean_episode_steps"] = env_steps / max(ended, 1)
+    figures["target_ratio"] = TARGET_RATIO
+    return figures
+
+
+def run(args: argparse.Namespace) -> int:
+    figures = measure(args.num_envs, args.steps, args.rounds, args.seed)
+    if args.json:
+        print(json.dumps(figures, indent=2))
+        return 0
+    m = figures["num_envs"]
+    print(
+        f"single TravNav-v1 (gym.make), with resets  "
+        f"{figures['single_steps_per_s_with_resets']:10.0f} env steps/s"
+    )
+    for k in figures["threads"]:
+        suffix = f"{k}_thread" if k == 1 else f"{k}_threads"
+        print(
+            f"vector M={m}, {k} numba thread{'s' if k > 1 else ' '}: with resets "
+            f"{figures[f'vector_steps_per_s_with_resets_{suffix}']:10.0f} env steps/s, "
+            f"steps only {figures[f'vector_steps_per_s_{suffix}']:10.0f} "
+            f"(resets {100 * figures[f'reset_time_share_{suffix}']:.0f} % of the time); "
+            f"ratio vector/single with resets = {figures[f'ratio_with_resets_{suffix}']:.2f}"
+        )
+    print(
+        f"ratio vector/single with resets = {figures['ratio_with_resets']:.2f} "
+        f"({figures['best_threads']} thread(s))   (target >= {TARGET_RATIO:g}x); "
+        f"episodes last {figures['vector_mean_episode_steps']:.1f} steps on average"
+    )
+    return 0

@@ -1,0 +1,136 @@
+"""Score agents and trained policies against the SCvx planner on a seeded suite.
+
+Examples::
+
+    trav-env evaluate --agents scvx astar-pp straight ppo:training/policies/ppo-travnav \\
+        --suite test --episodes 200 --out out/evaluation
+    trav-env evaluate --agents scvx ppo:runs/ppo/TravNav-v1_1 --seeds 3 --suite val --episodes 50
+    trav-env evaluate --agents scvx mppi --suite paper --episodes 4 --json scores.json
+
+Every agent runs the same episodes (episode ``i`` of a suite has one scenario for all):
+the terrain splits ``train``, ``val``, ``test`` (disjoint seed ranges) or ``paper`` (the
+paper's scenario at tf = 8, 9, 10, 11 s). Agents are the classical ones (``scvx``,
+``scvx-mpc``, ``scvx-openloop``, ``astar-pp``, ``mppi``, ``straight``, ``random``) and
+trained policies ``ppo:PATH``, ``sac:PATH``, ``tqc:PATH``, ``td3:PATH``, ``bc:PATH`` (a
+model zip or a ``trav-env train`` run folder; scored with their normalisation statistics,
+in the observation settings they were trained with). ``--seeds K`` scores K training
+seeds of each policy (the run folders ``<env>_1 .. <env>_K`` beside the one named) and
+adds the mean and spread over seeds and the IQM with a 95 % bootstrap interval.
+
+Prints a table; ``--out DIR`` writes ``summary.md``, ``episodes.csv``, ``results.json``
+and plots (scores, driven paths, learning curves); ``--json FILE`` the JSON alone.
+``--backend ray`` (with ``--num-cpus`` or ``--address``) runs the episodes as Ray tasks,
+with the same results as the local backend.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from importlib.metadata import version
+from pathlib import Path
+
+from training.backends import BACKENDS
+from training.report import summary_json, terminal_table, write_outputs
+from training.scoring import evaluate_suite, parse_agent, seed_runs, summarise
+from trav_env.fileio import atomic_write, check_writable_file
+from trav_env.registration import ENVIRONMENTS
+from trav_env.suites import SUITES
+
+#: The agents of ``--agents`` by default.
+DEFAULT_AGENTS = ("scvx", "astar-pp", "straight")
+#: Episodes are at most this many per agent.
+MAX_EPISODES = 100_000
+
+
+def _env_kwargs(pairs: list[str]) -> dict[str, object]:
+    """``KEY=VALUE`` pairs, values read as JSON when they parse (numbers, booleans, lists)."""
+    kwargs: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--env-kwargs takes KEY=VALUE, got {pair!r}")
+        try:
+            kwargs[key] = json.loads(text)
+        except json.JSONDecodeError:
+            kwargs[key] = text
+    return kwargs
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--agents",
+        nargs="+",
+        default=list(DEFAULT_AGENTS),
+        metavar="AGENT",
+        help=f"agents and policies kind:PATH (default: {' '.join(DEFAULT_AGENTS)})",
+    )
+    parser.add_argument(
+        "--env", default="TravNav-v1", choices=sorted(ENVIRONMENTS), help="env id (TravNav-v1)"
+    )
+    parser.add_argument("--suite", default="test", choices=SUITES, help="episode suite (test)")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per agent (100)")
+    parser.add_argument("--seeds", type=int, default=1, help="training seeds per policy (1)")
+    parser.add_argument(
+        "--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE", help="env config for all agents"
+    )
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the JSON")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR", help="write all outputs")
+    parser.add_argument("--no-plots", action="store_true", help="with --out: no plots")
+    parser.add_argument("--backend", default="local", choices=BACKENDS, help="local or ray")
+    parser.add_argument("--workers", type=int, default=1, help="local worker processes (1)")
+    parser.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray")
+    parser.add_argument(
+        "--address", default=None, help="a Ray cluster host:port to join (or $RAY_ADDRESS)"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 1 <= args.episodes <= MAX_EPISODES:
+        raise ValueError(f"--episodes must lie in [1, {MAX_EPISODES}], got {args.episodes}")
+    if not 1 <= args.seeds <= 100:
+        raise ValueError(f"--seeds must lie in [1, 100], got {args.seeds}")
+    if args.num_cpus is not None and args.num_cpus < 1:
+        raise ValueError(f"--num-cpus must be >= 1, got {args.num_cpus}")
+    if args.json is not None:
+        check_writable_file(args.json, "--json")
+    if args.out is not None:
+        if args.out.exists() and not args.out.is_dir():
+            raise ValueError(f"--out {str(args.out)!r} is a file; give a folder")
+        check_writable_file(args.out / "summary.md", "--out")
+    specs = []
+    for text in args.agents:
+        specs += seed_runs(parse_agent(text), args.seeds)
+    results = evaluate_suite(
+        specs,
+        args.env,
+        args.suite,
+        args.episodes,
+        env_kwargs=_env_kwargs(args.env_kwargs),
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        num_cpus=args.num_cpus,
+        progress=not args.no_progress,
+    )
+    summaries = summarise(results)
+    print(f"{args.env}, suite {args.suite}, {args.episodes} episodes per agent")
+    print(terminal_table(summaries))
+    meta = {
+        "env": args.env,
+        "suite": args.suite,
+        "episodes": args.episodes,
+        "seeds": args.seeds,
+        "agents": args.agents,
+        "env_kwargs": _env_kwargs(args.env_kwargs),
+        "trav_env_version": version("trav-env"),
+    }
+    if args.out is not None:
+        paths = write_outputs(args.out, summaries, results, meta, plots=not args.no_plots)
+        print(f"results: {', '.join(str(p) for p in paths[:3])} (+ {len(paths) - 3} plots)")
+    if args.json is not None:
+        text = json.dumps(summary_json(summaries, results, meta), indent=1, default=str).encode()
+        atomic_write(args.json, lambda handle: handle.write(text))
+        print(f"json: {args.json}")
+    return 0

@@ -1,0 +1,93 @@
+"""Clone the planner: behaviour cloning (and DAgger) from an expert's demonstrations.
+
+Examples::
+
+    trav-env imitate --env TravNav-v1 --expert scvx --episodes 200 --out runs/bc/TravNav-v1.zip
+    trav-env imitate --env TravNav-v1 --episodes 200 --dagger-rounds 3 --out bc.zip
+    trav-env imitate --env TravNav-v1 --dataset trav-env/scvx-travnav-v1 --out bc.zip
+    trav-env train --algo ppo --env TravNav-v1 --init-from bc:runs/bc/TravNav-v1.zip
+
+The expert drives episodes ``0 .. episodes-1`` of the ``train`` split (DAgger rounds take
+the episodes after those); ``--dataset`` reads a Minari dataset of ``trav-env dataset``
+instead. The env is configured by the ``env_kwargs`` of the PPO hyperparameters of
+``--env`` (``training/hyperparams/ppo.yml``, or ``--config``), so the cloned policy fits
+the PPO run it starts. The file holds SB3's ``ActorCriticPolicy`` with its observation
+statistics; ``trav-env evaluate --agents bc:PATH`` scores it.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import gymnasium as gym
+
+from baselines.registry import AGENTS, make_agent
+from training.cli import check_int
+from training.datasets import load_demonstrations
+from training.hyperparams import HYPERPARAMS_DIR, load_hyperparams
+from training.imitation import clone, collect_demonstrations, dagger, save_cloned_policy
+from trav_env.fileio import check_writable_file
+from trav_env.registration import ENVIRONMENTS
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--env", default="TravNav-v1", choices=sorted(ENVIRONMENTS), help="env id (TravNav-v1)"
+    )
+    parser.add_argument("--expert", default="scvx", choices=sorted(AGENTS), help="expert (scvx)")
+    parser.add_argument("--episodes", type=int, default=200, help="expert episodes (200)")
+    parser.add_argument("--dataset", default=None, help="a Minari dataset id instead of rollouts")
+    parser.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds (0: BC only)")
+    parser.add_argument("--dagger-episodes", type=int, default=50, help="episodes per round (50)")
+    parser.add_argument("--epochs", type=int, default=30, help="BC epochs (30)")
+    parser.add_argument("--config", type=Path, default=None, help="zoo YAML for env_kwargs")
+    parser.add_argument("--seed", type=int, default=0, help="torch and shuffling seed (0)")
+    parser.add_argument(
+        "--out", type=Path, default=Path("runs/bc/TravNav-v1.zip"), help="the policy file"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    check_int(args.episodes, "--episodes", 1, 100_000)
+    check_int(args.dagger_rounds, "--dagger-rounds", 0, 100)
+    check_int(args.dagger_episodes, "--dagger-episodes", 1, 100_000)
+    check_int(args.epochs, "--epochs", 1, 10_000)
+    check_int(args.seed, "--seed", 0, 2**32 - 1)
+    check_writable_file(args.out, "--out")
+    params = load_hyperparams("ppo", args.env, args.config or HYPERPARAMS_DIR / "ppo.yml")
+    env_kwargs = {**params.env_kwargs, "terrain_seeds": "train"}
+    env = gym.make(f"trav_env:{args.env}", **env_kwargs)
+    expert = make_agent(args.expert)
+    if args.dataset is not None:
+        demonstrations = load_demonstrations(args.dataset, env)
+    else:
+        demonstrations = collect_demonstrations(expert, env, list(range(args.episodes)))
+    print(f"{len(demonstrations)} expert transitions")
+    if args.dagger_rounds:
+        result, data = dagger(
+            expert,
+            env,
+            demonstrations,
+            rounds=args.dagger_rounds,
+            episodes_per_round=args.dagger_episodes,
+            seeds_start=max(args.episodes, 100_000),
+            epochs=args.epochs,
+            seed=args.seed,
+        )
+        print(f"DAgger: {args.dagger_rounds} rounds, {len(data)} transitions")
+    else:
+        result = clone(demonstrations, env, epochs=args.epochs, seed=args.seed)
+    print(f"negative log-likelihood: {result.losses[0]:.3f} -> {result.losses[-1]:.3f}")
+    meta = {
+        "env_id": args.env,
+        "env_kwargs": params.env_kwargs,
+        "expert": args.expert,
+        "episodes": args.episodes,
+        "dataset": args.dataset,
+        "dagger_rounds": args.dagger_rounds,
+        "seed": args.seed,
+    }
+    save_cloned_policy(result, args.out, meta)
+    print(f"wrote {args.out}")
+    return 0

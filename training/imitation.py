@@ -1,0 +1,287 @@
+"""Imitation of the planner: demonstrations, behaviour cloning and DAgger, on torch.
+
+The policies are Stable-Baselines3's own ``ActorCriticPolicy`` (the network PPO trains),
+so a cloned policy starts PPO as is (``trav-env train --init-from bc:PATH``). Behaviour
+cloning maximises the log-likelihood of the expert's actions (in the env's action space,
+``[-1, 1]^2``) under the policy's Gaussian, on observations normalised by the
+demonstrations' own statistics, which are saved with the policy and start PPO's
+``VecNormalize``. DAgger rolls out the current policy, has the expert label the states it
+visits (the SCvx expert's tracking control from wherever the car is), aggregates and
+re-clones.
+
+HumanCompatibleAI's ``imitation`` is not used: its last release pins gymnasium 0.29 and
+Stable-Baselines3 2.2, which this package's environments and trainer do not run on; a
+``--no-deps`` install works, but not as a dependency a ``pip install`` can resolve. The
+loop here is small: a few dozen lines of torch.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import pickle
+import zipfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+from baselines.agents import Agent
+from trav_env.fileio import atomic_write
+
+__all__ = [
+    "CloneResult",
+    "Demonstrations",
+    "clone",
+    "collect_demonstrations",
+    "dagger",
+    "load_cloned_policy",
+    "save_cloned_policy",
+]
+
+
+@dataclass
+class Demonstrations:
+    """Expert transitions: ``observations (T, n)``, ``actions (T, 2)`` in the action space,
+    ``rewards (T,)``, ``episode_starts (T,)`` (True at each episode's first step) and the
+    infos of the steps."""
+
+    observations: NDArray[np.float32]
+    actions: NDArray[np.float32]
+    rewards: NDArray[np.float64]
+    episode_starts: NDArray[np.bool_]
+    infos: list[dict[str, Any]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        n = len(self.observations)
+        if not (len(self.actions) == len(self.rewards) == len(self.episode_starts) == n):
+            raise ValueError(
+                "demonstrations need as many actions, rewards and starts as observations"
+            )
+
+    def __len__(self) -> int:
+        return len(self.observations)
+
+    def __add__(self, other: Demonstrations) -> Demonstrations:
+        return Demonstrations(
+            np.concatenate([self.observations, other.observations]),
+            np.concatenate([self.actions, other.actions]),
+            np.concatenate([self.rewards, other.rewards]),
+            np.concatenate([self.episode_starts, other.episode_starts]),
+            self.infos + other.infos,
+        )
+
+
+def collect_demonstrations(
+    expert: Agent,
+    env: gym.Env,
+    seeds: list[int],
+    actor: Callable[[NDArray[np.float32]], NDArray[np.float32]] | None = None,
+    beta: float = 1.0,
+    rng: np.random.Generator | None = None,
+) -> Demonstrations:
+    """Run episodes with ``seeds`` and record the expert's action at every state.
+
+    ``actor`` (DAgger): with probability ``1 - beta`` per step the actor's action is the one
+    applied (the states are the actor's), the expert's is recorded either way.
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    obs_list, act_list, rew_list, start_list, infos = [], [], [], [], []
+    for seed in seeds:
+        observation, info = env.reset(seed=seed)
+        expert.reset(env, info)
+        done, first = False, True
+        while not done:
+            label, _ = expert.predict(observation, deterministic=True)
+            applied = label
+            if actor is not None and rng.uniform() >= beta:
+                applied = actor(observation)
+            next_observation, reward, terminated, truncated, info = env.step(applied)
+            obs_list.append(np.asarray(observation, dtype=np.float32))
+            act_list.append(np.asarray(label, dtype=np.float32))
+            rew_list.append(float(reward))
+            start_list.append(first)
+            infos.append(info)
+            observation, first = next_observation, False
+            done = terminated or truncated
+    return Demonstrations(
+        np.stack(obs_list),
+        np.stack(act_list),
+        np.asarray(rew_list),
+        np.asarray(start_list, dtype=bool),
+        infos,
+    )
+
+
+@dataclass
+class CloneResult:
+    """A cloned policy, its observation statistics and its training curve (mean negative
+    log-likelihood per epoch)."""
+
+    policy: ActorCriticPolicy
+    obs_rms: RunningMeanStd
+    losses: list[float]
+
+
+def _policy(env: gym.Env, net_arch: list[int], learning_rate: float) -> ActorCriticPolicy:
+    return ActorCriticPolicy(
+        env.observation_space,
+        env.action_space,
+        lr_schedule=lambda _: learning_rate,
+        net_arch=list(net_arch),
+    )
+
+
+def clone(
+    demonstrations: Demonstrations,
+    env: gym.Env,
+    *,
+    epochs: int = 30,
+    batch_size: int = 256,
+    learning_rate: float = 1e-3,
+    net_arch: tuple[int, ...] = (128, 128),
+    policy: ActorCriticPolicy | None = None,
+    obs_rms: RunningMeanStd | None = None,
+    seed: int = 0,
+) -> CloneResult:
+    """Behaviour cloning (module doc) of ``demonstrations`` into an ``ActorCriticPolicy`` of
+    ``env``'s spaces (a new one, or ``policy`` continued, e.g. by DAgger)."""
+    for name, value in (("epochs", epochs), ("batch_size", batch_size)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if len(demonstrations) == 0:
+        raise ValueError("no demonstrations to clone")
+    torch.manual_seed(seed)
+    generator = np.random.default_rng(seed)
+    if obs_rms is None:
+        obs_rms = RunningMeanStd(shape=demonstrations.observations.shape[1:])
+        obs_rms.update(demonstrations.observations.astype(np.float64))
+    if policy is None:
+        policy = _policy(env, list(net_arch), learning_rate)
+    normalised = _normalise(demonstrations.observations, obs_rms)
+    observations = torch.as_tensor(normalised)
+    actions = torch.as_tensor(demonstrations.actions)
+    losses = []
+    policy.set_training_mode(True)
+    for _ in range(epochs):
+        order = generator.permutation(len(demonstrations))
+        total = 0.0
+        for start in range(0, len(order), batch_size):
+            batch = torch.as_tensor(order[start : start + batch_size])
+            _, log_prob, _ = policy.evaluate_actions(observations[batch], actions[batch])
+            loss = -log_prob.mean()
+            policy.optimizer.zero_grad()
+            loss.backward()
+            policy.optimizer.step()
+            total += float(loss.detach()) * len(batch)
+        losses.append(total / len(order))
+    policy.set_training_mode(False)
+    return CloneResult(policy, obs_rms, losses)
+
+
+def _normalise(observations: NDArray[Any], obs_rms: RunningMeanStd) -> NDArray[np.float32]:
+    """``VecNormalize``'s observation normalisation (clip 10, epsilon 1e-8)."""
+    scaled = (observations - obs_rms.mean) / np.sqrt(obs_rms.var + 1e-8)
+    return np.clip(scaled, -10.0, 10.0).astype(np.float32)
+
+
+def cloned_actor(result: CloneResult) -> Callable[[NDArray[np.float32]], NDArray[np.float32]]:
+    """The cloned policy's deterministic action of a raw observation."""
+
+    def act(observation: NDArray[np.float32]) -> NDArray[np.float32]:
+        normalised = _normalise(np.asarray(observation)[None], result.obs_rms)
+        action, _ = result.policy.predict(normalised, deterministic=True)
+        return np.asarray(action[0], dtype=np.float32)
+
+    return act
+
+
+def dagger(
+    expert: Agent,
+    env: gym.Env,
+    demonstrations: Demonstrations,
+    *,
+    rounds: int = 3,
+    episodes_per_round: int = 20,
+    seeds_start: int = 10_000,
+    epochs: int = 10,
+    **clone_kwargs: Any,
+) -> tuple[CloneResult, Demonstrations]:
+    """DAgger (Ross et al.): clone, then ``rounds`` times roll out the policy (``beta`` from
+    1/2 halving each round: the expert acts on the rest of the steps), have the expert
+    label every visited state, aggregate and re-clone. Returns the last clone and the
+    aggregated data."""
+    if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 0:
+        raise ValueError(f"rounds must be a non-negative integer, got {rounds!r}")
+    result = clone(demonstrations, env, **clone_kwargs)
+    data = demonstrations
+    rng = np.random.default_rng(clone_kwargs.get("seed", 0))
+    for k in range(rounds):
+        seeds = list(
+            range(seeds_start + k * episodes_per_round, seeds_start + (k + 1) * episodes_per_round)
+        )
+        visited = collect_demonstrations(
+            expert, env, seeds, actor=cloned_actor(result), beta=0.5 ** (k + 1), rng=rng
+        )
+        data = data + visited
+        result = clone(
+            data,
+            env,
+            epochs=epochs,
+            policy=result.policy,
+            obs_rms=result.obs_rms,
+            **{
+                key: value
+                for key, value in clone_kwargs.items()
+                if key not in ("policy", "obs_rms", "epochs")
+            },
+        )
+    return result, data
+
+
+def save_cloned_policy(
+    result: CloneResult, path: str | os.PathLike[str], meta: Mapping[str, Any]
+) -> None:
+    """Write the cloned policy (SB3's ``policy.save`` format) with its observation statistics
+    and ``meta`` (env id, config) into one zip, atomically."""
+    path = Path(path)
+    buffer = io.BytesIO()
+    result.policy.save(buffer)  # torch.save of SB3's policy format
+    policy_bytes = buffer.getvalue()
+    stats = pickle.dumps(result.obs_rms)
+    extra = pickle.dumps({"losses": result.losses, **dict(meta)})
+
+    def write(handle: Any) -> None:
+        with zipfile.ZipFile(handle, "w") as archive:
+            archive.writestr("policy.pth", policy_bytes)
+            archive.writestr("obs_rms.pkl", stats)
+            archive.writestr("meta.pkl", extra)
+
+    atomic_write(path, write)
+
+
+def load_cloned_policy(path: str | os.PathLike[str]) -> tuple[ActorCriticPolicy, RunningMeanStd]:
+    """``(policy, obs_rms)`` from :func:`save_cloned_policy`'s file.
+
+    Raises:
+        FileNotFoundError: for a missing file.
+        ValueError: naming the file, for anything else.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no cloned policy {str(path)!r}")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            policy_bytes = archive.read("policy.pth")
+            obs_rms = pickle.loads(archive.read("obs_rms.pkl"))
+        policy = ActorCriticPolicy.load(io.BytesIO(policy_bytes), device="cpu")
+    except (zipfile.BadZipFile, KeyError, pickle.UnpicklingError, EOFError, RuntimeError) as err:
+        raise ValueError(f"{path}: not a cloned policy of trav-env ({err})") from None
+    return policy, obs_rms

@@ -1,0 +1,197 @@
+"""Trained policies as agents: SB3 models (with their normalisation) and cloned policies.
+
+:func:`load_policy` reads a model the user names, with Stable-Baselines3's own loader: a
+zip file, or a run folder of ``trav-env train`` (rl-baselines3-zoo's layout: its
+``best_model.zip``, else its final ``<env>.zip``, with ``<env>/vecnormalize.pkl``), or a
+cloned policy (``bc``, :mod:`training.imitation`). The agent applies the observation
+statistics the policy was trained with, and :class:`LoadedPolicy` carries the env id and
+configuration it was trained on (its observation settings matter for scoring it). A
+missing, corrupt or foreign file is a :class:`ValueError` naming it; so is a policy whose
+spaces are not the env's (:meth:`LoadedPolicy.check_env`).
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+from baselines.agents import Agent, PolicyAgent, PredictsLikeSB3
+from training.hyperparams import algorithm_class
+from training.imitation import load_cloned_policy
+
+__all__ = ["POLICY_KINDS", "LoadedPolicy", "NormalizedPolicyAgent", "load_policy"]
+
+#: Agent name prefixes of trained policies (``ppo:PATH``, ...).
+POLICY_KINDS = ("ppo", "sac", "td3", "tqc", "bc")
+
+
+class NormalizedPolicyAgent(PolicyAgent):
+    """A policy that was trained on normalised observations: ``obs_rms`` (mean, var),
+    clipped at ``clip``, as ``VecNormalize`` does, before ``predict``."""
+
+    def __init__(
+        self,
+        model: PredictsLikeSB3,
+        obs_rms: RunningMeanStd | None,
+        clip: float = 10.0,
+        epsilon: float = 1e-8,
+        name: str = "policy",
+    ) -> None:
+        super().__init__(model, name)
+        self.obs_rms = obs_rms
+        self.clip = float(clip)
+        self.epsilon = float(epsilon)
+
+    def normalize(self, observation: Any) -> Any:
+        if self.obs_rms is None:
+            return observation
+        scaled = (np.asarray(observation) - self.obs_rms.mean) / np.sqrt(
+            self.obs_rms.var + self.epsilon
+        )
+        return np.clip(scaled, -self.clip, self.clip).astype(np.float32)
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: NDArray[Any] | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        return super().predict(self.normalize(observation), state, episode_start, deterministic)
+
+
+@dataclass
+class LoadedPolicy:
+    """A trained policy: the agent, where it came from and what it was trained on.
+
+    Attributes:
+        agent: the agent (observation statistics applied).
+        kind: ``ppo``, ``sac``, ``td3``, ``tqc`` or ``bc``.
+        path: the model file.
+        env_id: the env id it was trained on (``None`` if the file does not say).
+        env_kwargs: the env configuration it was trained with.
+        run_dir: the run folder, if it came from one.
+    """
+
+    agent: Agent
+    kind: str
+    path: Path
+    env_id: str | None = None
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    run_dir: Path | None = None
+
+    def check_env(self, env: gym.Env) -> None:
+        """ValueError unless ``env``'s observation and action spaces are the policy's."""
+        model = getattr(self.agent, "model", None)
+        space = getattr(model, "observation_space", None)
+        if space is not None and space != env.observation_space:
+            raise ValueError(
+                f"{self.path}: the policy observes {space}, the env {env.observation_space} "
+                f"(a model of another env or configuration)"
+            )
+        action = getattr(model, "action_space", None)
+        if action is not None and action != env.action_space:
+            raise ValueError(
+                f"{self.path}: the policy acts in {action}, the env in {env.action_space}"
+            )
+
+
+def _run_files(path: Path) -> tuple[Path, Path | None, dict[str, Any], Path | None]:
+    """``(model, vecnormalize or None, run record, run folder)`` of a zip or a run folder."""
+    if path.is_dir():
+        record_path = path / "run.json"
+        record = json.loads(record_path.read_text()) if record_path.is_file() else {}
+        env_id = record.get("env_id")
+        candidates = [path / "best_model.zip"]
+        if env_id:
+            candidates.append(path / f"{env_id}.zip")
+        candidates += sorted(path.glob("*.zip"))
+        model = next((c for c in candidates if c.is_file()), None)
+        if model is None:
+            raise ValueError(f"{path}: a folder without a model zip")
+        stats = next(iter(sorted(path.glob("*/vecnormalize.pkl"))), None)
+        return model, stats, record, path
+    if not path.exists():
+        raise ValueError(f"no model at {str(path)!r}")
+    sibling = path.parent / "run.json"
+    record = json.loads(sibling.read_text()) if sibling.is_file() else {}
+    stats = next(iter(sorted(path.parent.glob("*/vecnormalize.pkl"))), None)
+    return path, stats, record, path.parent if record else None
+
+
+def load_policy(kind: str, path: str | Path, name: str | None = None) -> LoadedPolicy:
+    """The policy ``kind`` (:data:`POLICY_KINDS`) at ``path`` (module doc).
+
+    Raises:
+        ValueError: naming the path, for an unknown kind, a missing or corrupt file, or a
+            model of another algorithm.
+    """
+    if kind not in POLICY_KINDS:
+        raise ValueError(f"unknown policy kind {kind!r}; known: {list(POLICY_KINDS)}")
+    path = Path(path).expanduser()
+    label = name or f"{kind}:{path}"
+    if kind == "bc":
+        if not path.is_file():
+            raise ValueError(f"no cloned policy at {str(path)!r}")
+        try:
+            policy, obs_rms = load_cloned_policy(path)
+            with zipfile.ZipFile(path) as archive:
+                meta = pickle.loads(archive.read("meta.pkl"))
+        except (FileNotFoundError, KeyError) as err:
+            raise ValueError(f"{path}: not a cloned policy ({err})") from None
+        agent = NormalizedPolicyAgent(policy, obs_rms, name=label)
+        return LoadedPolicy(
+            agent, kind, path, meta.get("env_id"), dict(meta.get("env_kwargs", {})), None
+        )
+    try:
+        model_path, stats_path, record, run_dir = _run_files(path)
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path}: unreadable run files ({err})") from None
+    cls = algorithm_class(kind)
+    try:
+        model = cls.load(model_path, device="cpu")
+    except (zipfile.BadZipFile, ValueError, KeyError, RuntimeError, EOFError) as err:
+        raise ValueError(
+            f"{model_path}: not a {kind.upper()} model ({type(err).__name__}: {err})"
+        ) from None
+    except Exception as err:  # SB3's loader raises many kinds on foreign files
+        raise ValueError(
+            f"{model_path}: not a {kind.upper()} model ({type(err).__name__}: {err})"
+        ) from None
+    obs_rms = None
+    clip, epsilon = 10.0, 1e-8
+    if stats_path is not None:
+        try:
+            dummy = DummyVecEnv([lambda: _SpacesOnly(model.observation_space, model.action_space)])
+            normalize = VecNormalize.load(str(stats_path), dummy)
+        except Exception as err:  # a pickle of another shape or version
+            raise ValueError(f"{stats_path}: unreadable normalisation statistics ({err})") from None
+        if normalize.norm_obs:
+            obs_rms, clip, epsilon = normalize.obs_rms, normalize.clip_obs, normalize.epsilon
+    agent = NormalizedPolicyAgent(model, obs_rms, clip, epsilon, name=label)
+    env_kwargs = dict(record.get("env_kwargs", {}))
+    return LoadedPolicy(agent, kind, model_path, record.get("env_id"), env_kwargs, run_dir)
+
+
+class _SpacesOnly(gym.Env):
+    """An env with the given spaces only: what ``VecNormalize.load`` needs to attach to."""
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space) -> None:
+        self.observation_space = observation_space
+        self.action_space = action_space
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[Any, dict]:
+        raise NotImplementedError
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        raise NotImplementedError

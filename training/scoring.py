@@ -1,0 +1,350 @@
+"""Planner-vs-policy scoring on seeded suites: ``trav-env evaluate``'s engine.
+
+Every agent runs the same episodes: episode ``i`` of a suite is the env's ``reset(seed=i)``
+on the suite's terrains (:func:`trav_env.suites.suite_episode`), whatever the agent, the
+worker or the backend (:mod:`training.backends`), so results are paired and reproducible.
+An agent is named as on the command line (:func:`parse_agent`): a classical agent of
+:mod:`baselines.registry` (``scvx``, ``astar-pp``, ``mppi``, ``straight``, ``random``, ...)
+or a trained policy ``kind:PATH`` (:mod:`training.policies`), scored in the env
+configuration it was trained with (its observation settings) under the suite's scenarios.
+
+:func:`summarise` gives, per agent: success, NTA, out-of-bounds and timeout rates; over
+successes the paper cost ``sum_k u1^2 + u2^2 + T``, the path length and the time to goal;
+the cost relative to the SCvx expert on the episodes both solve; the BARN score
+(:func:`~training.metrics.barn_score`, with the SCvx plan's time ``tf`` as the optimal
+time); how often and how much the continuous speed limit clipped the commanded speed; the
+median decision time per step and planning time per episode. With several training
+seeds of a policy, the mean and spread over seeds and the IQM with its 95 % stratified
+bootstrap interval (:mod:`training.metrics`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from baselines.agents import Agent
+from baselines.registry import AGENTS, make_agent
+from training.backends import map_tasks
+from training.evaluation import EpisodeRecord, run_episode
+from training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
+from training.policies import POLICY_KINDS, LoadedPolicy, load_policy
+from trav_env.suites import SUITES, suite_episode
+
+__all__ = [
+    "AgentSpec",
+    "EpisodeResult",
+    "EpisodeTask",
+    "Workspace",
+    "episode_config",
+    "evaluate_suite",
+    "parse_agent",
+    "run_task",
+    "seed_runs",
+    "summarise",
+]
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """An agent as named on the command line.
+
+    Attributes:
+        name: the text as given (``"scvx"``, ``"ppo:runs/ppo/TravNav-v1_1"``).
+        kind: a registry name, or a policy kind of :data:`~training.policies.POLICY_KINDS`.
+        path: the policy's path (``None`` for a classical agent).
+        group: what several training seeds of one policy share (its name without the run
+            number), for the aggregate over seeds.
+    """
+
+    name: str
+    kind: str
+    path: str | None = None
+    group: str = ""
+
+    @property
+    def is_policy(self) -> bool:
+        return self.path is not None
+
+
+def parse_agent(text: str) -> AgentSpec:
+    """The :class:`AgentSpec` of ``text``; ValueError naming it and the known names."""
+    kind, sep, path = text.partition(":")
+    if sep:
+        if kind not in POLICY_KINDS:
+            raise ValueError(
+                f"unknown policy kind {kind!r} in {text!r}; policies are "
+                f"{', '.join(f'{k}:PATH' for k in POLICY_KINDS)}"
+            )
+        if not path:
+            raise ValueError(f"{text!r}: give the policy's path, {kind}:PATH")
+        return AgentSpec(text, kind, path, re.sub(r"_\d+$", "", text.rstrip("/")))
+    if text not in AGENTS:
+        raise ValueError(
+            f"unknown agent {text!r}; agents are {sorted(AGENTS)} and "
+            f"{', '.join(f'{k}:PATH' for k in POLICY_KINDS)}"
+        )
+    return AgentSpec(text, text, None, text)
+
+
+def seed_runs(spec: AgentSpec, seeds: int) -> list[AgentSpec]:
+    """``seeds`` training seeds of a policy: its run folder's siblings of the same name with
+    another run number (``TravNav-v1_1``, ``_2``, ...), in order; a classical agent once."""
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+        raise ValueError(f"seeds must be a positive integer, got {seeds!r}")
+    if seeds == 1 or not spec.is_policy:
+        return [spec]
+    path = Path(spec.path).expanduser()
+    match = re.fullmatch(r"(.*)_(\d+)", path.name)
+    if not match:
+        raise ValueError(f"{spec.path}: --seeds needs a run folder named <env>_<n>")
+    runs = sorted(
+        (p for p in path.parent.glob(f"{match.group(1)}_*") if re.fullmatch(r".*_\d+", p.name)),
+        key=lambda p: int(p.name.rsplit("_", 1)[1]),
+    )
+    if len(runs) < seeds:
+        raise ValueError(f"{spec.path}: --seeds {seeds} but {len(runs)} runs of this config")
+    return [
+        AgentSpec(f"{spec.kind}:{run}", spec.kind, str(run), spec.group) for run in runs[:seeds]
+    ]
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode to run: the agent, the env and the suite's episode."""
+
+    agent: AgentSpec
+    env_id: str
+    suite: str
+    index: int
+    env_kwargs: tuple[tuple[str, Any], ...] = ()
+
+
+@dataclass
+class EpisodeResult:
+    """An episode's record and what the scoring adds to it."""
+
+    task: EpisodeTask
+    record: EpisodeRecord
+    barn: float
+    optimal_time_s: float
+    seed_group: str = ""
+
+    def row(self) -> dict[str, Any]:
+        """The scalars of the episode, for CSV and JSON."""
+        return {
+            "agent": self.task.agent.name,
+            "group": self.task.agent.group,
+            "suite": self.task.suite,
+            "episode": self.task.index,
+            **self.record.summary(),
+            "barn": self.barn,
+            "optimal_time_s": self.optimal_time_s,
+        }
+
+
+class Workspace:
+    """A worker's agents and envs, made once per (agent, env configuration)."""
+
+    def __init__(self) -> None:
+        self.agents: dict[AgentSpec, tuple[Agent, LoadedPolicy | None]] = {}
+        self.envs: dict[tuple[Any, ...], gym.Env] = {}
+
+    def agent(self, spec: AgentSpec) -> tuple[Agent, LoadedPolicy | None]:
+        if spec not in self.agents:
+            if spec.is_policy:
+                loaded = load_policy(spec.kind, spec.path, name=spec.name)
+                self.agents[spec] = (loaded.agent, loaded)
+            else:
+                self.agents[spec] = (make_agent(spec.kind), None)
+        return self.agents[spec]
+
+    def env(self, env_id: str, config: Mapping[str, Any]) -> gym.Env:
+        key = (env_id, tuple(sorted(config.items(), key=lambda kv: kv[0])))
+        if key not in self.envs:
+            self.envs[key] = gym.make(f"trav_env:{env_id}", **config)
+        return self.envs[key]
+
+
+_WORKSPACE: Workspace | None = None
+
+
+def episode_config(task: EpisodeTask, loaded: LoadedPolicy | None) -> tuple[dict[str, Any], int]:
+    """The env configuration of ``task`` (the policy's, the user's, then the suite's) and the
+    reset seed."""
+    overrides, seed = suite_episode(task.suite, task.index)
+    config: dict[str, Any] = {}
+    if loaded is not None:
+        config.update(loaded.env_kwargs)
+    config.update(dict(task.env_kwargs))
+    config.update(overrides)
+    return config, seed
+
+
+def run_task(task: EpisodeTask) -> EpisodeResult:
+    """Run one episode (in whatever process: agents and envs are made once per process)."""
+    global _WORKSPACE
+    if _WORKSPACE is None:
+        _WORKSPACE = Workspace()
+    agent, loaded = _WORKSPACE.agent(task.agent)
+    config, seed = episode_config(task, loaded)
+    env = _WORKSPACE.env(task.env_id, config)
+    if loaded is not None:
+        loaded.check_env(env)
+    if hasattr(agent, "seed"):
+        agent.seed(task.index)  # agents with generators: the same actions wherever it runs
+    record = run_episode(agent, env, seed=seed)
+    optimal = float(env.unwrapped.final_time)
+    barn = barn_score(record.success, record.sim_time_s, optimal)
+    return EpisodeResult(task, record, barn, optimal, task.agent.group)
+
+
+def evaluate_suite(
+    agents: Sequence[AgentSpec],
+    env_id: str,
+    suite: str,
+    episodes: int,
+    *,
+    env_kwargs: Mapping[str, Any] | None = None,
+    backend: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    progress: bool = True,
+) -> list[EpisodeResult]:
+    """Every agent on episodes ``0 .. episodes - 1`` of ``suite``; results in task order
+    (agents, then episodes).
+
+    Raises:
+        ValueError: for an unknown suite, a bad episode count, an agent or policy that
+            cannot be made (checked here, before any episode).
+    """
+    if suite not in SUITES:
+        raise ValueError(f"unknown suite {suite!r}; suites are {list(SUITES)}")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    suite_episode(suite, episodes - 1)  # the suite has that many episodes
+    kwargs = tuple(sorted((env_kwargs or {}).items()))
+    # bad agents and models fail here, before any episode runs
+    probe = Workspace()
+    for spec in agents:
+        _, loaded = probe.agent(spec)
+        config, _ = episode_config(EpisodeTask(spec, env_id, suite, 0, kwargs), loaded)
+        env = probe.env(env_id, config)
+        if loaded is not None:
+            if loaded.env_id is not None and loaded.env_id != env_id:
+                raise ValueError(f"{spec.path}: a policy of {loaded.env_id}, evaluated on {env_id}")
+            loaded.check_env(env)
+    tasks = [
+        EpisodeTask(spec, env_id, suite, i, kwargs) for spec in agents for i in range(episodes)
+    ]
+    return map_tasks(
+        run_task,
+        tasks,
+        backend=backend,
+        workers=workers,
+        address=address,
+        num_cpus=num_cpus,
+        progress=progress,
+    )
+
+
+@dataclass
+class AgentSummary:
+    """What :func:`summarise` says of one agent (or one group of training seeds)."""
+
+    agent: str
+    episodes: int
+    seeds: int
+    rates: dict[str, float]
+    cost: float
+    path_length: float
+    time_to_goal_s: float
+    cost_vs_scvx: float
+    common_successes: int
+    barn: float
+    clipped_steps: float
+    max_speed_clip: float
+    decision_time_s: float
+    planning_time_s: float
+    max_speed_excess: float
+    over_seeds: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def _nanmean(values: Sequence[float]) -> float:
+    finite = [v for v in values if math.isfinite(v)]
+    return float(np.mean(finite)) if finite else math.nan
+
+
+def summarise(results: Sequence[EpisodeResult], reference: str = "scvx") -> list[AgentSummary]:
+    """Per agent group (module doc), in the order the agents first appear."""
+    groups: dict[str, list[EpisodeResult]] = {}
+    for result in results:
+        groups.setdefault(result.task.agent.group, []).append(result)
+    expert = {r.task.index: r.record for r in groups.get(reference, []) if r.record.success}
+    summaries = []
+    for group, members in groups.items():
+        records = [m.record for m in members]
+        successes = [r for r in records if r.success]
+        rates = {
+            outcome: float(np.mean([r.outcome == outcome for r in records]))
+            for outcome in ("success", "nta", "out_of_bounds", "timeout")
+        }
+        common = [
+            (m.record.cost, expert[m.task.index].cost)
+            for m in members
+            if m.record.success and m.task.index in expert
+        ]
+        ratio = (
+            float(np.mean([a for a, _ in common]) / np.mean([b for _, b in common]))
+            if common
+            else math.nan
+        )
+        runs: dict[str, list[EpisodeResult]] = {}
+        for m in members:
+            runs.setdefault(m.task.agent.name, []).append(m)
+        over_seeds: dict[str, Any] = {}
+        if len(runs) > 1:
+            by_run = [sorted(rs, key=lambda r: r.task.index) for rs in runs.values()]
+            success = np.array([[float(r.record.success) for r in rs] for rs in by_run])
+            barn = np.array([[r.barn for r in rs] for rs in by_run])
+            for name, matrix in (("success", success), ("barn", barn)):
+                mean, std = mean_and_std(matrix.mean(axis=1))
+                low, high = bootstrap_interval(matrix, iqm)
+                over_seeds[name] = {
+                    "mean": mean,
+                    "std": std,
+                    "iqm": iqm(matrix),
+                    "iqm_ci95": [low, high],
+                }
+        summaries.append(
+            AgentSummary(
+                agent=group,
+                episodes=len(records),
+                seeds=len(runs),
+                rates=rates,
+                cost=_nanmean([r.cost for r in successes]),
+                path_length=_nanmean([r.path_length for r in successes]),
+                time_to_goal_s=_nanmean([r.sim_time_s for r in successes]),
+                cost_vs_scvx=ratio,
+                common_successes=len(common),
+                barn=float(np.mean([m.barn for m in members])),
+                clipped_steps=float(np.mean([r.clipped_steps for r in records])),
+                max_speed_clip=max((r.max_speed_clip for r in records), default=0.0),
+                decision_time_s=float(np.median([r.decision_time_s for r in records])),
+                planning_time_s=float(np.median([r.reset_time_s for r in records])),
+                max_speed_excess=max(r.max_speed_excess for r in records),
+                over_seeds=over_seeds,
+            )
+        )
+    return summaries

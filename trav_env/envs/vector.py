@@ -1,0 +1,350 @@
+"""Native batched environments: ``M`` episodes of TravNav or TravTrack stepped by one
+compiled call.
+
+``gym.make_vec("trav_env:TravNav-v1", num_envs=M, vectorization_mode="vector_entry_point")``
+makes a :class:`TravNavVectorEnv`. Each sub-env keeps its own terrain, episode and
+generator: a sub-env *is* a :class:`~trav_env.envs.travnav.TravNavEnv` (it draws and packs
+its scenarios), whose state, info and observation arrays are rows of the batch's arrays;
+a step of all of them is :func:`trav_env.envs.kernel.step_batch`, which runs the very
+:func:`~trav_env.envs.kernel.step` the single env runs (one copy of the physics), in
+parallel over numba's threads. Sub-env ``i`` reset with seed ``s + i`` steps bitwise like a
+single env reset with that seed.
+
+Infos are arrays (a key per info quantity, each of shape ``(M,)``, with gymnasium's
+boolean ``_key`` masks), never per-env dicts. Autoreset follows gymnasium 1.x
+(``metadata["autoreset_mode"]``): ``"NextStep"`` (default: the step after an episode's end
+resets it, with reward 0) or ``"SameStep"`` (the episode is reset in the step that ends it;
+``infos["final_obs"]`` and ``infos["final_info"]`` hold what it ended with).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numba
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+from numpy.typing import ArrayLike, NDArray
+
+from trav_env.envs import kernel
+from trav_env.envs.kernel import INFO, REWARD_TERMS, STATE
+from trav_env.envs.travnav import TravNavEnv
+from trav_env.envs.travtrack import TravTrackEnv
+from trav_env.physics import PERIOD
+from trav_env.plans import ReferencePlanner
+
+__all__ = ["VECTOR_INFO_KEYS", "TravNavVectorEnv", "TravTrackVectorEnv"]
+
+_I = INFO.at
+_P = PERIOD.at
+_S = STATE.at
+_W = STATE.size  # the info's offset in a work row
+
+#: info key -> (work column, kind): the infos of a step, as arrays.
+VECTOR_INFO_KEYS: dict[str, tuple[int, str]] = {
+    "is_success": (_W + _I.period + _P.event, "goal"),
+    "nta": (_W + _I.period + _P.event, "nta"),
+    "out_of_bounds": (_W + _I.period + _P.event, "out_of_bounds"),
+    "time_limit_reached": (_W + _I.truncated, "flag"),
+    "speed_limit": (_W + _I.period + _P.speed_limit, "float"),
+    "speed": (_W + _I.speed, "float"),
+    "speed_command": (_W + _I.speed_command, "float"),
+    "turn_rate": (_W + _I.turn_rate, "float"),
+    "speed_excess": (_W + _I.period + _P.max_speed_excess, "float"),
+    "speed_clipped_time": (_W + _I.period + _P.clipped_time, "float"),
+    "speed_clip_max": (_W + _I.period + _P.max_clip, "float"),
+    "traversability": (_W + _I.period + _P.traversability, "float"),
+    "max_traversability": (_W + _I.period + _P.max_traversability, "float"),
+    "cost_control": (_W + _I.cost_control, "float"),
+    "cost_traversability": (_W + _I.cost_traversability, "float"),
+    "spline_traversability": (_W + _I.spline_traversability, "float"),
+    "distance_to_goal": (_W + _I.distance_to_goal, "float"),
+    "time": (_S.time, "float"),
+}
+_TRACKING_KEYS = {
+    "tracking_error": (_W + _I.tracking_error, "float"),
+    "heading_error": (_W + _I.heading_error, "float"),
+}
+_EVENT_CODES = {"out_of_bounds": 1.0, "nta": 2.0, "goal": 3.0}
+
+
+class TravNavVectorEnv(gym.vector.VectorEnv):
+    """``num_envs`` TravNav-v1 episodes stepped by one compiled call (module doc).
+
+    Args:
+        num_envs: ``M``, the number of sub-envs (>= 1).
+        autoreset_mode: ``"NextStep"`` (default) or ``"SameStep"`` (an
+            :class:`~gymnasium.vector.AutoresetMode` or its value).
+        num_threads: numba threads of a step (``None``: numba's default, all cores).
+        render_mode: ``None`` (a batch does not render).
+        config: the single env's configuration keys (every sub-env has the same).
+
+    The observation and action spaces are the single env's, batched (goal mode: a dict of
+    arrays, and :meth:`compute_reward` for HER); scenarios come from the config (random
+    or paper), not from reset options.
+
+    ## Version History
+    * v1: initial version (with TravNav-v1).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012
+    env_class: type[TravNavEnv] = TravNavEnv
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        num_threads: int | None = None,
+        render_mode: str | None = None,
+        **config: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)):
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if not 1 <= num_envs <= 2**16:
+            raise ValueError(f"num_envs must lie in [1, 65536], got {num_envs!r}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
+                f"got {autoreset_mode!r}"
+            ) from None
+        if mode is AutoresetMode.DISABLED:
+            raise ValueError("autoreset_mode 'Disabled' is not supported: NextStep or SameStep")
+        threads = numba.config.NUMBA_NUM_THREADS
+        if num_threads is not None and not (
+            isinstance(num_threads, (int, np.integer)) and 1 <= num_threads <= threads
+        ):
+            raise ValueError(f"num_threads must be None or in [1, {threads}], got {num_threads!r}")
+        if render_mode is not None:
+            raise ValueError(f"a vector env does not render; got render_mode={render_mode!r}")
+        self.num_envs = int(num_envs)
+        self.autoreset_mode = mode
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
+        self.num_threads = num_threads
+        self.render_mode = None
+        self.envs: list[TravNavEnv] = [self._make_env(config) for _ in range(self.num_envs)]
+        first = self.envs[0]
+        self.config = first.config
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._goal_mode = isinstance(self.single_observation_space, gym.spaces.Dict)
+        self._desired = np.zeros((self.num_envs, 2))
+        size = first._obs.size
+        self._obs = np.zeros((self.num_envs, size), dtype=np.float32)
+        self._work = np.zeros((self.num_envs, STATE.size + INFO.size))
+        self._link_rows()
+        for env in self.envs:
+            env._state[_S.done] = 1.0
+        self._episodes: NDArray[np.float64] | None = None
+        self._terrains: NDArray[np.float64] | None = None
+        self._needs_reset = np.zeros(self.num_envs, dtype=bool)
+        self._info_keys = dict(VECTOR_INFO_KEYS)
+        if isinstance(first, TravTrackEnv):
+            self._info_keys.update(_TRACKING_KEYS)
+
+    def _make_env(self, config: Mapping[str, Any]) -> TravNavEnv:
+        return self.env_class(**config)
+
+    def _link_rows(self) -> None:
+        """Make each sub-env write its state, info and observation into the batch's rows."""
+        for i, env in enumerate(self.envs):
+            env._work = self._work[i]
+            env._state = self._work[i, : STATE.size]
+            env._info = self._work[i, STATE.size :]
+            env._obs = self._obs[i]
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # a pickle copies the sub-envs' rows apart from the batch's arrays: link them again
+        self.__dict__.update(state)
+        self._link_rows()
+
+    # ------------------------------------------------------------------ gym API
+
+    def reset(
+        self,
+        *,
+        seed: int | Sequence[int | None] | None = None,
+        options: Mapping[str, Any] | None = None,
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        """Reset every sub-env: ``seed`` an int (sub-env ``i`` gets ``seed + i``), a list of
+        ``num_envs`` seeds (or ``None``s), or ``None``."""
+        if options:
+            raise ValueError("the native vector env takes no reset options (its config sets them)")
+        if seed is None:
+            seeds: list[int | None] = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"reset needs {self.num_envs} seeds, got {len(seeds)}")
+        for i, env_seed in enumerate(seeds):
+            self._reset_env(i, env_seed)
+        self._needs_reset[:] = False
+        return self._observations(), self._infos(np.ones(self.num_envs, dtype=bool))
+
+    def step(self, actions: ArrayLike) -> tuple[Any, ...]:
+        """Step every sub-env by its row of ``actions`` ``(num_envs, 2)``: ``(obs, rewards,
+        terminated, truncated, infos)``, arrays over the sub-envs."""
+        if self._episodes is None:
+            raise RuntimeError("call reset() before step()")
+        actions = _check_actions(actions, self.num_envs)
+        resetting = self._needs_reset.copy()
+        active = ~resetting
+        if self.num_threads is not None:
+            numba.set_num_threads(self.num_threads)
+        kernel.step_batch(self._episodes, self._terrains, self._work, self._obs, actions, active)
+        rewards = np.where(active, self._work[:, _W + _I.reward], 0.0)
+        terminated = active & (self._work[:, _W + _I.terminated] != 0.0)
+        truncated = active & (self._work[:, _W + _I.truncated] != 0.0)
+        infos = self._infos(active)
+        done = terminated | truncated
+        if self.autoreset_mode is AutoresetMode.NEXT_STEP:
+            for i in np.flatnonzero(resetting):
+                self._reset_env(i, None)
+            if resetting.any():
+                reset_infos = self._infos(resetting)
+                for key, value in reset_infos.items():
+                    if isinstance(value, dict):
+                        for term, column in value.items():
+                            infos[key][term][resetting] = column[resetting]
+                    elif not key.startswith("_"):
+                        infos[key][resetting] = value[resetting]
+            self._needs_reset = done
+        else:  # SAME_STEP: reset now, keep what the episode ended with
+            if done.any():
+                ended = self._observations()
+                final_obs = np.full(self.num_envs, None, dtype=object)
+                for i in np.flatnonzero(done):
+                    final_obs[i] = (
+                        {k: v[i] for k, v in ended.items()} if self._goal_mode else ended[i]
+                    )
+                final_info = {
+                    k: ({t: c.copy() for t, c in v.items()} if isinstance(v, dict) else v.copy())
+                    for k, v in infos.items()
+                }
+                for i in np.flatnonzero(done):
+                    self._reset_env(i, None)
+                infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
+                infos["final_info"], infos["_final_info"] = final_info, done.copy()
+        return self._observations(), rewards, terminated, truncated, infos
+
+    def compute_reward(
+        self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any
+    ) -> NDArray[np.float64]:
+        """Goal mode: the sub-envs' ``compute_reward`` (they share one config), for HER."""
+        if not self._goal_mode:
+            raise AttributeError("compute_reward exists in obs_mode='goal' only")
+        return self.envs[0].compute_reward(achieved_goal, desired_goal, info)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for env in self.envs:
+            env.close()
+
+    # ------------------------------------------------------------------ internals
+
+    def _observations(self) -> Any:
+        """The batch's observation: the vector, or goal mode's dict of arrays."""
+        if not self._goal_mode:
+            return self._obs.copy()
+        low, high = self.envs[0]._position_low, self.envs[0]._position_high
+        return {
+            "observation": self._obs.copy(),
+            "achieved_goal": np.clip(self._work[:, _S.x : _S.y + 1], low, high),
+            "desired_goal": self._desired.copy(),
+        }
+
+    def _reset_env(self, i: int, seed: int | None) -> None:
+        env = self.envs[i]
+        env.reset(seed=seed)
+        self._desired[i] = env._desired_goal
+        episode = env._episode
+        terrain = env._terrain.values
+        if self._episodes is None or self._episodes.shape[1] != episode.size:
+            if self._episodes is not None:
+                raise RuntimeError("sub-envs packed episodes of different sizes")
+            self._episodes = np.zeros((self.num_envs, episode.size))
+            self._terrains = np.zeros((self.num_envs, *terrain.shape))
+        if self._terrains.shape[1:] != terrain.shape:
+            raise RuntimeError("sub-envs drive on terrains of different shapes")
+        self._episodes[i] = episode
+        self._terrains[i] = terrain
+
+    def _infos(self, mask: NDArray[np.bool_]) -> dict[str, Any]:
+        """The step's infos as arrays, with gymnasium's ``_key`` masks."""
+        work = self._work
+        infos: dict[str, Any] = {}
+        for key, (column, kind) in self._info_keys.items():
+            values = work[:, column]
+            if kind == "float":
+                infos[key] = values.copy()
+            elif kind == "flag":
+                infos[key] = values != 0.0
+            else:
+                infos[key] = values == _EVENT_CODES[kind]
+            infos[f"_{key}"] = mask
+        infos["previous_position"] = work[:, _W + _I.previous_x : _W + _I.previous_y + 1].copy()
+        infos["_previous_position"] = mask
+        terms = work[:, _W + _I.rewards : _W + _I.rewards + len(REWARD_TERMS)]
+        infos["rewards"] = {name: terms[:, k].copy() for k, name in enumerate(REWARD_TERMS)}
+        infos["_rewards"] = mask
+        return infos
+
+
+class TravTrackVectorEnv(TravNavVectorEnv):
+    """``num_envs`` TravTrack-v1 episodes stepped by one compiled call; every sub-env asks the
+    same ``planner`` (one plan cache) for its references.
+
+    Args:
+        num_envs, autoreset_mode, num_threads, render_mode: as :class:`TravNavVectorEnv`.
+        planner: the reference planner (``gym.make_vec`` wires in the SCvx one).
+        config: the single env's configuration keys.
+
+    ## Version History
+    * v1: initial version (with TravTrack-v1).
+    """
+
+    env_class = TravTrackEnv
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        planner: ReferencePlanner | None = None,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        num_threads: int | None = None,
+        render_mode: str | None = None,
+        **config: Any,
+    ) -> None:
+        self._planner = planner
+        super().__init__(num_envs, autoreset_mode, num_threads, render_mode, **config)
+        # one cache for all: a scenario planned by one sub-env is a hit for the others
+        shared = self.envs[0].reference_planner
+        for env in self.envs[1:]:
+            env.reference_planner = shared
+
+    def _make_env(self, config: Mapping[str, Any]) -> TravNavEnv:
+        return TravTrackEnv(planner=self._planner, **config)
+
+
+def _check_actions(actions: ArrayLike, num_envs: int) -> NDArray[np.float32]:
+    """``actions`` as a finite ``(num_envs, 2)`` float32 array; ValueError otherwise."""
+    try:
+        a = np.asarray(actions)
+    except (TypeError, ValueError):
+        raise ValueError(f"actions must be a ({num_envs}, 2) array of numbers") from None
+    if a.shape != (num_envs, 2) or a.dtype.kind not in "fiu" or a.dtype == np.bool_:
+        raise ValueError(
+            f"actions must be a ({num_envs}, 2) array of real numbers, got shape {a.shape}, "
+            f"dtype {a.dtype}"
+        )
+    a = np.ascontiguousarray(a, dtype=np.float32)
+    if not np.isfinite(a).all():
+        bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
+        raise ValueError(f"actions of sub-envs {bad.tolist()} are not finite")
+    return a
