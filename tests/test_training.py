@@ -3,6 +3,7 @@ and bad input."""
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 
 import gymnasium as gym
@@ -21,6 +22,7 @@ from training.imitation import (
     load_cloned_policy,
     save_cloned_policy,
 )
+from training.policies import load_policy
 from training.train import resume, train
 
 TINY = """
@@ -109,8 +111,18 @@ def test_a_run_writes_the_zoo_layout_and_resumes_to_the_same_result(tmp_path, ti
     assert whole == tmp_path / "a" / "ppo" / "TravNav-v1_1"
     for name in ("TravNav-v1.zip", "best_model.zip", "evaluations.npz", "run.json"):
         assert (whole / name).is_file(), name
-    for name in ("config.yml", "args.yml", "vecnormalize.pkl"):
+    for name in ("config.yml", "args.yml", "vecnormalize.pkl", "best_vecnormalize.pkl"):
         assert (whole / "TravNav-v1" / name).is_file(), name
+
+    # best_model.zip is scored with the statistics saved with it, not the final ones
+    def statistics(name):  # SB3 pickles VecNormalize without its env
+        with open(whole / "TravNav-v1" / name, "rb") as handle:
+            return pickle.load(handle).obs_rms.mean
+
+    best, final = load_policy("ppo", whole), load_policy("ppo", whole / "TravNav-v1.zip")
+    assert best.path.name == "best_model.zip"
+    np.testing.assert_array_equal(best.agent.obs_rms.mean, statistics("best_vecnormalize.pkl"))
+    np.testing.assert_array_equal(final.agent.obs_rms.mean, statistics("vecnormalize.pkl"))
     assert any((whole / "tb").rglob("events.out.tfevents.*"))
     with np.load(whole / "evaluations.npz") as data:
         assert list(data["timesteps"]) == [256, 512, 768, 1024]

@@ -28,6 +28,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from baselines.agents import Agent, PolicyAgent, PredictsLikeSB3
 from training.hyperparams import algorithm_class
 from training.imitation import load_cloned_policy
+from training.train import BEST_STATISTICS
 
 __all__ = ["POLICY_KINDS", "LoadedPolicy", "NormalizedPolicyAgent", "load_policy"]
 
@@ -119,14 +120,25 @@ def _run_files(path: Path) -> tuple[Path, Path | None, dict[str, Any], Path | No
         model = next((c for c in candidates if c.is_file()), None)
         if model is None:
             raise ValueError(f"{path}: a folder without a model zip")
-        stats = next(iter(sorted(path.glob("*/vecnormalize.pkl"))), None)
+        stats = _statistics(path, model)
         return model, stats, record, path
     if not path.exists():
         raise ValueError(f"no model at {str(path)!r}")
     sibling = path.parent / "run.json"
     record = json.loads(sibling.read_text()) if sibling.is_file() else {}
-    stats = next(iter(sorted(path.parent.glob("*/vecnormalize.pkl"))), None)
+    stats = _statistics(path.parent, path)
     return path, stats, record, path.parent if record else None
+
+
+def _statistics(folder: Path, model: Path) -> Path | None:
+    """The ``VecNormalize`` statistics of ``model`` in its run ``folder``: those saved with
+    the best model for ``best_model.zip``, else the final ones."""
+    names = (BEST_STATISTICS, "vecnormalize.pkl") if model.name == "best_model.zip" else ()
+    for name in (*names, "vecnormalize.pkl"):
+        found = next(iter(sorted(folder.glob(f"*/{name}"))), None)
+        if found is not None:
+            return found
+    return None
 
 
 def load_policy(kind: str, path: str | Path, name: str | None = None) -> LoadedPolicy:

@@ -54,6 +54,8 @@ __all__ = ["SeededEvalCallback", "resume", "run_directory", "train"]
 #: The seed of the validation episodes of every evaluation during training.
 VALIDATION_SEED = 0
 _CHECKPOINTS = "checkpoints"
+#: The normalisation statistics of ``best_model.zip``, in ``<run>/<env>/``.
+BEST_STATISTICS = "best_vecnormalize.pkl"
 
 
 class SeededEvalCallback(EvalCallback):
@@ -80,6 +82,22 @@ class SeededEvalCallback(EvalCallback):
     def restore(self, state: Mapping[str, Any]) -> None:
         for key, value in state.items():
             setattr(self, key, value)
+
+
+class SaveBestStatistics(BaseCallback):
+    """On a new best evaluation, saves the training env's ``VecNormalize`` statistics next
+    to ``best_model.zip`` (the final ``vecnormalize.pkl`` is the last model's)."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__()
+        self.path = path
+
+    def _on_step(self) -> bool:
+        normalize = self.model.get_vec_normalize_env() if self.model is not None else None
+        if normalize is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            normalize.save(str(self.path))
+        return True
 
 
 class Checkpoints(BaseCallback):
@@ -267,6 +285,7 @@ def _callbacks(
         eval_freq=max(eval_freq // params.n_envs, 1) if eval_freq else 0,
         log_path=str(run_dir),
         best_model_save_path=str(run_dir),
+        callback_on_new_best=SaveBestStatistics(run_dir / params.env_id / BEST_STATISTICS),
         deterministic=True,
         verbose=0,
     )

@@ -14,6 +14,7 @@ import math
 import os
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -156,17 +157,16 @@ def check_writable_folder(path: str | os.PathLike[str], label: str) -> Path:
     return path
 
 
-def _member_bytes(archive: zipfile.ZipFile, name: str) -> int:
-    """Bytes the ``.npy`` member ``name`` declares in its header (shape times item size)."""
-    with archive.open(name) as handle:
-        version = np.lib.format.read_magic(handle)
-        if version == (1, 0):
-            shape, _, dtype = np.lib.format.read_array_header_1_0(handle)
-        else:
-            shape, _, dtype = np.lib.format.read_array_header_2_0(handle)
+def _header(handle: BinaryIO, name: str) -> tuple[tuple[int, ...], bool, np.dtype]:
+    """``(shape, fortran_order, dtype)`` of the ``.npy`` member ``name`` at ``handle``."""
+    version = np.lib.format.read_magic(handle)
+    if version == (1, 0):
+        shape, fortran, dtype = np.lib.format.read_array_header_1_0(handle)
+    else:
+        shape, fortran, dtype = np.lib.format.read_array_header_2_0(handle)
     if dtype.hasobject:
         raise ValueError(f"array {name!r} holds Python objects")
-    return math.prod(int(n) for n in shape) * dtype.itemsize  # Python ints: no wrap-around
+    return shape, fortran, dtype
 
 
 def read_npz(
@@ -186,19 +186,36 @@ def read_npz(
         raise FileNotFoundError(f"no file {str(path)!r}")
     if path.is_dir():
         raise ValueError(f"{path}: is a folder, not an .npz archive")
+    arrays: dict[str, NDArray] = {}
     try:
         with zipfile.ZipFile(path) as archive:
             names = [n for n in archive.namelist() if n.endswith(".npy")]
-            declared = sum(_member_bytes(archive, n) for n in names)
+            headers = {}
+            for name in names:  # every header first: nothing is allocated past the limit
+                with archive.open(name) as handle:
+                    headers[name] = _header(handle, name)
+            declared = sum(  # Python ints: no wrap-around
+                math.prod(int(n) for n in shape) * dtype.itemsize
+                for shape, _, dtype in headers.values()
+            )
             if declared > max_bytes:
                 raise ValueError(
                     f"its arrays declare {declared} bytes, over the limit of {max_bytes}"
                 )
-        arrays: dict[str, NDArray] = {}
-        with np.load(path, allow_pickle=False) as data:
-            for name in data.files:
-                arrays[name] = np.array(data[name])
-    except zipfile.BadZipFile:
+            for name in names:
+                shape, fortran, dtype = headers[name]
+                with archive.open(name) as handle:
+                    _header(handle, name)
+                    count = math.prod(int(n) for n in shape)
+                    data = handle.read(count * dtype.itemsize)
+                if len(data) != count * dtype.itemsize:
+                    raise ValueError(f"array {name!r} is truncated")
+                array = np.frombuffer(data, dtype=dtype, count=count).copy()
+                order = "F" if fortran else "C"
+                arrays[name[: -len(".npy")]] = array.reshape(shape, order=order)
+    except (zipfile.BadZipFile, zlib.error, NotImplementedError, RuntimeError):
+        # a corrupt directory or data: zipfile's own errors (a bad compression method or
+        # version, a flipped 'encrypted' flag, a broken deflate stream)
         raise ValueError(f"{path}: not an .npz archive (or a truncated one)") from None
     except (ValueError, OSError, EOFError, KeyError, SyntaxError) as err:
         raise ValueError(f"{path}: malformed .npz archive ({err})") from None

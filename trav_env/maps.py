@@ -300,7 +300,10 @@ def check_perlin_range(bounds: Bounds, octaves: int, scale: float, lacunarity: f
     stays below 2^24 (float32's integers) over ``bounds``: too many octaves, too large
     bounds or too small a scale. Cheap: what a config checks before any terrain is made."""
     reach = max(abs(v) for v in bounds) / scale + 1.0
-    finest = reach * lacunarity ** (int(octaves) - 1)
+    try:
+        finest = reach * lacunarity ** (int(octaves) - 1)
+    except OverflowError:  # thousands of octaves
+        finest = float("inf")
     if finest >= _FLOAT32_INTEGERS:
         raise ValueError(
             f"invalid octaves={octaves!r} for lacunarity {lacunarity:g} over bounds "

@@ -19,7 +19,7 @@ the disk. The folder is, in this order: the ``directory`` argument,
 
 from __future__ import annotations
 
-import copy
+import functools
 import hashlib
 import json
 import os
@@ -64,7 +64,7 @@ def default_cache_dir() -> Path:
 def plan_key(request: PlanRequest, settings: Mapping[str, Any]) -> str:
     """Hex SHA-256 of ``request`` (map arrays and scalars), the planner's ``settings``
     (JSON-able; key order does not matter) and the package version."""
-    digest = hashlib.sha256(f"trav-env-plan {version('trav-env')}".encode())
+    digest = hashlib.sha256(f"trav-env-plan {_package_version()}".encode())
     m = request.scenario.map
     for array in (m.values, m.x, m.y):
         arr = np.ascontiguousarray(array, dtype="<f8")
@@ -80,6 +80,11 @@ def plan_key(request: PlanRequest, settings: Mapping[str, Any]) -> str:
         raise ValueError(f"planner settings must be JSON-serialisable: {err}") from None
     digest.update(text.encode())
     return digest.hexdigest()
+
+
+@functools.cache
+def _package_version() -> str:
+    return version("trav-env")  # reads the installed metadata: once per process
 
 
 def _json_default(value: Any) -> Any:
@@ -261,7 +266,7 @@ class CachedPlanner:
         return self.planner.settings
 
     def _remember(self, key: str, plan: PlanResult) -> None:
-        self._memory[key] = copy.deepcopy(plan)
+        self._memory[key] = plan.copy()
         self._memory.move_to_end(key)
         while len(self._memory) > self.max_entries:
             self._memory.popitem(last=False)
@@ -283,7 +288,7 @@ class CachedPlanner:
         if plan is not None:
             self._memory.move_to_end(key)
             self.stats.memory_hits += 1
-            return copy.deepcopy(plan)
+            return plan.copy()
         if self.store is not None:
             try:
                 plan = self._plan_with_store(key, request)

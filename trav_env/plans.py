@@ -10,6 +10,8 @@ asks a planner through: :class:`PlanRequest` in, :class:`PlanResult` out
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import json
 import math
 import os
@@ -137,6 +139,21 @@ class PlanResult:
     @property
     def converged(self) -> bool:
         return self.status is PlanStatus.CONVERGED
+
+    def copy(self) -> PlanResult:
+        """A copy that shares nothing mutable with this plan (the records are frozen)."""
+        return dataclasses.replace(
+            self,
+            t=self.t.copy(),
+            X=self.X.copy(),
+            U=self.U.copy(),
+            iteration_times_s=list(self.iteration_times_s),
+            history=list(self.history),
+            margins={name: values.copy() for name, values in self.margins.items()},
+            initial_X=None if self.initial_X is None else self.initial_X.copy(),
+            initial_U=None if self.initial_U is None else self.initial_U.copy(),
+            settings=copy.deepcopy(self.settings),
+        )
 
     @property
     def num_intervals(self) -> int:

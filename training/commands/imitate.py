@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds (0: BC only)")
     parser.add_argument("--dagger-episodes", type=int, default=50, help="episodes per round (50)")
     parser.add_argument("--epochs", type=int, default=30, help="BC epochs (30)")
+    parser.add_argument(
+        "--net-arch", type=int, nargs="+", default=[128, 128], help="hidden layers (128 128)"
+    )
     parser.add_argument("--config", type=Path, default=None, help="zoo YAML for env_kwargs")
     parser.add_argument("--seed", type=int, default=0, help="torch and shuffling seed (0)")
     parser.add_argument(
@@ -54,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
     check_int(args.dagger_episodes, "--dagger-episodes", 1, 100_000)
     check_int(args.epochs, "--epochs", 1, 10_000)
     check_int(args.seed, "--seed", 0, 2**32 - 1)
+    for width in args.net_arch:
+        check_int(width, "--net-arch", 1, 4096)
     check_writable_file(args.out, "--out")
     params = load_hyperparams("ppo", args.env, args.config or HYPERPARAMS_DIR / "ppo.yml")
     env_kwargs = {**params.env_kwargs, "terrain_seeds": "train"}
@@ -74,10 +79,13 @@ def run(args: argparse.Namespace) -> int:
             seeds_start=max(args.episodes, 100_000),
             epochs=args.epochs,
             seed=args.seed,
+            net_arch=tuple(args.net_arch),
         )
         print(f"DAgger: {args.dagger_rounds} rounds, {len(data)} transitions")
     else:
-        result = clone(demonstrations, env, epochs=args.epochs, seed=args.seed)
+        result = clone(
+            demonstrations, env, epochs=args.epochs, seed=args.seed, net_arch=tuple(args.net_arch)
+        )
     print(f"negative log-likelihood: {result.losses[0]:.3f} -> {result.losses[-1]:.3f}")
     meta = {
         "env_id": args.env,
@@ -86,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
         "episodes": args.episodes,
         "dataset": args.dataset,
         "dagger_rounds": args.dagger_rounds,
+        "net_arch": list(args.net_arch),
         "seed": args.seed,
     }
     save_cloned_policy(result, args.out, meta)
