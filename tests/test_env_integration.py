@@ -140,7 +140,20 @@ def test_sb3_sac_with_her_learns_a_few_steps():
 
 def test_bench_env_json(capsys):
     assert (
-        cli.main(["bench", "env", "--steps", "300", "--rounds", "1", "--resets", "3", "--json"])
+        cli.main(
+            [
+                "bench",
+                "env",
+                "--steps",
+                "300",
+                "--rounds",
+                "1",
+                "--resets",
+                "3",
+                "--no-track",
+                "--json",
+            ]
+        )
         == 0
     )
     figures = json.loads(capsys.readouterr().out)

@@ -240,10 +240,14 @@ def test_bench_planner_prints_json(capsys):
 
     assert main(["bench", "planner", "--repeats", "1", "--robustness", "2", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    for name in ("scvx", "ipopt"):
+    for name in ("scvx", "ipopt", "ipopt_straight", "ipopt_astar"):
         entry = report[name]
         assert {"cold_s", "warm_s", "iterations", "cost"} <= set(entry)
         assert entry["cold_s"] > 0 and entry["warm_s"] > 0 and entry["iterations"] >= 1
+    # the reference is the faster IPOPT set-up
+    faster = min(report["ipopt_straight"]["warm_s"], report["ipopt_astar"]["warm_s"])
+    assert report["ipopt"]["warm_s"] == faster
+    assert report[f"ipopt_{report['ipopt']['init']}"]["warm_s"] == faster
     assert report["ratio"] == pytest.approx(report["scvx"]["warm_s"] / report["ipopt"]["warm_s"])
     low, middle, high = report["ratio_quartiles"]
     assert low <= middle <= high and low > 0

@@ -45,6 +45,9 @@ class Layout:
         self.names: tuple[str, ...] = tuple(names)
         self.sizes: dict[str, int] = {field: int(size) for field, size in fields}
         self.at = namedtuple(name, [*names, "size"])(*offsets, offset)
+        self._where = {
+            field: (start, int(size)) for (field, size), start in zip(fields, offsets, strict=True)
+        }
 
     def __reduce__(self) -> tuple[Any, ...]:
         # the offsets' namedtuple type is made per layout: pickle the declaration instead
@@ -62,18 +65,18 @@ class Layout:
 
     def pack(self, **values: ArrayLike) -> NDArray[np.float64]:
         """A new float64 array with every field set from ``values`` (all fields required)."""
-        missing = sorted(set(self.names) - set(values))
-        unknown = sorted(set(values) - set(self.names))
-        if missing or unknown:
+        if values.keys() != self._where.keys():
+            missing = sorted(set(self.names) - set(values))
+            unknown = sorted(set(values) - set(self.names))
             raise ValueError(f"layout {self.name!r}: missing {missing}, unknown {unknown}")
         out = np.empty(self.size)
-        at, sizes = self.at, self.sizes
+        where = self._where
         for field, value in values.items():
-            start = getattr(at, field)
-            if sizes[field] == 1:
+            start, size = where[field]
+            if size == 1:
                 out[start] = value
             else:
-                out[start : start + sizes[field]] = np.ravel(value)
+                out[start : start + size] = np.ravel(value)
         return out
 
     def read(self, array: NDArray[Any]) -> dict[str, Any]:

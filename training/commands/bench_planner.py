@@ -1,16 +1,17 @@
 """Planner benchmark: SCvx against the direct IPOPT baseline, and SCvx's robustness.
 
-On the paper scenario (tf = 8 s, N = 40), for SCvx and for the IPOPT baseline in the
-same run: the cold time (a new planner's first plan, building its problem included),
-the warm time (median of ``--repeats`` further plans with the problem built, the two
-planners' plans alternating so that both see the same load of a shared machine), the
-iterations and the cost; then ``ratio = scvx warm / ipopt warm`` (with the quartiles of
-the per-pair ratios, a measure of the machine's noise) and ``cost_gap = (scvx cost -
-ipopt cost) / ipopt cost``. Targets (issue 3): ratio <= 0.5, |cost_gap| <=
-2 %, SCvx iterations <= 15. Both planners start from SCvx's default initialisation;
-as the problem is non-convex they may stop at different local optima, so IPOPT is also
-started from SCvx's plan (``ipopt_from_scvx``): a cost gap near 0 there says SCvx's
-plan is a local optimum of the NLP and the first gap is a matter of basins.
+On the paper scenario (tf = 8 s, N = 40), for SCvx and for the IPOPT baseline started
+from each initial trajectory (straight line and A*), in the same run: the cold time (a
+new planner's first plan, building its problem included), the warm time (median of
+``--repeats`` further plans with the problem built, the planners' plans alternating so
+that all see the same load of a shared machine), the iterations and the cost; then
+``ratio = scvx warm / ipopt warm`` against the faster of the two IPOPT set-ups (with the
+quartiles of the per-round ratios, a measure of the machine's noise) and ``cost_gap =
+(scvx cost - ipopt cost) / ipopt cost``. Targets: ratio <= 0.5, |cost_gap| <= 2 %, SCvx
+iterations <= 15. As the problem is non-convex the planners may stop at different local
+optima, so IPOPT is also started from SCvx's plan (``ipopt_from_scvx``): a cost gap near 0
+there says SCvx's plan is a local optimum of the NLP and the first gap is a matter of
+basins.
 
 Robustness: :func:`robustness` for each initialisation ("straight",
 "astar") on ``--robustness`` seeded random scenarios of TravNav-v1's generator
@@ -107,11 +108,10 @@ def _summary(result: Any) -> dict[str, Any]:
 
 def _time_planners(
     makers: dict[str, Callable[[], Any]], scenario: Scenario, spline: BSplineSurface, repeats: int
-) -> tuple[dict[str, dict[str, Any]], dict[str, Any], list[float]]:
+) -> tuple[dict[str, dict[str, Any]], dict[str, Any], dict[str, list[float]]]:
     """Each planner's cold time (a new planner's first plan), then ``repeats`` rounds of one
     warm plan of each in turn: per planner the cold and median warm times, iterations,
-    cost and status; its last plan; and the per-round ratios of the first planner's time
-    to the second's."""
+    cost and status; its last plan; and its warm time of every round."""
     planners: dict[str, Any] = {}
     plans: dict[str, Any] = {}
     cold: dict[str, float] = {}
@@ -126,8 +126,6 @@ def _time_planners(
             t0 = time.perf_counter()
             plans[name] = _plan(planner, scenario, spline)
             warm[name].append(time.perf_counter() - t0)
-    first, second = makers
-    ratios = [a / b for a, b in zip(warm[first], warm[second], strict=True)]
     report = {
         name: {
             "cold_s": cold[name],
@@ -136,7 +134,7 @@ def _time_planners(
         }
         for name in makers
     }
-    return report, plans, ratios
+    return report, plans, warm
 
 
 def travel_time_estimate(
@@ -290,18 +288,19 @@ def _print_tables(report: dict[str, Any], repeats: int) -> None:
         f"N = {PAPER.num_intervals}, warm = median of {repeats} plans each, alternating"
     )
     print(
-        f"{'planner':<8} {'status':<15} {'cold (s)':>9} {'warm (s)':>9} {'iterations':>10} "
+        f"{'planner':<15} {'status':<15} {'cold (s)':>9} {'warm (s)':>9} {'iterations':>10} "
         f"{'cost':>12} {'min margin':>11}"
     )
-    for name in ("scvx", "ipopt"):
+    for name in ("scvx", *(f"ipopt_{i}" for i in INITS)):
         r = report[name]
         print(
-            f"{name:<8} {r['status']:<15} {r['cold_s']:>9.3f} {r['warm_s']:>9.4f} "
+            f"{name:<15} {r['status']:<15} {r['cold_s']:>9.3f} {r['warm_s']:>9.4f} "
             f"{r['iterations']:>10d} {r['cost']:>12.6f} {r['min_margin']:>11.2e}"
         )
     q1, _, q3 = report["ratio_quartiles"]
     print(
-        f"ratio scvx warm / ipopt warm: {report['ratio']:.3f}   (target <= 0.5; per-round "
+        f"ratio scvx warm / ipopt warm (the faster IPOPT, from {report['ipopt']['init']}): "
+        f"{report['ratio']:.3f}   (target <= 0.5; per-round "
         f"ratios, quartiles: {q1:.3f} to {q3:.3f})"
     )
     print(
@@ -352,21 +351,29 @@ def run(args: argparse.Namespace) -> int:
     scenario = paper_scenario()
     spline = BSplineSurface.from_map(scenario.map)
     spline.value_and_gradient(scenario.start[:2], scenario.goal[:2])  # load numba kernels
-    init = SCvxConfig().init  # both planners start from SCvx's default initialisation
-    timed, plans, ratios = _time_planners(
-        {"scvx": lambda: SCvxPlanner(init=init), "ipopt": lambda: IpoptPlanner(init=init)},
+    init = SCvxConfig().init
+    # IPOPT from both initial trajectories; the ratio is against the faster of the two
+    timed, plans, warm = _time_planners(
+        {
+            "scvx": lambda: SCvxPlanner(init=init),
+            **{f"ipopt_{i}": (lambda i=i: IpoptPlanner(init=i)) for i in INITS},
+        },
         scenario,
         spline,
         args.repeats,
     )
-    scvx, ipopt, scvx_plan = timed["scvx"], timed["ipopt"], plans["scvx"]
+    scvx, scvx_plan = timed["scvx"], plans["scvx"]
+    fastest = min((f"ipopt_{i}" for i in INITS), key=lambda name: timed[name]["warm_s"])
+    ipopt = timed[fastest]
+    ratios = [a / b for a, b in zip(warm["scvx"], warm[fastest], strict=True)]
     # IPOPT started from SCvx's plan: is SCvx's plan a local optimum of the NLP?
     polished = _summary(
         _plan(IpoptPlanner(init=init), scenario, spline, initial=(scvx_plan.X, scvx_plan.U))
     )
     report: dict[str, Any] = {
         "scvx": scvx,
-        "ipopt": ipopt,
+        "ipopt": {**ipopt, "init": fastest.removeprefix("ipopt_")},
+        **{f"ipopt_{i}": timed[f"ipopt_{i}"] for i in INITS},
         "ratio": scvx["warm_s"] / ipopt["warm_s"],
         "ratio_quartiles": (
             statistics.quantiles(ratios, n=4, method="inclusive") if len(ratios) > 1 else ratios * 3

@@ -5,8 +5,8 @@ hyperparameters, ``--timesteps`` env steps each (rounded up to whole rollouts), 
 TravNav-v1 (random scenarios on ``train`` terrains, a new terrain every episode):
 
 * ``native``: :func:`training.vec_env.make_native_vec_env` with ``--num-envs`` sub-envs
-  (default 16), its batched step on ``--numba-threads`` (default numba's, all cores, as
-  ``trav-env train``);
+  (default 16), its batched step on ``--numba-threads`` (default 1, the calling thread,
+  as ``trav-env train``: numba's idle pool workers would slow torch down);
 * ``dummy``: SB3's ``DummyVecEnv`` of 4 ``gym.make`` envs.
 
 Both collect the same rollout of ``--rollout-size`` env steps (default 2048, PPO's default
@@ -83,9 +83,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--numba-threads",
         type=int,
-        default=None,
-        help="numba threads of the native env's step, 1 to NUMBA_NUM_THREADS (default: "
-        "numba's default, all cores)",
+        default=1,
+        help="numba threads of the native env's step, 1 to NUMBA_NUM_THREADS (default 1)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed, >= 0 (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -191,7 +190,7 @@ def measure(
     rollout_size: int,
     threads: int,
     seed: int,
-    numba_threads: int | None = None,
+    numba_threads: int | None = 1,
 ) -> dict[str, Any]:
     """Run the benchmark and return its figures (see the module docstring)."""
     check_int(timesteps, "--timesteps", 1, MAX_TIMESTEPS, "MAX_TIMESTEPS")

@@ -1,110 +1,156 @@
-"""The main job on built-in defaults: example maps, an SCvx plan, and every agent rolled out.
+"""The main job on built-in defaults: the paper's plans, then the planner against the
+shipped policies and the classical agents.
 
-On the paper's scenario (map octaves 4, seed 10; start [-4, -7, 0], goal [4, 5, 0]):
+1. Plans the paper's scenario (map octaves 4, seed 10; start [-4, -7, 0], goal [4, 5, 0])
+   with SCvx at tf = 8, 9, 10, 11 s: the table of ``trav-env plan`` and Figs. 2-5.
+2. Scores the SCvx expert, the classical agents and every shipped policy
+   (``training/reference_policies``) on the first ``--episodes`` episodes of the ``test`` suite of
+   ``TravNav-v1`` (terrains never trained on): the table of ``trav-env evaluate``.
+3. Scores the shipped ``TravTrack-v1`` policy against the open-loop replay of its SCvx
+   reference under the steering-bias perturbation it was trained with.
 
-1. draws a Fig. 1-style panel of Perlin maps (octaves 1 to 6, seed 10);
-2. rolls out each agent in ``TravNav-v1`` with ``tf`` seconds (default 8) and prints,
-   per agent, the outcome (success, nta, out_of_bounds, timeout), the paper's cost
-   ``sum_k u1_k^2 + u2_k^2 + T_k``, the final distance to the goal, the largest
-   traversability met, and the planning and wall times;
-3. draws every driven path over the map.
-
-Figures go to ``--out`` (default ``out/``; checked before any work, written atomically).
-Nothing is downloaded; it runs on the CPU.
+Everything goes to ``--out`` (default ``out/``, checked before any work, written
+atomically): ``plan/`` (figures and JSON), ``evaluation/`` and ``tracking/``
+(``summary.md``, ``episodes.csv``, ``results.json`` and plots), ``maps.png``. Nothing is
+downloaded; it runs on the CPU in a few minutes.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import json
+from importlib.metadata import version
 from pathlib import Path
+from typing import Any
 
-import gymnasium as gym
-
-import trav_env  # noqa: F401  (registers the environments)
-from baselines.registry import AGENTS, make_agent
-from training.evaluation import run_episode
-from trav_env.fileio import atomic_savefig, check_writable_file, check_writable_folder
+from baselines.plotting import plot_figures
+from baselines.scvx import SCvxPlanner
+from training.cli import check_int
+from training.report import terminal_table, write_outputs
+from training.scoring import evaluate_suite, parse_agent, summarise
+from training.shipped import POLICIES_DIR, shipped_policies
+from trav_env.fileio import atomic_savefig, atomic_write, check_writable_folder
 from trav_env.maps import TraversabilityMap
 from trav_env.paper import PAPER
-from trav_env.plotting import map_axes, map_legend, map_panel_figure
+from trav_env.plotting import map_panel_figure
+from trav_env.scenarios import paper_scenario
+from trav_env.spline import BSplineSurface
 
-DEFAULT_AGENTS = ("scvx", "scvx-openloop", "astar-pp", "mppi", "straight", "random")
-#: the figures written into ``--out``
-FIGURES = ("maps.png", "rollouts.png")
+#: The classical agents the demo scores beside the SCvx expert.
+CLASSICAL = ("astar-pp", "mppi", "straight", "random")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, default=Path("out"), help="output folder (out/)")
+    parser.add_argument(
+        "--episodes", type=int, default=20, help="test-suite episodes per agent (20)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=2, help="worker processes of the evaluation (2)"
+    )
 
-    parser.add_argument(
-        "--out", type=Path, default=Path("out"), help="figure folder (default out/)"
+
+def _plan_paper(out: Path) -> None:
+    scenario = paper_scenario()
+    spline = BSplineSurface.from_map(scenario.map)
+    planner = SCvxPlanner()
+    limits = planner.config.limits
+    print(
+        f"1. SCvx on the paper's scenario (N = {PAPER.num_intervals}, epsilon = {PAPER.epsilon:g})"
     )
-    parser.add_argument(
-        "--agents",
-        nargs="+",
-        default=list(DEFAULT_AGENTS),
-        choices=sorted(AGENTS),
-        metavar="NAME",
-        help=f"agents to roll out (default: {' '.join(DEFAULT_AGENTS)})",
+    print(
+        f"{'tf [s]':>6}  {'status':<10} {'iterations':>10}  {'time [s]':>8}  {'cost':>8}  "
+        "max T between nodes"
     )
-    parser.add_argument("--tf", type=float, default=8.0, help="final time tf, seconds (default 8)")
+    plans, rows = [], []
+    for tf in PAPER.final_times:
+        plan = planner.plan(
+            spline, scenario.start, scenario.goal, final_time=tf, traversability_map=scenario.map
+        )
+        report = plan.verify(scenario.terrain, limits)
+        print(
+            f"{tf:6g}  {plan.status.value:<10} {plan.iterations:>10d}  "
+            f"{plan.solve_time_s:>8.3f}  {plan.cost:>8.2f}  {report.max_traversability:.4f}"
+        )
+        plans.append(plan)
+        rows.append({"tf": tf, **plan.to_dict(), "verify": report.as_dict()})
+    text = json.dumps(rows, indent=1).encode()
+    atomic_write(out / "plan" / "plans.json", lambda handle: handle.write(text))
+    figures = plot_figures(
+        plans, scenario.map, spline, limits, PAPER.epsilon, out / "plan", terrain=scenario.terrain
+    )
+    print(f"figures: {', '.join(str(p) for p in figures)}")
+
+
+def _score(
+    title: str,
+    agents: list[str],
+    env_id: str,
+    episodes: int,
+    workers: int,
+    out: Path,
+    env_kwargs: dict[str, Any] | None = None,
+) -> None:
+    specs = [parse_agent(a) for a in agents]
+    results = evaluate_suite(
+        specs, env_id, "test", episodes, env_kwargs=env_kwargs, workers=workers
+    )
+    summaries = summarise(results)
+    print(f"\n{title}")
+    print(terminal_table(summaries))
+    meta = {
+        "env": env_id,
+        "suite": "test",
+        "episodes": episodes,
+        "agents": agents,
+        "env_kwargs": env_kwargs or {},
+        "trav_env_version": version("trav-env"),
+    }
+    paths = write_outputs(out, summaries, results, meta)
+    print(f"results: {out}/ ({len(paths)} files)")
 
 
 def run(args: argparse.Namespace) -> int:
-
-    if not (math.isfinite(args.tf) and args.tf > 0):
-        raise ValueError(f"--tf must be a positive number of seconds, got {args.tf!r}")
+    check_int(args.episodes, "--episodes", 1, 10_000)
+    check_int(args.workers, "--workers", 1, 64)
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out must be a folder, got the file {str(args.out)!r}")
     check_writable_folder(args.out, "--out")
-    for name in FIGURES:
-        check_writable_file(args.out / name, "--out")
+    models = shipped_policies()
 
     octaves = range(1, 7)
     maps = [TraversabilityMap.perlin(octaves=o, seed=PAPER.seed)[0] for o in octaves]
-    panel = args.out / FIGURES[0]
+    panel = args.out / "maps.png"
     atomic_savefig(
         map_panel_figure(maps, [f"octaves {o}, seed {PAPER.seed}" for o in octaves]), panel
     )
-    print(f"example maps: {panel}")
+    print(f"example maps (Fig. 1): {panel}\n")
 
-    env = gym.make("trav_env:TravNav-v1", scenario="paper", final_time=args.tf)
-    records = []
-    print(f"\nTravNav-v1, paper scenario, tf = {args.tf:g} s")
-    header = (
-        f"{'agent':<14} {'outcome':<14} {'paper cost':>10} {'goal err [m]':>12} "
-        f"{'max T':>6} {'plan [s]':>8} {'wall [s]':>8}"
-    )
-    print(header)
-    print("-" * len(header))
-    try:
-        for name in args.agents:
-            record = run_episode(make_agent(name), env, seed=0)
-            records.append(record)
-            print(
-                f"{record.agent:<14} {record.outcome:<14} {record.cost:>10.2f} "
-                f"{record.final_goal_distance:>12.3f} {record.max_traversability:>6.3f} "
-                f"{record.reset_time_s:>8.3f} {record.wall_time_s:>8.3f}"
-            )
-        scenario = env.unwrapped.scenario
-        tau1 = env.unwrapped.limits.tau1
-    finally:
-        env.close()
+    _plan_paper(args.out)
 
-    fig, ax = map_axes(
-        scenario.map,
-        tau1,
-        scenario.start,
-        scenario.goal,
-        title=f"TravNav-v1, paper scenario, tf = {args.tf:g} s",
-        figsize=(7.2, 6.2),
+    navigation = [m.agent for m in models if m.env_id == "TravNav-v1"]
+    _score(
+        f"2. TravNav-v1, test suite, {args.episodes} episodes per agent "
+        f"(policies from {POLICIES_DIR})",
+        ["scvx", *navigation, *CLASSICAL],
+        "TravNav-v1",
+        args.episodes,
+        args.workers,
+        args.out / "evaluation",
     )
-    for record in records:
-        ax.plot(
-            record.path[:, 0], record.path[:, 1], lw=1.8, label=f"{record.agent}: {record.outcome}"
+    tracking = [m.agent for m in models if m.env_id == "TravTrack-v1"]
+    if tracking:
+        bias = next(m for m in models if m.env_id == "TravTrack-v1").env_kwargs.get(
+            "steering_bias", 0.0
         )
-    map_legend(ax, tau1)
-    paths = args.out / FIGURES[1]
-    atomic_savefig(fig, paths)
-    print(f"\ndriven paths: {paths}")
+        _score(
+            f"3. TravTrack-v1 under a steering bias of {bias:g} rad/s, test suite, "
+            f"{args.episodes} episodes per agent",
+            [*tracking, "scvx-openloop", "scvx"],
+            "TravTrack-v1",
+            args.episodes,
+            args.workers,
+            args.out / "tracking",
+            env_kwargs={"steering_bias": bias},
+        )
     return 0

@@ -485,7 +485,7 @@ def step(
     info[_I.heading_error] = heading_error
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def step_batch(
     episodes: NDArray[np.float64],
     terrains: NDArray[np.float64],
@@ -495,7 +495,29 @@ def step_batch(
     active: NDArray[np.bool_],
 ) -> None:
     """:func:`step` for every row ``i`` with ``active[i]`` (rows: sub-envs; ``terrains`` is
-    ``(M, nx, ny)``), in parallel over numba's threads."""
+    ``(M, nx, ny)``), in the calling thread."""
+    for i in range(episodes.shape[0]):
+        if active[i]:
+            step(
+                episodes[i],
+                terrains[i],
+                works[i],
+                obs[i],
+                np.float64(actions[i, 0]),
+                np.float64(actions[i, 1]),
+            )
+
+
+@numba.njit(cache=True, parallel=True)
+def step_batch_parallel(
+    episodes: NDArray[np.float64],
+    terrains: NDArray[np.float64],
+    works: NDArray[np.float64],
+    obs: NDArray[np.float32],
+    actions: NDArray[np.float32],
+    active: NDArray[np.bool_],
+) -> None:
+    """:func:`step_batch` over numba's threads (their pool starts at the first call)."""
     for i in numba.prange(episodes.shape[0]):
         if active[i]:
             step(

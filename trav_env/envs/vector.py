@@ -78,7 +78,10 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         num_envs: ``M``, the number of sub-envs (>= 1).
         autoreset_mode: ``"NextStep"`` (default) or ``"SameStep"`` (an
             :class:`~gymnasium.vector.AutoresetMode` or its value).
-        num_threads: numba threads of a step (``None``: numba's default, all cores).
+        num_threads: threads of a step. 1 (the default): the calling thread. More: numba's
+            thread pool, whose idle workers spin between steps and slow down what else
+            runs in the process (SB3's torch updates run 10x slower beside them), so use
+            it to step envs alone. ``None``: all of numba's threads.
         render_mode: ``None`` (a batch does not render).
         config: the single env's configuration keys (every sub-env has the same).
 
@@ -97,7 +100,7 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         self,
         num_envs: int = 1,
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-        num_threads: int | None = None,
+        num_threads: int | None = 1,
         render_mode: str | None = None,
         **config: Any,
     ) -> None:
@@ -197,9 +200,12 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         actions = _check_actions(actions, self.num_envs)
         resetting = self._needs_reset.copy()
         active = ~resetting
-        if self.num_threads is not None:
-            numba.set_num_threads(self.num_threads)
-        kernel.step_batch(self._episodes, self._terrains, self._work, self._obs, actions, active)
+        batch = (self._episodes, self._terrains, self._work, self._obs, actions, active)
+        if self.num_threads == 1:
+            kernel.step_batch(*batch)
+        else:
+            numba.set_num_threads(self.num_threads or numba.config.NUMBA_NUM_THREADS)
+            kernel.step_batch_parallel(*batch)
         rewards = np.where(active, self._work[:, _W + _I.reward], 0.0)
         terminated = active & (self._work[:, _W + _I.terminated] != 0.0)
         truncated = active & (self._work[:, _W + _I.truncated] != 0.0)
@@ -317,7 +323,7 @@ class TravTrackVectorEnv(TravNavVectorEnv):
         num_envs: int = 1,
         planner: ReferencePlanner | None = None,
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-        num_threads: int | None = None,
+        num_threads: int | None = 1,
         render_mode: str | None = None,
         **config: Any,
     ) -> None:

@@ -1,0 +1,72 @@
+"""The reference policies shipped with the package, in ``training/reference_policies``.
+
+Each is listed in the folder's ``index.json`` with its kind (``ppo``, ``sac``, ``bc``...),
+its path (a ``trav-env train`` run folder or a cloned-policy zip, relative to the folder),
+its env and env configuration, and the command that trained it; the folder's README
+gives the commands and their scores. ``trav-env evaluate --agents ppo:PATH`` scores one;
+``trav-env demo`` scores them all.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["POLICIES_DIR", "ShippedPolicy", "shipped_policies"]
+
+#: Where the reference policies are.
+POLICIES_DIR = Path(__file__).resolve().parent / "reference_policies"
+
+
+@dataclass(frozen=True)
+class ShippedPolicy:
+    """A reference policy: ``kind:path`` names it as an agent."""
+
+    name: str
+    kind: str
+    path: Path
+    env_id: str
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    command: str = ""
+
+    @property
+    def agent(self) -> str:
+        """The agent name of ``trav-env evaluate`` (the path relative to the working folder
+        when it lies under it)."""
+        try:
+            path = self.path.relative_to(Path.cwd())
+        except ValueError:
+            path = self.path
+        return f"{self.kind}:{path}"
+
+
+def shipped_policies(folder: Path = POLICIES_DIR) -> list[ShippedPolicy]:
+    """The policies of ``folder/index.json`` (none if there is no index).
+
+    Raises:
+        ValueError: naming the index, when it is malformed or names a missing file.
+    """
+    index = folder / "index.json"
+    if not index.is_file():
+        return []
+    try:
+        entries = json.loads(index.read_text())
+        policies = [
+            ShippedPolicy(
+                name=str(e["name"]),
+                kind=str(e["kind"]),
+                path=folder / e["path"],
+                env_id=str(e["env_id"]),
+                env_kwargs=dict(e.get("env_kwargs", {})),
+                command=str(e.get("command", "")),
+            )
+            for e in entries
+        ]
+    except (ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{index}: malformed index of reference policies ({err})") from None
+    missing = [str(p.path) for p in policies if not p.path.exists()]
+    if missing:
+        raise ValueError(f"{index}: names missing files {missing}")
+    return policies
