@@ -335,7 +335,7 @@ def test_unknown_solver_is_rejected_at_parse_time(capsys):
         (["plan", "--verify-substeps", "1000000"], "--verify-substeps must be <= 1000"),
         (["rollout", "--tf", "nan"], "--tf"),
         (["rollout", "--tf", "inf"], "--tf"),
-        (["demo", "--tf", "nan"], "--tf"),
+        (["demo", "--episodes", "0"], "--episodes must be >= 1, got 0"),
         (["bench", "spline", "--points", "100000000"], "--points must be <= 10000000"),
         (["bench", "spline", "--repeats", "0"], "--repeats must be >= 1"),
         (["bench", "spline", "--repeats", "100000"], "--repeats must be <= 1000"),
@@ -451,10 +451,15 @@ def test_rollout_and_demo_figures_follow_the_umask(tmp_path, umask_027, capsys):
     with Image.open(png) as image:
         assert image.format == "PNG"
     assert png.stat().st_mode & 0o777 == 0o640  # a new file replaced the old one
-    assert main(["demo", "--agents", "straight", "--out", str(tmp_path / "demo")]) == 0
-    for name in ("maps.png", "rollouts.png"):
-        assert (tmp_path / "demo" / name).stat().st_mode & 0o777 == 0o640
-    assert sorted(p.name for p in (tmp_path / "demo").iterdir()) == ["maps.png", "rollouts.png"]
+    demo = tmp_path / "demo"
+    argv = ["demo", "--agents", "straight", "--episodes", "1", "--workers", "1", "--out"]
+    assert main([*argv, str(demo)]) == 0
+    written = [p for p in demo.rglob("*") if p.is_file()]
+    assert {"maps.png", "plans.json", "fig2_trajectories.png", "summary.md"} <= {
+        p.name for p in written
+    }
+    for path in written:
+        assert path.stat().st_mode & 0o777 == 0o640, path
 
 
 def test_plan_json_follows_the_umask_and_comes_before_the_figures(tmp_path, umask_027, capsys):

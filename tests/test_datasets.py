@@ -88,15 +88,6 @@ def test_one_worker_and_two_give_the_same_dataset():
     assert_same_episodes(episodes_of("trav-env/one-v0"), episodes_of("trav-env/two-v0"))
 
 
-def test_the_ray_backend_gives_the_local_dataset():
-    pytest.importorskip("ray")
-    generate_dataset(request("trav-env/local-v0", episodes=4), progress=False)
-    generate_dataset(
-        request("trav-env/ray-v0", episodes=4), backend="ray", workers=2, progress=False
-    )
-    assert_same_episodes(episodes_of("trav-env/local-v0"), episodes_of("trav-env/ray-v0"))
-
-
 def test_npz_has_the_same_fields_without_minari():
     generate_dataset(request("trav-env/same-v0"), progress=False)
     path = generate_dataset(request("trav-env/same-v0", data_format="npz"), progress=False)

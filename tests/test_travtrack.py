@@ -14,6 +14,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import trav_env  # noqa: F401  (registers the environments)
 from baselines.expert import SCvxExpert
 from baselines.references import FallbackPlanner, make_travtrack_env
+from training.cli import main
 from training.evaluation import run_episode
 from trav_env.envs.travtrack import TRAVTRACK_SCHEMA, TravTrackEnv
 
@@ -267,3 +268,43 @@ def test_config_validation(cache_dir):
         TravTrackEnv(scenario="paper")
     with pytest.raises(ValueError, match="reference planner"):
         make(cache_dir, planner=3)
+
+
+def test_a_suite_planned_ahead_serves_every_pool_reset_without_planning(tmp_path, capsys):
+    """``trav-env plan --suite train --episodes 3 --out DIR`` stores the references of
+    episodes 0..2; a TravTrack env with ``episode_pool=3`` on that store draws only those
+    episodes (each the one ``reset(seed=i)`` of a pool-less env gives) and never plans."""
+    store = tmp_path / "plans"
+    argv = ["plan", "--suite", "train", "--episodes", "3", "--out", str(store)]
+    assert main(argv) == 0
+    assert "3 planned, 0 already in the store" in capsys.readouterr().out
+    assert main(argv) == 0  # again: nothing to plan
+    assert "0 planned, 3 already in the store" in capsys.readouterr().out
+    plain = gym.make("trav_env:TravTrack-v1", plan_cache_dir=str(store), terrain_seeds="train")
+    starts = {}
+    for i in range(3):
+        plain.reset(seed=i)
+        starts[tuple(plain.unwrapped.scenario.start)] = i
+    assert plain.unwrapped.reference_planner.stats.misses == 0
+    pooled = gym.make(
+        "trav_env:TravTrack-v1", plan_cache_dir=str(store), terrain_seeds="train", episode_pool=3
+    )
+    pooled.reset(seed=7)
+    seen = set()
+    for _ in range(12):
+        pooled.reset()
+        seen.add(starts[tuple(pooled.unwrapped.scenario.start)])  # KeyError: not in the pool
+    assert seen == {0, 1, 2}
+    assert pooled.unwrapped.reference_planner.stats.misses == 0
+
+
+def test_plan_suite_arguments_are_checked(tmp_path, capsys):
+    for argv, match in (
+        (["plan", "--suite", "train"], "--suite needs --episodes"),
+        (["plan", "--suite", "train", "--episodes", "0"], "--episodes must be >= 1"),
+        (["plan", "--episodes", "3"], "give --suite too"),
+        (["plan", "--suite", "train", "--episodes", "2", "--json", "x.json"], "do not apply"),
+        (["plan", "--suite", "train", "--episodes", "2", "--workers", "0"], "--workers"),
+    ):
+        assert main([*argv, "--out", str(tmp_path / "s")] if "--out" not in argv else argv) == 2
+        assert match in capsys.readouterr().err

@@ -317,21 +317,13 @@ def pnoise2_at(
     )
 
 
-@numba.njit(cache=True)
-def _lattice64(x: float, r: float, base: int) -> tuple[int, int]:
-    i = _c_int(np.floor(_fmod64(x, r)))
-    ii = _c_int(_fmod64(np.float64(i + 1), r))
-    return (i & 255) + base, (ii & 255) + base
-
-
-@numba.njit(cache=True)
-def _noise2_vg64(x: float, y: float, rx: float, ry: float, base: int) -> tuple[float, float, float]:
-    """One octave in float64 at a float64 point: ``(n, dn/dx, dn/dy)``, same cells and gradients."""
-    i0, i1 = _lattice64(x, rx, base)
-    j0, j1 = _lattice64(y, ry, base)
-    h00, h10, h01, h11 = _hashes(i0, i1, j0, j1)
-    u = x - np.floor(x)
-    v = y - np.floor(y)
+@numba.njit(cache=True, inline="always")
+def _cell_terms(
+    u: float, v: float, h00: int, h10: int, h01: int, h11: int
+) -> tuple[float, float, float]:
+    """One octave in one lattice cell, in float64: ``(n, dn/du, dn/dv)`` at the fractions
+    ``(u, v)`` from the corner hashes (the quintic fade, the corner gradients' dot
+    products, and their bilinear blend)."""
     s = u * u * u * (u * (u * 6.0 - 15.0) + 10.0)
     t = v * v * v * (v * (v * 6.0 - 15.0) + 10.0)
     ds = 30.0 * u * u * (u - 1.0) * (u - 1.0)
@@ -355,6 +347,24 @@ def _noise2_vg64(x: float, y: float, rx: float, ry: float, base: int) -> tuple[f
         lo_u + t * (hi_u - lo_u),
         lo_v + t * (hi_v - lo_v) + dt * (hi - lo),
     )
+
+
+@numba.njit(cache=True)
+def _lattice64(x: float, r: float, base: int) -> tuple[int, int]:
+    i = _c_int(np.floor(_fmod64(x, r)))
+    ii = _c_int(_fmod64(np.float64(i + 1), r))
+    return (i & 255) + base, (ii & 255) + base
+
+
+@numba.njit(cache=True)
+def _noise2_vg64(x: float, y: float, rx: float, ry: float, base: int) -> tuple[float, float, float]:
+    """One octave in float64 at a float64 point: ``(n, dn/dx, dn/dy)``, same cells and gradients."""
+    i0, i1 = _lattice64(x, rx, base)
+    j0, j1 = _lattice64(y, ry, base)
+    h00, h10, h01, h11 = _hashes(i0, i1, j0, j1)
+    u = x - np.floor(x)
+    v = y - np.floor(y)
+    return _cell_terms(u, v, h00, h10, h01, h11)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -449,27 +459,10 @@ def pnoise2_smooth(
         h00, h10, h01, h11 = _hashes(
             (i & 255) + base, ((i + 1) & 255) + base, (j & 255) + base, ((j + 1) & 255) + base
         )
-        s = u * u * u * (u * (u * 6.0 - 15.0) + 10.0)
-        t = v * v * v * (v * (v * 6.0 - 15.0) + 10.0)
-        ds = 30.0 * u * u * (u - 1.0) * (u - 1.0)
-        dt = 30.0 * v * v * (v - 1.0) * (v - 1.0)
-        gx00, gy00 = np.float64(_GX[h00]), np.float64(_GY[h00])
-        gx10, gy10 = np.float64(_GX[h10]), np.float64(_GY[h10])
-        gx01, gy01 = np.float64(_GX[h01]), np.float64(_GY[h01])
-        gx11, gy11 = np.float64(_GX[h11]), np.float64(_GY[h11])
-        d00 = gx00 * u + gy00 * v
-        d10 = gx10 * (u - 1.0) + gy10 * v
-        d01 = gx01 * u + gy01 * (v - 1.0)
-        d11 = gx11 * (u - 1.0) + gy11 * (v - 1.0)
-        lo = d00 + s * (d10 - d00)
-        hi = d01 + s * (d11 - d01)
-        lo_u = gx00 + s * (gx10 - gx00) + ds * (d10 - d00)
-        hi_u = gx01 + s * (gx11 - gx01) + ds * (d11 - d01)
-        lo_v = gy00 + s * (gy10 - gy00)
-        hi_v = gy01 + s * (gy11 - gy01)
-        val += a * (lo + t * (hi - lo))
-        gx += a * f * (lo_u + t * (hi_u - lo_u))
-        gy += a * f * (lo_v + t * (hi_v - lo_v) + dt * (hi - lo))
+        n, n_u, n_v = _cell_terms(u, v, h00, h10, h01, h11)
+        val += a * n
+        gx += a * f * n_u
+        gy += a * f * n_v
         norm += amp
         freq *= l32
         amp *= p32

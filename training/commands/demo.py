@@ -24,12 +24,18 @@ from pathlib import Path
 from typing import Any
 
 from baselines.plotting import plot_figures
+from baselines.registry import AGENTS
 from baselines.scvx import SCvxPlanner
 from training.cli import check_int
 from training.report import terminal_table, write_outputs
 from training.scoring import evaluate_suite, parse_agent, summarise
 from training.shipped import POLICIES_DIR, shipped_policies
-from trav_env.fileio import atomic_savefig, atomic_write, check_writable_folder
+from trav_env.fileio import (
+    atomic_savefig,
+    atomic_write,
+    check_writable_file,
+    check_writable_folder,
+)
 from trav_env.maps import TraversabilityMap
 from trav_env.paper import PAPER
 from trav_env.plotting import map_panel_figure
@@ -38,6 +44,8 @@ from trav_env.spline import BSplineSurface
 
 #: The classical agents the demo scores beside the SCvx expert.
 CLASSICAL = ("astar-pp", "mppi", "straight", "random")
+#: Files the demo writes in ``--out`` (checked before any work; the folders hold more).
+OUTPUTS = ("maps.png", "plan/plans.json", "evaluation/summary.md", "tracking/summary.md")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,6 +55,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--workers", type=int, default=2, help="worker processes of the evaluation (2)"
+    )
+    parser.add_argument(
+        "--agents",
+        nargs="+",
+        default=list(CLASSICAL),
+        choices=sorted(AGENTS),
+        metavar="NAME",
+        help=f"classical agents scored beside SCvx (default: {' '.join(CLASSICAL)})",
     )
 
 
@@ -116,6 +132,8 @@ def run(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out must be a folder, got the file {str(args.out)!r}")
     check_writable_folder(args.out, "--out")
+    for name in OUTPUTS:
+        check_writable_file(args.out / name, "--out")
     models = shipped_policies()
 
     octaves = range(1, 7)
@@ -132,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
     _score(
         f"2. TravNav-v1, test suite, {args.episodes} episodes per agent "
         f"(policies from {POLICIES_DIR})",
-        ["scvx", *navigation, *CLASSICAL],
+        ["scvx", *navigation, *(a for a in args.agents if a != "scvx")],
         "TravNav-v1",
         args.episodes,
         args.workers,

@@ -125,9 +125,17 @@ class TravNavEnv(gym.Env):
     the reward (``"penalize"``); ``speed_limit_sampling="node"`` holds the limit at the
     period's start instead (the paper's discrete constraint). The integration and the
     event detection are :mod:`trav_env.physics`: pieces at most ``integration_step``
-    metres long, speed linear on each, step-size control of its interpolation error to
-    ``speed_tolerance`` m/s; an NTA entry, a bounds exit and a goal pass are certified by
-    the terrain's Lipschitz bound and located to ``event_tolerance`` metres of path.
+    metres long, the speed linear in time on each and read on the true terrain at their
+    ends, the position the exact arc at the piece's mean speed. Error bound: step-size
+    control keeps the speed's interpolation error (at the piece's half time, and across
+    a kink where the limit starts or stops binding) and the mismatch between the speed
+    and the distance covered below ``speed_tolerance`` (0.01 m/s), so a period's end lies
+    within ``speed_tolerance * dt / 2`` (1 mm) of the linear-speed path; measured against
+    a 1 ms RK4 integration (``trav-env bench fidelity``): speed within 0.02 m/s of the
+    true limit, end states within 1.4 mm. An NTA entry, a bounds exit and a goal pass are
+    certified by the terrain's Lipschitz bound (the event function is 1-Lipschitz along
+    the path) and located to ``event_tolerance`` (0.1 mm) of path: only an excursion
+    shorter than that can go unseen.
 
     ## Rewards
     The sum, over :data:`~trav_env.envs.kernel.REWARD_TERMS`, of each term times the
@@ -200,7 +208,9 @@ class TravNavEnv(gym.Env):
       a dict of named terms with the paper's stage cost weighted 1:1 and a timeout
       penalty (the control was weighted 0.05), ``substeps`` is replaced by
       ``integration_step``, ``speed_tolerance`` and ``event_tolerance``, the
-      ``speed_limit_sampling``, ``steering_bias`` and ``coarse_patch_*`` keys are new,
+      ``speed_limit_sampling``, ``steering_bias``, ``coarse_patch_*``,
+      ``progress_metric`` and ``episode_pool`` keys are new, random terrains come from
+      the named seed splits (``terrain_seeds``, default ``train``),
       the goal-mode observation drops its two constant entries, and ``step`` after the
       end of an episode raises. The old behaviour of the limit is
       ``speed_limit_sampling="node"``.

@@ -1,0 +1,17 @@
+# Reward study (README, "Rewards"): PPO of ppo.yml on TravNav-v1 with env_kwargs {control_cost: 0.05}.
+#   trav-env train --algo ppo --env TravNav-v1 --config training/hyperparams/reward_study/control-0.05.yml --timesteps 300000 --seed 1
+TravNav-v1:
+  n_timesteps: !!float 3e5
+  policy: 'MlpPolicy'
+  n_envs: 16
+  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  env_kwargs: {control_cost: 0.05}
+  monitor_kwargs: "dict(info_keywords=('is_success',))"
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: !!float 3e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  policy_kwargs: "dict(net_arch=[128, 128])"
