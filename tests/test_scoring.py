@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -12,9 +13,18 @@ import pytest
 from scipy import stats
 
 import trav_env  # noqa: F401  (registers the environments)
+from baselines.registry import make_agent
 from training import cli
 from training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
-from training.scoring import evaluate_suite, parse_agent, seed_runs, summarise
+from training.policies import LoadedPolicy
+from training.scoring import (
+    EpisodeTask,
+    episode_config,
+    evaluate_suite,
+    parse_agent,
+    seed_runs,
+    summarise,
+)
 from trav_env.suites import SPLITS, suite_episode
 
 
@@ -196,3 +206,24 @@ def test_corrupt_and_foreign_models_are_clear_errors(tmp_path, capsys):
     PPO("MlpPolicy", gym.make("Pendulum-v1"), n_steps=64, device="cpu").save(foreign)
     assert cli.main(["evaluate", "--agents", f"ppo:{foreign}", "--episodes", "1"]) == 2
     assert "another env" in capsys.readouterr().err
+
+
+def test_a_policy_trained_on_an_episode_pool_is_scored_on_the_suite_episodes():
+    """A TravTrack policy trained with ``episode_pool`` (references planned ahead) keeps its
+    observation settings when scored, but episode ``i`` is the suite's, not a pool draw."""
+    loaded = LoadedPolicy(
+        make_agent("straight"),
+        "ppo",
+        Path("x.zip"),
+        "TravNav-v1",
+        {"steering_bias": 0.2, "episode_pool": 5},
+    )
+    task = EpisodeTask(parse_agent("straight"), "TravNav-v1", "test", 3)
+    config, seed = episode_config(task, loaded)
+    assert config["steering_bias"] == 0.2 and config["episode_pool"] is None and seed == 3
+    scored = gym.make("trav_env:TravNav-v1", **config)
+    scored.reset(seed=seed)
+    plain = gym.make("trav_env:TravNav-v1", terrain_seeds="test", steering_bias=0.2)
+    plain.reset(seed=3)
+    assert scored.unwrapped.scenario.name == plain.unwrapped.scenario.name
+    np.testing.assert_array_equal(scored.unwrapped.scenario.start, plain.unwrapped.scenario.start)

@@ -3,8 +3,9 @@
 Policies are trained on ``train`` terrains, selected on ``val`` ones and scored on
 ``test`` ones; the three seed ranges never overlap, so no scored terrain is ever trained
 on. A *suite* fixes each episode's scenario by its index alone: episode ``i`` of suite
-``s`` is the env's ``reset(seed=i)`` with ``terrain_seeds=s`` (its terrain seed drawn from
-the split by the reset's generator), the same for every agent, worker and backend.
+``s`` is the env's ``reset(seed=i)`` with ``terrain_seeds=s`` and no ``episode_pool`` (its
+terrain seed drawn from the split by the reset's generator), the same for every agent,
+worker and backend.
 ``paper`` is the paper's scenario at its four final times.
 """
 
@@ -50,4 +51,5 @@ def suite_episode(suite: str, index: int) -> tuple[dict[str, Any], int]:
             )
         return {"scenario": "paper", "final_time": PAPER.final_times[index]}, 0
     split_seeds(suite)
-    return {"scenario": "random", "terrain_seeds": suite}, index
+    # episode i is reset(seed=i) itself, whatever training pool a policy's config names
+    return {"scenario": "random", "terrain_seeds": suite, "episode_pool": None}, index

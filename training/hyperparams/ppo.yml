@@ -2,7 +2,7 @@
 #   trav-env train --algo ppo --env TravNav-v1
 #   python -m rl_zoo3.train --algo ppo --env TravNav-v1 --gym-packages trav_env -conf training/hyperparams/ppo.yml
 TravNav-v1:
-  n_timesteps: !!float 3e6
+  n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
   n_envs: 16
   normalize: "{'norm_obs': True, 'norm_reward': True}"

@@ -1,8 +1,8 @@
 algo: ppo
 env: TravNav-v1
 seed: 1
-n_timesteps: 3000000
-conf_file: /work/main/training/hyperparams/ppo.yml
-eval_freq: 100000
-eval_episodes: 50
+n_timesteps: 1000000
+conf_file: /tmp/sweep/c1.0.yml
+eval_freq: 0
+eval_episodes: 20
 init_from: null
