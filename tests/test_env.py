@@ -8,10 +8,14 @@ import gymnasium as gym
 import noise
 import numpy as np
 import pytest
+from scipy import sparse
 from scipy.integrate import solve_ivp
+from scipy.interpolate import RegularGridInterpolator
+from scipy.sparse import csgraph
 
 import trav_env  # noqa: F401
 from trav_env.envs.config import TRAVNAV_SCHEMA, Option, default_config, make_config, positive_float
+from trav_env.geodesic import geodesic_distance
 from trav_env.maps import TraversabilityMap, bilinear
 from trav_env.paper import PAPER
 from trav_env.robot import RobotLimits
@@ -410,6 +414,91 @@ def test_vector_observation_content():
         obs, _, terminated, truncated, _ = env.step(rng.uniform(-0.5, 1, 2).astype(np.float32))
         if terminated or truncated:
             break
+
+
+def test_geodesic_observation_is_the_fields_steepest_descent_and_value():
+    """``geodesic_observation``: against the field interpolated by scipy and differentiated
+    by forward differences (the kernel's cell convention), rotated into the body frame."""
+    env = make(progress_metric="geodesic", geodesic_observation=True, terrain_seeds=(0, 50))
+    layout = env.observation_layout
+    assert layout.names[-3:] == ("geodesic_ahead", "geodesic_left", "geodesic_distance")
+    rng = np.random.default_rng(4)
+    checked = 0
+    for episode in range(4):
+        obs, info = env.reset(seed=episode)
+        m, goal, c = env.scenario.map, env.scenario.goal, env.config
+        field = geodesic_distance(
+            m.values, m.x[0], m.y[0], m.h, goal[0], goal[1], c["tau1"] - c["epsilon"]
+        )
+        interpolate = RegularGridInterpolator((m.x, m.y), field)
+        for _ in range(25):
+            x, y, theta = env.state
+            px, py = np.clip(x, m.x[0], m.x[-1]), np.clip(y, m.y[0], m.y[-1])
+            value = interpolate([px, py])[0]
+            step = 1e-7
+            sx = step if px + step <= m.x[-1] else -step
+            sy = step if py + step <= m.y[-1] else -step
+            gx = (interpolate([px + sx, py])[0] - value) / sx
+            gy = (interpolate([px, py + sy])[0] - value) / sy
+            norm = math.hypot(gx, gy)
+            ca, sa = math.cos(theta), math.sin(theta)
+            ahead = -(ca * gx + sa * gy) / norm
+            left = -(-sa * gx + ca * gy) / norm
+            got = [obs[layout.slice(k)][0] for k in layout.names[-3:]]
+            np.testing.assert_allclose(got[:2], [ahead, left], atol=2e-4)
+            np.testing.assert_allclose(got[2], value, rtol=1e-6)
+            assert got[2] == pytest.approx(info["distance_to_goal"], rel=1e-6)  # the reward's
+            checked += 1
+            obs, _, terminated, truncated, info = env.step(
+                rng.uniform(-0.2, 1.0, 2).astype(np.float32)
+            )
+            if terminated or truncated:
+                break
+    assert checked >= 40
+
+
+def test_geodesic_field_is_scipys_dijkstra_on_free_nodes():
+    """The free nodes' geodesic distances against scipy's Dijkstra on the 8-connected grid,
+    from a source joined to the goal cell's free nodes by their straight-line distances."""
+    values = TraversabilityMap.perlin(seed=7)[0].values
+    nx, ny = values.shape
+    h, x0, y0, goal, blocked = 0.2, -7.5, -7.5, (1.23, -0.71), 0.85
+    field = geodesic_distance(values, x0, y0, h, goal[0], goal[1], blocked)
+    free = values <= blocked
+    source = nx * ny
+    rows, cols, weights = [], [], []
+    for i in range(nx):
+        for j in range(ny):
+            for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
+                a, b = i + di, j + dj
+                if 0 <= a < nx and 0 <= b < ny and free[i, j] and free[a, b]:
+                    rows.append(i * ny + j)
+                    cols.append(a * ny + b)
+                    weights.append(h * math.hypot(di, dj))
+    gi, gj = int((goal[0] - x0) // h), int((goal[1] - y0) // h)
+    for i in (gi, gi + 1):
+        for j in (gj, gj + 1):
+            if free[i, j]:
+                rows.append(source)
+                cols.append(i * ny + j)
+                weights.append(math.hypot(x0 + i * h - goal[0], y0 + j * h - goal[1]))
+    graph = sparse.coo_array((weights, (rows, cols)), shape=(source + 1, source + 1))
+    expected = csgraph.dijkstra(graph.tocsr(), directed=False, indices=source)[:source]
+    reachable = free.ravel() & np.isfinite(expected)
+    assert reachable.sum() > 1000
+    np.testing.assert_allclose(field.ravel()[reachable], expected[reachable], rtol=1e-12)
+    # free nodes that cannot reach the goal lie beyond every reachable one
+    unreachable = free.ravel() & ~np.isfinite(expected)
+    assert np.all(field.ravel()[unreachable] > expected[reachable].max())
+
+
+def test_geodesic_observation_needs_the_geodesic_metric_and_a_bool():
+    with pytest.raises(ValueError, match="geodesic_observation=True with progress_metric"):
+        gym.make(ENV_ID, geodesic_observation=True)
+    with pytest.raises(ValueError, match="geodesic_observation=1: must be True or False"):
+        gym.make(ENV_ID, progress_metric="geodesic", geodesic_observation=1)
+    env = make(progress_metric="geodesic", geodesic_observation=np.bool_(True))
+    assert env.observation_space.shape == (make().observation_space.shape[0] + 3,)
 
 
 @pytest.mark.parametrize("obs_mode", ["vector", "goal"])

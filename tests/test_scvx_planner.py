@@ -530,7 +530,7 @@ def test_cost_curvature_is_half_the_psd_part_of_the_hessian():
 
 def test_a_plan_does_not_depend_on_the_plans_before_it(paper, paper_spline):
     """Bitwise the same plan planned first in a fresh planner or after other plans (the
-    Clarabel solver is made anew per run): datasets and evaluations do not depend on how
+    Clarabel solver is made anew per plan): datasets and evaluations do not depend on how
     episodes were spread over workers."""
     other = random_scenario(3)
     other_spline = BSplineSurface.from_map(other.map)

@@ -26,7 +26,15 @@ def _singles(count: int, seed: int, **config) -> tuple[list[gym.Env], list[np.nd
 
 @pytest.mark.parametrize(
     "config",
-    [{}, {"speed_limit_mode": "penalize", "coarse_patch_size": 5, "progress_metric": "geodesic"}],
+    [
+        {},
+        {
+            "speed_limit_mode": "penalize",
+            "coarse_patch_size": 5,
+            "progress_metric": "geodesic",
+            "geodesic_observation": True,
+        },
+    ],
 )
 def test_steps_bitwise_equal_to_single_envs_with_next_step_autoreset(config):
     count, seed = 12, 7

@@ -658,6 +658,7 @@ class SCvxSolver:
         trust_radius: float | None = None,
         settings: SCvxSettings | None = None,
         deadline: float | None = None,
+        fresh_solver: bool = True,
     ) -> SCvxRun:
         """A run of Algorithm 1 from ``(X_init, U_init)``, before its first iteration
         (arguments as :meth:`solve`)."""
@@ -666,7 +667,8 @@ class SCvxSolver:
         s = self.settings if settings is None else settings
         started = time.perf_counter()
         sub = self.subproblem(problem, s)
-        sub.new_run()
+        if fresh_solver:
+            sub.new_run()
         sub.set_bounds(problem)
         disc = Discretizer(
             problem.model, problem.final_time / problem.num_intervals, s.hold, s.substeps
@@ -793,6 +795,7 @@ class SCvxSolver:
         trust_radius: float | None = None,
         settings: SCvxSettings | None = None,
         deadline: float | None = None,
+        fresh_solver: bool = True,
     ) -> SCvxOutcome:
         """Algorithm 1 from ``(X_init, U_init)`` (shapes ``(N+1, n)``, ``(N+1, m)``), with the
         initial radius ``trust_radius`` (default ``trust_radius_init``), clipped to
@@ -800,8 +803,11 @@ class SCvxSolver:
         solve (e.g. looser stopping tolerances for a first phase); the built subproblems
         are shared when its ``hold`` and ``virtual_control_weight`` are the solver's. No
         iteration starts after ``deadline`` (a ``time.perf_counter()`` value): the run then
-        ends with status ``time_limit`` and its reference so far."""
-        run = self.start(problem, X_init, U_init, trust_radius, settings, deadline)
+        ends with status ``time_limit`` and its reference so far. ``fresh_solver=False``
+        keeps the convex solver of the previous run (for a run that continues another of
+        the same plan, as a continuation's second phase: the plan still depends on its own
+        inputs only); True starts it anew."""
+        run = self.start(problem, X_init, U_init, trust_radius, settings, deadline, fresh_solver)
         while not run.done:
             self.step(run)
         return run.outcome()

@@ -324,11 +324,19 @@ class SCvxPlanner:
             deadline=deadline,
         )
         if first.status in (PlanStatus.CONVERGED, PlanStatus.TIME_LIMIT):
+            # the same plan goes on: Clarabel's solver continues (one set-up per plan)
             second = self._solver.solve(
-                problem, first.X, first.U, trust_radius=c.warm_start_trust_radius, deadline=deadline
+                problem,
+                first.X,
+                first.U,
+                trust_radius=c.warm_start_trust_radius,
+                deadline=deadline,
+                fresh_solver=False,
             )
         else:
-            second = self._solver.solve(problem, X0, U0, trust_radius=radius, deadline=deadline)
+            second = self._solver.solve(
+                problem, X0, U0, trust_radius=radius, deadline=deadline, fresh_solver=False
+            )
         history = first.history + [
             dataclasses.replace(record, iteration=record.iteration + first.iterations)
             for record in second.history

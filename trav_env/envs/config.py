@@ -26,6 +26,8 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from trav_env.maps import DEFAULT_PERLIN_SCALE, check_bounds, check_perlin_range, grid_axes
 from trav_env.paper import PAPER
 from trav_env.suites import SPLITS, split_seeds
@@ -114,6 +116,13 @@ def at_most(check: Check, high: float, low: float | None = None) -> Check:
 
     bounded.limits = (low, high)  # type: ignore[attr-defined]
     return bounded
+
+
+def boolean(value: Any) -> bool:
+    """``value`` as a bool if it is one (numpy's included; 0 and 1 are not)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError("must be True or False")
+    return bool(value)
 
 
 def one_of(*choices: Any) -> Check:
@@ -333,6 +342,12 @@ def _check_relations(config: dict[str, Any]) -> None:
             "invalid config progress_metric='geodesic' with obs_mode='goal': HER recomputes "
             "the progress for other goals, which needs the straight-line distance"
         )
+    if config["geodesic_observation"] and config["progress_metric"] != "geodesic":
+        raise ValueError(
+            "invalid config geodesic_observation=True with progress_metric="
+            f"{config['progress_metric']!r}: the observed field is the geodesic progress "
+            "metric's; set progress_metric='geodesic'"
+        )
     if abs(config["steering_bias"]) > config["omega_max"]:
         raise ValueError(
             f"invalid config steering_bias={config['steering_bias']!r}: beyond omega_max"
@@ -514,6 +529,12 @@ TRAVNAV_SCHEMA = ConfigSchema(
         ),
         "coarse_patch_spacing": Option(
             1.8, "spacing of the coarse patch, m (<= 100)", at_most(positive_float, 100.0)
+        ),
+        "geodesic_observation": Option(
+            False,
+            "append the geodesic field's descent direction (body frame) and the geodesic "
+            "distance to the goal to the observation (needs progress_metric='geodesic')",
+            boolean,
         ),
         "render_mode": Option(
             None, "None, 'rgb_array' or 'human'", one_of(None, "rgb_array", "human")

@@ -34,6 +34,7 @@ from trav_env.spline import surface_point
 
 __all__ = [
     "EPISODE",
+    "GEODESIC_FIELDS",
     "GOAL_HEAD",
     "INFO",
     "REWARD_TERMS",
@@ -99,6 +100,7 @@ EPISODE = Layout(
         ("map", 1),  # offset of the map values (nx, ny)
         ("pooled", 1),  # offset of the max-pooled map (coarse patch), same shape
         ("geodesic", 1),  # offset of the geodesic distance to the goal, map-shaped (0: none)
+        ("geodesic_observed", 1),  # 1: the observation carries GEODESIC_FIELDS
         ("map_nx", 1),
         ("map_ny", 1),
         ("map_x0", 1),
@@ -191,6 +193,13 @@ TRACKING_HEAD = Layout(
         ("reference_turn_rate", 1),  # u2_ref now, rad/s
     ],
 )
+#: Entries after the patches with ``geodesic_observation``: the direction of steepest
+#: descent of the geodesic distance in the body frame (a unit vector, 0 where the field is
+#: flat) and the geodesic distance to the goal, m.
+GEODESIC_FIELDS = Layout(
+    "geodesic_fields",
+    [("geodesic_ahead", 1), ("geodesic_left", 1), ("geodesic_distance", 1)],
+)
 #: Entries per previewed reference state: ahead, left (m), heading difference (rad).
 PREVIEW_WIDTH = 3
 
@@ -204,6 +213,7 @@ _I = INFO.at
 _V = VECTOR_HEAD.at
 _G = GOAL_HEAD.at
 _T = TRACKING_HEAD.at
+_GF = GEODESIC_FIELDS.at
 _R = {name: i for i, name in enumerate(REWARD_TERMS)}
 _R_CONTROL, _R_TRAVERSABILITY = _R["control_cost"], _R["traversability_cost"]
 _R_EXCESS = _R["speed_excess_cost"]
@@ -261,16 +271,26 @@ def goal_distance(episode: NDArray[np.float64], x: float, y: float) -> float:
     interpolated bilinearly (``progress_metric="geodesic"``), else the straight line; from
     the position clipped into the bounds (as goal observations are), so that goal mode's
     ``compute_reward`` recomputes exactly this progress."""
+    if int(episode[_E.geodesic]) == 0:
+        p = _PH
+        cx = min(max(x, episode[_E.physics + p.x_min]), episode[_E.physics + p.x_max])
+        cy = min(max(y, episode[_E.physics + p.y_min]), episode[_E.physics + p.y_max])
+        return np.hypot(episode[_E.physics + p.goal_x] - cx, episode[_E.physics + p.goal_y] - cy)
+    return _geodesic_at(episode, x, y)[0]
+
+
+@numba.njit(cache=True)
+def _geodesic_at(episode: NDArray[np.float64], x: float, y: float) -> tuple[float, float, float]:
+    """The geodesic field (bilinear) and its gradient at ``(x, y)`` clipped into the bounds:
+    ``(distance m, d/dx, d/dy)``. The episode must have a field."""
     p = _PH
     cx = min(max(x, episode[_E.physics + p.x_min]), episode[_E.physics + p.x_max])
     cy = min(max(y, episode[_E.physics + p.y_min]), episode[_E.physics + p.y_max])
     at = int(episode[_E.geodesic])
-    if at == 0:
-        return np.hypot(episode[_E.physics + p.goal_x] - cx, episode[_E.physics + p.goal_y] - cy)
     nx, ny = int(episode[_E.map_nx]), int(episode[_E.map_ny])
     field = episode[at : at + nx * ny].reshape((nx, ny))
     x0, y0, inv_h = episode[_E.map_x0], episode[_E.map_y0], episode[_E.map_inv_h]
-    return bilinear_value_and_gradient_at(field, x0, y0, inv_h, cx, cy)[0]
+    return bilinear_value_and_gradient_at(field, x0, y0, inv_h, cx, cy)
 
 
 @numba.njit(cache=True)
@@ -357,9 +377,19 @@ def observe(
             out,
             head + patch,
         )
+    o = head + patch + coarse
+    if episode[_E.geodesic_observed] != 0.0:
+        distance, d_x, d_y = _geodesic_at(episode, x, y)
+        norm = np.hypot(d_x, d_y)
+        if norm > 0.0:  # steepest descent, in the body frame
+            out[o + _GF.geodesic_ahead] = -(c * d_x + s * d_y) / norm
+            out[o + _GF.geodesic_left] = -(-s * d_x + c * d_y) / norm
+        else:
+            out[o + _GF.geodesic_ahead] = out[o + _GF.geodesic_left] = 0.0
+        out[o + _GF.geodesic_distance] = distance
+        o += _GF.size
     tracking_error = heading_error = 0.0
     if episode[_E.reference_nodes] > 0:
-        o = head + patch + coarse
         time = state[_S.time]
         rx, ry, rth, ru1, ru2 = _reference_at(episode, time)
         dx, dy = rx - x, ry - y
@@ -558,6 +588,7 @@ def pack_episode(
     geodesic: NDArray[np.float64] | None,
     reference: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None,
     preview_times: NDArray[np.float64],
+    geodesic_observed: bool = False,
 ) -> NDArray[np.float64]:
     """The episode array of :func:`step`: the :data:`EPISODE` header and its arrays.
 
@@ -567,8 +598,11 @@ def pack_episode(
     (P, 2)`` and ``coarse_offsets (C, 2)`` body-frame (ahead, left) metres, the spline's
     ``coefficients (nx + 2, ny + 2)``, ``map_values (nx, ny)`` and ``pooled`` (its
     max-pooled twin, or ``None`` without a coarse patch), the reference ``(t (n,), X (n, 3),
-    U (n, 2))`` or ``None``, ``preview_times (K,)`` seconds ahead.
+    U (n, 2))`` or ``None``, ``preview_times (K,)`` seconds ahead. ``geodesic_observed``
+    (which needs ``geodesic``): the observation carries :data:`GEODESIC_FIELDS`.
     """
+    if geodesic_observed and geodesic is None:
+        raise ValueError("geodesic_observed needs a geodesic field")
     arrays: list[tuple[str, NDArray[np.float64]]] = [
         ("terrain_x", np.asarray(terrain_x, dtype=float)),
         ("terrain_y", np.asarray(terrain_y, dtype=float)),
@@ -620,6 +654,7 @@ def pack_episode(
         map_x0=map_origin[0],
         map_y0=map_origin[1],
         map_inv_h=1.0 / map_h,
+        geodesic_observed=float(geodesic_observed),
         reference_nodes=0 if reference is None else len(reference[0]),
         preview_count=len(preview_times),
         **offsets,

@@ -14,10 +14,17 @@ from scipy import ndimage
 
 from trav_env.envs import kernel
 from trav_env.envs.config import TRAVNAV_SCHEMA, ConfigSchema
-from trav_env.envs.kernel import GOAL_HEAD, INFO, REWARD_TERMS, STATE, VECTOR_HEAD
+from trav_env.envs.kernel import (
+    GEODESIC_FIELDS,
+    GOAL_HEAD,
+    INFO,
+    REWARD_TERMS,
+    STATE,
+    VECTOR_HEAD,
+)
 from trav_env.geodesic import geodesic_distance
 from trav_env.layout import Layout
-from trav_env.maps import Terrain, TraversabilityMap, compiled_terrain
+from trav_env.maps import Terrain, TraversabilityMap, compiled_terrain, grid_axes
 from trav_env.physics import PERIOD, PHYSICS, advance
 from trav_env.plans import PlanRequest
 from trav_env.robot import RobotLimits
@@ -102,13 +109,20 @@ class TravNavEnv(gym.Env):
     | time_left                | s                                           | [0, time_limit] |
     | patch                    | map patch, P x P (default 9 x 9), row-major | [0, 1]          |
     | coarse_patch             | max-pooled map, C x C (coarse_patch_size)   | [0, 1]          |
+    | geodesic_ahead, _left    | steepest descent of the geodesic distance,  | [-1, 1]         |
+    |                          | body frame, unit (geodesic_observation)     |                 |
+    | geodesic_distance        | geodesic distance to the goal, m (same)     | [0, grid bound] |
 
     The patch samples the **map** bilinearly on a grid of ``P = patch_size`` points per
     side, ``patch_spacing`` metres apart, centred on the robot and rotated with it:
     entry ``(a, b)`` lies ``(a - (P-1)/2) * spacing`` metres ahead and ``(b - (P-1)/2) *
     spacing`` to the left. The coarse patch (``coarse_patch_size > 0``) samples alike the
     map max-pooled over squares of side ``coarse_patch_spacing``, so a thin NTA between its
-    points is seen. Points outside the map read ``1.0`` (non-traversable).
+    points is seen. Points outside the map read ``1.0`` (non-traversable). With
+    ``geodesic_observation=True`` (and ``progress_metric="geodesic"``) the last three
+    entries are the progress reward's geodesic field (bilinear, at the position clipped
+    into the bounds): the direction in which it falls fastest, the way round the NTA, and
+    its value, as a global planner's next waypoint would tell a local one.
 
     ``obs_mode="goal"``: ``Dict(observation, achieved_goal, desired_goal)`` for HER.
     ``observation`` starts with ``heading_sin, heading_cos`` instead of the four goal
@@ -210,8 +224,9 @@ class TravNavEnv(gym.Env):
       penalty (the control was weighted 0.05), ``substeps`` is replaced by
       ``integration_step``, ``speed_tolerance`` and ``event_tolerance``, the
       ``speed_limit_sampling``, ``steering_bias``, ``coarse_patch_*``,
-      ``progress_metric`` and ``episode_pool`` keys are new, random terrains come from
-      the named seed splits (``terrain_seeds``, default ``train``),
+      ``progress_metric``, ``geodesic_observation`` and ``episode_pool`` keys are new,
+      random terrains come from the named seed splits (``terrain_seeds``, default
+      ``train``),
       the goal-mode observation drops its two constant entries, and ``step`` after the
       end of an episode raises. The old behaviour of the limit is
       ``speed_limit_sampling="node"``.
@@ -284,6 +299,8 @@ class TravNavEnv(gym.Env):
         fields.append(("patch", c["patch_size"] ** 2))
         if c["coarse_patch_size"]:
             fields.append(("coarse_patch", c["coarse_patch_size"] ** 2))
+        if c["geodesic_observation"]:
+            fields += [(name, 1) for name in GEODESIC_FIELDS.names]
         return Layout("observation", fields)
 
     def _observation_bounds(self) -> tuple[dict[str, float], dict[str, float]]:
@@ -306,6 +323,9 @@ class TravNavEnv(gym.Env):
             "time_left": (0.0, self._period_budget * self.dt),
             "patch": (0.0, 1.0),
             "coarse_patch": (0.0, 1.0),
+            "geodesic_ahead": (-1.0, 1.0),
+            "geodesic_left": (-1.0, 1.0),
+            "geodesic_distance": (0.0, _geodesic_distance_bound(c)),
         }
         return {k: v[0] for k, v in bounds.items()}, {k: v[1] for k, v in bounds.items()}
 
@@ -611,6 +631,7 @@ class TravNavEnv(gym.Env):
             geodesic=self._geodesic_field(goal),
             reference=reference,
             preview_times=preview,
+            geodesic_observed=self.config["geodesic_observation"],
         )
 
     def _observation(self) -> Any:
@@ -720,6 +741,14 @@ class TravNavEnv(gym.Env):
             min_distance=c["min_distance"],
             border_margin=c["border_margin"],
         )
+
+
+def _geodesic_distance_bound(config: Mapping[str, Any]) -> float:
+    """An upper bound of the geodesic field (:func:`~trav_env.geodesic.geodesic_distance`),
+    m: a grid path visits each node once, and an unreachable node adds the diagonal."""
+    x, y = grid_axes(config["bounds"], config["h"])
+    diagonal = math.hypot(x[-1] - x[0], y[-1] - y[0])
+    return x.size * y.size * config["h"] * math.sqrt(2.0) + 2.0 * diagonal
 
 
 def _patch_offsets(size: int, spacing: float) -> NDArray[np.float64]:
