@@ -107,6 +107,9 @@ def test_bench_env_existing_store_and_no_track(capsys, tmp_path):
         (["bench", "env", "--episode-pool", "0"], "--episode-pool must be >= 1"),
         (["bench", "env", "--episode-pool", "1001"], "--episode-pool must be <= 1000"),
         (["bench", "env", "--plan-store", "/nonexistent/store"], "is not a folder"),
+        (["bench", "scale", "--episodes", "0"], "--episodes must be >= 1"),
+        (["bench", "scale", "--num-cpus", "257"], "--num-cpus must be <= 256"),
+        (["bench", "scale", "--agent", "nope"], "unknown agent 'nope'"),
     ],
 )
 def test_bench_commands_reject_bad_arguments(capsys, argv, message):

@@ -3,6 +3,7 @@ clear, bounded error for an address where no cluster answers."""
 
 from __future__ import annotations
 
+import json
 import re
 import time
 
@@ -56,6 +57,20 @@ def test_a_dataset_on_ray_is_the_local_dataset(tmp_path, monkeypatch):
         np.testing.assert_array_equal(a.observations, b.observations)
         np.testing.assert_array_equal(a.actions, b.actions)
         np.testing.assert_array_equal(a.rewards, b.rewards)
+
+
+def test_bench_scale_times_every_backend_on_the_same_episodes(capsys):
+    """``bench scale`` on the module's Ray session: four runs, each with a rate, a ratio to
+    the one local worker, and the same episodes."""
+    assert main(["bench", "scale", "--agent", "straight", "--episodes", "3", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    runs = figures["runs"]
+    assert list(runs) == ["local_1", "local_2", "ray_2_cpus", "ray_2_cpus_warm"]
+    assert runs["local_1"]["ratio"] == 1.0
+    for run in runs.values():
+        assert run["identical"] and run["episodes_per_s"] > 0
+        assert run["episodes_per_s"] == pytest.approx(3 / run["seconds"])
+    assert figures["identical"]
 
 
 def test_an_address_where_no_cluster_answers_is_a_clear_error_in_bounded_time(capsys):

@@ -39,6 +39,7 @@ BENCHMARKS: dict[str, str] = {
     "fidelity": "bench_fidelity",
     "vec": "bench_vec",
     "train": "bench_train",
+    "scale": "bench_scale",
 }
 
 

@@ -445,7 +445,7 @@ class TravNavEnv(gym.Env):
         self._info[_I.period + _P.speed_limit] = state[_S.speed_limit]
         self._info[_I.period + _P.max_traversability] = t
         self._info[_I.tracking_error], self._info[_I.heading_error] = tracking_error, heading_error
-        info = self._info_dict()
+        info = self._info_dict(self._info.tolist())
         if self.render_mode == "human":
             self.render()
         return self._observation(), info
@@ -457,21 +457,17 @@ class TravNavEnv(gym.Env):
             raise RuntimeError("the episode has ended (terminated or truncated); call reset()")
         a_speed, a_turn = _check_action(action)
         kernel.step(self._episode, self._terrain.values, self._work, self._obs, a_speed, a_turn)
-        info = self._info_dict()
+        values = self._info.tolist()  # Python floats, in one pass
+        info = self._info_dict(values)
         observation = self._observation()
-        reward = float(self._info[_I.reward])  # goal mode: goal_reward of the actual goal
         if self.render_mode is not None:
             self._path_x.append(float(self._state[_S.x]))
             self._path_y.append(float(self._state[_S.y]))
             if self.render_mode == "human":
                 self.render()
-        return (
-            observation,
-            reward,
-            bool(self._info[_I.terminated]),
-            bool(self._info[_I.truncated]),
-            info,
-        )
+        # the reward in goal mode too: goal_reward of the actual goal
+        terminated, truncated = values[_I.terminated] != 0.0, values[_I.truncated] != 0.0
+        return observation, values[_I.reward], terminated, truncated, info
 
     def goal_reward(
         self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Mapping | Sequence[Mapping]
@@ -644,9 +640,9 @@ class TravNavEnv(gym.Env):
             "desired_goal": self._desired_goal.copy(),
         }
 
-    def _info_dict(self) -> dict[str, Any]:
-        """The ``info`` dict of the last step (or reset) from the kernel's array."""
-        v = self._info.tolist()  # Python floats, in one pass
+    def _info_dict(self, v: list[float]) -> dict[str, Any]:
+        """The ``info`` dict of the last step (or reset) from the kernel's info array as a
+        list, ``self._info.tolist()``."""
         event = v[_EVENT]
         return {
             "is_success": event == 3.0,

@@ -292,9 +292,9 @@ class TravTrackEnv(TravNavEnv):
         )
         return (plan.t, plan.X, plan.U), self._preview_times, clip, worst
 
-    def _info_dict(self) -> dict[str, Any]:
-        info = super()._info_dict()
-        info["tracking_error"] = float(self._info[_I.tracking_error])
-        info["heading_error"] = float(self._info[_I.heading_error])
+    def _info_dict(self, v: list[float]) -> dict[str, Any]:
+        info = super()._info_dict(v)
+        info["tracking_error"] = v[_I.tracking_error]
+        info["heading_error"] = v[_I.heading_error]
         info.update(self._reference_info)
         return info
