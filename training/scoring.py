@@ -20,15 +20,17 @@ bootstrap interval (:mod:`training.metrics`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from baselines.agents import Agent
 from baselines.registry import AGENTS, make_agent
@@ -188,6 +190,19 @@ def episode_config(task: EpisodeTask, loaded: LoadedPolicy | None) -> tuple[dict
     return config, seed
 
 
+@contextlib.contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    """Torch on one thread while a policy drives: it acts on one observation at a time, where
+    torch's thread pool only adds waits (a SAC step took 15-24 ms against 0.3 ms while
+    another process kept the other core busy)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
 def run_task(task: EpisodeTask) -> EpisodeResult:
     """Run one episode (in whatever process: agents and envs are made once per process)."""
     global _WORKSPACE
@@ -200,7 +215,8 @@ def run_task(task: EpisodeTask) -> EpisodeResult:
         loaded.check_env(env)
     if hasattr(agent, "seed"):
         agent.seed(task.index)  # agents with generators: the same actions wherever it runs
-    record = run_episode(agent, env, seed=seed)
+    with _one_torch_thread() if loaded is not None else contextlib.nullcontext():
+        record = run_episode(agent, env, seed=seed)
     optimal = float(env.unwrapped.final_time)
     barn = barn_score(record.success, record.sim_time_s, optimal)
     return EpisodeResult(task, record, barn, optimal, task.agent.group)
