@@ -10,9 +10,11 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from scipy import stats
 
 import trav_env  # noqa: F401  (registers the environments)
+from baselines.agents import PolicyAgent
 from baselines.registry import make_agent
 from training import cli
 from training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
@@ -25,6 +27,7 @@ from training.scoring import (
     seed_runs,
     summarise,
 )
+from training.shipped import POLICIES_DIR
 from trav_env.suites import SPLITS, suite_episode
 
 
@@ -227,3 +230,25 @@ def test_a_policy_trained_on_an_episode_pool_is_scored_on_the_suite_episodes():
     plain.reset(seed=3)
     assert scored.unwrapped.scenario.name == plain.unwrapped.scenario.name
     np.testing.assert_array_equal(scored.unwrapped.scenario.start, plain.unwrapped.scenario.start)
+
+
+def test_policies_drive_on_one_torch_thread_and_the_count_is_restored(monkeypatch):
+    """A policy acts on one observation at a time: torch's pool only adds waits, so episodes
+    run it on one thread; the caller's thread count is restored after."""
+    seen = []
+    predict = PolicyAgent.predict
+
+    def counting(self, *args, **kwargs):
+        seen.append(torch.get_num_threads())
+        return predict(self, *args, **kwargs)
+
+    monkeypatch.setattr(PolicyAgent, "predict", counting)
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        agent = parse_agent(f"ppo:{POLICIES_DIR / 'ppo-travnav'}")
+        evaluate_suite([agent], "TravNav-v1", "val", 1, progress=False)
+        assert seen and set(seen) == {1}
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
