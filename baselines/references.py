@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from baselines.scvx import SCvxConfig, SCvxPlanner
+from baselines.scvx.planner import REVISION
 from trav_env.dynamics import wrap_angle
 from trav_env.envs.travtrack import TravTrackEnv
 from trav_env.envs.vector import TravTrackVectorEnv
@@ -105,6 +106,7 @@ class FallbackPlanner:
             config.pop(name)
         return {
             "planner": "scvx-fallback",
+            "revision": REVISION,
             "fallback_inits": list(self.fallback_inits),
             "defect_tolerance": self.defect_tolerance,
             "scvx": config,

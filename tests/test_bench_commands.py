@@ -90,6 +90,12 @@ def test_bench_env_existing_store_and_no_track(capsys, tmp_path):
     assert figures["ratio_with_resets"] > 0
 
 
+def test_bench_scale_refuses_a_ray_address(capsys, monkeypatch):
+    monkeypatch.setenv("RAY_ADDRESS", "10.0.0.1:6379")
+    assert main(["bench", "scale", "--episodes", "1"]) == 2
+    assert "RAY_ADDRESS='10.0.0.1:6379' is set" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [

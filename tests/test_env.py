@@ -462,7 +462,8 @@ def test_geodesic_field_is_scipys_dijkstra_on_free_nodes():
     from a source joined to the goal cell's free nodes by their straight-line distances."""
     values = TraversabilityMap.perlin(seed=7)[0].values
     nx, ny = values.shape
-    h, x0, y0, goal, blocked = 0.2, -7.5, -7.5, (1.23, -0.71), 0.85
+    # at this threshold the free ground has four 8-connected components
+    h, x0, y0, goal, blocked = 0.2, -7.5, -7.5, (1.23, -0.71), 0.6
     field = geodesic_distance(values, x0, y0, h, goal[0], goal[1], blocked)
     free = values <= blocked
     source = nx * ny
@@ -489,6 +490,7 @@ def test_geodesic_field_is_scipys_dijkstra_on_free_nodes():
     np.testing.assert_allclose(field.ravel()[reachable], expected[reachable], rtol=1e-12)
     # free nodes that cannot reach the goal lie beyond every reachable one
     unreachable = free.ravel() & ~np.isfinite(expected)
+    assert unreachable.any()
     assert np.all(field.ravel()[unreachable] > expected[reachable].max())
 
 
@@ -501,9 +503,16 @@ def test_geodesic_observation_needs_the_geodesic_metric_and_a_bool():
     assert env.observation_space.shape == (make().observation_space.shape[0] + 3,)
 
 
-@pytest.mark.parametrize("obs_mode", ["vector", "goal"])
-def test_observations_stay_in_space_over_long_rollouts(obs_mode):
-    env = gym.make(ENV_ID, obs_mode=obs_mode, terrain_seeds=(0, 50))
+@pytest.mark.parametrize(
+    "obs_mode, extra",
+    [
+        ("vector", {}),
+        ("goal", {}),
+        ("vector", {"progress_metric": "geodesic", "geodesic_observation": True}),
+    ],
+)
+def test_observations_stay_in_space_over_long_rollouts(obs_mode, extra):
+    env = gym.make(ENV_ID, obs_mode=obs_mode, terrain_seeds=(0, 50), **extra)
     space = env.observation_space
     bounded = space["observation"] if obs_mode == "goal" else space
     assert np.all(np.isfinite(bounded.low)) and np.all(np.isfinite(bounded.high))

@@ -66,6 +66,7 @@ def test_bench_scale_times_every_backend_on_the_same_episodes(capsys):
     figures = json.loads(capsys.readouterr().out)
     runs = figures["runs"]
     assert list(runs) == ["local_1", "local_2", "ray_2_cpus", "ray_2_cpus_warm"]
+    assert runs["ray_2_cpus"]["ray_started_here"] is False  # the module's session
     assert runs["local_1"]["ratio"] == 1.0
     for run in runs.values():
         assert run["identical"] and run["episodes_per_s"] > 0

@@ -24,9 +24,20 @@ from trav_env.plans import PlanResult, PlanStatus
 from trav_env.robot import RobotLimits
 from trav_env.spline import BSplineSurface
 
-__all__ = ["Init", "InitialTrajectories", "SCvxConfig", "SCvxPlanner", "initial_trajectory"]
+__all__ = [
+    "REVISION",
+    "Init",
+    "InitialTrajectories",
+    "SCvxConfig",
+    "SCvxPlanner",
+    "initial_trajectory",
+]
 
 Init = Literal["astar", "straight"]
+
+#: Changes whenever the same settings give other plans (plan caches key on it). 2: the
+#: continuation's two phases share one Clarabel solver (plans move by under 1 mm).
+REVISION = 2
 
 
 @dataclass

@@ -4,7 +4,8 @@ The same evaluation (:func:`training.scoring.evaluate_suite`: ``--agent`` on epi
 ``0 .. --episodes - 1`` of the ``--suite`` suite of TravNav-v1) runs four times in this
 process, one after the other: the local backend with 1 worker (this process), with 2
 worker processes (spawned), and Ray started on this machine with ``--num-cpus`` CPUs
-(default 2), then once more on the Ray already started (``_warm``). Each figure is
+(default 2; a Ray session already running in the process is used as it is, and
+``ray_started_here`` says which), then once more on the started Ray (``_warm``). Each figure is
 episodes over the wall time of the whole call, the backend's start-up included (spawning
 the workers and importing the package there, torch with it; starting Ray and its
 workers), since that is what a user waits for; the warm Ray run shows the rate once that
@@ -13,7 +14,7 @@ run's, so the overhead of a backend shows as a ratio below its worker count.
 ``identical`` says whether every run gave the same episodes (outcome, steps, paper cost
 and return, bitwise) as the 1-worker run: it must, as an episode's index fixes its
 scenario. Ray is the optional extra ``trav-env[ray]``; without it the Ray runs are
-skipped and said so.
+skipped and said so. ``RAY_ADDRESS`` must not be set (this bench measures this machine).
 
 ``--json`` prints one JSON object instead of text. Limits: ``--episodes`` 1 to 10,000,
 ``--num-cpus`` 1 to 256.
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from typing import Any
 
@@ -76,20 +78,21 @@ def measure(agent: str, episodes: int, suite: str, num_cpus: int) -> dict[str, A
 
     timed("local_1", backend="local", workers=1)
     timed("local_2", backend="local", workers=2)
-    ray_runs = (f"ray_{num_cpus}_cpus", f"ray_{num_cpus}_cpus_warm")
     try:
         import ray  # the optional extra
     except ImportError:
-        for name in ray_runs:
-            figures["runs"][name] = {"skipped": "Ray is not installed: pip install trav-env[ray]"}
+        figures["runs"]["ray"] = {"skipped": "Ray is not installed: pip install trav-env[ray]"}
     else:
         started = time.perf_counter()
         owned = not ray.is_initialized()  # else: the caller's session, left running
         if owned:
             ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
         try:
-            timed(ray_runs[0], started, backend="ray")  # Ray's start, its workers' imports
-            timed(ray_runs[1], backend="ray")  # the same, on the started workers
+            cpus = int(ray.cluster_resources().get("CPU", 0))
+            # from cold: Ray's start (when this bench starts it) and its workers' imports
+            timed(f"ray_{cpus}_cpus", started, backend="ray")
+            figures["runs"][f"ray_{cpus}_cpus"]["ray_started_here"] = owned
+            timed(f"ray_{cpus}_cpus_warm", backend="ray")  # on the started workers
         finally:
             if owned:
                 ray.shutdown()
@@ -104,6 +107,11 @@ def measure(agent: str, episodes: int, suite: str, num_cpus: int) -> dict[str, A
 def run(args: argparse.Namespace) -> int:
     check_int(args.episodes, "--episodes", 1, MAX_EPISODES)
     check_int(args.num_cpus, "--num-cpus", 1, MAX_CPUS)
+    if os.environ.get("RAY_ADDRESS"):
+        raise ValueError(
+            f"RAY_ADDRESS={os.environ['RAY_ADDRESS']!r} is set: bench scale starts its own "
+            "Ray on this machine (--num-cpus); unset it"
+        )
     figures = measure(args.agent, args.episodes, args.suite, args.num_cpus)
     if args.json:
         print(json.dumps(figures, indent=2))

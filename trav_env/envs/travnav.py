@@ -119,10 +119,11 @@ class TravNavEnv(gym.Env):
     spacing`` to the left. The coarse patch (``coarse_patch_size > 0``) samples alike the
     map max-pooled over squares of side ``coarse_patch_spacing``, so a thin NTA between its
     points is seen. Points outside the map read ``1.0`` (non-traversable). With
-    ``geodesic_observation=True`` (and ``progress_metric="geodesic"``) the last three
-    entries are the progress reward's geodesic field (bilinear, at the position clipped
-    into the bounds): the direction in which it falls fastest, the way round the NTA, and
-    its value, as a global planner's next waypoint would tell a local one.
+    ``geodesic_observation=True`` (and ``progress_metric="geodesic"``) three entries
+    follow the patches: the progress reward's geodesic field (bilinear, at the position
+    clipped into the bounds), the direction in which it falls fastest, the way round the
+    NTA, and its value, as a global planner's next waypoint would tell a local one (the
+    value's bound holds for maps on the config's grid; a finer custom map's is clipped).
 
     ``obs_mode="goal"``: ``Dict(observation, achieved_goal, desired_goal)`` for HER.
     ``observation`` starts with ``heading_sin, heading_cos`` instead of the four goal
