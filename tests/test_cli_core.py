@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 from scipy.interpolate import NdBSpline
 
-from training.cli import main
+from training.cli import main, parse_key_values
 from trav_env.maps import TraversabilityMap
 from trav_env.spline import BSplineSurface
 
@@ -259,3 +259,11 @@ def test_argparse_errors_exit_2(argv, capsys):
         main(argv)
     assert info.value.code == 2
     assert "error:" in capsys.readouterr().err
+
+
+def test_key_value_options_read_json_values_and_name_the_option():
+    got = parse_key_values(["a=1", "b=0.5", "c=true", "d=[1, 2]", "e=text", "f=a=b"], "--set")
+    assert got == {"a": 1, "b": 0.5, "c": True, "d": [1, 2], "e": "text", "f": "a=b"}
+    for bad in ("novalue", "=1"):
+        with pytest.raises(ValueError, match=f"--env-kwargs takes KEY=VALUE, got '{bad}'"):
+            parse_key_values([bad], "--env-kwargs")

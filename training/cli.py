@@ -13,11 +13,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import json
 import math
 import numbers
 import os
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 #: command name -> module in :mod:`training.commands`
 COMMANDS: dict[str, str] = {
@@ -47,6 +49,21 @@ BENCHMARKS: dict[str, str] = {
 EXIT_INTERRUPTED = 130
 #: exit code of a command given a bad value, or stopped by a file-system error
 EXIT_ERROR = 2
+
+
+def parse_key_values(items: Sequence[str], option: str) -> dict[str, Any]:
+    """``KEY=VALUE`` items as a dict, each VALUE read as JSON when it parses (numbers,
+    booleans, lists), else kept as a string; ValueError naming ``option`` otherwise."""
+    values: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{option} takes KEY=VALUE, got {item!r}")
+        try:
+            values[key] = json.loads(text)
+        except json.JSONDecodeError:
+            values[key] = text
+    return values
 
 
 def check_int(value: int, option: str, low: int, high: int | None = None, why: str = "") -> int:

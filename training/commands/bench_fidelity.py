@@ -66,6 +66,7 @@ from tqdm import tqdm
 
 import trav_env  # noqa: F401  (registers TravNav-v1)
 from baselines.heuristics import StraightToGoalAgent
+from training.cli import parse_key_values
 
 ENV_ID = "trav_env:TravNav-v1"
 POLICIES = ("random_turning", "straight_to_goal")
@@ -92,20 +93,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="an env config key (VALUE in JSON, e.g. event_tolerance=0.001); repeatable",
     )
     parser.add_argument("--json", action="store_true", help="print a JSON object")
-
-
-def _overrides(items: list[str]) -> dict[str, Any]:
-    """``KEY=VALUE`` items as a config dict (VALUE parsed as JSON, else a string)."""
-    config = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set takes KEY=VALUE, got {item!r}")
-        try:
-            config[key] = json.loads(value)
-        except json.JSONDecodeError:
-            config[key] = value
-    return config
 
 
 # ---------------------------------------------------------------------------- the true terrain
@@ -497,25 +484,20 @@ def _compare(
         li = lim[offsets[i] : offsets[i + 1]]
         where = {"policy": policy, "seed": rec["seed"], "step": rec["step"]}
         if physics.clip:
-            over, under = v - li, np.minimum(u1, li) - v
-            k = int(np.argmax(over))
-            if over[k] > tally.excess:
-                tally.excess = float(over[k])
-                tally.excess_at = {
-                    **where,
-                    "time": min(1e-3 * k, rec["duration"]),
-                    "speed": float(v[k]),
-                    "limit": float(li[k]),
-                }
-            k = int(np.argmax(under))
-            if under[k] > tally.under:
-                tally.under = float(under[k])
-                tally.under_at = {
-                    **where,
-                    "time": min(1e-3 * k, rec["duration"]),
-                    "speed": float(v[k]),
-                    "limit": float(li[k]),
-                }
+            for gap, name in ((v - li, "excess"), (np.minimum(u1, li) - v, "under")):
+                k = int(np.argmax(gap))
+                if gap[k] > getattr(tally, name):  # the worst so far, and where it was
+                    setattr(tally, name, float(gap[k]))
+                    setattr(
+                        tally,
+                        f"{name}_at",
+                        {
+                            **where,
+                            "time": min(1e-3 * k, rec["duration"]),
+                            "speed": float(v[k]),
+                            "limit": float(li[k]),
+                        },
+                    )
         else:
             tally.command_error = max(tally.command_error, float(np.max(np.abs(v - u1))))
             reference_excess = float(np.interp(rec["duration"], ref.samples_t, ref.excess[i]))
@@ -742,7 +724,11 @@ def measure(
 
 def run(args: argparse.Namespace) -> int:
     figures = measure(
-        args.episodes, args.mode, args.seed, args.reference_step, _overrides(args.set)
+        args.episodes,
+        args.mode,
+        args.seed,
+        args.reference_step,
+        parse_key_values(args.set, "--set"),
     )
     if args.json:
         print(json.dumps(figures, indent=2))

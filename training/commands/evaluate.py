@@ -31,6 +31,7 @@ from importlib.metadata import version
 from pathlib import Path
 
 from training.backends import BACKENDS
+from training.cli import parse_key_values
 from training.report import summary_json, terminal_table, write_outputs
 from training.scoring import evaluate_suite, parse_agent, seed_runs, summarise
 from trav_env.fileio import atomic_write, check_writable_file
@@ -41,20 +42,6 @@ from trav_env.suites import SUITES
 DEFAULT_AGENTS = ("scvx", "astar-pp", "straight")
 #: Episodes are at most this many per agent.
 MAX_EPISODES = 100_000
-
-
-def _env_kwargs(pairs: list[str]) -> dict[str, object]:
-    """``KEY=VALUE`` pairs, values read as JSON when they parse (numbers, booleans, lists)."""
-    kwargs: dict[str, object] = {}
-    for pair in pairs:
-        key, sep, text = pair.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--env-kwargs takes KEY=VALUE, got {pair!r}")
-        try:
-            kwargs[key] = json.loads(text)
-        except json.JSONDecodeError:
-            kwargs[key] = text
-    return kwargs
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -107,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         args.env,
         args.suite,
         args.episodes,
-        env_kwargs=_env_kwargs(args.env_kwargs),
+        env_kwargs=parse_key_values(args.env_kwargs, "--env-kwargs"),
         backend=args.backend,
         workers=args.workers,
         address=args.address,
@@ -123,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         "episodes": args.episodes,
         "seeds": args.seeds,
         "agents": args.agents,
-        "env_kwargs": _env_kwargs(args.env_kwargs),
+        "env_kwargs": parse_key_values(args.env_kwargs, "--env-kwargs"),
         "trav_env_version": version("trav-env"),
     }
     if args.out is not None:
