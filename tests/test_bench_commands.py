@@ -72,8 +72,12 @@ def _check_env_figures(figures: dict, resets: int) -> None:
 
 def test_bench_env_plans_its_own_store(capsys):
     argv = ["bench", "env", "--steps", "200", "--rounds", "1", "--resets", "3"]
-    figures = _run_json(capsys, [*argv, "--track-resets", "10", "--episode-pool", "2"])
+    figures = _run_json(
+        capsys, [*argv, "--track-resets", "10", "--episode-pool", "2", "--terrain-bank", "5"]
+    )
     _check_env_figures(figures, 10)
+    assert figures["terrain_bank"] == 5
+    assert figures["ratio_with_resets_bank"] > 0 and figures["reset_bank_median_ms"] > 0
     assert figures["track_planned_ahead"] == 2 and figures["track_plan_store"] is None
     assert figures["track_planning_s"] > 0
 
@@ -81,6 +85,7 @@ def test_bench_env_plans_its_own_store(capsys):
 def test_bench_env_existing_store_and_no_track(capsys, tmp_path):
     plan_store_ahead(tmp_path, 2)
     argv = ["bench", "env", "--steps", "200", "--rounds", "1", "--resets", "3"]
+    argv += ["--terrain-bank", "0"]
     store = ["--plan-store", str(tmp_path), "--episode-pool", "2", "--track-resets", "10"]
     figures = _run_json(capsys, [*argv, *store])
     _check_env_figures(figures, 10)
@@ -88,6 +93,7 @@ def test_bench_env_existing_store_and_no_track(capsys, tmp_path):
     figures = _run_json(capsys, [*argv, "--no-track"])
     assert figures["track"] is False and "track_reset_median_ms" not in figures
     assert figures["ratio_with_resets"] > 0
+    assert figures["terrain_bank"] == 0 and figures["ratio_with_resets_bank"] is None
 
 
 def test_bench_scale_refuses_a_ray_address(capsys, monkeypatch):
@@ -113,6 +119,8 @@ def test_bench_scale_refuses_a_ray_address(capsys, monkeypatch):
         (["bench", "env", "--episode-pool", "0"], "--episode-pool must be >= 1"),
         (["bench", "env", "--episode-pool", "1001"], "--episode-pool must be <= 1000"),
         (["bench", "env", "--plan-store", "/nonexistent/store"], "is not a folder"),
+        (["bench", "env", "--terrain-bank", "-1"], "--terrain-bank must be >= 0"),
+        (["bench", "env", "--terrain-bank", "100001"], "--terrain-bank must be <= 100000"),
         (["bench", "scale", "--episodes", "0"], "--episodes must be >= 1"),
         (["bench", "scale", "--num-cpus", "257"], "--num-cpus must be <= 256"),
         (["bench", "scale", "--agent", "nope"], "unknown agent 'nope'"),

@@ -659,6 +659,7 @@ def test_the_largest_random_bounds_keep_the_spaces_finite():
         ("render_size", 20000, r"in \[16, 4096\]"),
         ("num_intervals", 10**7, "at most 10000"),
         ("episode_pool", 10**12, "at most 1e+07"),
+        ("terrain_bank", 10**6, "at most 100000"),
         ("octaves", 150, "at most 12"),
         ("time_limit", 1e6, "at most 100000"),
     ],

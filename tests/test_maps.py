@@ -106,6 +106,9 @@ def test_perlin_map_matches_terrain():
         ({"bounds": (1, 0, 0, 1)}, "x_min < x_max"),
         ({"bounds": (0, 1, 0)}, "4 finite"),
         ({"bounds": (0, np.nan, 0, 1)}, "4 finite"),
+        ({"bounds": (0.0, 1.0, 1.0, 0.0)}, "y_min < y_max"),
+        ({"bounds": (0.0, 1.0, 0.0, np.inf)}, "4 finite"),
+        ({"scale": 10**400}, "invalid scale"),  # beyond float: a ValueError, not Overflow
     ],
 )
 def test_perlin_bad_arguments(kwargs, match):
@@ -118,7 +121,7 @@ def test_grid_axes():
     x, y = grid_axes((-1, 1, 0, 0.5), 0.25)
     np.testing.assert_allclose(x, np.linspace(-1, 1, 9))
     np.testing.assert_allclose(y, np.linspace(0, 0.5, 3))
-    for h in (-0.1, np.inf, np.nan):
+    for h in (-0.1, np.inf, np.nan, 10**400):
         with pytest.raises(ValueError, match="positive"):
             grid_axes((0, 1, 0, 1), h)
 

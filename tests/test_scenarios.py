@@ -7,10 +7,10 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from trav_env.maps import PerlinTerrain
+from trav_env.maps import PerlinTerrain, TraversabilityMap
 from trav_env.paper import PAPER
 from trav_env.robot import RobotLimits
-from trav_env.scenarios import check_endpoint, paper_scenario, random_scenario
+from trav_env.scenarios import _draw_endpoints, check_endpoint, paper_scenario, random_scenario
 
 
 def grid_components(free: np.ndarray) -> np.ndarray:
@@ -64,6 +64,47 @@ def test_random_scenario_properties(seed):
     assert np.hypot(*(scenario.goal[:2] - scenario.start[:2])) >= min_distance
 
 
+def _endpoints_by_brute_force(values, x, y, tau0, free_below, inner, min_distance, a, b):
+    """``_draw_endpoints`` from its docstring, with scipy's component labels."""
+    box = (inner[0] <= x)[:, None] & (x <= inner[1])[:, None] & (inner[2] <= y) & (y <= inner[3])
+    candidates = np.argwhere(box & (values < tau0))  # row-major: the scan order
+    if len(candidates) < 2:
+        return -1, -1, -1, -1
+    si, sj = candidates[min(int(a * len(candidates)), len(candidates) - 1)]
+    free = values < free_below
+    free[si, sj] = True  # the fill starts at the start, free or not
+    labels = grid_components(free)
+    goals = [
+        (i, j)
+        for i, j in candidates
+        if labels[i, j] == labels[si, sj]
+        and (x[i] - x[si]) ** 2 + (y[j] - y[sj]) ** 2 >= min_distance**2
+    ]
+    if not goals:
+        return -1, -1, -1, -1
+    gi, gj = goals[min(int(b * len(goals)), len(goals) - 1)]
+    return int(si), int(sj), int(gi), int(gj)
+
+
+@pytest.mark.parametrize(
+    "tau0, free_below, inner, min_distance",
+    [
+        (0.2, 0.85, (-6.5, 6.5, -6.5, 6.5), 8.0),  # the defaults
+        (0.5, 0.3, (-6.5, 6.5, -6.5, 6.5), 2.0),  # candidates that are not free ground
+        (0.3, 0.85, (-7.5, 7.5, -7.5, 7.5), 0.0),  # the whole map, the start a goal too
+        (0.2, 0.85, (-1.0, 2.0, -3.0, 3.0), 1.0),  # a small box
+        (0.2, 0.85, (3.0, 2.0, 0.0, 1.0), 1.0),  # an empty box
+    ],
+)
+def test_endpoints_match_a_brute_force_draw(tau0, free_below, inner, min_distance):
+    rng = np.random.default_rng(5)
+    for seed in range(12):
+        m, _ = TraversabilityMap.perlin(seed=seed, h=0.5)
+        a, b = rng.random(2)
+        args = (m.values, m.x, m.y, tau0, free_below, inner, min_distance, a, b)
+        assert _draw_endpoints(*args) == _endpoints_by_brute_force(*args)
+
+
 def test_random_scenario_reproducible():
     a, b = random_scenario(123), random_scenario(np.random.default_rng(123))
     assert a.map.values.tobytes() == b.map.values.tobytes()
@@ -81,6 +122,29 @@ def test_random_scenario_options():
         random_scenario(0, terrain_seed=77, min_distance=100.0)
 
 
+def test_a_terrain_bank_serves_a_terrain_drawn_again_as_the_same_map():
+    """With ``terrain_bank`` a terrain is made once: drawn again, the same immutable object,
+    and every scenario is bitwise the one made without the bank."""
+    seeds = range(1000, 1004)  # four terrains, drawn again and again
+    made: dict[int, object] = {}
+    for k in range(12):
+        banked = random_scenario(k, terrain_seeds=seeds, terrain_bank=4)
+        fresh = random_scenario(k, terrain_seeds=seeds)
+        assert banked.map is not fresh.map
+        assert banked.map.values.tobytes() == fresh.map.values.tobytes()
+        assert banked.start.tobytes() == fresh.start.tobytes()
+        assert banked.goal.tobytes() == fresh.goal.tobytes()
+        assert banked.terrain.value_at(0.3, -1.7) == fresh.terrain.value_at(0.3, -1.7)
+        assert made.setdefault(banked.terrain.seed, banked.map) is banked.map
+    assert len(made) > 1
+    # least recently used out: a bank of one keeps the last map only
+    a, b = list(made)[:2]
+    first = random_scenario(0, terrain_seeds=[a], terrain_bank=1).map
+    assert random_scenario(1, terrain_seeds=[a], terrain_bank=1).map is first
+    random_scenario(0, terrain_seeds=[b], terrain_bank=1)
+    assert random_scenario(0, terrain_seeds=[a], terrain_bank=1).map is not first
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [
@@ -91,6 +155,8 @@ def test_random_scenario_options():
         ({"border_margin": -1.0}, "border_margin"),
         ({"max_tries": 0}, "max_tries"),
         ({"h": 0.0}, "h"),
+        ({"terrain_bank": -1}, "bank's size"),
+        ({"terrain_bank": 2.5}, "bank's size"),
     ],
 )
 def test_random_scenario_bad_arguments(kwargs, match):

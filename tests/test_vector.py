@@ -34,6 +34,7 @@ def _singles(count: int, seed: int, **config) -> tuple[list[gym.Env], list[np.nd
             "progress_metric": "geodesic",
             "geodesic_observation": True,
         },
+        {"terrain_seeds": (0, 5), "terrain_bank": 5},  # the singles make each terrain anew
     ],
 )
 def test_steps_bitwise_equal_to_single_envs_with_next_step_autoreset(config):
@@ -41,7 +42,10 @@ def test_steps_bitwise_equal_to_single_envs_with_next_step_autoreset(config):
     vector = gym.make_vec(ENV_ID, num_envs=count, vectorization_mode="vector_entry_point", **config)
     assert vector.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
     obs, infos = vector.reset(seed=seed)
-    singles, single_obs = _singles(count, seed, **config)
+    if "terrain_bank" in config:  # 12 sub-envs on at most 5 terrains, each made once
+        assert len({id(env.scenario.map) for env in vector.unwrapped.envs}) <= 5
+    unbanked = {k: v for k, v in config.items() if k != "terrain_bank"}
+    singles, single_obs = _singles(count, seed, **unbanked)
     np.testing.assert_array_equal(obs, np.stack(single_obs))
     rng = np.random.default_rng(0)
     ended = np.zeros(count, bool)

@@ -48,6 +48,10 @@ class Layout:
         self._where = {
             field: (start, int(size)) for (field, size), start in zip(fields, offsets, strict=True)
         }
+        # pack's fast path: the single entries set by one fancy-index assignment
+        self._scalars = [field for field, size in fields if int(size) == 1]
+        self._scalar_at = np.array([self._where[f][0] for f in self._scalars], dtype=np.intp)
+        self._arrays = [(field, self._where[field]) for field, size in fields if int(size) > 1]
 
     def __reduce__(self) -> tuple[Any, ...]:
         # the offsets' namedtuple type is made per layout: pickle the declaration instead
@@ -70,13 +74,9 @@ class Layout:
             unknown = sorted(set(values) - set(self.names))
             raise ValueError(f"layout {self.name!r}: missing {missing}, unknown {unknown}")
         out = np.empty(self.size)
-        where = self._where
-        for field, value in values.items():
-            start, size = where[field]
-            if size == 1:
-                out[start] = value
-            else:
-                out[start : start + size] = np.ravel(value)
+        out[self._scalar_at] = [values[field] for field in self._scalars]
+        for field, (start, size) in self._arrays:
+            out[start : start + size] = np.ravel(values[field])
         return out
 
     def read(self, array: NDArray[Any]) -> dict[str, Any]:

@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import numbers
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol, runtime_checkable
@@ -112,8 +113,21 @@ def compiled_terrain(terrain: Terrain) -> CompiledTerrain:
     return compiled()
 
 
+def _finite(value: float) -> bool:
+    """Whether a real number is finite (an integer beyond float's range is not)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
 def check_bounds(bounds: ArrayLike) -> Bounds:
     """``bounds`` as 4 floats ``(x_min, x_max, y_min, y_max)``, metres; ValueError otherwise."""
+    if type(bounds) is tuple and len(bounds) == 4 and all(type(v) is float for v in bounds):
+        # already checked bounds (a config's, a terrain's), on every reset: no numpy round trip
+        x_min, x_max, y_min, y_max = bounds
+        if -math.inf < x_min < x_max < math.inf and -math.inf < y_min < y_max < math.inf:
+            return bounds
     try:
         b = np.asarray(bounds, dtype=float)
     except (TypeError, ValueError):
@@ -134,7 +148,7 @@ def grid_axes(bounds: ArrayLike, h: float) -> tuple[NDArray[np.float64], NDArray
     The extent of each axis must be a whole number of steps ``h``.
     """
     b = check_bounds(bounds)
-    if isinstance(h, bool) or not isinstance(h, numbers.Real) or not (np.isfinite(h) and h > 0):
+    if isinstance(h, bool) or not isinstance(h, numbers.Real) or not (_finite(h) and h > 0):
         raise ValueError(f"grid spacing h must be a positive number of metres, got {h!r}")
     return _grid_axes(b, float(h))
 
@@ -370,7 +384,7 @@ class PerlinTerrain:
         ):
             if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
                 raise ValueError(f"invalid {name}={value!r}: not a number")
-            if not (np.isfinite(value) and ok(float(value))):
+            if not (_finite(value) and ok(float(value))):
                 raise ValueError(f"invalid {name}={value!r}")
         self.bounds: Bounds = check_bounds(bounds)
         self.octaves = int(octaves)
@@ -630,6 +644,16 @@ class TraversabilityMap:
             terrain.grid_values, terrain.x, terrain.y, terrain.params
         ), terrain
 
+    @staticmethod
+    def perlin_bank(size: int) -> PerlinMaker:
+        """:meth:`perlin` keeping the last ``size`` maps it made in memory (LRU): a map made
+        again is the same immutable object, bitwise what :meth:`perlin` makes. One bank per
+        ``size``, shared by every caller in the process (the envs of a vector env). A map
+        of the default grid (76 x 76 nodes) and its terrain take about 50 kB."""
+        if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
+            raise ValueError(f"a terrain bank's size must be an integer >= 1, got {size!r}")
+        return _perlin_bank(int(size))
+
     @classmethod
     def _of_valid_grid(
         cls,
@@ -783,3 +807,12 @@ class TraversabilityMap:
             return cls(values, x, y, params)
         except ValueError as err:
             raise ValueError(f"{path}: {err}") from None
+
+
+#: What makes a Perlin map and its terrain: :meth:`TraversabilityMap.perlin` or a bank of it.
+PerlinMaker = Callable[..., tuple[TraversabilityMap, PerlinTerrain]]
+
+
+@functools.cache
+def _perlin_bank(size: int) -> PerlinMaker:
+    return functools.lru_cache(maxsize=size)(TraversabilityMap.perlin)

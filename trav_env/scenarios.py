@@ -17,7 +17,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap
+from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap, check_bounds
 from trav_env.paper import PAPER
 
 __all__ = [
@@ -103,6 +103,7 @@ def random_scenario(
     min_distance: float = 8.0,
     border_margin: float = 1.0,
     max_tries: int = 20,
+    terrain_bank: int = 0,
 ) -> Scenario:
     """Draw a solvable scenario.
 
@@ -112,6 +113,8 @@ def random_scenario(
     with ``T < tau0``, at least ``border_margin`` metres inside the bounds and
     ``min_distance`` metres apart, in the same 4-connected component of the
     nodes with ``T < tau1 - epsilon``; headings are uniform in ``[-pi, pi)``.
+    ``terrain_bank > 0`` takes the maps from :meth:`TraversabilityMap.perlin_bank` of that
+    size, so a terrain drawn again is not made anew (the scenario is the same bitwise).
 
     Raises:
         ValueError: for invalid thresholds, distances or ``max_tries``.
@@ -128,13 +131,18 @@ def random_scenario(
             raise ValueError(f"{name} must be a non-negative number, got {value!r}")
     if isinstance(max_tries, bool) or not isinstance(max_tries, (int, np.integer)) or max_tries < 1:
         raise ValueError(f"max_tries must be a positive integer, got {max_tries!r}")
+    if not isinstance(bounds, tuple):
+        bounds = check_bounds(bounds)  # hashable: a bank's key
+    make_map = (
+        TraversabilityMap.perlin_bank(terrain_bank) if terrain_bank else TraversabilityMap.perlin
+    )
     rng = np.random.default_rng(rng)
     seeds = range(0, 2**31 - 1) if terrain_seeds is None else terrain_seeds
     if len(seeds) == 0:
         raise ValueError("terrain_seeds must not be empty")
     for _ in range(max_tries):
         seed = int(seeds[int(rng.integers(len(seeds)))]) if terrain_seed is None else terrain_seed
-        traversability_map, terrain = TraversabilityMap.perlin(
+        traversability_map, terrain = make_map(
             octaves=octaves, seed=seed, h=h, bounds=bounds, scale=scale
         )
         x, y = traversability_map.x, traversability_map.y
@@ -185,72 +193,57 @@ def _draw_endpoints(
     ``min_distance`` metres from it in its 4-connected component of the nodes with ``T <
     free_below`` (flood-filled from the start)."""
     nx, ny = values.shape
-    count = 0
+    # the inner box's index ranges (the axes increase)
+    i_lo, i_hi, j_lo, j_hi = nx, -1, ny, -1
     for i in range(nx):
         if inner[0] <= x[i] <= inner[1]:
-            for j in range(ny):
-                if inner[2] <= y[j] <= inner[3] and values[i, j] < tau0:
-                    count += 1
+            i_lo, i_hi = min(i_lo, i), max(i_hi, i)
+    for j in range(ny):
+        if inner[2] <= y[j] <= inner[3]:
+            j_lo, j_hi = min(j_lo, j), max(j_hi, j)
+    # nodes as flat indices of the grid padded by one blocked node each side, so the
+    # flood fill needs no bounds checks
+    w = ny + 2
+    candidates = np.empty(max(0, (i_hi - i_lo + 1) * (j_hi - j_lo + 1)), np.int64)
+    count = 0
+    for i in range(i_lo, i_hi + 1):
+        for j in range(j_lo, j_hi + 1):
+            if values[i, j] < tau0:
+                candidates[count] = (i + 1) * w + j + 1
+                count += 1
     if count < 2:
         return -1, -1, -1, -1
-    pick = min(int(draw_start * count), count - 1)
-    si = sj = -1
+    start = candidates[min(int(draw_start * count), count - 1)]
+    free, reached = 1, 2  # node states; 0: blocked
+    state = np.zeros((nx + 2) * w, np.uint8)
     for i in range(nx):
-        if si >= 0:
-            break
-        if inner[0] <= x[i] <= inner[1]:
-            for j in range(ny):
-                if inner[2] <= y[j] <= inner[3] and values[i, j] < tau0:
-                    if pick == 0:
-                        si, sj = i, j
-                        break
-                    pick -= 1
-    reached = np.zeros((nx, ny), np.bool_)
-    stack_i = np.empty(nx * ny, np.int32)
-    stack_j = np.empty(nx * ny, np.int32)
-    reached[si, sj] = True
-    stack_i[0], stack_j[0] = si, sj
+        row = (i + 1) * w + 1
+        for j in range(ny):
+            if values[i, j] < free_below:
+                state[row + j] = free
+    stack = np.empty(nx * ny + 1, np.int64)
+    state[start] = reached
+    stack[0] = start
     top = 1
     while top > 0:
         top -= 1
-        i, j = stack_i[top], stack_j[top]
-        if i + 1 < nx and not reached[i + 1, j] and values[i + 1, j] < free_below:
-            reached[i + 1, j] = True
-            stack_i[top], stack_j[top] = i + 1, j
-            top += 1
-        if i > 0 and not reached[i - 1, j] and values[i - 1, j] < free_below:
-            reached[i - 1, j] = True
-            stack_i[top], stack_j[top] = i - 1, j
-            top += 1
-        if j + 1 < ny and not reached[i, j + 1] and values[i, j + 1] < free_below:
-            reached[i, j + 1] = True
-            stack_i[top], stack_j[top] = i, j + 1
-            top += 1
-        if j > 0 and not reached[i, j - 1] and values[i, j - 1] < free_below:
-            reached[i, j - 1] = True
-            stack_i[top], stack_j[top] = i, j - 1
-            top += 1
+        k = stack[top]
+        for m in (k + w, k - w, k + 1, k - 1):
+            if state[m] == free:
+                state[m] = reached
+                stack[top] = m
+                top += 1
+    si, sj = start // w - 1, start % w - 1
     min_squared = min_distance * min_distance
-    far = 0
-    for phase in range(2):  # count the goal candidates, then take the drawn one
-        if phase == 1:
-            if far == 0:
-                return -1, -1, -1, -1
-            pick = min(int(draw_goal * far), far - 1)
-        for i in range(nx):
-            if not inner[0] <= x[i] <= inner[1]:
-                continue
-            for j in range(ny):
-                if (
-                    reached[i, j]
-                    and values[i, j] < tau0
-                    and inner[2] <= y[j] <= inner[3]
-                    and (x[i] - x[si]) ** 2 + (y[j] - y[sj]) ** 2 >= min_squared
-                ):
-                    if phase == 0:
-                        far += 1
-                    elif pick == 0:
-                        return si, sj, i, j
-                    else:
-                        pick -= 1
-    return -1, -1, -1, -1
+    far = 0  # the goal candidates, in scan order, packed at the front
+    for c in range(count):
+        k = candidates[c]
+        if state[k] == reached:
+            i, j = k // w - 1, k % w - 1
+            if (x[i] - x[si]) ** 2 + (y[j] - y[sj]) ** 2 >= min_squared:
+                candidates[far] = k
+                far += 1
+    if far == 0:
+        return -1, -1, -1, -1
+    goal = candidates[min(int(draw_goal * far), far - 1)]
+    return si, sj, goal // w - 1, goal % w - 1

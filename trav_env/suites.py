@@ -52,4 +52,9 @@ def suite_episode(suite: str, index: int) -> tuple[dict[str, Any], int]:
         return {"scenario": "paper", "final_time": PAPER.final_times[index]}, 0
     split_seeds(suite)
     # episode i is reset(seed=i) itself, whatever training pool a policy's config names
-    return {"scenario": "random", "terrain_seeds": suite, "episode_pool": None}, index
+    return {
+        "scenario": "random",
+        "terrain_seeds": suite,
+        "episode_pool": None,
+        "terrain_bank": 0,
+    }, index

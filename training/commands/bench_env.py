@@ -10,6 +10,12 @@ TravNav steps/s / Pendulum steps/s with step time excluding resets (target >= 1.
 new random terrain is reported apart, over ``--resets`` resets: median (target < 0.6 ms)
 and max (``target_reset_ms``, 25 ms, is the earlier reset target, kept).
 
+Terrain bank (``--terrain-bank N``, default 1000; 0 skips it): a third env in the same
+rounds, ``TravNav-v1`` with ``terrain_seeds=(0, N), terrain_bank=N``, so each reset draws a
+new scenario (start and goal) on one of N terrains kept in memory once made (warmed up by
+``4 N`` untimed resets): ``ratio_with_resets_bank`` against the same Pendulum rounds, and
+its reset median.
+
 TravTrack section (``--no-track`` skips it): ``--track-resets`` resets of
 ``TravTrack-v1`` made with ``plan_cache_dir=STORE`` and ``episode_pool=N``, so each reset
 draws one of the ``train`` suite's episodes ``0..N-1`` and reads its reference plan from
@@ -24,8 +30,9 @@ about 0.1 to 0.5 s a plan, excluded from the timing; the folder is removed after
 One untimed reset precedes the timed ones.
 
 ``--json`` prints one JSON object instead of text. Limits: ``--steps`` 1 to 10^6,
-``--rounds`` 1 to 100, ``--resets`` 1 to 10^4, ``--seed`` >= 0, ``--track-resets`` 1 to
-10^5, ``--episode-pool`` 1 to 1000 when the bench plans it, to 10^7 with ``--plan-store``.
+``--rounds`` 1 to 100, ``--resets`` 1 to 10^4, ``--terrain-bank`` 0 to 10^5, ``--seed`` >= 0,
+``--track-resets`` 1 to 10^5, ``--episode-pool`` 1 to 1000 when the bench plans it, to 10^7
+with ``--plan-store``.
 """
 
 from __future__ import annotations
@@ -52,6 +59,7 @@ TRACK_ID = "trav_env:TravTrack-v1"
 MAX_STEPS = 10**6
 MAX_ROUNDS = 100
 MAX_RESETS = 10**4
+MAX_TERRAIN_BANK = 10**5
 MAX_TRACK_RESETS = 10**5
 #: largest pool the bench plans itself (a plan takes 0.1 to 0.5 s), and with --plan-store
 MAX_PLANNED_POOL = 1000
@@ -72,6 +80,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rounds", type=int, default=5, help=f"alternating rounds, 1 to {MAX_ROUNDS}"
     )
     parser.add_argument("--resets", type=int, default=40, help="timed TravNav resets, 1 to 10^4")
+    parser.add_argument(
+        "--terrain-bank",
+        type=int,
+        default=1000,
+        help="terrains of the banked env, 0 to 10^5 (default 1000; 0: no banked env)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed, >= 0 (default 0)")
     parser.add_argument("--json", action="store_true", help="print a JSON object")
     track = parser.add_argument_group("TravTrack-v1 resets from a planned-ahead store")
@@ -112,6 +126,16 @@ def _step_rate(env: gym.Env, actions: np.ndarray, seed: int) -> tuple[float, flo
             env.reset()
     wall = time.perf_counter() - wall
     return total / stepping, total / wall
+
+
+def _reset_times(env: gym.Env, resets: int, seed: int | None) -> list[float]:
+    """Wall times, s, of ``resets`` resets of ``env`` (seeds ``seed + k``, or unseeded)."""
+    times = []
+    for k in range(resets):
+        start = time.perf_counter()
+        env.reset(seed=None if seed is None else seed + k)
+        times.append(time.perf_counter() - start)
+    return times
 
 
 def _check_track(track_resets: int, plan_store: str | None, episode_pool: int) -> Path | None:
@@ -215,19 +239,27 @@ def measure(
     track_resets: int = 1000,
     plan_store: str | None = None,
     episode_pool: int = 50,
+    terrain_bank: int = 1000,
 ) -> dict[str, Any]:
     """Run the benchmark and return its figures (see the module docstring); the TravTrack
-    section with ``track``."""
+    section with ``track``, the banked env with ``terrain_bank > 0``."""
     for name, value, high in (
         ("steps", steps, MAX_STEPS),
         ("rounds", rounds, MAX_ROUNDS),
         ("resets", resets, MAX_RESETS),
     ):
         check_int(value, f"--{name}", 1, high, f"MAX_{name.upper()}")
+    check_int(terrain_bank, "--terrain-bank", 0, MAX_TERRAIN_BANK, "MAX_TERRAIN_BANK")
     check_int(seed, "--seed", 0)
     if track:
         _check_track(track_resets, plan_store, episode_pool)  # before any long work
     envs = {"travnav": gym.make(ENV_ID), "pendulum": gym.make(REFERENCE_ID)}
+    if terrain_bank:
+        banked = gym.make(ENV_ID, terrain_seeds=(0, terrain_bank), terrain_bank=terrain_bank)
+        banked.reset(seed=seed)
+        for _ in range(4 * terrain_bank):  # untimed: make the bank's terrains
+            banked.reset()
+        envs["travnav_bank"] = banked
     rng = np.random.default_rng(seed)
     actions = {}
     for name, env in envs.items():
@@ -237,9 +269,9 @@ def measure(
             space.dtype
         )
         _step_rate(env, actions[name][: min(steps, 1000)], seed)  # warm-up (numba, caches)
-    rates: dict[str, list[float]] = {k: [] for k in ("travnav", "pendulum")}
-    wall_rates: dict[str, list[float]] = {k: [] for k in ("travnav", "pendulum")}
-    ratios, wall_ratios = [], []
+    rates: dict[str, list[float]] = {k: [] for k in envs}
+    wall_rates: dict[str, list[float]] = {k: [] for k in envs}
+    ratios, wall_ratios, bank_ratios = [], [], []
     for r in range(rounds):
         for name, env in envs.items():
             rate, wall_rate = _step_rate(env, actions[name], seed + r)
@@ -247,12 +279,10 @@ def measure(
             wall_rates[name].append(wall_rate)
         ratios.append(rates["travnav"][-1] / rates["pendulum"][-1])
         wall_ratios.append(wall_rates["travnav"][-1] / wall_rates["pendulum"][-1])
-    travnav = envs["travnav"]
-    reset_times = []
-    for k in range(resets):
-        start = time.perf_counter()
-        travnav.reset(seed=seed + 1000 + k)
-        reset_times.append(time.perf_counter() - start)
+        if terrain_bank:
+            bank_ratios.append(wall_rates["travnav_bank"][-1] / wall_rates["pendulum"][-1])
+    reset_times = _reset_times(envs["travnav"], resets, seed + 1000)
+    bank_reset_times = _reset_times(envs["travnav_bank"], resets, None) if terrain_bank else []
     for env in envs.values():
         env.close()
     figures = {
@@ -272,6 +302,14 @@ def measure(
         "target_ratio_with_resets": TARGET_RATIO_WITH_RESETS,
         "target_reset_median_ms": TARGET_RESET_MEDIAN_MS,
         "track": track,
+        "terrain_bank": terrain_bank,
+        "travnav_bank_steps_per_s_with_resets": (
+            statistics.median(wall_rates["travnav_bank"]) if terrain_bank else None
+        ),
+        "ratio_with_resets_bank": statistics.median(bank_ratios) if terrain_bank else None,
+        "reset_bank_median_ms": (
+            1e3 * statistics.median(bank_reset_times) if terrain_bank else None
+        ),
     }
     if track:
         figures.update(measure_track(track_resets, plan_store, episode_pool, seed))
@@ -288,6 +326,7 @@ def run(args: argparse.Namespace) -> int:
         track_resets=args.track_resets,
         plan_store=args.plan_store,
         episode_pool=args.episode_pool,
+        terrain_bank=args.terrain_bank,
     )
     if args.json:
         print(json.dumps(figures, indent=2))
@@ -314,6 +353,14 @@ def run(args: argparse.Namespace) -> int:
         f"(target < {TARGET_RESET_MEDIAN_MS:g} ms), max {figures['reset_max_ms']:.1f} ms "
         f"(target <= 25 ms)"
     )
+    if figures["terrain_bank"]:
+        print(
+            f"with a bank of {figures['terrain_bank']} terrains (terrain_bank, new start and "
+            f"goal each reset): TravNav {figures['travnav_bank_steps_per_s_with_resets']:.0f} "
+            f"steps/s, ratio {figures['ratio_with_resets_bank']:.2f} "
+            f"(target >= {TARGET_RATIO_WITH_RESETS:g}), reset median "
+            f"{figures['reset_bank_median_ms']:.2f} ms"
+        )
     if figures["track"]:
         store = figures["track_plan_store"] or (
             f"a temporary store of {figures['track_planned_ahead']} episodes planned first "

@@ -426,6 +426,13 @@ TRAVNAV_SCHEMA = ConfigSchema(
             "them all; None: a new scenario each reset (<= 10^7)",
             optional(at_most(positive_int, 10**7)),
         ),
+        "terrain_bank": Option(
+            0,
+            "keep the last n random terrains made in memory, shared by the process's envs "
+            "(LRU, about 50 kB each at the default grid): a terrain drawn again is not made "
+            "anew, bitwise the same; with terrain_seeds n seeds, a bank of them (<= 10^5)",
+            at_most(nonnegative_int, 10**5),
+        ),
         "fit": Option(
             "paper",
             "B-spline fit of the perceived map: 'paper' or 'interpolate'",

@@ -195,6 +195,10 @@ class TravNavEnv(gym.Env):
     ``scenario="random"`` (default): each reset draws a new solvable terrain, start and
     goal (:func:`trav_env.scenarios.random_scenario`), the terrain seed from
     ``terrain_seeds`` (default the ``train`` split, :mod:`trav_env.suites`).
+    ``terrain_bank=n`` keeps the last ``n`` terrains made in memory (shared by the envs of
+    a process), so a terrain drawn again is not made anew: with ``terrain_seeds`` a set of
+    ``n`` seeds, e.g. ``(0, 1000)``, a training bank whose resets only draw a new start
+    and goal (the episodes are bitwise those made without the bank).
     ``scenario="paper"``: the paper's map, start and goal. ``reset(options={"map": m,
     "start": s, "goal": g})`` uses your own map: ``m`` a :class:`TraversabilityMap` (its
     bilinear interpolation is the terrain), a :class:`~trav_env.maps.PerlinTerrain` or
@@ -434,7 +438,9 @@ class TravNavEnv(gym.Env):
         state[_S.speed_limit] = self.limits.speed_limit(t)
         state[_S.distance] = kernel.goal_distance(self._episode, start[0], start[1])
         tracking_error, heading_error = kernel.observe(self._episode, state, self._obs)
-        self._desired_goal = np.clip(goal[:2], self._position_low, self._position_high)
+        self._desired_goal = np.minimum(
+            np.maximum(goal[:2], self._position_low), self._position_high
+        )
         self._path_x, self._path_y = [float(start[0])], [float(start[1])]
         if self._renderer is not None:
             self._renderer.start_episode(self.scenario)
@@ -737,6 +743,7 @@ class TravNavEnv(gym.Env):
             epsilon=c["epsilon"],
             min_distance=c["min_distance"],
             border_margin=c["border_margin"],
+            terrain_bank=c["terrain_bank"],
         )
 
 
