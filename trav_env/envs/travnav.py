@@ -222,6 +222,8 @@ class TravNavEnv(gym.Env):
     (a window only if matplotlib has an interactive backend).
 
     ## Version History
+    * v1, added later without a change of behaviour: the ``terrain_bank`` key (a cache of
+      terrains; the episodes are bitwise those without it).
     * v1: the speed limit (9) holds along the whole path (it was read at the period's
       start and held), NTA entries, bounds exits and goal passes are detected anywhere
       in a period with a certified bound (they were checked at 2 substeps), the reward is

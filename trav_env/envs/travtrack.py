@@ -180,6 +180,7 @@ class TravTrackEnv(TravNavEnv):
     ``TravNav-v1`` and of :data:`TRAVTRACK_SCHEMA` (``print(TRAVTRACK_SCHEMA.describe())``).
 
     ## Version History
+    * v1, added later without a change of behaviour: TravNav-v1's ``terrain_bank`` key.
     * v1: TravNav-v1's physics and events; the reference comes from the planner the env is
       handed, within a time budget; the reward's terms are named, ending early never pays
       (``early_end_penalty``; v0 paid an exit over falling behind), the tracking error is
