@@ -106,6 +106,11 @@ def test_unknown_key_lists_valid_keys():
         ({"terrain_seeds": (5, 3)}, "terrain_seeds"),
         ({"terrain_seeds": (1, 2, 3)}, "terrain_seeds"),
         ({"terrain_seeds": "abc"}, "terrain_seeds"),
+        ({"terrain_seeds": "train:0"}, r"'train:n' needs n a whole number in \[1, 2147483648\]"),
+        ({"terrain_seeds": "val:-3"}, "'val:n' needs n"),
+        ({"terrain_seeds": "test:2e3"}, "'test:n' needs n"),
+        ({"terrain_seeds": "test:16777217"}, "'test:n' needs n"),
+        ({"terrain_seeds": "nope:5"}, "unknown seed split 'nope'"),
         ({"control_cost": -1.0}, "control_cost"),
         ({"success_reward": 1e308}, "success_reward"),
     ],
@@ -120,6 +125,8 @@ def test_invalid_values_name_key(user, key):
 
 def test_terrain_seed_forms():
     assert make_config({"terrain_seeds": (3, 7)})["terrain_seeds"] == range(3, 7)
+    assert make_config({"terrain_seeds": "train:1000"})["terrain_seeds"] == range(1000)
+    assert make_config({"terrain_seeds": "val:5"})["terrain_seeds"] == range(2**31, 2**31 + 5)
     assert make_config({"terrain_seeds": range(2, 4)})["terrain_seeds"] == range(2, 4)
     assert make_config({"terrain_seeds": [5, np.int64(9)]})["terrain_seeds"] == [5, 9]
     for user in ({"terrain_seeds": [3, 9]}, {"terrain_seeds": (3, 9)}, {"h": 0.3, "tau0": 0.1}):

@@ -151,12 +151,21 @@ def _seed(value: Any) -> int:
 
 
 def terrain_seeds_check(value: Any) -> range | list[int]:
-    """A split name (``"train"``, ``"val"``, ``"test"``), a ``range``, a ``(low, high)``
+    """A split name (``"train"``, ``"val"``, ``"test"``) or its first ``n`` seeds
+    (``"train:1000"``, the form a YAML config can write), a ``range``, a ``(low, high)``
     tuple (= ``range(low, high)``) or a list of seeds; None is the ``train`` split."""
     if value is None:
         return SPLITS["train"]
     if isinstance(value, str):
-        return split_seeds(value)
+        name, colon, count = value.partition(":")
+        seeds = split_seeds(name)
+        if not colon:
+            return seeds
+        if not (count.isdecimal() and 1 <= int(count) <= len(seeds)):
+            raise ValueError(
+                f"'{name}:n' needs n a whole number in [1, {len(seeds)}] (the split's size)"
+            )
+        return seeds[: int(count)]
     if isinstance(value, range):
         if len(value) == 0 or value.start < 0 or value.stop > SEED_LIMIT:
             raise ValueError("a range must be non-empty and within [0, 2^63)")
@@ -409,8 +418,8 @@ TRAVNAV_SCHEMA = ConfigSchema(
         ),
         "terrain_seeds": Option(
             None,
-            "terrain seeds: a split ('train', 'val', 'test'), a list, (low, high) or a range; "
-            "None: 'train'",
+            "terrain seeds: a split ('train', 'val', 'test'), its first n ('train:1000'), a "
+            "list, (low, high) or a range; None: 'train'",
             terrain_seeds_check,
         ),
         "min_distance": Option(

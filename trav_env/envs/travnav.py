@@ -197,8 +197,8 @@ class TravNavEnv(gym.Env):
     ``terrain_seeds`` (default the ``train`` split, :mod:`trav_env.suites`).
     ``terrain_bank=n`` keeps the last ``n`` terrains made in memory (shared by the envs of
     a process), so a terrain drawn again is not made anew: with ``terrain_seeds`` a set of
-    ``n`` seeds, e.g. ``(0, 1000)``, a training bank whose resets only draw a new start
-    and goal (the episodes are bitwise those made without the bank).
+    ``n`` seeds, e.g. ``"train:1000"`` (the split's first 1,000), a training bank whose
+    resets only draw a new start and goal (the episodes are bitwise those made without it).
     ``scenario="paper"``: the paper's map, start and goal. ``reset(options={"map": m,
     "start": s, "goal": g})`` uses your own map: ``m`` a :class:`TraversabilityMap` (its
     bilinear interpolation is the terrain), a :class:`~trav_env.maps.PerlinTerrain` or
