@@ -131,8 +131,7 @@ def random_scenario(
             raise ValueError(f"{name} must be a non-negative number, got {value!r}")
     if isinstance(max_tries, bool) or not isinstance(max_tries, (int, np.integer)) or max_tries < 1:
         raise ValueError(f"max_tries must be a positive integer, got {max_tries!r}")
-    if not isinstance(bounds, tuple):
-        bounds = check_bounds(bounds)  # hashable: a bank's key
+    bounds = check_bounds(bounds)  # a tuple: hashable, a bank's key
     make_map = (
         TraversabilityMap.perlin_bank(terrain_bank) if terrain_bank else TraversabilityMap.perlin
     )

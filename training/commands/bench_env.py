@@ -11,7 +11,7 @@ new random terrain is reported apart, over ``--resets`` resets: median (target <
 and max (``target_reset_ms``, 25 ms, is the earlier reset target, kept).
 
 Terrain bank (``--terrain-bank N``, default 1000; 0 skips it): a third env in the same
-rounds, ``TravNav-v1`` with ``terrain_seeds=(0, N), terrain_bank=N``, so each reset draws a
+rounds, ``TravNav-v1`` with ``terrain_seeds="train:N", terrain_bank=N``, so each reset draws a
 new scenario (start and goal) on one of N terrains kept in memory once made (warmed up by
 ``4 N`` untimed resets): ``ratio_with_resets_bank`` against the same Pendulum rounds, and
 its reset median.
@@ -255,7 +255,7 @@ def measure(
         _check_track(track_resets, plan_store, episode_pool)  # before any long work
     envs = {"travnav": gym.make(ENV_ID), "pendulum": gym.make(REFERENCE_ID)}
     if terrain_bank:
-        banked = gym.make(ENV_ID, terrain_seeds=(0, terrain_bank), terrain_bank=terrain_bank)
+        banked = gym.make(ENV_ID, terrain_seeds=f"train:{terrain_bank}", terrain_bank=terrain_bank)
         banked.reset(seed=seed)
         for _ in range(4 * terrain_bank):  # untimed: make the bank's terrains
             banked.reset()

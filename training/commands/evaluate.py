@@ -86,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         if args.out.exists() and not args.out.is_dir():
             raise ValueError(f"--out {str(args.out)!r} is a file; give a folder")
         check_writable_file(args.out / "summary.md", "--out")
+    env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
     specs = []
     for text in args.agents:
         specs += seed_runs(parse_agent(text), args.seeds)
@@ -94,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         args.env,
         args.suite,
         args.episodes,
-        env_kwargs=parse_key_values(args.env_kwargs, "--env-kwargs"),
+        env_kwargs=env_kwargs,
         backend=args.backend,
         workers=args.workers,
         address=args.address,
@@ -110,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         "episodes": args.episodes,
         "seeds": args.seeds,
         "agents": args.agents,
-        "env_kwargs": parse_key_values(args.env_kwargs, "--env-kwargs"),
+        "env_kwargs": env_kwargs,
         "trav_env_version": version("trav-env"),
     }
     if args.out is not None:
