@@ -109,12 +109,29 @@ def test_perlin_map_matches_terrain():
         ({"bounds": (0.0, 1.0, 1.0, 0.0)}, "y_min < y_max"),
         ({"bounds": (0.0, 1.0, 0.0, np.inf)}, "4 finite"),
         ({"scale": 10**400}, "invalid scale"),  # beyond float: a ValueError, not Overflow
+        # plain floats and ints just outside the ranges (the checks' fast path)
+        ({"octaves": True}, "octaves"),
+        ({"seed": 2**63}, "seed"),
+        ({"scale": float("nan")}, "invalid scale"),
+        ({"scale": float("inf")}, "invalid scale"),
+        ({"persistence": 0.0}, "persistence"),
+        ({"lacunarity": 16.5}, "lacunarity"),
+        ({"h": float("inf")}, "invalid h"),
+        ({"h": "0.25"}, "not a number"),
     ],
 )
 def test_perlin_bad_arguments(kwargs, match):
     args = {"bounds": SMALL, **kwargs}
     with pytest.raises(ValueError, match=match):
         PerlinTerrain(**args)
+
+
+def test_perlin_numbers_of_any_real_type_make_the_same_terrain():
+    plain = PerlinTerrain(bounds=SMALL, octaves=3, seed=7, scale=2.0, h=0.25)
+    other = PerlinTerrain(
+        bounds=SMALL, octaves=np.int64(3), seed=np.uint32(7), scale=2, h=np.float32(0.25)
+    )
+    assert plain.grid_values.tobytes() == other.grid_values.tobytes()
 
 
 def test_grid_axes():

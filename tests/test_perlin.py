@@ -476,13 +476,18 @@ def test_smooth_grid_is_the_pointwise_function_bitwise():
     xs = np.sort(rng.uniform(-3.0, 4.0, 37))
     ys = np.sort(rng.uniform(-2.0, 3.0, 29))
     out = np.empty((37, 29))
-    for octaves, base in ((1, 0), (4, 10), (7, 255)):
-        P.pnoise2_smooth_grid(xs, ys, octaves, 0.5, 2.0, 1024.0, base, out)
-        for i in range(0, 37, 5):
-            for j in range(0, 29, 4):
-                assert (
-                    out[i, j] == P.pnoise2_smooth(xs[i], ys[j], octaves, 0.5, 2.0, 1024.0, base)[0]
-                )
+    for octaves, persistence, lacunarity, base in (
+        (1, 0.5, 2.0, 0),
+        (4, 0.5, 2.0, 10),
+        (7, 0.5, 2.0, 255),
+        (5, 0.8, 3.7, 42),
+    ):
+        P.pnoise2_smooth_grid(xs, ys, octaves, persistence, lacunarity, 1024.0, base, out)
+        pointwise = [
+            [P.pnoise2_smooth(x, y, octaves, persistence, lacunarity, 1024.0, base)[0] for y in ys]
+            for x in xs
+        ]
+        np.testing.assert_array_equal(out, pointwise)  # every node, to the last bit
     unsorted = xs[::-1].copy()  # the node-by-node path
     P.pnoise2_smooth_grid(unsorted, ys, 4, 0.5, 2.0, 1024.0, 3, out)
     assert out[0, 0] == P.pnoise2_smooth(unsorted[0], ys[0], 4, 0.5, 2.0, 1024.0, 3)[0]

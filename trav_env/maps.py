@@ -326,6 +326,26 @@ def check_perlin_range(bounds: Bounds, octaves: int, scale: float, lacunarity: f
         )
 
 
+def _check_perlin_numbers(
+    octaves: Any, seed: Any, scale: Any, persistence: Any, lacunarity: Any, h: Any
+) -> None:
+    """ValueError naming the first of :class:`PerlinTerrain`'s numbers that is invalid."""
+    if isinstance(octaves, bool) or not isinstance(octaves, (int, np.integer)) or octaves < 1:
+        raise ValueError(f"octaves must be an integer >= 1, got {octaves!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
+        raise ValueError(f"seed must be an integer in [0, 2^63), got {seed!r}")
+    for name, value, ok in (
+        ("scale", scale, lambda v: v > 0),
+        ("persistence", persistence, lambda v: 0 < v <= 1),
+        ("lacunarity", lacunarity, lambda v: 1 <= v <= 16),
+        ("h", h, lambda v: v > 0),
+    ):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+            raise ValueError(f"invalid {name}={value!r}: not a number")
+        if not (_finite(value) and ok(float(value))):
+            raise ValueError(f"invalid {name}={value!r}")
+
+
 class PerlinTerrain:
     """Perlin-noise traversability (paper, section III): the ``noise`` package's ``pnoise2``.
 
@@ -368,24 +388,18 @@ class PerlinTerrain:
         lacunarity: float = 2.0,
         h: float = PAPER.h,
     ) -> None:
-        if isinstance(octaves, bool) or not isinstance(octaves, (int, np.integer)) or octaves < 1:
-            raise ValueError(f"octaves must be an integer >= 1, got {octaves!r}")
-        if (
-            isinstance(seed, bool)
-            or not isinstance(seed, (int, np.integer))
-            or not 0 <= seed < 2**63
+        if not (  # every reset makes a terrain: plain valid numbers skip the general checks
+            type(octaves) is int
+            and type(seed) is int
+            and all(type(v) is float for v in (scale, persistence, lacunarity, h))
+            and octaves >= 1
+            and 0 <= seed < 2**63
+            and 0.0 < scale < math.inf
+            and 0.0 < persistence <= 1.0
+            and 1.0 <= lacunarity <= 16.0
+            and 0.0 < h < math.inf
         ):
-            raise ValueError(f"seed must be an integer in [0, 2^63), got {seed!r}")
-        for name, value, ok in (
-            ("scale", scale, lambda v: v > 0),
-            ("persistence", persistence, lambda v: 0 < v <= 1),
-            ("lacunarity", lacunarity, lambda v: 1 <= v <= 16),
-            ("h", h, lambda v: v > 0),
-        ):
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
-                raise ValueError(f"invalid {name}={value!r}: not a number")
-            if not (_finite(value) and ok(float(value))):
-                raise ValueError(f"invalid {name}={value!r}")
+            _check_perlin_numbers(octaves, seed, scale, persistence, lacunarity, h)
         self.bounds: Bounds = check_bounds(bounds)
         self.octaves = int(octaves)
         self.seed = int(seed)

@@ -539,32 +539,42 @@ def pnoise2_smooth_grid(
     norm = np.float32(0.0)
     cx, ux, sx, rx = np.empty(nx, np.int64), np.empty(nx), np.empty(nx), np.empty(nx + 1, np.int64)
     cy, vy, ty, ry = np.empty(ny, np.int64), np.empty(ny), np.empty(ny), np.empty(ny + 1, np.int64)
+    vm = np.empty(ny)
+    # the corner gradients (x and y of corners 00, 10, 01, 11) at each y node, for one x run
+    g = np.empty((8, ny))
+    gx00, gy00, gx10, gy10, gx01, gy01, gx11, gy11 = g[0], g[1], g[2], g[3], g[4], g[5], g[6], g[7]
     for _ in range(octaves):
         f = np.float64(freq)
         a = np.float64(amp)
         nrx = _axis_cells(xs, f, base, cx, ux, sx, rx)
         nry = _axis_cells(ys, f, base, cy, vy, ty, ry)
+        for j in range(ny):
+            vm[j] = vy[j] - 1.0
         for r in range(nrx):
             k = cx[rx[r]]
             i0, i1 = (k & 255) + base, ((k + 1) & 255) + base
             for q in range(nry):
                 m = cy[ry[q]]
                 h00, h10, h01, h11 = _hashes(i0, i1, (m & 255) + base, ((m + 1) & 255) + base)
-                gx00, gy00 = np.float64(_GX[h00]), np.float64(_GY[h00])
-                gx10, gy10 = np.float64(_GX[h10]), np.float64(_GY[h10])
-                gx01, gy01 = np.float64(_GX[h01]), np.float64(_GY[h01])
-                gx11, gy11 = np.float64(_GX[h11]), np.float64(_GY[h11])
-                for i in range(rx[r], rx[r + 1]):
-                    u, s = ux[i], sx[i]
-                    for j in range(ry[q], ry[q + 1]):
-                        v, t = vy[j], ty[j]
-                        d00 = gx00 * u + gy00 * v
-                        d10 = gx10 * (u - 1.0) + gy10 * v
-                        d01 = gx01 * u + gy01 * (v - 1.0)
-                        d11 = gx11 * (u - 1.0) + gy11 * (v - 1.0)
-                        lo = d00 + s * (d10 - d00)
-                        hi = d01 + s * (d11 - d01)
-                        out[i, j] += a * (lo + t * (hi - lo))
+                for j in range(ry[q], ry[q + 1]):
+                    gx00[j], gy00[j] = _GX[h00], _GY[h00]
+                    gx10[j], gy10[j] = _GX[h10], _GY[h10]
+                    gx01[j], gy01[j] = _GX[h01], _GY[h01]
+                    gx11[j], gy11[j] = _GX[h11], _GY[h11]
+            # a long branch-free loop over y for each x node of the run (vectorised)
+            for i in range(rx[r], rx[r + 1]):
+                u, s = ux[i], sx[i]
+                um = u - 1.0
+                row = out[i]
+                for j in range(ny):
+                    v, w, t = vy[j], vm[j], ty[j]
+                    d00 = gx00[j] * u + gy00[j] * v
+                    d10 = gx10[j] * um + gy10[j] * v
+                    d01 = gx01[j] * u + gy01[j] * w
+                    d11 = gx11[j] * um + gy11[j] * w
+                    lo = d00 + s * (d10 - d00)
+                    hi = d01 + s * (d11 - d01)
+                    row[j] += a * (lo + t * (hi - lo))
         norm += amp
         freq *= l32
         amp *= p32

@@ -127,7 +127,11 @@ def random_scenario(
         ("min_distance", min_distance),
         ("border_margin", border_margin),
     ):
-        if not (np.isfinite(value) and value >= 0):
+        try:
+            valid = math.isfinite(value) and value >= 0
+        except TypeError:
+            valid = False
+        if not valid:
             raise ValueError(f"{name} must be a non-negative number, got {value!r}")
     if isinstance(max_tries, bool) or not isinstance(max_tries, (int, np.integer)) or max_tries < 1:
         raise ValueError(f"max_tries must be a positive integer, got {max_tries!r}")
