@@ -716,3 +716,18 @@ def test_privileged_api():
     assert u.state[0] != state[0]
     np.testing.assert_array_equal(u.state, u.scenario.start)
     assert u.spline.x.size == u.scenario.map.x.size
+
+
+def test_a_reset_rewrites_the_episode_array_as_a_new_env_packs_it():
+    # a reset packs into the last episode's array when the sizes match (a new one when they
+    # do not): every episode must be what a fresh env packs, whatever came before
+    reused = make()
+    custom = {"map": band_map(2.0, half=4.0), "start": (0.0, 0.0, 0.0), "goal": (-3, -3, 0)}
+    for seed, options in ((0, None), (1, None), (2, custom), (3, None), (4, None)):
+        reused.reset(seed=seed, options=options)
+        fresh = make()
+        fresh.reset(seed=seed, options=options)
+        assert reused.unwrapped._episode.tobytes() == fresh.unwrapped._episode.tobytes()
+        for action in ((1.0, 0.3), (0.2, -1.0)):
+            a, b = reused.step(np.array(action)), fresh.step(np.array(action))
+            assert a[0].tobytes() == b[0].tobytes() and a[1] == b[1] and a[4] == b[4]

@@ -589,8 +589,10 @@ def pack_episode(
     reference: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None,
     preview_times: NDArray[np.float64],
     geodesic_observed: bool = False,
+    reuse: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
-    """The episode array of :func:`step`: the :data:`EPISODE` header and its arrays.
+    """The episode array of :func:`step`: the :data:`EPISODE` header and its arrays; written
+    into ``reuse`` (and returned) if that is a float64 array of the episode's size, else new.
 
     Shapes: ``physics (PHYSICS.size,)``, ``terrain_params (TERRAIN_PARAMETERS,)`` and a
     raster terrain's axes ``terrain_x (nx,)``, ``terrain_y (ny,)`` (Perlin: ``(1,)`` each),
@@ -659,4 +661,11 @@ def pack_episode(
         preview_count=len(preview_times),
         **offsets,
     )
-    return np.concatenate([header, *(array for _, array in arrays)])
+    if reuse is not None and reuse.shape == (at,) and reuse.dtype == np.float64:
+        episode = reuse
+    else:
+        episode = np.empty(at)
+    episode[: EPISODE.size] = header
+    for name, array in arrays:
+        episode[offsets[name] : offsets[name] + array.size] = array
+    return episode

@@ -424,6 +424,15 @@ class TravNavEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
+        self._start_episode(seed, options)
+        info = self._info_dict(self._info.tolist())
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), info
+
+    def _start_episode(self, seed: int | None, options: Mapping[str, Any] | None) -> None:
+        """:meth:`reset` but its return values: the new episode's scenario, arrays, state,
+        info array and observation array (what a vector env's autoreset needs)."""
         super().reset(seed=seed)
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"reset options must be a mapping, got {type(options).__name__}")
@@ -454,10 +463,6 @@ class TravNavEnv(gym.Env):
         self._info[_I.period + _P.speed_limit] = state[_S.speed_limit]
         self._info[_I.period + _P.max_traversability] = t
         self._info[_I.tracking_error], self._info[_I.heading_error] = tracking_error, heading_error
-        info = self._info_dict(self._info.tolist())
-        if self.render_mode == "human":
-            self.render()
-        return self._observation(), info
 
     def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self.scenario is None:
@@ -637,6 +642,7 @@ class TravNavEnv(gym.Env):
             reference=reference,
             preview_times=preview,
             geodesic_observed=self.config["geodesic_observation"],
+            reuse=self._episode,  # the last episode's array (a vector env's row), rewritten
         )
 
     def _observation(self) -> Any:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -266,11 +267,9 @@ class TravTrackEnv(TravNavEnv):
             raise RuntimeError("call reset() before reference_at()")
         return self.reference.at(time)
 
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[Any, dict[str, Any]]:
+    def _start_episode(self, seed: int | None, options: Mapping[str, Any] | None) -> None:
         self.reference = None
-        return super().reset(seed=seed, options=options)
+        super()._start_episode(seed, options)
 
     # ------------------------------------------------------------------ internals
 

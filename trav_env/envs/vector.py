@@ -4,7 +4,8 @@ compiled call.
 ``gym.make_vec("trav_env:TravNav-v1", num_envs=M, vectorization_mode="vector_entry_point")``
 makes a :class:`TravNavVectorEnv`. Each sub-env keeps its own terrain, episode and
 generator: a sub-env *is* a :class:`~trav_env.envs.travnav.TravNavEnv` (it draws and packs
-its scenarios), whose state, info and observation arrays are rows of the batch's arrays;
+its scenarios), whose state, info, observation and episode arrays are rows of the batch's
+arrays (a reset packs the new episode into its row);
 a step of all of them is :func:`trav_env.envs.kernel.step_batch`, which runs the very
 :func:`~trav_env.envs.kernel.step` the single env runs (one copy of the physics), in
 parallel over numba's threads. Sub-env ``i`` reset with seed ``s + i`` steps bitwise like a
@@ -141,11 +142,11 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         size = first._obs.size
         self._obs = np.zeros((self.num_envs, size), dtype=np.float32)
         self._work = np.zeros((self.num_envs, STATE.size + INFO.size))
+        self._episodes: NDArray[np.float64] | None = None  # (num_envs, size), at the first reset
+        self._terrains: NDArray[np.float64] | None = None
         self._link_rows()
         for env in self.envs:
             env._state[_S.done] = 1.0
-        self._episodes: NDArray[np.float64] | None = None
-        self._terrains: NDArray[np.float64] | None = None
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
         self._info_keys = dict(VECTOR_INFO_KEYS)
         if isinstance(first, TravTrackEnv):
@@ -155,12 +156,15 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         return self.env_class(**config)
 
     def _link_rows(self) -> None:
-        """Make each sub-env write its state, info and observation into the batch's rows."""
+        """Make each sub-env write its state, info, observation (and, once there are rows,
+        its episodes) into the batch's rows."""
         for i, env in enumerate(self.envs):
             env._work = self._work[i]
             env._state = self._work[i, : STATE.size]
             env._info = self._work[i, STATE.size :]
             env._obs = self._obs[i]
+            if self._episodes is not None:
+                env._episode = self._episodes[i]
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         # a pickle copies the sub-envs' rows apart from the batch's arrays: link them again
@@ -268,7 +272,7 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
 
     def _reset_env(self, i: int, seed: int | None) -> None:
         env = self.envs[i]
-        env.reset(seed=seed)
+        env._start_episode(seed, None)
         self._desired[i] = env._desired_goal
         episode = env._episode
         terrain = env._terrain.values
@@ -279,7 +283,10 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
             self._terrains = np.zeros((self.num_envs, *terrain.shape))
         if self._terrains.shape[1:] != terrain.shape:
             raise RuntimeError("sub-envs drive on terrains of different shapes")
-        self._episodes[i] = episode
+        row = self._episodes[i]
+        if not np.may_share_memory(episode, row):  # the sub-env's first episode
+            row[:] = episode
+            env._episode = row  # the sub-env packs its next episodes into its row
         self._terrains[i] = terrain
 
     def _infos(self, mask: NDArray[np.bool_]) -> dict[str, Any]:
