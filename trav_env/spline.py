@@ -187,16 +187,20 @@ def _interpolation_coefficients(values: NDArray[np.float64]) -> NDArray[np.float
     return np.ascontiguousarray(solve_banded((4, 4), _not_a_knot_system(ny), rhs).T)
 
 
+@numba.njit(cache=True)
 def _paper_coefficients(values: NDArray[np.float64]) -> NDArray[np.float64]:
     """Control points equal to the map values, padded by linear extrapolation
-    (``c[-1] = 2 c[0] - c[1]`` on each side; numpy's odd reflection)."""
+    (``c[-1] = 2 c[0] - c[1]`` on each side, rows then columns; numpy's odd reflection).
+    Every reset of an env fits one: compiled, one pass."""
     nx, ny = values.shape
     coef = np.empty((nx + 2, ny + 2))
     coef[1:-1, 1:-1] = values
-    coef[0, 1:-1] = 2.0 * values[0] - values[1]
-    coef[-1, 1:-1] = 2.0 * values[-1] - values[-2]
-    coef[:, 0] = 2.0 * coef[:, 1] - coef[:, 2]
-    coef[:, -1] = 2.0 * coef[:, -2] - coef[:, -3]
+    for j in range(ny):
+        coef[0, j + 1] = 2.0 * values[0, j] - values[1, j]
+        coef[nx + 1, j + 1] = 2.0 * values[nx - 1, j] - values[nx - 2, j]
+    for i in range(nx + 2):
+        coef[i, 0] = 2.0 * coef[i, 1] - coef[i, 2]
+        coef[i, ny + 1] = 2.0 * coef[i, ny] - coef[i, ny - 1]
     return coef
 
 
