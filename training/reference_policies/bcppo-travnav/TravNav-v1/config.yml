@@ -1,4 +1,4 @@
-n_timesteps: 3000000.0
+n_timesteps: 1000000.0
 policy: MlpPolicy
 n_envs: 16
 normalize: '{''norm_obs'': True, ''norm_reward'': True}'
