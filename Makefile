@@ -33,4 +33,7 @@ test: lint
 bench: $(STAMP)
 	$(BIN)/trav-env bench spline
 	$(BIN)/trav-env bench env
+	$(BIN)/trav-env bench vec
+	$(BIN)/trav-env bench train
 	$(BIN)/trav-env bench planner
+	$(BIN)/trav-env bench scale

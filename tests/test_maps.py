@@ -118,6 +118,13 @@ def test_perlin_map_matches_terrain():
         ({"lacunarity": 16.5}, "lacunarity"),
         ({"h": float("inf")}, "invalid h"),
         ({"h": "0.25"}, "not a number"),
+        # at lacunarity 1 the range check cannot bound the octaves: the cap does
+        ({"octaves": 65, "lacunarity": 1.0}, "octaves=65"),
+        (
+            {"octaves": np.int64(2**63 - 1), "lacunarity": 1.0},
+            r"octaves=np.int64\(9223372036854775807\)",
+        ),
+        ({"octaves": 2**64, "lacunarity": 1.0}, "octaves=18446744073709551616"),
     ],
 )
 def test_perlin_bad_arguments(kwargs, match):

@@ -152,6 +152,7 @@ def test_a_terrain_bank_serves_a_terrain_drawn_again_as_the_same_map():
         ({"tau1": 1.5}, "tau0 < tau1"),
         ({"epsilon": -0.1}, "epsilon"),
         ({"min_distance": np.nan}, "min_distance"),
+        ({"min_distance": 10**400}, "min_distance"),  # beyond float: not an OverflowError
         ({"border_margin": -1.0}, "border_margin"),
         ({"max_tries": 0}, "max_tries"),
         ({"h": 0.0}, "h"),

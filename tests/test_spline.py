@@ -7,7 +7,7 @@ import pytest
 from scipy.interpolate import NdBSpline, make_interp_spline
 
 from trav_env.maps import TraversabilityMap
-from trav_env.spline import BASIS_MATRIX, BSplineSurface
+from trav_env.spline import BASIS_MATRIX, BSplineSurface, _paper_coefficients
 
 FITS = ("paper", "interpolate")
 
@@ -159,6 +159,12 @@ def test_minimum_grid_sizes():
     two = np.arange(2.0)
     small = BSplineSurface([[0.0, 1.0], [2.0, 3.0]], two, two, fit="paper")
     assert small.value(0.5, 0.5) == pytest.approx(1.5)
+    # below 2 nodes: a clear error, from the surface and from its compiled fit alike
+    with pytest.raises(ValueError, match="at least 2 nodes"):
+        BSplineSurface(np.zeros((1, 4)), np.arange(1.0), x, fit="paper")
+    for shape in ((1, 4), (4, 1)):
+        with pytest.raises(ValueError, match="at least 2 nodes"):
+            _paper_coefficients(np.zeros(shape))
 
 
 # ---------------------------------------------------------------- derivatives

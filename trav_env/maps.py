@@ -326,12 +326,32 @@ def check_perlin_range(bounds: Bounds, octaves: int, scale: float, lacunarity: f
         )
 
 
+#: Most octaves of a :class:`PerlinTerrain` (at lacunarity 1 no range check bounds them).
+MAX_OCTAVES = 64
+
+
 def _check_perlin_numbers(
     octaves: Any, seed: Any, scale: Any, persistence: Any, lacunarity: Any, h: Any
 ) -> None:
     """ValueError naming the first of :class:`PerlinTerrain`'s numbers that is invalid."""
-    if isinstance(octaves, bool) or not isinstance(octaves, (int, np.integer)) or octaves < 1:
-        raise ValueError(f"octaves must be an integer >= 1, got {octaves!r}")
+    if (  # every reset makes a terrain: plain valid numbers pass without the general checks
+        type(octaves) is int
+        and type(seed) is int
+        and all(type(v) is float for v in (scale, persistence, lacunarity, h))
+        and 1 <= octaves <= MAX_OCTAVES
+        and 0 <= seed < 2**63
+        and 0.0 < scale < math.inf
+        and 0.0 < persistence <= 1.0
+        and 1.0 <= lacunarity <= 16.0
+        and 0.0 < h < math.inf
+    ):
+        return
+    if (
+        isinstance(octaves, bool)
+        or not isinstance(octaves, (int, np.integer))
+        or not 1 <= octaves <= MAX_OCTAVES
+    ):
+        raise ValueError(f"invalid octaves={octaves!r}: an integer in [1, {MAX_OCTAVES}]")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
         raise ValueError(f"seed must be an integer in [0, 2^63), got {seed!r}")
     for name, value, ok in (
@@ -388,18 +408,7 @@ class PerlinTerrain:
         lacunarity: float = 2.0,
         h: float = PAPER.h,
     ) -> None:
-        if not (  # every reset makes a terrain: plain valid numbers skip the general checks
-            type(octaves) is int
-            and type(seed) is int
-            and all(type(v) is float for v in (scale, persistence, lacunarity, h))
-            and octaves >= 1
-            and 0 <= seed < 2**63
-            and 0.0 < scale < math.inf
-            and 0.0 < persistence <= 1.0
-            and 1.0 <= lacunarity <= 16.0
-            and 0.0 < h < math.inf
-        ):
-            _check_perlin_numbers(octaves, seed, scale, persistence, lacunarity, h)
+        _check_perlin_numbers(octaves, seed, scale, persistence, lacunarity, h)
         self.bounds: Bounds = check_bounds(bounds)
         self.octaves = int(octaves)
         self.seed = int(seed)

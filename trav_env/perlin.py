@@ -474,7 +474,6 @@ def pnoise2_smooth(
 def _axis_cells(
     coords: NDArray[np.float64],
     f: float,
-    base: int,
     cell: NDArray[np.int64],
     frac: NDArray[np.float64],
     fade: NDArray[np.float64],
@@ -546,8 +545,8 @@ def pnoise2_smooth_grid(
     for _ in range(octaves):
         f = np.float64(freq)
         a = np.float64(amp)
-        nrx = _axis_cells(xs, f, base, cx, ux, sx, rx)
-        nry = _axis_cells(ys, f, base, cy, vy, ty, ry)
+        nrx = _axis_cells(xs, f, cx, ux, sx, rx)
+        nry = _axis_cells(ys, f, cy, vy, ty, ry)
         for j in range(ny):
             vm[j] = vy[j] - 1.0
         for r in range(nrx):

@@ -129,7 +129,7 @@ def random_scenario(
     ):
         try:
             valid = math.isfinite(value) and value >= 0
-        except TypeError:
+        except (TypeError, OverflowError):  # not a number; an integer beyond float's range
             valid = False
         if not valid:
             raise ValueError(f"{name} must be a non-negative number, got {value!r}")

@@ -193,6 +193,8 @@ def _paper_coefficients(values: NDArray[np.float64]) -> NDArray[np.float64]:
     (``c[-1] = 2 c[0] - c[1]`` on each side, rows then columns; numpy's odd reflection).
     Every reset of an env fits one: compiled, one pass."""
     nx, ny = values.shape
+    if nx < 2 or ny < 2:
+        raise ValueError("the paper's fit needs at least 2 nodes on each axis")
     coef = np.empty((nx + 2, ny + 2))
     coef[1:-1, 1:-1] = values
     for j in range(ny):

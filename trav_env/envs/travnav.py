@@ -290,7 +290,7 @@ class TravNavEnv(gym.Env):
         self._state[_S.done] = 1.0
         self._paper: Scenario | None = None
         self._map_cache: tuple[TraversabilityMap, BSplineSurface, NDArray | None] | None = None
-        self._episode = np.zeros(0)
+        self._episode = np.zeros(0)  # the kernel's episode array: each reset rewrites it in place
         self._renderer = None
         self._window = None
         self.scenario: Scenario | None = None
@@ -431,8 +431,9 @@ class TravNavEnv(gym.Env):
         return self._observation(), info
 
     def _start_episode(self, seed: int | None, options: Mapping[str, Any] | None) -> None:
-        """:meth:`reset` but its return values: the new episode's scenario, arrays, state,
-        info array and observation array (what a vector env's autoreset needs)."""
+        """:meth:`reset` without building its observation and info dict, or rendering: the
+        new episode's scenario, arrays, state, info array and observation array (what a
+        vector env's autoreset needs)."""
         super().reset(seed=seed)
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"reset options must be a mapping, got {type(options).__name__}")

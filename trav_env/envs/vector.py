@@ -95,7 +95,6 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012
-    env_class: type[TravNavEnv] = TravNavEnv
 
     def __init__(
         self,
@@ -153,7 +152,7 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
             self._info_keys.update(_TRACKING_KEYS)
 
     def _make_env(self, config: Mapping[str, Any]) -> TravNavEnv:
-        return self.env_class(**config)
+        return TravNavEnv(**config)
 
     def _link_rows(self) -> None:
         """Make each sub-env write its state, info, observation (and, once there are rows,
@@ -322,8 +321,6 @@ class TravTrackVectorEnv(TravNavVectorEnv):
     ## Version History
     * v1: initial version (with TravTrack-v1).
     """
-
-    env_class = TravTrackEnv
 
     def __init__(
         self,
