@@ -155,15 +155,13 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         return TravNavEnv(**config)
 
     def _link_rows(self) -> None:
-        """Make each sub-env write its state, info, observation (and, once there are rows,
-        its episodes) into the batch's rows."""
+        """Make each sub-env write its state, info and observation into the batch's rows
+        (its episode array is linked by :meth:`_reset_env`)."""
         for i, env in enumerate(self.envs):
             env._work = self._work[i]
             env._state = self._work[i, : STATE.size]
             env._info = self._work[i, STATE.size :]
             env._obs = self._obs[i]
-            if self._episodes is not None:
-                env._episode = self._episodes[i]
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         # a pickle copies the sub-envs' rows apart from the batch's arrays: link them again
@@ -283,7 +281,7 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         if self._terrains.shape[1:] != terrain.shape:
             raise RuntimeError("sub-envs drive on terrains of different shapes")
         row = self._episodes[i]
-        if not np.may_share_memory(episode, row):  # the sub-env's first episode
+        if not np.may_share_memory(episode, row):  # its first episode, or the first since a pickle
             row[:] = episode
             env._episode = row  # the sub-env packs its next episodes into its row
         self._terrains[i] = terrain
