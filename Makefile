@@ -4,7 +4,7 @@ PYTHON ?= python3
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint format bench
+.PHONY: install demo test lint format bench check-install
 
 # torch==2.13.0 first: a CPU build, so that stable-baselines3 does not pull a CUDA one.
 $(STAMP): pyproject.toml
@@ -37,3 +37,21 @@ bench: $(STAMP)
 	$(BIN)/trav-env bench train
 	$(BIN)/trav-env bench planner
 	$(BIN)/trav-env bench scale
+
+# The wheel in a fresh venv with no extra, as a new user installs it: the base commands run,
+# an extra's command names its extra, and only trav_env is importable.
+CHECK := $(abspath build/check-install)
+check-install: $(STAMP)
+	rm -rf $(CHECK) && mkdir -p $(CHECK)/run
+	$(BIN)/python -m pip wheel --no-deps --no-build-isolation -q -w $(CHECK) .
+	$(PYTHON) -m venv $(CHECK)/venv
+	$(CHECK)/venv/bin/python -m pip install -q $(CHECK)/trav_env-*.whl
+	cd $(CHECK)/run && ../venv/bin/trav-env --help > /dev/null
+	cd $(CHECK)/run && ../venv/bin/trav-env map --scenario paper
+	cd $(CHECK)/run && ../venv/bin/trav-env plan --scenario paper --tf 8
+	cd $(CHECK)/run && ../venv/bin/trav-env rollout --agent astar-pp
+	cd $(CHECK)/run && ../venv/bin/trav-env evaluate --agents scvx astar-pp --episodes 5
+	cd $(CHECK)/run && ! ../venv/bin/trav-env train --help 2> err.txt; grep -q 'trav-env\[train\]' err.txt
+	cd $(CHECK)/run && ! ../venv/bin/python -c "import baselines" 2> /dev/null
+	cd $(CHECK)/run && ! ../venv/bin/python -c "import training" 2> /dev/null
+	@echo "check-install: the wheel's base install works"

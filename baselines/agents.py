@@ -5,7 +5,7 @@ An agent has Stable-Baselines3's call::
     action, state = agent.predict(observation, state=None, episode_start=None, deterministic=True)
 
 and a ``reset(env, info)`` called once at the start of each episode, right after
-``env.reset``. One evaluation loop (:func:`training.evaluation.evaluate`) runs them all.
+``env.reset``. One evaluation loop (:func:`trav_env.training.evaluation.evaluate`) runs them all.
 
 Privileged agents (planners and model-based controllers) read the episode from the
 environment's **documented public API** on ``env.unwrapped``, never from private

@@ -1,13 +1,13 @@
 """The SCvx expert: plan once with SCvx, then track the plan in closed loop.
 
 At each reset the expert plans on the episode's spline with
-:class:`baselines.scvx.SCvxPlanner` over the env's own horizon (``tf = final_time``,
+:class:`trav_env.baselines.scvx.SCvxPlanner` over the env's own horizon (``tf = final_time``,
 ``N = num_intervals``, so the plan's nodes are the env's control instants) and then acts
 in one of three modes:
 
 - ``"track"`` (default): a time-varying LQR about the plan. The per-interval matrices
   ``A_k, B_k, C_k`` come from the **same** discretisation SCvx uses
-  (:class:`baselines.scvx.discretization.Discretizer`, same hold and substeps), with
+  (:class:`trav_env.baselines.scvx.discretization.Discretizer`, same hold and substeps), with
   ``x_{k+1} ~ A_k x_k + B_k u_k + C_k u_{k+1}``. The env holds each action constant over a
   period, so the input matrix of a held deviation is ``B_k + C_k``; the feed-forward is
   the interval's mean control ``(U_k + U_{k+1}) / 2`` and the feedback
@@ -24,7 +24,7 @@ in one of three modes:
 
 If the reset plan is not dynamically feasible (its largest defect exceeds
 ``defect_tolerance``, as when SCvx stops at its iteration limit with virtual control
-left), :class:`~baselines.references.FallbackPlanner` re-plans: from the straight-line
+left), :class:`~trav_env.baselines.references.FallbackPlanner` re-plans: from the straight-line
 initial guess, then to the goal position with a relaxed goal heading, then after a turn
 on the spot. The most feasible plan is kept. Plans are on the episode's clock (``plan.t``
 starts at the period the plan starts: 0 for the reset plan). In ``TravTrack-v1`` it
@@ -32,7 +32,7 @@ tracks the env's own reference (``env.unwrapped.reference``, made by the same pl
 instead of planning.
 
 After the plan's last node (or if the goal is not reached by then) it approaches the
-goal with :class:`baselines.heuristics.StraightToGoalAgent` until the episode ends.
+goal with :class:`trav_env.baselines.heuristics.StraightToGoalAgent` until the episode ends.
 """
 
 from __future__ import annotations
@@ -46,11 +46,11 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.agents import PrivilegedAgent
-from baselines.heuristics import StraightToGoalAgent
-from baselines.references import FallbackPlanner
-from baselines.scvx import SCvxPlanner
-from baselines.scvx.discretization import Discretizer
+from trav_env.baselines.agents import PrivilegedAgent
+from trav_env.baselines.heuristics import StraightToGoalAgent
+from trav_env.baselines.references import FallbackPlanner
+from trav_env.baselines.scvx import SCvxPlanner
+from trav_env.baselines.scvx.discretization import Discretizer
 from trav_env.dynamics import DubinsCar, nearest_turn, wrap_angle
 from trav_env.plan_store import CachedPlanner, PlanStore
 from trav_env.plans import PlanRequest, PlanResult, PlanStatus, ReferencePlanner
@@ -143,10 +143,11 @@ class SCvxExpert(PrivilegedAgent):
         min_replan_intervals: ``"mpc"`` stops re-planning when fewer intervals are left.
         plan_store: a :class:`~trav_env.plan_store.PlanStore` that keeps the reset plans
             (``None``: plan every episode).
-        fallback_inits: initial guesses (:class:`~baselines.scvx.SCvxConfig` ``init``) tried
-            in turn when the reset plan's dynamics defect exceeds ``defect_tolerance``.
+        fallback_inits: initial guesses (:class:`~trav_env.baselines.scvx.SCvxConfig`
+            ``init``) tried in turn when the reset plan's dynamics defect exceeds
+            ``defect_tolerance``.
         defect_tolerance: largest dynamics defect of an acceptable plan, m (or rad).
-        planner_overrides: fields of :class:`~baselines.scvx.SCvxConfig` for the planner.
+        planner_overrides: fields of :class:`~trav_env.baselines.scvx.SCvxConfig` for the planner.
     """
 
     reference_label = "SCvx plan"

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.agents import Agent, PrivilegedAgent
+from trav_env.baselines.agents import Agent, PrivilegedAgent
 from trav_env.dynamics import wrap_angle
 
 __all__ = ["RandomAgent", "StraightToGoalAgent"]

@@ -1,6 +1,6 @@
 """Direct NLP baseline: the OCP of eq. (10) transcribed for IPOPT through CasADi.
 
-The same problem as :mod:`baselines.scvx` (eq. 10 with the safety margins of
+The same problem as :mod:`trav_env.baselines.scvx` (eq. 10 with the safety margins of
 eqs. 13-14), but handed whole, non-convex, to an interior-point NLP solver:
 
     min   sum_{k<N} u1_k^2 + u2_k^2 + S(x_k, y_k)
@@ -37,9 +37,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.scvx.algorithm import MAX_SUBSTEPS
-from baselines.scvx.planner import Init, InitialTrajectories, SCvxConfig, initial_trajectory
-from baselines.scvx.traversability import TraversabilityProblem
+from trav_env.baselines.scvx.algorithm import MAX_SUBSTEPS
+from trav_env.baselines.scvx.planner import (
+    Init,
+    InitialTrajectories,
+    SCvxConfig,
+    initial_trajectory,
+)
+from trav_env.baselines.scvx.traversability import TraversabilityProblem
 from trav_env.maps import TraversabilityMap
 from trav_env.paper import PAPER
 from trav_env.plans import PlanResult, PlanStatus
@@ -75,14 +80,16 @@ def _casadi() -> ModuleType:
     try:
         import casadi
     except ImportError as err:  # pragma: no cover - exercised only without the extra
-        raise ImportError("the IPOPT baseline needs CasADi: pip install trav-env[ipopt]") from err
+        raise ModuleNotFoundError(
+            'the IPOPT baseline needs CasADi: pip install "trav-env[ipopt]"', name="casadi"
+        ) from err
     return casadi
 
 
 @dataclass(frozen=True)
 class IpoptConfig:
     """Settings of :class:`IpoptPlanner`; the problem's defaults are the paper's section V and
-    the shared ones equal :class:`~baselines.scvx.SCvxConfig`'s.
+    the shared ones equal :class:`~trav_env.baselines.scvx.SCvxConfig`'s.
 
     Attributes:
         final_time: default ``tf`` in seconds (paper: 8 to 11). 8.0.
@@ -92,7 +99,7 @@ class IpoptConfig:
         init: initial guess when none is given, ``"astar"`` or ``"straight"`` (SCvx's). "astar".
         astar_length_weight: A*'s cost per metre on top of ``T`` per metre (SCvx's). 1.0.
         substeps: RK4 steps per interval of the first-order-hold integration (SCvx's), at
-            most :data:`~baselines.scvx.algorithm.MAX_SUBSTEPS` (1000). 10.
+            most :data:`~trav_env.baselines.scvx.algorithm.MAX_SUBSTEPS` (1000). 10.
         max_iterations: IPOPT ``max_iter``. 1000.
         tolerance: IPOPT ``tol`` (scaled NLP error). 1e-8.
         constraint_tolerance: IPOPT ``constr_viol_tol`` (absolute). 1e-8.
@@ -309,8 +316,8 @@ class IpoptPlanner:
 
     Validation, initial guesses (``"astar"`` or ``"straight"``), the goal's turn
     (``goal + 2 pi k``), the cost and the inequality margins are those of
-    :class:`~baselines.scvx.SCvxPlanner` and
-    :class:`~baselines.scvx.TraversabilityProblem`, so both planners solve and report
+    :class:`~trav_env.baselines.scvx.SCvxPlanner` and
+    :class:`~trav_env.baselines.scvx.TraversabilityProblem`, so both planners solve and report
     the same problem.
 
     Args:

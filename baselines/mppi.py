@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.agents import PrivilegedAgent
+from trav_env.baselines.agents import PrivilegedAgent
 from trav_env.dynamics import DubinsCar
 
 __all__ = ["MPPIAgent", "MPPIConfig"]

@@ -1,6 +1,6 @@
 """Grid A* followed by pure pursuit: the classic pipeline the paper contrasts itself with.
 
-At reset, :func:`baselines.astar.astar_path` searches the episode's traversability **map**
+At reset, :func:`trav_env.baselines.astar.astar_path` searches the episode's traversability **map**
 (8-connected, cost ``T``, nodes above ``tau1 - epsilon`` forbidden) from start to goal.
 The waypoints are resampled every ``spacing`` metres, and a pure-pursuit controller
 follows them: with the look-ahead point at arc length ``s + lookahead`` past the closest
@@ -26,8 +26,8 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.agents import PrivilegedAgent
-from baselines.astar import astar_path
+from trav_env.baselines.agents import PrivilegedAgent
+from trav_env.baselines.astar import astar_path
 from trav_env.dynamics import wrap_angle
 
 __all__ = ["PurePursuitAgent", "resample_path"]

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from baselines.scvx import SCvxConfig, SCvxPlanner
-from baselines.scvx.planner import REVISION
+from trav_env.baselines.scvx import SCvxConfig, SCvxPlanner
+from trav_env.baselines.scvx.planner import REVISION
 from trav_env.dynamics import wrap_angle
 from trav_env.envs.travtrack import TravTrackEnv
 from trav_env.envs.vector import TravTrackVectorEnv
@@ -73,9 +73,9 @@ class FallbackPlanner:
     instance serves many requests (an SCvx planner is kept per limits, margin and horizon).
 
     Args:
-        fallback_inits: :class:`~baselines.scvx.SCvxConfig` ``init`` values of step 1.
+        fallback_inits: :class:`~trav_env.baselines.scvx.SCvxConfig` ``init`` values of step 1.
         defect_tolerance: largest dynamics defect of an acceptable plan, m (or rad).
-        overrides: fields of :class:`~baselines.scvx.SCvxConfig` (not the request's own:
+        overrides: fields of :class:`~trav_env.baselines.scvx.SCvxConfig` (not the request's own:
             ``limits``, ``epsilon``, ``final_time``, ``num_intervals``).
 
     Raises:
@@ -267,7 +267,7 @@ class FallbackPlanner:
 
 def reference_planner(planner: ReferencePlanner | Mapping[str, Any] | None) -> ReferencePlanner:
     """A reference planner from what a user passes to ``gym.make("TravTrack-v1", planner=...)``:
-    a planner as it is, a dict of :class:`~baselines.scvx.SCvxConfig` overrides for a
+    a planner as it is, a dict of :class:`~trav_env.baselines.scvx.SCvxConfig` overrides for a
     :class:`FallbackPlanner`, or ``None`` for the default :class:`FallbackPlanner`."""
     if planner is None:
         return FallbackPlanner()

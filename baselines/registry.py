@@ -3,13 +3,13 @@
 ========== ==========================================================================
 name       agent
 ========== ==========================================================================
-scvx       SCvx plan at reset, tracked by a TVLQR (:class:`~baselines.expert.SCvxExpert`)
+scvx       SCvx plan at reset, tracked by a TVLQR (:class:`~trav_env.baselines.expert.SCvxExpert`)
 scvx-mpc   the same, re-planning from the current state every few periods
 scvx-openloop  the SCvx plan replayed open loop
-astar-pp   grid A* plus pure pursuit (:class:`~baselines.pure_pursuit.PurePursuitAgent`)
-mppi       MPPI (:class:`~baselines.mppi.MPPIAgent`)
-straight   straight to the goal (:class:`~baselines.heuristics.StraightToGoalAgent`)
-random     uniform random actions (:class:`~baselines.heuristics.RandomAgent`)
+astar-pp   grid A* plus pure pursuit (:class:`~trav_env.baselines.pure_pursuit.PurePursuitAgent`)
+mppi       MPPI (:class:`~trav_env.baselines.mppi.MPPIAgent`)
+straight   straight to the goal (:class:`~trav_env.baselines.heuristics.StraightToGoalAgent`)
+random     uniform random actions (:class:`~trav_env.baselines.heuristics.RandomAgent`)
 ========== ==========================================================================
 
 Heavy modules (cvxpy for SCvx) are imported only when their agent is made.
@@ -20,14 +20,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from baselines.agents import Agent
+from trav_env.baselines.agents import Agent
 
 __all__ = ["AGENTS", "make_agent"]
 
 
 def _scvx(mode: str) -> Callable[..., Agent]:
     def factory(**kwargs: Any) -> Agent:
-        from baselines.expert import SCvxExpert
+        from trav_env.baselines.expert import SCvxExpert
 
         return SCvxExpert(mode=mode, **kwargs)  # type: ignore[arg-type]
 
@@ -35,25 +35,25 @@ def _scvx(mode: str) -> Callable[..., Agent]:
 
 
 def _astar_pp(**kwargs: Any) -> Agent:
-    from baselines.pure_pursuit import PurePursuitAgent
+    from trav_env.baselines.pure_pursuit import PurePursuitAgent
 
     return PurePursuitAgent(**kwargs)
 
 
 def _mppi(**kwargs: Any) -> Agent:
-    from baselines.mppi import MPPIAgent
+    from trav_env.baselines.mppi import MPPIAgent
 
     return MPPIAgent(**kwargs)
 
 
 def _straight(**kwargs: Any) -> Agent:
-    from baselines.heuristics import StraightToGoalAgent
+    from trav_env.baselines.heuristics import StraightToGoalAgent
 
     return StraightToGoalAgent(**kwargs)
 
 
 def _random(**kwargs: Any) -> Agent:
-    from baselines.heuristics import RandomAgent
+    from trav_env.baselines.heuristics import RandomAgent
 
     return RandomAgent(**kwargs)
 

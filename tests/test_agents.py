@@ -11,15 +11,15 @@ import pytest
 from scipy.linalg import solve_discrete_are
 
 import trav_env  # registers the environments; DubinsCar
-from baselines.agents import Agent, PolicyAgent
-from baselines.expert import SCvxExpert, TrackingWeights, plan_discretizer, tvlqr_gains
-from baselines.heuristics import RandomAgent, StraightToGoalAgent
-from baselines.mppi import MPPIAgent, MPPIConfig
-from baselines.pure_pursuit import PurePursuitAgent, resample_path
-from baselines.references import FallbackPlanner
-from baselines.registry import AGENTS, make_agent
-from training.evaluation import OUTCOMES, EpisodeRecord, run_episode
+from trav_env.baselines.agents import Agent, PolicyAgent
+from trav_env.baselines.expert import SCvxExpert, TrackingWeights, plan_discretizer, tvlqr_gains
+from trav_env.baselines.heuristics import RandomAgent, StraightToGoalAgent
+from trav_env.baselines.mppi import MPPIAgent, MPPIConfig
+from trav_env.baselines.pure_pursuit import PurePursuitAgent, resample_path
+from trav_env.baselines.references import FallbackPlanner
+from trav_env.baselines.registry import AGENTS, make_agent
 from trav_env.dynamics import wrap_angle
+from trav_env.training.evaluation import OUTCOMES, EpisodeRecord, run_episode
 
 #: How far the tracked trajectory may stray from the SCvx plan, metres.
 TRACKING_BOUND = 0.3

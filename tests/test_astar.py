@@ -10,7 +10,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-from baselines.astar import GridSearch, astar_path, grid_graph
+from trav_env.baselines.astar import GridSearch, astar_path, grid_graph
 from trav_env.maps import TraversabilityMap
 
 

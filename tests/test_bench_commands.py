@@ -1,5 +1,5 @@
 """The bench vec, bench train and bench env (TravTrack section) commands at tiny sizes, run
-in-process through training.cli.main."""
+in-process through trav_env.training.cli.main."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from training.cli import main
-from training.commands.bench_env import plan_store_ahead
+from trav_env.training.cli import main
+from trav_env.training.commands.bench_env import plan_store_ahead
 
 
 def _run_json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> dict:

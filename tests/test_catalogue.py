@@ -29,10 +29,9 @@ import numpy as np
 import pytest
 
 import trav_env  # noqa: F401  (registers the environments)
-from baselines.ipopt import IpoptConfig
-from baselines.scvx import SCvxPlanner
-from baselines.scvx.algorithm import MAX_SUBSTEPS
-from training.cli import main
+from trav_env.baselines.ipopt import IpoptConfig
+from trav_env.baselines.scvx import SCvxPlanner
+from trav_env.baselines.scvx.algorithm import MAX_SUBSTEPS
 from trav_env.envs.config import TRAVNAV_SCHEMA, make_config
 from trav_env.envs.travtrack import TRAVTRACK_SCHEMA
 from trav_env.fileio import atomic_write
@@ -42,10 +41,11 @@ from trav_env.plans import PlanRequest, PlanResult, PlanStatus, plan_defect
 from trav_env.robot import RobotLimits
 from trav_env.scenarios import Scenario
 from trav_env.spline import BSplineSurface
+from trav_env.training.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 NAV = "trav_env:TravNav-v1"
-TRACK = "trav_env:TravTrack-v1"
+TRACK = "trav_env.baselines:TravTrack-v1"
 SMALL = (-2.0, 2.0, -1.5, 1.5)
 
 
@@ -124,7 +124,7 @@ for name in ("read_only", "foreign"):
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            env = gym.make("trav_env:TravTrack-v1", planner=StraightPlanner(),
+            env = gym.make("trav_env.baselines:TravTrack-v1", planner=StraightPlanner(),
                            plan_cache_dir=paths[name])
             env.reset(seed=0)
             env.step(env.action_space.sample())
@@ -138,7 +138,7 @@ for name in ("read_only", "foreign"):
 
 out["cli"] = []
 try:
-    from training.cli import main
+    from trav_env.training.cli import main
     locked = paths["locked_out"]
     for argv in (
         ["plan", "--json", locked + "/plans.json"],

@@ -1,4 +1,5 @@
-"""The map, spline-error and bench spline commands, run in-process through training.cli.main."""
+"""The map, spline-error and bench spline commands, run in-process through
+:func:`trav_env.training.cli.main`."""
 
 from __future__ import annotations
 
@@ -9,9 +10,9 @@ import pytest
 from PIL import Image
 from scipy.interpolate import NdBSpline
 
-from training.cli import main, parse_key_values
 from trav_env.maps import TraversabilityMap
 from trav_env.spline import BSplineSurface
+from trav_env.training.cli import main, parse_key_values
 
 SMALL = ["--h", "0.25", "--bounds", "-2", "2", "-1.5", "1.5"]
 

@@ -17,12 +17,12 @@ import pytest
 from matplotlib.figure import Figure
 from PIL import Image
 
-import training.cli as cli
-from training.cli import build_parser, main
+import trav_env.training.cli as cli
 from trav_env import fileio
 from trav_env.fileio import atomic_savefig, atomic_write, check_writable_file, check_writable_folder
 from trav_env.maps import MAX_GRID_NODES, TraversabilityMap, elevation_to_traversability
 from trav_env.scenarios import check_endpoint
+from trav_env.training.cli import build_parser, main
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL_MAP = ["map", "--h", "0.25", "--bounds", "-2", "2", "-1.5", "1.5", "--oversample", "1"]
@@ -234,7 +234,7 @@ def test_interrupted_write_keeps_the_old_file(tmp_path, monkeypatch, capsys):
 
 
 def test_oserror_in_any_command_is_one_line(monkeypatch, capsys):
-    import training.commands.plan as plan
+    import trav_env.training.commands.plan as plan
 
     def denied(args):
         raise PermissionError(errno.EACCES, "Permission denied", "/somewhere/plans.json")
@@ -257,7 +257,9 @@ def test_keyboard_interrupt_exits_130(argv, module, name, monkeypatch, capsys):
     def interrupted(args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(importlib.import_module(f"training.commands.{module}"), "run", interrupted)
+    monkeypatch.setattr(
+        importlib.import_module(f"trav_env.training.commands.{module}"), "run", interrupted
+    )
     assert main(argv) == 130
     assert capsys.readouterr().err == f"trav-env {name}: interrupted\n"
 
@@ -266,7 +268,7 @@ def test_sigint_during_planning_exits_130_without_traceback(tmp_path):
     out = tmp_path / "plans.json"
     out.write_text("[]")
     process = subprocess.Popen(
-        [sys.executable, "-u", "-m", "training.cli", *PLAN_4, "--json", str(out)],
+        [sys.executable, "-u", "-m", "trav_env.training.cli", *PLAN_4, "--json", str(out)],
         cwd=REPO,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -297,8 +299,8 @@ def test_unknown_solver_is_rejected_at_parse_time(capsys):
     assert info.value.code == 2
     err = capsys.readouterr().err
     assert "--solver" in err and "'FOO'" in err and "CLARABEL" in err and "ECOS" in err
-    assert build_parser().parse_args(["plan", "--solver", "ecos"]).solver == "ECOS"
-    assert build_parser().parse_args(["plan", "--solver", "Clarabel"]).solver == "CLARABEL"
+    assert build_parser(["plan"]).parse_args(["plan", "--solver", "ecos"]).solver == "ECOS"
+    assert build_parser(["plan"]).parse_args(["plan", "--solver", "Clarabel"]).solver == "CLARABEL"
 
 
 # -- 4. and 5. limits and values, checked before any work ------------------------------------

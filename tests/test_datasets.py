@@ -15,15 +15,15 @@ import numpy as np
 import pytest
 
 import trav_env  # noqa: F401
-from training.cli import main
-from training.datasets import (
+from trav_env.training.cli import main
+from trav_env.training.datasets import (
     DatasetRequest,
     datasets_root,
     generate_dataset,
     load_demonstrations,
     load_npz_dataset,
 )
-from training.imitation import clone
+from trav_env.training.imitation import clone
 
 minari = pytest.importorskip("minari")
 
@@ -118,7 +118,7 @@ def _command(dataset_id, episodes):
     return [
         sys.executable,
         "-m",
-        "training.cli",
+        "trav_env.training.cli",
         "dataset",
         "--agent",
         "astar-pp",
@@ -201,7 +201,7 @@ def test_a_damaged_shard_is_named_and_kept():
     generate_dataset(request("trav-env/first-v0"), progress=False)  # a complete one
     work.mkdir(parents=True)
     # an interrupted run's manifest and a shard damaged on disk
-    from training.datasets import _check_manifest
+    from trav_env.training.datasets import _check_manifest
 
     _check_manifest(work, request("trav-env/damaged-v0"))
     shard = work / "shard-000001.npz"

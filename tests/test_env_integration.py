@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import trav_env  # noqa: F401
-from training import cli
-from trav_env.registration import ENVIRONMENTS
+from trav_env.baselines import ENVIRONMENTS
+from trav_env.training import cli
 
 ENV_ID = "trav_env:TravNav-v1"
 
@@ -33,8 +33,9 @@ ID_MODES = [(env_id, mode) for env_id in sorted(ENVIRONMENTS) for mode in _suppo
 
 
 def test_every_package_env_is_registered():
-    for env_id, entry_point in ENVIRONMENTS.items():
+    for env_id, (entry_point, vector_entry_point) in ENVIRONMENTS.items():
         assert gym.registry[env_id].entry_point == entry_point
+        assert gym.registry[env_id].vector_entry_point == vector_entry_point
     assert gym.registry["TravNav-v1"].max_episode_steps is None
 
 

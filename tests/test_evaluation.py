@@ -11,12 +11,12 @@ import pytest
 from PIL import Image
 
 import trav_env  # noqa: F401  (registers the environments)
-from baselines.agents import PrivilegedAgent
-from baselines.heuristics import StraightToGoalAgent
-from training import cli
-from training.evaluation import OUTCOMES, evaluate, run_episode
+from trav_env.baselines.agents import PrivilegedAgent
+from trav_env.baselines.heuristics import StraightToGoalAgent
 from trav_env.dynamics import DubinsCar
 from trav_env.maps import TraversabilityMap, grid_axes
+from trav_env.training import cli
+from trav_env.training.evaluation import OUTCOMES, evaluate, run_episode
 
 
 class ConstantControl(PrivilegedAgent):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from baselines.ipopt import (
+from trav_env.baselines.ipopt import (
     IpoptPlanner,
     casadi_bspline,
     casadi_dubins_derivative,
@@ -73,7 +73,7 @@ def test_casadi_dynamics_equal_dubins_car():
 
 
 def test_foh_step_matches_exact_flow_and_scvx_discretisation():
-    from baselines.scvx import Discretizer
+    from trav_env.baselines.scvx import Discretizer
 
     rng = np.random.default_rng(2)
     dt = 0.2
@@ -236,7 +236,7 @@ def test_missing_casadi_names_the_extra(monkeypatch):
 
 
 def test_bench_planner_prints_json(capsys):
-    from training.cli import main
+    from trav_env.training.cli import main
 
     assert main(["bench", "planner", "--repeats", "1", "--robustness", "2", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
@@ -265,7 +265,7 @@ def test_bench_planner_prints_json(capsys):
 
 
 def test_bench_planner_rejects_bad_arguments(capsys):
-    from training.cli import main
+    from trav_env.training.cli import main
 
     assert main(["bench", "planner", "--repeats", "0"]) == 2
     assert "--repeats" in capsys.readouterr().err
@@ -274,7 +274,7 @@ def test_bench_planner_rejects_bad_arguments(capsys):
 def test_scvx_reaches_the_cost_ipopt_reaches_on_the_paper_scenario():
     """Issue 3's cost target, on the paper's tf = 8 s: SCvx (default: A* start, continuation)
     within 2 % of IPOPT from the same initial trajectory; both converged."""
-    from baselines.scvx import SCvxPlanner
+    from trav_env.baselines.scvx import SCvxPlanner
     from trav_env.scenarios import paper_scenario
 
     scenario = paper_scenario()

@@ -801,7 +801,7 @@ def test_bench_reference_agrees_with_solve_ivp():
     """The bench's own reference (RK4 at 1 ms, sub-sampled event search, bisection) against
     this file's solve_ivp reference, on random full-speed periods of the paper's terrain
     (many of them leaving the bounds or entering the NTA) and a goal pass."""
-    from training.commands import bench_fidelity as bf
+    from trav_env.training.commands import bench_fidelity as bf
 
     env = make(scenario="paper")
     env.reset(seed=0)
@@ -856,7 +856,7 @@ def test_bench_counts_a_missed_and_an_extra_event():
     """The bench's bookkeeping on made-up env records: an env that reports nothing where
     the reference leaves the bounds has missed it; one that reports a goal nowhere near the
     goal has an extra, unconfirmed event."""
-    from training.commands import bench_fidelity as bf
+    from trav_env.training.commands import bench_fidelity as bf
 
     env = make(scenario="paper")
     env.reset(seed=0)
@@ -895,7 +895,7 @@ def test_bench_counts_a_missed_and_an_extra_event():
 
 
 def _bench_json(*argv):
-    from training.commands import bench_fidelity
+    from trav_env.training.commands import bench_fidelity
 
     parser = argparse.ArgumentParser()
     bench_fidelity.add_arguments(parser)

@@ -10,10 +10,10 @@ import time
 import numpy as np
 import pytest
 
-from training.backends import check_address
-from training.cli import main
-from training.datasets import DatasetRequest, generate_dataset
-from training.scoring import evaluate_suite, parse_agent
+from trav_env.training.backends import check_address
+from trav_env.training.cli import main
+from trav_env.training.datasets import DatasetRequest, generate_dataset
+from trav_env.training.scoring import evaluate_suite, parse_agent
 
 ray = pytest.importorskip("ray")
 minari = pytest.importorskip("minari")

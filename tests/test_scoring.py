@@ -14,12 +14,13 @@ import torch
 from scipy import stats
 
 import trav_env  # noqa: F401  (registers the environments)
-from baselines.agents import PolicyAgent
-from baselines.registry import make_agent
-from training import cli
-from training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
-from training.policies import LoadedPolicy
-from training.scoring import (
+from trav_env.baselines.agents import PolicyAgent
+from trav_env.baselines.registry import make_agent
+from trav_env.suites import SPLITS, suite_episode
+from trav_env.training import cli
+from trav_env.training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
+from trav_env.training.policies import LoadedPolicy
+from trav_env.training.scoring import (
     EpisodeTask,
     episode_config,
     evaluate_suite,
@@ -27,8 +28,7 @@ from training.scoring import (
     seed_runs,
     summarise,
 )
-from training.shipped import POLICIES_DIR
-from trav_env.suites import SPLITS, suite_episode
+from trav_env.training.shipped import POLICIES_DIR
 
 
 def test_barn_score_by_hand():

@@ -1,4 +1,4 @@
-"""``trav-env plan`` end to end, and :func:`training.commands.bench_planner.robustness`."""
+"""``trav-env plan`` end to end, and :func:`trav_env.training.commands.bench_planner.robustness`."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import json
 
 import numpy as np
 
-from training.cli import main
-from training.commands.bench_planner import robustness
 from trav_env.dynamics import DubinsCar
 from trav_env.spline import BSplineSurface
+from trav_env.training.cli import main
+from trav_env.training.commands.bench_planner import robustness
 
 
 def test_plan_command_writes_table_json_and_figures(tmp_path, capsys):

@@ -12,9 +12,9 @@ from packaging.requirements import Requirement
 from packaging.specifiers import SpecifierSet
 from test_scvx_generic import GOAL, START, AvoidObstacle
 
-from baselines.scvx import SCvxPlanner, SCvxSettings, SCvxSolver
-from baselines.scvx.direct import CVXPY_TESTED, ClarabelDirect
-from baselines.scvx.discretization import Discretizer
+from trav_env.baselines.scvx import SCvxPlanner, SCvxSettings, SCvxSolver
+from trav_env.baselines.scvx.direct import CVXPY_TESTED, ClarabelDirect
+from trav_env.baselines.scvx.discretization import Discretizer
 from trav_env.scenarios import paper_scenario
 from trav_env.spline import BSplineSurface
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from baselines.scvx.discretization import Discretizer
+from trav_env.baselines.scvx.discretization import Discretizer
 from trav_env.dynamics import DubinsCar
 
 DT = 0.3

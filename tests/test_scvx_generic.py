@@ -10,8 +10,8 @@ import inspect
 import cvxpy as cp
 import numpy as np
 
-import baselines.scvx.algorithm as algorithm
-from baselines.scvx import SCPProblem, SCvxSettings, SCvxSolver, SubproblemTerms
+import trav_env.baselines.scvx.algorithm as algorithm
+from trav_env.baselines.scvx import SCPProblem, SCvxSettings, SCvxSolver, SubproblemTerms
 from trav_env.plans import PlanStatus
 
 CENTER = np.array([0.0, 0.3])

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from baselines.scvx import ParameterValues, SCvxConfig, SCvxPlanner
-from baselines.scvx.discretization import Discretizer
+from trav_env.baselines.scvx import ParameterValues, SCvxConfig, SCvxPlanner
+from trav_env.baselines.scvx.discretization import Discretizer
 from trav_env.dynamics import DubinsCar
 from trav_env.maps import TraversabilityMap
 from trav_env.paper import PAPER
@@ -403,7 +403,7 @@ def test_continuation_phases_are_reported_and_find_the_lower_basin(
 
 
 def test_solver_rejects_bad_settings_overrides(planner, paper, paper_spline):
-    from baselines.scvx import SCvxSettings, SCvxSolver
+    from trav_env.baselines.scvx import SCvxSettings, SCvxSolver
 
     problem = planner.problem(paper_spline, paper.start, paper.goal)
     X, U = planner.initial_trajectories(problem, paper.map)
@@ -503,7 +503,7 @@ def test_map_values_follow_the_problems_spline(planner, paper, paper_spline):
 def test_cost_curvature_is_half_the_psd_part_of_the_hessian():
     """The closed-form split ``r r^T + diag(w)`` equals half the eigendecomposition's PSD part
     for definite, indefinite, negative definite, singular and zero Hessians."""
-    from baselines.scvx.traversability import _curvature_terms
+    from trav_env.baselines.scvx.traversability import _curvature_terms
 
     rng = np.random.default_rng(11)
     H = rng.normal(scale=3.0, size=(200, 2, 2))

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from test_scvx_generic import GOAL, START, AvoidObstacle
 
-from baselines.scvx import SCvxPlanner, SCvxSettings, SCvxSolver
-from baselines.scvx.discretization import Discretizer
-from baselines.scvx.problem import variable_bounds
-from baselines.scvx.traversability import TraversabilityProblem
+from trav_env.baselines.scvx import SCvxPlanner, SCvxSettings, SCvxSolver
+from trav_env.baselines.scvx.discretization import Discretizer
+from trav_env.baselines.scvx.problem import variable_bounds
+from trav_env.baselines.scvx.traversability import TraversabilityProblem
 from trav_env.plans import PlanStatus
 
 #: tight tolerances for the solutions compared entry by entry

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import trav_env  # noqa: F401  (registers the environments)
-from training.policies import load_policy
-from training.shipped import shipped_policies
+from trav_env.training.policies import load_policy
+from trav_env.training.shipped import shipped_policies
 
 POLICIES = shipped_policies()
 

@@ -13,17 +13,17 @@ import torch
 import yaml
 
 import trav_env  # noqa: F401  (registers the environments)
-from baselines.registry import make_agent
-from training.hyperparams import HYPERPARAMS_DIR, load_hyperparams, parse_value
-from training.imitation import (
+from trav_env.baselines.registry import make_agent
+from trav_env.training.hyperparams import HYPERPARAMS_DIR, load_hyperparams, parse_value
+from trav_env.training.imitation import (
     clone,
     collect_demonstrations,
     dagger,
     load_cloned_policy,
     save_cloned_policy,
 )
-from training.policies import load_policy
-from training.train import resume, train
+from trav_env.training.policies import load_policy
+from trav_env.training.train import resume, train
 
 TINY = """
 TravNav-v1:

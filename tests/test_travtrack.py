@@ -12,11 +12,11 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import trav_env  # noqa: F401  (registers the environments)
-from baselines.expert import SCvxExpert
-from baselines.references import FallbackPlanner, make_travtrack_env
-from training.cli import main
-from training.evaluation import run_episode
+from trav_env.baselines.expert import SCvxExpert
+from trav_env.baselines.references import FallbackPlanner, make_travtrack_env
 from trav_env.envs.travtrack import TRAVTRACK_SCHEMA, TravTrackEnv
+from trav_env.training.cli import main
+from trav_env.training.evaluation import run_episode
 
 
 @pytest.fixture(scope="module")
@@ -280,14 +280,19 @@ def test_a_suite_planned_ahead_serves_every_pool_reset_without_planning(tmp_path
     assert "3 planned, 0 already in the store" in capsys.readouterr().out
     assert main(argv) == 0  # again: nothing to plan
     assert "0 planned, 3 already in the store" in capsys.readouterr().out
-    plain = gym.make("trav_env:TravTrack-v1", plan_cache_dir=str(store), terrain_seeds="train")
+    plain = gym.make(
+        "trav_env.baselines:TravTrack-v1", plan_cache_dir=str(store), terrain_seeds="train"
+    )
     starts = {}
     for i in range(3):
         plain.reset(seed=i)
         starts[tuple(plain.unwrapped.scenario.start)] = i
     assert plain.unwrapped.reference_planner.stats.misses == 0
     pooled = gym.make(
-        "trav_env:TravTrack-v1", plan_cache_dir=str(store), terrain_seeds="train", episode_pool=3
+        "trav_env.baselines:TravTrack-v1",
+        plan_cache_dir=str(store),
+        terrain_seeds="train",
+        episode_pool=3,
     )
     pooled.reset(seed=7)
     seen = set()

@@ -12,9 +12,9 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import trav_env  # noqa: F401  (registers the environments)
-from baselines.references import make_travtrack_env
-from training.vec_env import NativeVecEnv, make_native_vec_env
+from trav_env.baselines.references import make_travtrack_env
 from trav_env.envs.vector import TravNavVectorEnv
+from trav_env.training.vec_env import NativeVecEnv, make_native_vec_env
 
 ENV_ID = "trav_env:TravNav-v1"
 
@@ -97,7 +97,7 @@ def test_same_step_autoreset_reports_the_final_observation():
 def test_travtrack_vector_env_equals_single_envs(tmp_path):
     count = 3
     vector = gym.make_vec(
-        "trav_env:TravTrack-v1",
+        "trav_env.baselines:TravTrack-v1",
         num_envs=count,
         vectorization_mode="vector_entry_point",
         terrain_seeds=[5, 6],

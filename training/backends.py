@@ -26,6 +26,7 @@ from typing import TypeVar
 from tqdm import tqdm
 
 import trav_env  # noqa: F401  (registers the environments in every worker that imports this)
+from trav_env.training.extras import require
 
 __all__ = ["BACKENDS", "check_address", "map_tasks"]
 
@@ -136,10 +137,9 @@ def _map_ray(
     connect_timeout: float,
     bar: tqdm,
 ) -> list[list[R] | None]:
-    try:
-        import ray  # the optional extra, imported only for this backend
-    except ImportError:
-        raise ValueError("the ray backend needs Ray: pip install trav-env[ray]") from None
+    require("ray", "the ray backend")
+    import ray  # the optional extra, imported only for this backend
+
     address = address or os.environ.get("RAY_ADDRESS") or None
     started_here = False
     if not ray.is_initialized():

@@ -21,27 +21,31 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-#: command name -> module in :mod:`training.commands`
-COMMANDS: dict[str, str] = {
-    "demo": "demo",
-    "map": "map",
-    "spline-error": "spline_error",
-    "plan": "plan",
-    "rollout": "rollout",
-    "train": "train",
-    "imitate": "imitate",
-    "evaluate": "evaluate",
-    "dataset": "dataset",
+from trav_env.training.extras import from_import_error
+
+#: command name -> (module in :mod:`trav_env.training.commands`, one-line summary). Only the
+#: chosen command's module is imported, so ``trav-env --help`` and the commands of the base
+#: install never import an extra (torch, SB3, Minari, Ray).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("demo", "the main job: the paper's plans, then the planner against the agents"),
+    "map": ("map", "build a traversability map and its B-spline surface; save, plot, measure"),
+    "spline-error": ("spline_error", "the B-spline error of both fits against the spacing h"),
+    "plan": ("plan", "plan with SCvx on the paper's scenario, a random one or a suite"),
+    "rollout": ("rollout", "roll out one episode of an agent: outcome, cost, time"),
+    "train": ("train", "train a policy with Stable-Baselines3 (needs the train extra)"),
+    "imitate": ("imitate", "behaviour cloning and DAgger from the planner (train extra)"),
+    "evaluate": ("evaluate", "score agents and trained policies against the planner on a suite"),
+    "dataset": ("dataset", "record an agent's episodes as a Minari dataset or an .npz"),
 }
-#: ``trav-env bench <target>`` -> module in :mod:`training.commands`
-BENCHMARKS: dict[str, str] = {
-    "env": "bench_env",
-    "spline": "bench_spline",
-    "planner": "bench_planner",
-    "fidelity": "bench_fidelity",
-    "vec": "bench_vec",
-    "train": "bench_train",
-    "scale": "bench_scale",
+#: ``trav-env bench <target>`` -> (module, summary), as :data:`COMMANDS`.
+BENCHMARKS: dict[str, tuple[str, str]] = {
+    "env": ("bench_env", "env steps/s and reset times against gymnasium's Pendulum-v1"),
+    "spline": ("bench_spline", "spline value and gradient against scipy's RectBivariateSpline"),
+    "planner": ("bench_planner", "SCvx against IPOPT, alternated, and SCvx's robustness"),
+    "fidelity": ("bench_fidelity", "the physics against an independent 1 ms reference"),
+    "vec": ("bench_vec", "the native vector env's steps/s against the single env"),
+    "train": ("bench_train", "training env steps/s: native vector env against DummyVecEnv"),
+    "scale": ("bench_scale", "evaluation episodes/s on the local and Ray backends"),
 }
 
 
@@ -105,9 +109,23 @@ def check_number(
     return float(value)
 
 
-def _add(subparsers: argparse._SubParsersAction, name: str, module_name: str) -> None:
-    module = importlib.import_module(f"training.commands.{module_name}")
-    summary = (module.__doc__ or "").strip().splitlines()[0] if module.__doc__ else ""
+def _chosen(argv: Sequence[str]) -> tuple[str | None, str | None]:
+    """The command and bench target named in ``argv`` (None where absent): the first two
+    words that are not options."""
+    words = [word for word in argv if not word.startswith("-")]
+    command = words[0] if words else None
+    target = words[1] if command == "bench" and len(words) > 1 else None
+    return command, target
+
+
+def _add(
+    subparsers: argparse._SubParsersAction, name: str, module_name: str, summary: str, load: bool
+) -> None:
+    """A sub-command; with ``load`` its module is imported for its arguments and ``run``."""
+    if not load:
+        subparsers.add_parser(name, help=summary, add_help=False)
+        return
+    module = importlib.import_module(f"trav_env.training.commands.{module_name}")
     parser = subparsers.add_parser(
         name,
         help=summary,
@@ -118,18 +136,21 @@ def _add(subparsers: argparse._SubParsersAction, name: str, module_name: str) ->
     parser.set_defaults(_run=module.run)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
+    """The parser of ``trav-env``, with the arguments of the command that ``argv`` names
+    (every other command is listed by its summary alone, its module not imported)."""
+    command, target = _chosen(argv)
     parser = argparse.ArgumentParser(
         prog="trav-env",
         description="Rough-terrain navigation: maps, B-spline surfaces, environments, planners.",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, module_name in COMMANDS.items():
-        _add(subparsers, name, module_name)
+    for name, (module_name, summary) in COMMANDS.items():
+        _add(subparsers, name, module_name, summary, load=name == command)
     bench = subparsers.add_parser("bench", help="benchmarks that print their figures")
     targets = bench.add_subparsers(dest="target", required=True, metavar="TARGET")
-    for name, module_name in BENCHMARKS.items():
-        _add(targets, name, module_name)
+    for name, (module_name, summary) in BENCHMARKS.items():
+        _add(targets, name, module_name, summary, load=command == "bench" and name == target)
     return parser
 
 
@@ -164,12 +185,24 @@ def _report(message: str) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``trav-env`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code.
 
-    0 on success, 2 for a bad argument (argparse's own errors exit 2 through SystemExit)
-    or an error while writing, 130 on Ctrl-C.
+    0 on success, 2 for a bad argument (argparse's own errors exit 2 through SystemExit),
+    an error while writing or a missing extra (one line naming its ``pip install``), 130 on
+    Ctrl-C.
     """
     args = None
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command, target = _chosen(argv)
     try:
-        args = build_parser().parse_args(argv)
+        try:
+            args = build_parser(argv).parse_args(argv)
+        except ImportError as err:
+            # the chosen command's module needs an extra that is not installed
+            missing = from_import_error(err, "this command")
+            if missing is None:
+                raise
+            prefix = " ".join(["trav-env", *filter(None, (command, target))])
+            _report(f"{prefix}: error: {missing.args[0]}")
+            return EXIT_ERROR
         try:
             return int(args._run(args) or 0)
         except BrokenPipeError:
@@ -186,6 +219,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_ERROR
         except ValueError as err:
             _report(f"{_name(args)}: error: {_one_line(str(err))}")
+            return EXIT_ERROR
+        except ImportError as err:
+            missing = from_import_error(err, "this command")
+            if missing is None:
+                raise
+            _report(f"{_name(args)}: error: {missing.args[0]}")
             return EXIT_ERROR
     except KeyboardInterrupt:
         _report(f"{_name(args)}: interrupted")

@@ -26,7 +26,6 @@ it).
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import io
 import json
 import math
@@ -42,14 +41,16 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from filelock import FileLock, Timeout
 from numpy.typing import NDArray
 
-from baselines.agents import Agent
-from training.backends import map_tasks
-from training.imitation import Demonstrations
-from training.scoring import AgentSpec, EpisodeTask, Workspace, episode_config, parse_agent
+from trav_env.baselines.agents import Agent
 from trav_env.fileio import atomic_write, read_npz
 from trav_env.suites import SPLITS, suite_episode
+from trav_env.training.backends import map_tasks
+from trav_env.training.demonstrations import Demonstrations
+from trav_env.training.extras import require
+from trav_env.training.scoring import AgentSpec, EpisodeTask, Workspace, episode_config, parse_agent
 
 __all__ = [
     "DATASET_FORMATS",
@@ -77,12 +78,9 @@ def datasets_root() -> Path:
 
 
 def _minari() -> Any:
-    try:
-        import minari  # the optional extra
-    except ImportError:
-        raise ValueError(
-            "Minari datasets need the data extra: pip install 'trav-env[data]'"
-        ) from None
+    require("data", "a Minari dataset (--format hdf5 or arrow)")
+    import minari  # the optional extra
+
     return minari
 
 
@@ -328,17 +326,17 @@ def _reference_return(task: _ReferenceTask) -> float:
 def _locked(folder: Path) -> Iterator[None]:
     """Hold ``folder/.lock``: one run per dataset id at a time."""
     folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / ".lock", "a+b") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ValueError(
-                f"another `trav-env dataset` run is writing {str(folder)!r}; wait for it"
-            ) from None
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+    lock = FileLock(str(folder / ".lock"), timeout=0)  # filelock: portable, no fcntl
+    try:
+        lock.acquire()
+    except Timeout:
+        raise ValueError(
+            f"another `trav-env dataset` run is writing {str(folder)!r}; wait for it"
+        ) from None
+    try:
+        yield
+    finally:
+        lock.release()
 
 
 def _final_path(root: Path, request: DatasetRequest) -> Path:

@@ -1,10 +1,10 @@
 """One evaluation loop for every agent: planners, controllers and trained policies alike.
 
-:func:`evaluate` runs ``episodes`` episodes of any agent with the :class:`~baselines.agents.Agent`
-interface and returns one :class:`EpisodeRecord` per episode: the outcome (exactly one of
-success, NTA, out of bounds, timeout), the paper's cost ``sum_k u1_k^2 + u2_k^2 + T_k``
-summed from the per-step ``info`` (``cost_control`` and ``cost_traversability``), the wall
-time, and the driven path.
+:func:`evaluate` runs ``episodes`` episodes of any agent with the
+:class:`~trav_env.baselines.agents.Agent` interface and returns one :class:`EpisodeRecord`
+per episode: the outcome (exactly one of success, NTA, out of bounds, timeout), the
+paper's cost ``sum_k u1_k^2 + u2_k^2 + T_k`` summed from the per-step ``info``
+(``cost_control`` and ``cost_traversability``), the wall time, and the driven path.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.agents import Agent
+from trav_env.baselines.agents import Agent
 from trav_env.plans import PlanResult
 
 __all__ = ["OUTCOMES", "EpisodeRecord", "Outcome", "evaluate", "run_episode"]
@@ -230,7 +230,7 @@ def evaluate(
     """Run ``agent`` for several episodes and return their records.
 
     Args:
-        agent: any :class:`~baselines.agents.Agent`.
+        agent: any :class:`~trav_env.baselines.agents.Agent`.
         env: a TravNav-v1 or TravTrack-v1 env (from ``gym.make``, wrappers allowed).
         episodes: number of episodes; with ``seeds`` it must equal ``len(seeds)``.
         seeds: one ``reset`` seed per episode (default ``0 .. episodes - 1``).

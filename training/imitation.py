@@ -22,7 +22,7 @@ import os
 import pickle
 import zipfile
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +33,9 @@ from numpy.typing import NDArray
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 
-from baselines.agents import Agent
+from trav_env.baselines.agents import Agent
 from trav_env.fileio import atomic_write
+from trav_env.training.demonstrations import Demonstrations
 
 __all__ = [
     "CloneResult",
@@ -45,38 +46,6 @@ __all__ = [
     "load_cloned_policy",
     "save_cloned_policy",
 ]
-
-
-@dataclass
-class Demonstrations:
-    """Expert transitions: ``observations (T, n)``, ``actions (T, 2)`` in the action space,
-    ``rewards (T,)``, ``episode_starts (T,)`` (True at each episode's first step) and the
-    infos of the steps."""
-
-    observations: NDArray[np.float32]
-    actions: NDArray[np.float32]
-    rewards: NDArray[np.float64]
-    episode_starts: NDArray[np.bool_]
-    infos: list[dict[str, Any]] = field(default_factory=list)
-
-    def __post_init__(self) -> None:
-        n = len(self.observations)
-        if not (len(self.actions) == len(self.rewards) == len(self.episode_starts) == n):
-            raise ValueError(
-                "demonstrations need as many actions, rewards and starts as observations"
-            )
-
-    def __len__(self) -> int:
-        return len(self.observations)
-
-    def __add__(self, other: Demonstrations) -> Demonstrations:
-        return Demonstrations(
-            np.concatenate([self.observations, other.observations]),
-            np.concatenate([self.actions, other.actions]),
-            np.concatenate([self.rewards, other.rewards]),
-            np.concatenate([self.episode_starts, other.episode_starts]),
-            self.infos + other.infos,
-        )
 
 
 def collect_demonstrations(

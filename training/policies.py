@@ -3,7 +3,8 @@
 :func:`load_policy` reads a model the user names, with Stable-Baselines3's own loader: a
 zip file, or a run folder of ``trav-env train`` (rl-baselines3-zoo's layout: its
 ``best_model.zip``, else its final ``<env>.zip``, with ``<env>/vecnormalize.pkl``), or a
-cloned policy (``bc``, :mod:`training.imitation`). The agent applies the observation
+cloned policy (``bc``, :mod:`trav_env.training.imitation`); SB3 and torch (the ``train``
+extra) are imported only then. The agent applies the observation
 statistics the policy was trained with, and :class:`LoadedPolicy` carries the env id and
 configuration it was trained on (its observation settings matter for scoring it). A
 missing, corrupt or foreign file is a :class:`ValueError` naming it; so is a policy whose
@@ -17,18 +18,17 @@ import pickle
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
-from stable_baselines3.common.running_mean_std import RunningMeanStd
-from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-from baselines.agents import Agent, PolicyAgent, PredictsLikeSB3
-from training.hyperparams import algorithm_class
-from training.imitation import load_cloned_policy
-from training.train import BEST_STATISTICS
+from trav_env.baselines.agents import Agent, PolicyAgent, PredictsLikeSB3
+from trav_env.training.extras import require
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
 
 __all__ = ["POLICY_KINDS", "LoadedPolicy", "NormalizedPolicyAgent", "load_policy"]
 
@@ -133,6 +133,8 @@ def _run_files(path: Path) -> tuple[Path, Path | None, dict[str, Any], Path | No
 def _statistics(folder: Path, model: Path) -> Path | None:
     """The ``VecNormalize`` statistics of ``model`` in its run ``folder``: those saved with
     the best model for ``best_model.zip``, else the final ones."""
+    from trav_env.training.train import BEST_STATISTICS
+
     names = (BEST_STATISTICS, "vecnormalize.pkl") if model.name == "best_model.zip" else ()
     for name in (*names, "vecnormalize.pkl"):
         found = next(iter(sorted(folder.glob(f"*/{name}"))), None)
@@ -147,9 +149,16 @@ def load_policy(kind: str, path: str | Path, name: str | None = None) -> LoadedP
     Raises:
         ValueError: naming the path, for an unknown kind, a missing or corrupt file, or a
             model of another algorithm.
+        MissingExtraError: without the ``train`` extra (SB3 and torch).
     """
     if kind not in POLICY_KINDS:
         raise ValueError(f"unknown policy kind {kind!r}; known: {list(POLICY_KINDS)}")
+    require("train", f"policy {kind}:{path}")
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from trav_env.training.hyperparams import algorithm_class
+    from trav_env.training.imitation import load_cloned_policy
+
     path = Path(path).expanduser()
     label = name or f"{kind}:{path}"
     if kind == "bc":

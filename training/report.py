@@ -20,11 +20,11 @@ import gymnasium as gym
 import numpy as np
 from matplotlib.figure import Figure
 
-from training.scoring import AgentSummary, EpisodeResult
 from trav_env.envs.config import TRAVNAV_SCHEMA
 from trav_env.fileio import atomic_write
 from trav_env.plotting import map_axes, map_legend, new_axes, save_figure
 from trav_env.suites import suite_episode
+from trav_env.training.scoring import AgentSummary, EpisodeResult
 
 __all__ = ["COLUMNS", "markdown_table", "terminal_table", "write_outputs"]
 

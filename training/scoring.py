@@ -2,20 +2,20 @@
 
 Every agent runs the same episodes: episode ``i`` of a suite is the env's ``reset(seed=i)``
 on the suite's terrains (:func:`trav_env.suites.suite_episode`), whatever the agent, the
-worker or the backend (:mod:`training.backends`), so results are paired and reproducible.
+worker or the backend (:mod:`trav_env.training.backends`), so results are paired and reproducible.
 An agent is named as on the command line (:func:`parse_agent`): a classical agent of
-:mod:`baselines.registry` (``scvx``, ``astar-pp``, ``mppi``, ``straight``, ``random``, ...)
-or a trained policy ``kind:PATH`` (:mod:`training.policies`), scored in the env
+:mod:`trav_env.baselines.registry` (``scvx``, ``astar-pp``, ``mppi``, ``straight``, ``random``, ...)
+or a trained policy ``kind:PATH`` (:mod:`trav_env.training.policies`), scored in the env
 configuration it was trained with (its observation settings) under the suite's scenarios.
 
 :func:`summarise` gives, per agent: success, NTA, out-of-bounds and timeout rates; over
 successes the paper cost ``sum_k u1^2 + u2^2 + T``, the path length and the time to goal;
 the cost relative to the SCvx expert on the episodes both solve; the BARN score
-(:func:`~training.metrics.barn_score`, with the SCvx plan's time ``tf`` as the optimal
+(:func:`~trav_env.training.metrics.barn_score`, with the SCvx plan's time ``tf`` as the optimal
 time); how often and how much the continuous speed limit clipped the commanded speed; the
 median decision time per step and planning time per episode. With several training
 seeds of a policy, the mean and spread over seeds and the IQM with its 95 % stratified
-bootstrap interval (:mod:`training.metrics`).
+bootstrap interval (:mod:`trav_env.training.metrics`).
 """
 
 from __future__ import annotations
@@ -30,15 +30,16 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch
 
-from baselines.agents import Agent
-from baselines.registry import AGENTS, make_agent
-from training.backends import map_tasks
-from training.evaluation import EpisodeRecord, run_episode
-from training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
-from training.policies import POLICY_KINDS, LoadedPolicy, load_policy
+from trav_env.baselines import gym_id
+from trav_env.baselines.agents import Agent
+from trav_env.baselines.registry import AGENTS, make_agent
 from trav_env.suites import SUITES, suite_episode
+from trav_env.training.backends import map_tasks
+from trav_env.training.evaluation import EpisodeRecord, run_episode
+from trav_env.training.extras import require
+from trav_env.training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
+from trav_env.training.policies import POLICY_KINDS, LoadedPolicy, load_policy
 
 __all__ = [
     "AgentSpec",
@@ -60,7 +61,7 @@ class AgentSpec:
 
     Attributes:
         name: the text as given (``"scvx"``, ``"ppo:runs/ppo/TravNav-v1_1"``).
-        kind: a registry name, or a policy kind of :data:`~training.policies.POLICY_KINDS`.
+        kind: a registry name, or a policy kind of :data:`~trav_env.training.policies.POLICY_KINDS`.
         path: the policy's path (``None`` for a classical agent).
         group: what several training seeds of one policy share (its name without the run
             number), for the aggregate over seeds.
@@ -87,6 +88,7 @@ def parse_agent(text: str) -> AgentSpec:
             )
         if not path:
             raise ValueError(f"{text!r}: give the policy's path, {kind}:PATH")
+        require("train", f"agent {text!r}")
         return AgentSpec(text, kind, path, re.sub(r"_\d+$", "", text.rstrip("/")))
     if text not in AGENTS:
         raise ValueError(
@@ -171,7 +173,7 @@ class Workspace:
     def env(self, env_id: str, config: Mapping[str, Any]) -> gym.Env:
         key = (env_id, tuple(sorted(config.items(), key=lambda kv: kv[0])))
         if key not in self.envs:
-            self.envs[key] = gym.make(f"trav_env:{env_id}", **config)
+            self.envs[key] = gym.make(gym_id(env_id), **config)
         return self.envs[key]
 
 
@@ -195,6 +197,8 @@ def _one_torch_thread() -> Iterator[None]:
     """Torch on one thread while a policy drives: it acts on one observation at a time, where
     torch's thread pool only adds waits (a SAC step took 15-24 ms against 0.3 ms while
     another process kept the other core busy)."""
+    import torch  # a policy is driving, so the train extra is there
+
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

@@ -1,8 +1,8 @@
 """Training with Stable-Baselines3 (sb3-contrib for TQC): ``trav-env train``.
 
 :func:`train` reads the settings of an algorithm on an env from a zoo-format file
-(:mod:`training.hyperparams`), builds the training env (the native batched env,
-:mod:`training.vec_env`, on the ``train`` terrain split; ``VecMonitor``; ``VecNormalize``
+(:mod:`trav_env.training.hyperparams`), builds the training env (the native batched env,
+:mod:`trav_env.training.vec_env`, on the ``train`` terrain split; ``VecMonitor``; ``VecNormalize``
 if asked), evaluates on ``val`` terrains as it goes (:class:`SeededEvalCallback`, which
 re-seeds the same validation episodes every time), checkpoints at rollout boundaries and
 writes rl-baselines3-zoo's layout::
@@ -43,11 +43,12 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 
 import trav_env  # noqa: F401  (registers the environments)
-from training.hyperparams import Hyperparams, algorithm_class, load_hyperparams
-from training.imitation import load_cloned_policy
-from training.vec_env import make_native_vec_env
+from trav_env.baselines import gym_id
 from trav_env.fileio import atomic_write
 from trav_env.suites import SPLITS
+from trav_env.training.hyperparams import Hyperparams, algorithm_class, load_hyperparams
+from trav_env.training.imitation import load_cloned_policy
+from trav_env.training.vec_env import make_native_vec_env
 
 __all__ = ["SeededEvalCallback", "resume", "run_directory", "train"]
 
@@ -130,7 +131,7 @@ def run_directory(out: Path, algo: str, env_id: str) -> Path:
 
 
 def _training_env(params: Hyperparams, seed: int) -> VecEnv:
-    env_id = f"trav_env:{params.env_id}"
+    env_id = gym_id(params.env_id)
     venv: VecEnv = make_native_vec_env(env_id, params.n_envs, **params.env_kwargs)
     info_keywords = tuple(params.monitor_kwargs.get("info_keywords", ("is_success",)))
     venv = VecMonitor(venv, info_keywords=info_keywords)
@@ -141,7 +142,7 @@ def _training_env(params: Hyperparams, seed: int) -> VecEnv:
 
 
 def _eval_env(params: Hyperparams) -> VecEnv:
-    env_id = f"trav_env:{params.env_id}"
+    env_id = gym_id(params.env_id)
     # the val suite's episodes, not the training pool's
     kwargs = {**params.env_kwargs, "terrain_seeds": "val", "episode_pool": None}
     # wrapped as the training env (VecMonitor, then VecNormalize): SB3 syncs the statistics
@@ -206,7 +207,7 @@ def train(
         eval_freq, eval_episodes: evaluation on ``val`` every ``eval_freq`` steps (in all
             envs), ``eval_episodes`` episodes; 0 turns it off.
         checkpoint_freq: steps between checkpoints (0: none).
-        init_from: ``bc:PATH``, a behaviour-cloned policy (:mod:`training.imitation`) whose
+        init_from: ``bc:PATH``, a behaviour-cloned policy (:mod:`trav_env.training.imitation`) whose
             weights and observation statistics start the training.
         progress: show a progress bar.
         verbose: SB3's verbosity.
@@ -225,7 +226,7 @@ def train(
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
         raise ValueError(f"seed must be an integer in [0, 2^31), got {seed!r}")
     # the env config is checked before anything is built
-    gym.make(f"trav_env:{params.env_id}", **params.env_kwargs).close()
+    gym.make(gym_id(params.env_id), **params.env_kwargs).close()
     run_dir = run_directory(Path(out), algo, params.env_id)
     (run_dir / params.env_id).mkdir(parents=True)
     cls = algorithm_class(algo)

@@ -317,7 +317,7 @@ class DubinsCar:
         hold: Hold,
         sensitivities: bool,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-        """Compiled fast path of :class:`~baselines.scvx.discretization.Discretizer`.
+        """Compiled fast path of :class:`~trav_env.baselines.scvx.discretization.Discretizer`.
 
         For every interval ``k`` of ``states (N+1, 3)``, ``controls (N+1, 2)``, integrates
         from ``states[k]`` over ``dt`` seconds, with the control held between

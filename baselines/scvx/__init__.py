@@ -1,17 +1,18 @@
 """Successive convexification (SCvx) planning on B-spline traversability maps.
 
-- :mod:`~baselines.scvx.algorithm`: the generic SCvx (Algorithm 1), any :class:`SCPProblem`;
-- :mod:`~baselines.scvx.discretization`: exact FOH / ZOH discretisation;
-- :mod:`~baselines.scvx.problem`: the problem protocol;
-- :mod:`~baselines.scvx.traversability`: the paper's problem (10) with (13)-(14);
-- :mod:`~baselines.scvx.planner`: :class:`SCvxPlanner` and :class:`SCvxConfig`.
+- :mod:`~trav_env.baselines.scvx.algorithm`: the generic SCvx (Algorithm 1), any
+  :class:`SCPProblem`;
+- :mod:`~trav_env.baselines.scvx.discretization`: exact FOH / ZOH discretisation;
+- :mod:`~trav_env.baselines.scvx.problem`: the problem protocol;
+- :mod:`~trav_env.baselines.scvx.traversability`: the paper's problem (10) with (13)-(14);
+- :mod:`~trav_env.baselines.scvx.planner`: :class:`SCvxPlanner` and :class:`SCvxConfig`.
 """
 
-from baselines.scvx.algorithm import SCvxOutcome, SCvxRun, SCvxSettings, SCvxSolver
-from baselines.scvx.discretization import DiscreteLinearization, Discretizer
-from baselines.scvx.planner import SCvxConfig, SCvxPlanner
-from baselines.scvx.problem import ParameterValues, SCPProblem, SubproblemTerms
-from baselines.scvx.traversability import TraversabilityProblem
+from trav_env.baselines.scvx.algorithm import SCvxOutcome, SCvxRun, SCvxSettings, SCvxSolver
+from trav_env.baselines.scvx.discretization import DiscreteLinearization, Discretizer
+from trav_env.baselines.scvx.planner import SCvxConfig, SCvxPlanner
+from trav_env.baselines.scvx.problem import ParameterValues, SCPProblem, SubproblemTerms
+from trav_env.baselines.scvx.traversability import TraversabilityProblem
 
 __all__ = [
     "DiscreteLinearization",

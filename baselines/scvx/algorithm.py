@@ -1,10 +1,10 @@
 """Generic successive convexification (SCvx, Algorithm 1 of the paper; Mao, Szmuk and Acikmese).
 
 The algorithm knows nothing of cars or maps: it is handed an
-:class:`~baselines.scvx.problem.SCPProblem`. Each iteration
+:class:`~trav_env.baselines.scvx.problem.SCPProblem`. Each iteration
 
 1. linearises the dynamics about the reference ``(X_ref, U_ref)`` with the exact
-   FOH/ZOH discretisation (:class:`~baselines.scvx.discretization.Discretizer`)
+   FOH/ZOH discretisation (:class:`~trav_env.baselines.scvx.discretization.Discretizer`)
    and lets the problem set its parameters (its linearised non-convex constraints);
 2. solves the convex subproblem::
 
@@ -48,7 +48,7 @@ The algorithm knows nothing of cars or maps: it is handed an
 
 The subproblem is built once per (structure key, hold, weights) and cached in the
 :class:`SCvxSolver`; it is DPP, and is solved by Clarabel directly from cvxpy's
-canonicalised data (``backend="direct"``, :class:`~baselines.scvx.direct.ClarabelDirect`:
+canonicalised data (``backend="direct"``, :class:`~trav_env.baselines.scvx.direct.ClarabelDirect`:
 cvxpy stays the modelling layer, its per-solve overhead is skipped) or through
 ``Problem.solve`` (``backend="cvxpy"``), trying each solver of ``solvers`` in turn.
 :meth:`SCvxSolver.solve` takes per-solve ``settings`` (the planner's continuation runs
@@ -66,9 +66,14 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.scvx.direct import TOLERANCE_SETTINGS, ClarabelDirect
-from baselines.scvx.discretization import DiscreteLinearization, Discretizer, Hold
-from baselines.scvx.problem import ParameterValues, SCPProblem, SubproblemTerms, variable_bounds
+from trav_env.baselines.scvx.direct import TOLERANCE_SETTINGS, ClarabelDirect
+from trav_env.baselines.scvx.discretization import DiscreteLinearization, Discretizer, Hold
+from trav_env.baselines.scvx.problem import (
+    ParameterValues,
+    SCPProblem,
+    SubproblemTerms,
+    variable_bounds,
+)
 from trav_env.plans import IterationRecord, PlanStatus
 
 __all__ = ["SCvxOutcome", "SCvxRun", "SCvxSettings", "SCvxSolver", "SubproblemSolution"]
@@ -346,7 +351,7 @@ class _Subproblem:
              X_upper) on the other entries, and alike for U (:class:`_Box`),
              the problem's constraints.
 
-    The problem's bounds (:func:`~baselines.scvx.problem.variable_bounds`) and the trust
+    The problem's bounds (:func:`~trav_env.baselines.scvx.problem.variable_bounds`) and the trust
     region make one box, two rows per entry, and the fixed entries (boundary conditions)
     have no trust rows: the same optimum as separate bound rows and a trust region on
     every entry, in fewer rows. Parameter values live in :class:`ParameterValues` (the
@@ -462,7 +467,7 @@ class _Subproblem:
 
     def _solve_direct_clarabel(self, tolerance: float | None) -> tuple[bool, float]:
         """Clarabel on cvxpy's canonicalised data, updated in place
-        (:class:`~baselines.scvx.direct.ClarabelDirect`); the solution is written back
+        (:class:`~trav_env.baselines.scvx.direct.ClarabelDirect`); the solution is written back
         into the variables (without cvxpy's validation: cvxpy's own solve does the same)."""
         self._value_by_id = {}
         for store in self._stores:
@@ -605,7 +610,7 @@ def merit_weight(settings: SCvxSettings, solution: SubproblemSolution) -> float:
 
 
 class SCvxSolver:
-    """Runs Algorithm 1 on any :class:`~baselines.scvx.problem.SCPProblem`.
+    """Runs Algorithm 1 on any :class:`~trav_env.baselines.scvx.problem.SCPProblem`.
 
     The convex subproblem of each problem structure is built on first use and cached
     here: keep one solver to reuse it across plans of the same size. :meth:`solve` runs

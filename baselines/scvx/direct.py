@@ -95,7 +95,7 @@ class ClarabelDirect:
         problem: a DPP problem whose variables have no attributes (``nonneg``, ...).
         settings: Clarabel settings overriding :data:`CLARABEL_SETTINGS`.
         values: a parameter's current value (default its cvxpy ``value``); the SCvx
-            subproblem passes its :class:`~baselines.scvx.problem.ParameterValues`.
+            subproblem passes its :class:`~trav_env.baselines.scvx.problem.ParameterValues`.
 
     Raises:
         ValueError: for an unknown setting, a problem that is not DPP, a parameter without

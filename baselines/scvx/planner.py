@@ -12,9 +12,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.astar import GridSearch
-from baselines.scvx.algorithm import SCvxOutcome, SCvxSettings, SCvxSolver
-from baselines.scvx.traversability import (
+from trav_env.baselines.astar import GridSearch
+from trav_env.baselines.scvx.algorithm import SCvxOutcome, SCvxSettings, SCvxSolver
+from trav_env.baselines.scvx.traversability import (
     TraversabilityProblem,
     path_initial,
     straight_line_initial,
@@ -155,7 +155,7 @@ class SCvxPlanner:
 
     One planner keeps its convex subproblems: plans of the same ``N`` reuse the one built
     first (only parameter values change). It also keeps the A* graph of the last map it
-    searched (:class:`~baselines.astar.GridSearch`; map values are read-only).
+    searched (:class:`~trav_env.baselines.astar.GridSearch`; map values are read-only).
     """
 
     def __init__(self, config: SCvxConfig | None = None, **overrides: Any) -> None:
@@ -376,7 +376,7 @@ def _spline_map(spline: BSplineSurface) -> TraversabilityMap:
 class InitialTrajectories:
     """The initial trajectories of problem (10): the grid A* path or the straight line.
 
-    Keeps the A* graph of the last map searched (:class:`~baselines.astar.GridSearch`; map
+    Keeps the A* graph of the last map searched (:class:`~trav_env.baselines.astar.GridSearch`; map
     values are read-only), so that plans on one map search it once. Shared by
     :class:`SCvxPlanner` and the IPOPT baseline.
 

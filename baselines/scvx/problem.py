@@ -104,7 +104,8 @@ class SubproblemTerms:
 
 @runtime_checkable
 class SCPProblem(Protocol):
-    """A fixed-time optimal control problem for :meth:`baselines.scvx.algorithm.SCvxSolver.solve`.
+    """A fixed-time optimal control problem for
+    :meth:`trav_env.baselines.scvx.algorithm.SCvxSolver.solve`.
 
     Attributes:
         model: the continuous dynamics and their Jacobians.

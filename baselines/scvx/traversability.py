@@ -51,8 +51,8 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.scvx.discretization import Discretizer, Hold
-from baselines.scvx.problem import ParameterValues, SubproblemTerms
+from trav_env.baselines.scvx.discretization import Discretizer, Hold
+from trav_env.baselines.scvx.problem import ParameterValues, SubproblemTerms
 from trav_env.dynamics import DubinsCar, VehicleModel, nearest_turn
 from trav_env.robot import RobotLimits
 from trav_env.scenarios import check_endpoint
@@ -67,7 +67,7 @@ _CURVATURE_STEP = 1e-4
 
 
 class TraversabilityProblem:
-    """Problem (10) with (13)-(14) for :class:`~baselines.scvx.algorithm.SCvxSolver`.
+    """Problem (10) with (13)-(14) for :class:`~trav_env.baselines.scvx.algorithm.SCvxSolver`.
 
     Args:
         spline: the map ``T~``.
@@ -193,7 +193,7 @@ class TraversabilityProblem:
         """``(lower, upper)``, shape ``(N + 1, 3)``: the box ``bounds`` on ``x, y`` (``theta``
         free), ``x_0 = start`` and ``x_N = goal`` (lower = upper); metres, radians. The
         algorithm merges them into its trust region
-        (:func:`~baselines.scvx.problem.variable_bounds`)."""
+        (:func:`~trav_env.baselines.scvx.problem.variable_bounds`)."""
         num, b = self.num_intervals, self.bounds
         lower = np.tile([b[0], b[2], -np.inf], (num + 1, 1))
         upper = np.tile([b[1], b[3], np.inf], (num + 1, 1))
@@ -418,7 +418,7 @@ class TraversabilityProblem:
         """:meth:`margins` and the equality constraints' margins, measured against
         ``tolerance`` (so that every margin is non-negative where it holds): ``dynamics``,
         ``tolerance`` minus each interval's largest defect of the exact ``hold`` flow
-        (:class:`~baselines.scvx.discretization.Discretizer`; 0 defect at node N), and
+        (:class:`~trav_env.baselines.scvx.discretization.Discretizer`; 0 defect at node N), and
         ``boundary``, ``tolerance`` minus the error in the boundary states and controls at
         nodes 0 and N (``tolerance`` between them)."""
         num = self.num_intervals

@@ -50,11 +50,11 @@ import gymnasium as gym
 import numpy as np
 
 import trav_env  # noqa: F401  (registers TravNav-v1)
-from training.cli import check_int
+from trav_env.training.cli import check_int
 
 ENV_ID = "trav_env:TravNav-v1"
 REFERENCE_ID = "Pendulum-v1"
-TRACK_ID = "trav_env:TravTrack-v1"
+TRACK_ID = "trav_env.baselines:TravTrack-v1"
 #: upper limits of the options (a run at the limits takes hours, not forever)
 MAX_STEPS = 10**6
 MAX_ROUNDS = 100

@@ -7,7 +7,7 @@ Two policies each run ``--episodes`` N episodes on the random scenarios of reset
 * ``random_turning``: full speed ``u1 = max_speed``, turn rate ``u2`` uniform in
   ``[-omega_max, omega_max]``, a new draw every step from one generator seeded by
   ``--seed`` (drawn on across the episodes);
-* ``straight_to_goal``: :class:`baselines.heuristics.StraightToGoalAgent`.
+* ``straight_to_goal``: :class:`trav_env.baselines.heuristics.StraightToGoalAgent`.
 
 Every control period is re-integrated from the env's state before the step, independently
 of :mod:`trav_env.physics`: RK4 with ``--reference-step`` (1 ms) steps of ``dx/dt = v
@@ -65,8 +65,8 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 import trav_env  # noqa: F401  (registers TravNav-v1)
-from baselines.heuristics import StraightToGoalAgent
-from training.cli import parse_key_values
+from trav_env.baselines.heuristics import StraightToGoalAgent
+from trav_env.training.cli import parse_key_values
 
 ENV_ID = "trav_env:TravNav-v1"
 POLICIES = ("random_turning", "straight_to_goal")

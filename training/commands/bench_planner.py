@@ -42,17 +42,17 @@ import numpy as np
 from numpy.typing import ArrayLike
 from tqdm import tqdm
 
-from baselines.astar import astar_path
-from baselines.ipopt import IpoptPlanner
-from baselines.scvx import SCvxConfig, SCvxPlanner
-from baselines.scvx.planner import Init
-from training.cli import check_int
+from trav_env.baselines.astar import astar_path
+from trav_env.baselines.ipopt import IpoptPlanner
+from trav_env.baselines.scvx import SCvxConfig, SCvxPlanner
+from trav_env.baselines.scvx.planner import Init
 from trav_env.dynamics import wrap_angle
 from trav_env.maps import TraversabilityMap
 from trav_env.paper import PAPER
 from trav_env.robot import RobotLimits
 from trav_env.scenarios import Scenario, paper_scenario, random_scenario
 from trav_env.spline import BSplineSurface
+from trav_env.training.cli import check_int
 
 #: final time of the paper scenario in the timing comparison, seconds
 PAPER_FINAL_TIME = 8.0

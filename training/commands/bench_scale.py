@@ -1,6 +1,6 @@
 """Episodes/s of `trav-env evaluate` on each backend: local with 1 and 2 workers, Ray.
 
-The same evaluation (:func:`training.scoring.evaluate_suite`: ``--agent`` on episodes
+The same evaluation (:func:`trav_env.training.scoring.evaluate_suite`: ``--agent`` on episodes
 ``0 .. --episodes - 1`` of the ``--suite`` suite of TravNav-v1) runs four times in this
 process, one after the other: the local backend with 1 worker (this process), with 2
 worker processes (spawned), and Ray started on this machine with ``--num-cpus`` CPUs
@@ -28,9 +28,9 @@ import os
 import time
 from typing import Any
 
-from training.cli import check_int
-from training.scoring import EpisodeResult, evaluate_suite, parse_agent
 from trav_env.suites import SUITES
+from trav_env.training.cli import check_int
+from trav_env.training.scoring import EpisodeResult, evaluate_suite, parse_agent
 
 ENV_ID = "TravNav-v1"
 MAX_EPISODES = 10_000

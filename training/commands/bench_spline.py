@@ -20,10 +20,10 @@ from collections.abc import Callable
 import numpy as np
 from scipy.interpolate import RectBivariateSpline
 
-from training.cli import check_int
 from trav_env.maps import TraversabilityMap
 from trav_env.paper import PAPER
 from trav_env.spline import BSplineSurface
+from trav_env.training.cli import check_int
 
 #: largest ``--points`` (10 x the default)
 MAX_POINTS = 10**7

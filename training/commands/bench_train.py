@@ -4,7 +4,7 @@ Two runs of ``stable_baselines3.PPO("MlpPolicy", env, device="cpu")`` with PPO's
 hyperparameters, ``--timesteps`` env steps each (rounded up to whole rollouts), on
 TravNav-v1 (random scenarios on ``train`` terrains, a new terrain every episode):
 
-* ``native``: :func:`training.vec_env.make_native_vec_env` with ``--num-envs`` sub-envs
+* ``native``: :func:`trav_env.training.vec_env.make_native_vec_env` with ``--num-envs`` sub-envs
   (default 16), its batched step on ``--numba-threads`` (default 1, the calling thread,
   as ``trav-env train``: numba's idle pool workers would slow torch down);
 * ``dummy``: SB3's ``DummyVecEnv`` of 4 ``gym.make`` envs.
@@ -46,8 +46,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 import trav_env  # noqa: F401  (registers TravNav-v1)
-from training.cli import check_int
-from training.vec_env import make_native_vec_env
+from trav_env.training.cli import check_int
+from trav_env.training.vec_env import make_native_vec_env
 
 ENV_ID = "trav_env:TravNav-v1"
 #: envs of the DummyVecEnv reference

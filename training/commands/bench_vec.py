@@ -39,7 +39,7 @@ import numba
 import numpy as np
 
 import trav_env  # noqa: F401  (registers TravNav-v1)
-from training.cli import check_int
+from trav_env.training.cli import check_int
 
 ENV_ID = "trav_env:TravNav-v1"
 #: numba thread counts of the vector env's step

@@ -14,7 +14,7 @@ at any moment (Ctrl-C, SIGKILL) loses at most the shards in flight: the same com
 finishes it. The dataset is written under Minari's folder (``$MINARI_DATASETS_PATH`` or
 ``~/.minari/datasets``) and opens with ``minari.load_dataset(ID)``; ``--format npz`` writes
 ``<folder>/<ID>.npz`` instead, readable without Minari
-(:func:`training.datasets.load_npz_dataset`). ``ref_min_score`` is the random agent's mean
+(:func:`trav_env.training.datasets.load_npz_dataset`). ``ref_min_score`` is the random agent's mean
 return and ``ref_max_score`` the SCvx expert's, over the suite's first ``--ref-episodes``
 episodes.
 """
@@ -23,12 +23,17 @@ from __future__ import annotations
 
 import argparse
 
-from training.backends import BACKENDS
-from training.cli import check_int
-from training.datasets import DATASET_FORMATS, MAX_EPISODES, DatasetRequest, generate_dataset
-from training.scoring import parse_agent
-from trav_env.registration import ENVIRONMENTS
+from trav_env.baselines import ENVIRONMENTS
 from trav_env.suites import SPLITS
+from trav_env.training.backends import BACKENDS
+from trav_env.training.cli import check_int
+from trav_env.training.datasets import (
+    DATASET_FORMATS,
+    MAX_EPISODES,
+    DatasetRequest,
+    generate_dataset,
+)
+from trav_env.training.scoring import parse_agent
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

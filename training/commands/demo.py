@@ -9,6 +9,9 @@ shipped policies and the classical agents.
 3. Scores the shipped ``TravTrack-v1`` policy against the open-loop replay of its SCvx
    reference under the steering-bias perturbation it was trained with.
 
+Without the ``train`` extra (torch and SB3) the shipped policies are left out, with one
+line saying so; the planner and the classical agents are scored all the same.
+
 Everything goes to ``--out`` (default ``out/``, checked before any work, written
 atomically): ``plan/`` (figures and JSON), ``evaluation/`` and ``tracking/``
 (``summary.md``, ``episodes.csv``, ``results.json`` and plots), ``maps.png``. Nothing is
@@ -23,13 +26,9 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
-from baselines.plotting import plot_figures
-from baselines.registry import AGENTS
-from baselines.scvx import SCvxPlanner
-from training.cli import check_int
-from training.report import terminal_table, write_outputs
-from training.scoring import evaluate_suite, parse_agent, summarise
-from training.shipped import POLICIES_DIR, shipped_policies
+from trav_env.baselines.plotting import plot_figures
+from trav_env.baselines.registry import AGENTS
+from trav_env.baselines.scvx import SCvxPlanner
 from trav_env.fileio import (
     atomic_savefig,
     atomic_write,
@@ -41,6 +40,11 @@ from trav_env.paper import PAPER
 from trav_env.plotting import map_panel_figure
 from trav_env.scenarios import paper_scenario
 from trav_env.spline import BSplineSurface
+from trav_env.training.cli import check_int
+from trav_env.training.extras import MissingExtraError, require
+from trav_env.training.report import terminal_table, write_outputs
+from trav_env.training.scoring import evaluate_suite, parse_agent, summarise
+from trav_env.training.shipped import POLICIES_DIR, shipped_policies
 
 #: The classical agents the demo scores beside the SCvx expert.
 CLASSICAL = ("astar-pp", "mppi", "straight", "random")
@@ -135,6 +139,11 @@ def run(args: argparse.Namespace) -> int:
     for name in OUTPUTS:
         check_writable_file(args.out / name, "--out")
     models = shipped_policies()
+    try:
+        require("train", "scoring the shipped policies")
+    except MissingExtraError as err:
+        print(f"{err.args[0]}; the demo scores the planner and the classical agents alone\n")
+        models = []
 
     octaves = range(1, 7)
     maps = [TraversabilityMap.perlin(octaves=o, seed=PAPER.seed)[0] for o in octaves]

@@ -30,13 +30,13 @@ import json
 from importlib.metadata import version
 from pathlib import Path
 
-from training.backends import BACKENDS
-from training.cli import parse_key_values
-from training.report import summary_json, terminal_table, write_outputs
-from training.scoring import evaluate_suite, parse_agent, seed_runs, summarise
+from trav_env.baselines import ENVIRONMENTS
 from trav_env.fileio import atomic_write, check_writable_file
-from trav_env.registration import ENVIRONMENTS
 from trav_env.suites import SUITES
+from trav_env.training.backends import BACKENDS
+from trav_env.training.cli import parse_key_values
+from trav_env.training.report import summary_json, terminal_table, write_outputs
+from trav_env.training.scoring import evaluate_suite, parse_agent, seed_runs, summarise
 
 #: The agents of ``--agents`` by default.
 DEFAULT_AGENTS = ("scvx", "astar-pp", "straight")

@@ -22,13 +22,13 @@ from pathlib import Path
 
 import gymnasium as gym
 
-from baselines.registry import AGENTS, make_agent
-from training.cli import check_int
-from training.datasets import load_demonstrations
-from training.hyperparams import HYPERPARAMS_DIR, load_hyperparams
-from training.imitation import clone, collect_demonstrations, dagger, save_cloned_policy
+from trav_env.baselines import ENVIRONMENTS, gym_id
+from trav_env.baselines.registry import AGENTS, make_agent
 from trav_env.fileio import check_writable_file
-from trav_env.registration import ENVIRONMENTS
+from trav_env.training.cli import check_int
+from trav_env.training.datasets import load_demonstrations
+from trav_env.training.hyperparams import HYPERPARAMS_DIR, load_hyperparams
+from trav_env.training.imitation import clone, collect_demonstrations, dagger, save_cloned_policy
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     check_writable_file(args.out, "--out")
     params = load_hyperparams("ppo", args.env, args.config or HYPERPARAMS_DIR / "ppo.yml")
     env_kwargs = {**params.env_kwargs, "terrain_seeds": "train"}
-    env = gym.make(f"trav_env:{args.env}", **env_kwargs)
+    env = gym.make(gym_id(args.env), **env_kwargs)
     expert = make_agent(args.expert)
     if args.dataset is not None:
         demonstrations = load_demonstrations(args.dataset, env)

@@ -33,13 +33,13 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from training.cli import check_int, check_number
 from trav_env.fileio import atomic_savefig, check_writable_file
 from trav_env.maps import DEFAULT_PERLIN_SCALE, Terrain, TraversabilityMap, grid_axes
 from trav_env.paper import PAPER
 from trav_env.plotting import check_figure_path, map_figure, map_panel_figure
 from trav_env.scenarios import paper_scenario
 from trav_env.spline import BSplineSurface
+from trav_env.training.cli import check_int, check_number
 
 DEFAULT_OCTAVES = PAPER.octaves
 DEFAULT_SEED = PAPER.seed

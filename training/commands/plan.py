@@ -35,16 +35,16 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from baselines.plotting import plot_figures
-from baselines.scvx import SCvxConfig, SCvxPlanner
-from training.backends import BACKENDS, map_tasks
-from training.cli import check_int, check_number
+from trav_env.baselines.plotting import plot_figures
+from trav_env.baselines.scvx import SCvxConfig, SCvxPlanner
 from trav_env.fileio import atomic_write, check_writable_file, check_writable_folder
 from trav_env.paper import PAPER
 from trav_env.plan_store import DEFAULT_MAX_BYTES, PlanStore, default_cache_dir
 from trav_env.scenarios import paper_scenario, random_scenario
 from trav_env.spline import BSplineSurface
 from trav_env.suites import SPLITS
+from trav_env.training.backends import BACKENDS, map_tasks
+from trav_env.training.cli import check_int, check_number
 
 #: convex solvers SCvx supports (``--solver`` puts one first, the others follow)
 SOLVERS: tuple[str, ...] = tuple(SCvxConfig().solvers)
@@ -302,7 +302,7 @@ def _plan_episode(task: _SuiteTask) -> dict[str, Any]:
     env = _ENVS.get(key)
     if env is None:
         env = gym.make(
-            "trav_env:TravTrack-v1",
+            "trav_env.baselines:TravTrack-v1",
             terrain_seeds=task.suite,
             final_time=task.tf,
             plan_cache_dir=task.store,

@@ -25,11 +25,11 @@ from typing import Any
 import gymnasium as gym
 
 import trav_env  # noqa: F401  (registers the environments)
-from baselines.registry import AGENTS, make_agent
-from training.evaluation import run_episode
+from trav_env.baselines import ENVIRONMENTS, gym_id
+from trav_env.baselines.registry import AGENTS, make_agent
 from trav_env.fileio import atomic_savefig, check_writable_file
 from trav_env.plotting import map_axes, map_legend
-from trav_env.registration import ENVIRONMENTS
+from trav_env.training.evaluation import run_episode
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -121,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
         if args.plot.suffix.lower() != ".png":
             raise ValueError(f"--plot must name a .png file, got {str(args.plot)!r}")
         check_writable_file(args.plot, "--plot")
-    env = gym.make(args.env, **config)
+    env = gym.make(gym_id(args.env), **config)
     try:
         agent = make_agent(args.agent)
         record = run_episode(agent, env, seed=args.seed)

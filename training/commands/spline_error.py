@@ -29,8 +29,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from training.cli import check_number
-from training.commands.map import MAX_OVERSAMPLE, check_oversample
 from trav_env.maps import (
     DEFAULT_PERLIN_SCALE,
     Bounds,
@@ -41,6 +39,8 @@ from trav_env.maps import (
 )
 from trav_env.paper import PAPER
 from trav_env.spline import BSplineSurface
+from trav_env.training.cli import check_number
+from trav_env.training.commands.map import MAX_OVERSAMPLE, check_oversample
 
 FITS = ("paper", "interpolate")
 

@@ -22,9 +22,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from training.hyperparams import algorithm_class
-from training.train import resume, train
-from trav_env.registration import ENVIRONMENTS
+from trav_env.baselines import ENVIRONMENTS
+from trav_env.training.hyperparams import algorithm_class
+from trav_env.training.train import resume, train
 
 _ALGOS = ("ppo", "sac", "td3", "tqc")
 

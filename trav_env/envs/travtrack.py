@@ -175,9 +175,9 @@ class TravTrackEnv(TravNavEnv):
     :meth:`reference_at` evaluates it at any time.
 
     ## Arguments
-    ``gym.make("trav_env:TravTrack-v1", planner=None, **config)``: ``planner`` is a
-    reference planner or a dict of :class:`~baselines.scvx.SCvxConfig` overrides (the
-    registered entry point, :func:`baselines.references.make_travtrack_env`); every key of
+    ``gym.make("trav_env.baselines:TravTrack-v1", planner=None, **config)``: ``planner`` is a
+    reference planner or a dict of :class:`~trav_env.baselines.scvx.SCvxConfig` overrides (the
+    registered entry point, :func:`trav_env.baselines.references.make_travtrack_env`); every key of
     ``TravNav-v1`` and of :data:`TRAVTRACK_SCHEMA` (``print(TRAVTRACK_SCHEMA.describe())``).
 
     ## Version History
