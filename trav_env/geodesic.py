@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["geodesic_distance"]
+from trav_env.maps import TraversabilityMap, bilinear
+
+__all__ = ["geodesic_distance", "geodesic_length"]
 
 _SQRT2 = float(np.sqrt(2.0))
 
@@ -129,3 +131,32 @@ def geodesic_distance(
                     best = min(best, distance[a * ny + b] + step)
         out[k] = best
     return out.reshape((nx, ny))
+
+
+def geodesic_length(
+    traversability_map: TraversabilityMap,
+    start: ArrayLike,
+    goal: ArrayLike,
+    blocked_above: float,
+) -> float:
+    """Length of the shortest path from ``start`` to ``goal`` (``(x, y, ...)``, metres)
+    through ground with ``T <= blocked_above``: the geodesic field to the goal
+    (:func:`geodesic_distance`) interpolated bilinearly at the start, metres.
+
+    The grid path is 8-connected, so the length is at most about 8 % above the shortest
+    continuous path (4 % on average over headings); it is exact along the grid's axes and
+    diagonals.
+    """
+    m = traversability_map
+    start_xy = np.asarray(start, dtype=float)[:2]
+    goal_xy = np.asarray(goal, dtype=float)[:2]
+    field = geodesic_distance(
+        m.values,
+        float(m.x[0]),
+        float(m.y[0]),
+        m.h,
+        float(goal_xy[0]),
+        float(goal_xy[1]),
+        blocked_above,
+    )
+    return float(bilinear(field, m.x, m.y, start_xy[0], start_xy[1]))
