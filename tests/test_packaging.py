@@ -146,7 +146,17 @@ def _named_configs() -> set[str]:
     texts += [(ROOT / "training/reference_policies/index.json").read_text()]
     for run in (ROOT / "training/reference_policies").rglob("*.json"):
         texts.append(run.read_text())
-    return {m for text in texts for m in re.findall(r"training/hyperparams/[\w./-]+\.yml", text)}
+    named = {m for text in texts for m in re.findall(r"training/hyperparams/[\w./-]+\.yml", text)}
+    # the shipped records name configs relative to the package's hyperparams folder
+    records = (ROOT / "training/reference_policies").rglob("run.json")
+    named |= {f"training/hyperparams/{json.loads(r.read_text())['hyperparams']}" for r in records}
+    index = json.loads((ROOT / "training/reference_policies/index.json").read_text())
+    named |= {
+        f"training/hyperparams/{m}"
+        for entry in index
+        for m in re.findall(r"--config\s+([\w./-]+\.yml)", entry.get("command", ""))
+    }
+    return named
 
 
 def test_every_named_config_is_in_the_wheel(wheel):

@@ -2,7 +2,7 @@ algo: ppo
 env: TravNav-v1
 seed: 1
 n_timesteps: 1000000
-conf_file: /tmp/sweep/c1.0.yml
+conf_file: ppo.yml
 eval_freq: 0
 eval_episodes: 20
 init_from: null

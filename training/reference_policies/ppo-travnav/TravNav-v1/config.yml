@@ -1,10 +1,9 @@
-n_timesteps: 300000.0
+n_timesteps: 1000000.0
 policy: MlpPolicy
 n_envs: 16
 normalize: '{''norm_obs'': True, ''norm_reward'': True}'
 env_kwargs:
   progress_metric: geodesic
-  control_cost: 1.0
 monitor_kwargs: dict(info_keywords=('is_success',))
 n_steps: 256
 batch_size: 256

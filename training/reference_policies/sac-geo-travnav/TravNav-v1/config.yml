@@ -1,4 +1,4 @@
-n_timesteps: 300000.0
+n_timesteps: 600000.0
 policy: MlpPolicy
 n_envs: 4
 normalize: '{''norm_obs'': True, ''norm_reward'': False}'
