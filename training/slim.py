@@ -18,7 +18,7 @@ optimizer. :func:`slim_model` rewrites a zip for shipping and inference:
   hyperparameters, spaces, policy class and step counts stay.
 
 A SAC zip of the shipped policies goes from 4.0 MB to 1.8 MB, a PPO zip from 0.74 MB to
-0.24 MB. Only the standard library and torch (the ``train`` extra) are needed, not the
+0.25 MB. Only the standard library and torch (the ``train`` extra) are needed, not the
 algorithm: any SB3 or sb3-contrib algorithm's zip is handled the same way.
 """
 

@@ -116,10 +116,8 @@ class SCvxSettings:
             ``control_scale`` units). 1e-3.
         predicted_reduction_tolerance: ``converged`` when an accepted step to a feasible
             point was predicted to reduce ``J`` by at most ``tol * (1 + |J(ref)|)``. 1e-3:
-            on the paper's scenario the converged costs are then within 0.2 % of the
-            fixed point that tighter tolerances reach (tf = 9 s: 144.48 against 144.19;
-            tf = 8, 10, 11 s: within 0.03 %), and every constraint holds to the
-            tolerances below.
+            converged costs within 0.2 % of the fixed point that tighter tolerances reach
+            (on the paper's scenario), every constraint holding to the tolerances below.
         stall_tolerance: a predicted reduction at most ``tol * (1 + |J(ref)|)`` ends the
             plan, ``infeasible`` if the reference is not feasible. 1e-10.
         merit_weight_factor: the defects' weight in the ratio test is
@@ -137,10 +135,8 @@ class SCvxSettings:
             projected onto the problem's bounds, and every acceptance and convergence test
             evaluates the nonlinear problem itself, so a looser tolerance costs accuracy only
             in the steps, never in what ``converged`` guarantees. 1e-4 (Clarabel's default is
-            1e-8): about 10 interior-point iterations a solve instead of 14, and no more SCvx
-            iterations (measured on the paper's scenario and two sets of 100 random ones,
-            ``random_scenario`` of ``default_rng([s, i])`` for s = 0, 1; same statuses,
-            costs within 0.04 %).
+            1e-8): about 10 interior-point iterations a solve instead of 14, with as many
+            SCvx iterations, the same statuses and costs within 0.04 % of 1e-8's.
         solvers: convex solvers tried in order until one succeeds. ("CLARABEL", "ECOS").
         backend: ``"direct"`` (Clarabel from canonicalised data; other solvers through
             cvxpy) or ``"cvxpy"`` (``Problem.solve`` for every solver). "direct".

@@ -71,25 +71,24 @@ class SCvxConfig(SCvxSettings):
             second phase, on the map itself. 0 disables the continuation. A plan warm-started
             with ``initial`` has none. 0.3 (1.5 cells of the paper's h = 0.2 m): the map's
             grid-scale bumps make local optima, through the speed limit (14) above all
-            (smoothing the cost term alone does not escape them), that trap SCvx near its
-            initial trajectory (paper's tf = 8 s: 192.72 without, 184.82 with it, in the
-            basin of the 184.79 IPOPT reaches from the same start).
+            (smoothing the cost term alone does not remove them), that trap SCvx near its
+            initial trajectory; on the paper's scenario at tf = 8 s the plan costs 184.82
+            with the continuation and 192.72 without (IPOPT from the same start: 184.79).
         continuation_tolerance: ``predicted_reduction_tolerance`` (and ``step_tolerance``, if
             larger) of the first phase, whose plan is only a starting point. 3e-2.
         continuation_feasibility: ``defect_tolerance`` and ``constraint_tolerance`` of the
             first phase (if larger than the config's): its plan need not be feasible, the
-            second phase makes it so on the map itself. 1e-1 (against 1e-3: on the two sets
-            of 100 random scenarios of ``solver_tolerance``, 3.7 first-phase iterations on
-            average instead of 5.4, the same statuses and final costs within 0.3 %; the
-            paper's tf = 8 s is unchanged, tf = 9, 10, 11 s take one iteration fewer).
+            second phase makes it so on the map itself. 1e-1: fewer first-phase iterations
+            than at 1e-3 (3.7 against 5.4 on average), with the same final statuses and
+            costs within 0.3 %.
         continuation_solver_tolerance: ``solver_tolerance`` of the first phase (if larger
-            than the config's): its plan is only a starting point, and its convex solves
-            need not be accurate. 1e-3 (about 10 interior-point iterations a solve; the same
-            final plans, to 0.02 % in cost, on the paper's scenario and 60 random ones).
+            than the config's): its convex solves need not be accurate. 1e-3 (about 10
+            interior-point iterations a solve; final plans within 0.02 % in cost of those
+            of the config's tolerance).
         continuation_max_iterations: iterations of the first phase (at most
             ``max_iterations``); one that has not converged by then hands the initial
-            trajectory to the second phase. 25 (on 100 random scenarios the first phase
-            converged within 11).
+            trajectory to the second phase. 25 (the first phase usually converges in at
+            most 11).
         warm_start_trust_radius: initial trust radius (scaled units, like
             ``trust_radius_init``) of a plan warm-started with ``initial``: a previous plan
             is already close to a solution, and a small first step keeps the re-plan near

@@ -4,7 +4,7 @@ Examples::
 
     trav-env dataset --env TravNav-v1 --agent scvx --episodes 200 --id trav-env/travnav-scvx-v0
     trav-env dataset --agent astar-pp --episodes 1000 --id trav-env/astar-v0 --workers 2
-    trav-env dataset --agent ppo:training/policies/ppo-travnav --episodes 100 \\
+    trav-env dataset --agent sac-geo-control1.5-travnav --episodes 100 \\
         --id trav-env/ppo-v0 --backend ray --address 10.0.0.1:6379
     trav-env dataset --agent scvx --episodes 50 --id trav-env/scvx-v0 --format npz
 
