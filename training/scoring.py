@@ -195,8 +195,8 @@ def episode_config(task: EpisodeTask, loaded: LoadedPolicy | None) -> tuple[dict
 @contextlib.contextmanager
 def _one_torch_thread() -> Iterator[None]:
     """Torch on one thread while a policy drives: it acts on one observation at a time, where
-    torch's thread pool only adds waits (a SAC step took 15-24 ms against 0.3 ms while
-    another process kept the other core busy)."""
+    torch's thread pool only adds waits (with another process on the other core, a SAC
+    step takes 15-24 ms on torch's pool and 0.3 ms on one thread)."""
     import torch  # a policy is driving, so the train extra is there
 
     threads = torch.get_num_threads()

@@ -44,9 +44,9 @@ CVXPY_TESTED = ">=1.9,<1.10"
 
 #: Clarabel settings of :class:`ClarabelDirect`; the others are Clarabel's defaults.
 #: Iterative refinement is off: on the SCvx subproblem it makes a solve about 1.7x slower
-#: for the same interior-point iterations and plans within 1e-7 of the same cost (the
-#: measurements are in the README, "SCvx planner"). A failed solve is retried once with
-#: Clarabel's defaults; the tolerances are set per solve (SCvx's ``solver_tolerance``).
+#: for the same interior-point iterations and plans within 1e-7 of the same cost. A failed
+#: solve is retried once with Clarabel's defaults; the tolerances are set per solve (SCvx's
+#: ``solver_tolerance``).
 CLARABEL_SETTINGS: dict[str, Any] = {"verbose": False, "iterative_refinement_enable": False}
 
 _SOLVED = ("Solved", "AlmostSolved")

@@ -8,7 +8,7 @@ TravNav steps/s / Pendulum steps/s with step time excluding resets (target >= 1.
 (Pendulum ends at its 200-step limit; target >= 0.5). Figures are medians over the rounds
 (each ratio: the median of the per-round ratios). The time of a TravNav reset that draws a
 new random terrain is reported apart, over ``--resets`` resets: median (target < 0.6 ms)
-and max (``target_reset_ms``, 25 ms, is the earlier reset target, kept).
+and max (target ``target_reset_ms``, 25 ms).
 
 Terrain bank (``--terrain-bank N``, default 1000; 0 skips it): a third env in the same
 rounds, ``TravNav-v1`` with ``terrain_seeds="train:N", terrain_bank=N``, so each reset draws a

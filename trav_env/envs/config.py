@@ -394,8 +394,8 @@ def _weight(doc: str, default: float) -> Option:
     return Option(default, doc, at_most(nonnegative_float, 1e6))
 
 
-#: The configuration of ``TravNav-v1``. Physical defaults are the paper's (section V); the
-#: limits of the checks are documented in the README.
+#: The configuration of ``TravNav-v1``. Physical defaults are the paper's (section V); each
+#: key's limits are in its description (``TRAVNAV_SCHEMA.describe()``).
 TRAVNAV_SCHEMA = ConfigSchema(
     {
         # scenario
