@@ -1,4 +1,4 @@
-# Observation study (README, "Rewards"): PPO of ppo.yml on TravNav-v1, geodesic progress, control weight 1, coarse patch 7 x 7 (1.8 m).
+# Observation study: PPO of ppo.yml on TravNav-v1, geodesic progress, control weight 1, coarse patch 7 x 7 (1.8 m).
 #   trav-env train --algo ppo --env TravNav-v1 --config training/hyperparams/reward_study/coarse-patch.yml --timesteps 2000000 --seed 1 --eval-freq 0
 TravNav-v1:
   n_timesteps: !!float 3e5

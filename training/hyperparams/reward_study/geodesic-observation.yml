@@ -1,4 +1,4 @@
-# Observation study (README, "Rewards"): PPO of ppo.yml on TravNav-v1, geodesic progress, control weight 1, geodesic observation.
+# Observation study: PPO of ppo.yml on TravNav-v1, geodesic progress, control weight 1, geodesic observation.
 #   trav-env train --algo ppo --env TravNav-v1 --config training/hyperparams/reward_study/geodesic-observation.yml --timesteps 2000000 --seed 1 --eval-freq 0
 TravNav-v1:
   n_timesteps: !!float 3e5
