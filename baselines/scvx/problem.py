@@ -32,7 +32,7 @@ __all__ = ["ParameterValues", "SCPProblem", "SubproblemTerms", "variable_bounds"
 
 
 class ParameterValues:
-    """The values of a set of cvxpy parameters, by name, kept as arrays of our own.
+    """The values of a set of cvxpy parameters, by name, kept in arrays this class owns.
 
     The SCvx subproblem is solved from these arrays (the direct backend gathers them into
     its parameter vector); cvxpy's own ``Parameter.value`` is set from them, through its
