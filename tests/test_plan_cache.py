@@ -4,6 +4,7 @@ processes."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import multiprocessing
 import os
@@ -25,7 +26,12 @@ from trav_env.spline import BSplineSurface
 
 
 def make_request(
-    start=(0.1, 0.2, 0.0), goal=(0.9, 0.8, 1.0), final_time=8.0, num_intervals=12, map_seed=1
+    start=(0.1, 0.2, 0.0),
+    goal=(0.9, 0.8, 1.0),
+    final_time=8.0,
+    num_intervals=12,
+    map_seed=1,
+    time_budget_s=None,
 ) -> PlanRequest:
     x = np.linspace(0.0, 1.0, 6)
     m = TraversabilityMap(np.random.default_rng(map_seed).uniform(0, 0.5, (6, 6)), x, x)
@@ -37,6 +43,7 @@ def make_request(
         epsilon=0.05,
         final_time=final_time,
         num_intervals=num_intervals,
+        time_budget_s=time_budget_s,
     )
 
 
@@ -116,10 +123,87 @@ def test_key_depends_on_every_input():
         plan_key(make_request(final_time=9.0), settings),
         plan_key(make_request(num_intervals=13), settings),
         plan_key(request, {"tf": 9.0, "n": 40}),
+        plan_key(make_request(time_budget_s=1e-3), settings),
+        plan_key(make_request(time_budget_s=60.0), settings),
+        plan_key(_with_spline(request, BSplineSurface.from_map(m)), settings),
+        plan_key(
+            _with_spline(request, BSplineSurface.from_map(request.scenario.map, "interpolate")),
+            settings,
+        ),
     }
-    assert key not in others and len(others) == 6
+    assert key not in others and len(others) == 10
+    assert plan_key(make_request(time_budget_s=60), settings) == plan_key(
+        make_request(time_budget_s=60.0), settings
+    )
     with pytest.raises(ValueError, match="JSON"):
         plan_key(request, {"bad": object()})
+
+
+def _with_spline(request: PlanRequest, spline: BSplineSurface) -> PlanRequest:
+    """``request`` with another spline over the same map (the plan is made on the spline)."""
+    return PlanRequest(
+        request.scenario,
+        spline,
+        request.limits,
+        request.epsilon,
+        request.final_time,
+        request.num_intervals,
+        request.time_budget_s,
+    )
+
+
+class BudgetPlanner(CountingPlanner):
+    """A planner whose plan depends on the request's time budget, as SCvx's does: under a
+    budget of less than 1 s it stops early (status ``time_limit``, another plan)."""
+
+    def plan(self, request: PlanRequest) -> PlanResult:
+        self.calls += 1
+        budget = request.time_budget_s
+        if budget is not None and budget < 1.0:
+            return dataclasses.replace(served_plan(request, 7), status=PlanStatus.TIME_LIMIT)
+        return served_plan(request, self.seed)
+
+
+def test_a_plan_made_under_one_time_budget_never_serves_another(tmp_path):
+    planner = BudgetPlanner()
+    hurried = CachedPlanner(planner, PlanStore(tmp_path)).plan(make_request(time_budget_s=1e-3))
+    assert hurried.status is PlanStatus.TIME_LIMIT and planner.calls == 1
+    # another process, the same folder, a 60 s budget: planned, not served the 1 ms plan
+    patient = CachedPlanner(planner, PlanStore(tmp_path))
+    plan = patient.plan(make_request(time_budget_s=60.0))
+    assert planner.calls == 2 and patient.stats.misses == 1 and patient.stats.disk_hits == 0
+    assert_same_plan(plan, served_plan(make_request(time_budget_s=60.0)))
+    # the same budget again is served from the disk, each budget its own plan
+    for budget, expected in ((60.0, plan), (1e-3, hurried)):
+        again = CachedPlanner(planner, PlanStore(tmp_path))
+        assert_same_plan(again.plan(make_request(time_budget_s=budget)), expected)
+        assert again.stats.disk_hits == 1
+    assert planner.calls == 2 and len(PlanStore(tmp_path)) == 2
+
+
+def test_travtrack_with_a_long_budget_is_not_served_a_plan_of_a_short_one(tmp_path):
+    """The SCvx references of ``TravTrack-v1`` through one plan folder: an env with a 60 s
+    budget gets the plan a fresh folder gives it, not the one made under 1 ms."""
+    import gymnasium as gym
+
+    import trav_env.baselines  # noqa: F401  (registers TravTrack-v1)
+
+    def reference(folder, budget):
+        env = gym.make(
+            "trav_env.baselines:TravTrack-v1",
+            plan_cache_dir=str(folder),
+            reference_time_budget=budget,
+        )
+        env.reset(seed=3)
+        return env.unwrapped.reference
+
+    hurried = reference(tmp_path / "shared", 1e-3)
+    assert hurried.status is PlanStatus.TIME_LIMIT
+    served = reference(tmp_path / "shared", 60.0)
+    fresh = reference(tmp_path / "fresh", 60.0)
+    assert served.status is fresh.status is not PlanStatus.TIME_LIMIT
+    assert served.X.tobytes() == fresh.X.tobytes() and served.cost == fresh.cost
+    assert len(PlanStore(tmp_path / "shared")) == 2
 
 
 def test_memory_then_disk_round_trip_is_bitwise(tmp_path):

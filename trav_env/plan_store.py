@@ -1,14 +1,16 @@
 """Plans kept on disk: a size-bounded :class:`PlanStore`, and :class:`CachedPlanner`.
 
 A plan is keyed by :func:`plan_key`: a SHA-256 of the map's values and axes, the
-request's scalars (start, goal, limits, margin, horizon, spline fit), the planner's own
-declared ``settings`` and the package version. :class:`PlanStore` keeps one
+spline's control points and knots, the request's scalars (start, goal, limits, margin,
+horizon, spline fit, the planner's time budget), the planner's own declared ``settings``
+(for SCvx: the solvers, tolerances, iteration limits...) and the package version: a plan
+made under one setting never serves a request of another. :class:`PlanStore` keeps one
 ``<key>.npz`` per plan (:meth:`~trav_env.plans.PlanResult.save`), written atomically;
 each file records the request it serves and the plan's dynamics defect, and a read
 checks both (:meth:`~trav_env.plans.PlanRequest.check_serves`), so a stale, corrupt or
 poisoned entry is a miss (and is replaced), never a wrong reference. The store holds at
 most ``max_bytes`` (oldest files evicted first); temporary files left by a killed writer
-are removed when a store is opened.
+are removed when a store is opened (and by the next write of the same plan).
 
 :class:`CachedPlanner` wraps any :class:`~trav_env.plans.ReferencePlanner`: memory (LRU),
 then the store, then the planner, whose plan is stored. If the store's folder cannot be
@@ -23,7 +25,6 @@ import functools
 import hashlib
 import json
 import os
-import time
 import warnings
 from collections import OrderedDict
 from collections.abc import Mapping
@@ -35,6 +36,7 @@ from typing import Any
 import numpy as np
 from filelock import FileLock, Timeout
 
+from trav_env.fileio import STALE_TEMPORARY_AGE_S, remove_stale_temporaries
 from trav_env.plans import PlanRequest, PlanResult, ReferencePlanner, plan_defect
 
 __all__ = [
@@ -48,8 +50,9 @@ __all__ = [
 
 #: Default size bound of a store, bytes (a plan file is about 10 to 20 kB).
 DEFAULT_MAX_BYTES = 256 * 2**20
-#: A temporary file older than this (seconds) was left by a killed writer.
-ORPHAN_AGE_S = 60.0
+#: A temporary file that names no writer and is older than this (seconds) was left by a
+#: killed writer.
+ORPHAN_AGE_S = STALE_TEMPORARY_AGE_S
 
 
 def default_cache_dir() -> Path:
@@ -62,11 +65,12 @@ def default_cache_dir() -> Path:
 
 
 def plan_key(request: PlanRequest, settings: Mapping[str, Any]) -> str:
-    """Hex SHA-256 of ``request`` (map arrays and scalars), the planner's ``settings``
-    (JSON-able; key order does not matter) and the package version."""
+    """Hex SHA-256 of ``request`` (map and spline arrays, scalars with the time budget),
+    the planner's ``settings`` (JSON-able; key order does not matter) and the package
+    version."""
     digest = hashlib.sha256(f"trav-env-plan {_package_version()}".encode())
-    m = request.scenario.map
-    for array in (m.values, m.x, m.y):
+    m, spline = request.scenario.map, request.spline
+    for array in (m.values, m.x, m.y, spline.coefficients, spline.x, spline.y):
         arr = np.ascontiguousarray(array, dtype="<f8")
         digest.update(str(arr.shape).encode())
         digest.update(arr.tobytes())
@@ -143,19 +147,10 @@ class PlanStore:
         return len(self.keys())
 
     def remove_orphans(self, age_s: float = ORPHAN_AGE_S) -> int:
-        """Remove temporary files older than ``age_s`` seconds (a killed writer's); their
-        count."""
-        if not self.directory.is_dir():
-            return 0
-        now, removed = time.time(), 0
-        for tmp in self.directory.glob(".*.tmp"):
-            try:
-                if now - tmp.stat().st_mtime > age_s:
-                    tmp.unlink()
-                    removed += 1
-            except OSError:
-                continue
-        return removed
+        """Remove the temporary files of killed writers (their process is gone, or they
+        name none and are older than ``age_s`` seconds:
+        :func:`~trav_env.fileio.remove_stale_temporaries`); their count."""
+        return remove_stale_temporaries(self.directory, None, age_s)
 
     def get(self, key: str, request: PlanRequest) -> PlanResult | None:
         """The stored plan of ``key`` if it serves ``request``, else ``None`` (missing,

@@ -358,7 +358,8 @@ class PlanRequest:
         final_time: ``tf``, seconds.
         num_intervals: ``N``; the plan has ``N + 1`` nodes on ``linspace(0, tf, N + 1)``.
         time_budget_s: wall time the planner may take, seconds (``None``: unbounded). A
-            planner that runs out returns its best plan so far with status ``time_limit``.
+            planner that runs out returns its best plan so far with status ``time_limit``;
+            a plan store keys on it, so a plan made under one budget never serves another.
     """
 
     scenario: Scenario
@@ -370,7 +371,9 @@ class PlanRequest:
     time_budget_s: float | None = None
 
     def key_fields(self) -> dict[str, Any]:
-        """The request's scalars, JSON-able (the map's arrays are hashed apart)."""
+        """The request's scalars, JSON-able (the map's and the spline's arrays are hashed
+        apart): everything of the request that can change its plan."""
+        budget = self.time_budget_s
         return {
             "start": np.asarray(self.scenario.start, float).tolist(),
             "goal": np.asarray(self.scenario.goal, float).tolist(),
@@ -379,6 +382,7 @@ class PlanRequest:
             "final_time": float(self.final_time),
             "num_intervals": int(self.num_intervals),
             "fit": self.spline.fit,
+            "time_budget_s": None if budget is None else float(budget),
         }
 
     def check_serves(self, plan: PlanResult, tolerance: float = 1e-6) -> str | None:

@@ -64,8 +64,6 @@ MAX_TRACK_RESETS = 10**5
 #: largest pool the bench plans itself (a plan takes 0.1 to 0.5 s), and with --plan-store
 MAX_PLANNED_POOL = 1000
 MAX_EPISODE_POOL = 10**7
-#: wall time a plan of the bench's own store may take, s (as ``trav-env plan --suite``)
-PLANNING_BUDGET_S = 60.0
 TARGET_RATIO_WITH_RESETS = 0.5
 TARGET_RESET_MEDIAN_MS = 0.6
 TARGET_TRACK_RESET_MEDIAN_MS = 2.0
@@ -159,9 +157,10 @@ def _check_track(track_resets: int, plan_store: str | None, episode_pool: int) -
 
 def plan_store_ahead(folder: Path, episodes: int) -> float:
     """Plan the ``train`` suite's TravTrack episodes ``0..episodes-1`` into ``folder``
-    (``reset(seed=i)`` of a pool-less env); returns the wall time, s."""
+    (``reset(seed=i)`` of a pool-less env with the default ``reference_time_budget``, the
+    budget the measured env reads the store with); returns the wall time, s."""
     start = time.perf_counter()
-    env = gym.make(TRACK_ID, plan_cache_dir=str(folder), reference_time_budget=PLANNING_BUDGET_S)
+    env = gym.make(TRACK_ID, plan_cache_dir=str(folder))
     try:
         for i in range(episodes):
             env.reset(seed=i)
