@@ -2,7 +2,10 @@
 
 Every file the package writes goes through :func:`atomic_write`: readers see the old file
 or the new one, never half of one, and the file gets the permissions of an ordinary
-``open(path, "w")`` (``0o666`` less the user's umask). Every ``.npz`` it reads goes
+``open(path, "w")`` (``0o666`` less the user's umask). The data go first to a hidden
+temporary file beside the target, ``.<name>.<pid>.<random>.tmp``; one left by a writer
+that was killed (SIGKILL, power loss) is removed by the next write of the same file
+(:func:`remove_stale_temporaries`). Every ``.npz`` it reads goes
 through :func:`read_npz`, which turns a truncated, corrupt or oversized archive into a
 :class:`ValueError` that names the file, before any array is allocated.
 """
@@ -13,6 +16,7 @@ import errno
 import math
 import os
 import tempfile
+import time
 import zipfile
 import zlib
 from collections.abc import Callable
@@ -29,11 +33,18 @@ __all__ = [
     "check_writable_file",
     "check_writable_folder",
     "read_npz",
+    "remove_stale_temporaries",
     "umask",
 ]
 
 #: Largest total size of the arrays of an ``.npz`` that :func:`read_npz` loads, bytes.
 MAX_NPZ_BYTES = 2**31
+#: A temporary file that names no process (an earlier version's) is stale once older than
+#: this, s.
+STALE_TEMPORARY_AGE_S = 60.0
+#: A temporary file that names a running process is stale once older than this, s: no
+#: write takes a day, and the process id may have been reused since its writer died.
+LIVE_TEMPORARY_AGE_S = 86400.0
 
 
 def umask() -> int:
@@ -46,19 +57,20 @@ def umask() -> int:
 def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], object]) -> None:
     """Write ``path`` with ``write(handle)`` (a binary file), never leaving it half-written.
 
-    The data go to a temporary file in the same folder, flushed to disk, which then
-    replaces ``path`` (:func:`os.replace`); readers see the old file or the new one. The
-    folder is created if needed; on any error (Ctrl-C included) the temporary file is
-    removed and an existing file at ``path`` is left as it was. The file is created with
-    mode ``0o666 & ~umask``, as ``open`` would. A symbolic link at ``path`` is kept: its
-    target is written.
+    The data go to a temporary file ``.<name>.<pid>.<random>.tmp`` in the same folder,
+    flushed to disk, which then replaces ``path`` (:func:`os.replace`); readers see the
+    old file or the new one. The folder is created if needed, and stale temporary files
+    of ``path`` (a killed writer's) are removed first. On any error (Ctrl-C included) the
+    temporary file is removed and an existing file at ``path`` is left as it was. The file
+    is created with mode ``0o666 & ~umask``, as ``open`` would. A symbolic link at
+    ``path`` is kept: its target is written.
 
     Raises:
         IsADirectoryError: if ``path`` is a folder.
         ValueError: if ``path`` is an existing device, pipe or socket (``/dev/null`` is
             never replaced by a file).
         OSError: from the file system (the folder is not writable, the disk is full...),
-            naming ``path`` when the error names no file.
+            naming ``path`` (never the temporary file) when it names no other file.
     """
     path = Path(path)
     if path.is_symlink():
@@ -67,8 +79,11 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], objec
         raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
     _check_replaceable(path, "cannot write")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    remove_stale_temporaries(path.parent, path.name)
+    prefix = f".{path.name}.{os.getpid()}."
+    tmp: str | None = None
     try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=prefix, suffix=".tmp")
         os.fchmod(fd, 0o666 & ~umask())
         with os.fdopen(fd, "wb") as handle:
             write(handle)
@@ -76,13 +91,85 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], objec
             os.fsync(handle.fileno())
         os.replace(tmp, path)
     except OSError as err:
-        Path(tmp).unlink(missing_ok=True)
-        if err.filename is None and err.errno is not None:  # e.g. a full disk: name the file
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        named = None if err.filename is None else os.fsdecode(err.filename)
+        ours = named is None or Path(named).name.startswith(prefix)  # the temporary file
+        if ours and err.errno is not None:  # e.g. a full disk: name the user's file
             raise OSError(err.errno, err.strerror, str(path)) from err
         raise
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _temporary_pid(entry: str, name: str | None) -> tuple[bool, int | None]:
+    """Whether ``entry`` is a temporary file of :func:`atomic_write` (of the file ``name``,
+    or of any file), and the process id it names (``None``: it names none)."""
+    if not (entry.startswith(".") and entry.endswith(".tmp")):
+        return False, None
+    if name is None:
+        parts = entry[1 : -len(".tmp")].split(".")
+        if len(parts) >= 3 and parts[-2].isdigit():
+            return True, int(parts[-2])
+        return True, None
+    head = f".{name}."
+    if not entry.startswith(head) or len(entry) <= len(head) + len(".tmp"):
+        return False, None
+    parts = entry[len(head) : -len(".tmp")].split(".")
+    if len(parts) == 1:  # no process id (a temporary file of an earlier version)
+        return True, None
+    if len(parts) == 2 and parts[0].isdigit():
+        return True, int(parts[0])
+    return False, None  # another file's (``name`` is a prefix of its name)
+
+
+def _process_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this machine (``True`` where that cannot be told)."""
+    if os.name != "posix":
+        return True  # os.kill(pid, 0) would end the process on Windows
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return pid < 2**31  # another user's process; an impossible id is no process
+    return True
+
+
+def remove_stale_temporaries(
+    folder: str | os.PathLike[str], name: str | None = None, age_s: float = STALE_TEMPORARY_AGE_S
+) -> int:
+    """Remove the temporary files :func:`atomic_write` left in ``folder`` (of the file
+    ``name``, or of every file) when their writer is gone; their count.
+
+    A temporary file is stale if the process it names is not running on this machine, if
+    it names no process and is older than ``age_s`` seconds, or if it is older than
+    :data:`LIVE_TEMPORARY_AGE_S` (its process id reused since). Any other is a write under
+    way: kept. Files that cannot be removed are left.
+    """
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return 0
+    now, removed = time.time(), 0
+    for entry in entries:
+        ours, pid = _temporary_pid(entry.name, name)
+        if not ours:
+            continue
+        try:
+            age = now - entry.stat(follow_symlinks=False).st_mtime
+            if pid is None:
+                stale = age > age_s
+            else:
+                stale = age > LIVE_TEMPORARY_AGE_S or not _process_alive(pid)
+            if stale and entry.is_file(follow_symlinks=False):
+                os.unlink(entry.path)
+                removed += 1
+        except OSError:
+            continue
+    return removed
 
 
 def atomic_savefig(
