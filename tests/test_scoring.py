@@ -81,7 +81,8 @@ def test_suites_are_disjoint_and_fix_the_scenario():
 def test_agents_are_parsed_and_bad_names_raise(tmp_path):
     assert parse_agent("scvx").kind == "scvx" and not parse_agent("scvx").is_policy
     spec = parse_agent("ppo:runs/ppo/TravNav-v1_2")
-    assert spec.is_policy and spec.group == "ppo:runs/ppo/TravNav-v1"
+    assert spec.is_policy and spec.name == spec.group == "ppo:TravNav-v1_2"
+    assert spec.spec == "ppo:runs/ppo/TravNav-v1_2"
     for bad, match in (
         ("nonsense", "unknown agent"),
         ("dqn:x", "unknown policy kind"),
@@ -93,6 +94,8 @@ def test_agents_are_parsed_and_bad_names_raise(tmp_path):
         (tmp_path / f"TravNav-v1_{n}").mkdir()
     runs = seed_runs(parse_agent(f"ppo:{tmp_path / 'TravNav-v1_1'}"), 3)
     assert [r.path.rsplit("_", 1)[1] for r in runs] == ["1", "2", "3"]
+    assert {r.group for r in runs} == {"ppo:TravNav-v1"}
+    assert [r.name for r in runs] == [f"ppo:TravNav-v1_{n}" for n in (1, 2, 3)]
     with pytest.raises(ValueError, match="4 but 3"):
         seed_runs(parse_agent(f"ppo:{tmp_path / 'TravNav-v1_1'}"), 4)
 

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from trav_env.baselines.agents import Agent, PolicyAgent, PredictsLikeSB3
 from trav_env.training.extras import require
+from trav_env.training.labels import expand_path
 
 if TYPE_CHECKING:
     from stable_baselines3.common.running_mean_std import RunningMeanStd
@@ -107,11 +108,29 @@ class LoadedPolicy:
             )
 
 
+def _run_record(path: Path) -> dict[str, Any]:
+    """The ``run.json`` at ``path`` (empty if there is none); ValueError naming it unless it
+    is an object whose ``env_id`` is a string (or absent) and ``env_kwargs`` an object."""
+    if not path.is_file():
+        return {}
+    record = json.loads(path.read_text())
+    if not isinstance(record, dict):
+        raise ValueError(f"{path}: a run record is a JSON object, got {type(record).__name__}")
+    _check_origin(path, record.get("env_id"), record.get("env_kwargs", {}))
+    return record
+
+
+def _check_origin(path: Path, env_id: Any, env_kwargs: Any) -> None:
+    if env_id is not None and not isinstance(env_id, str):
+        raise ValueError(f"{path}: env_id must be a string, got {env_id!r}")
+    if not isinstance(env_kwargs, dict):
+        raise ValueError(f"{path}: env_kwargs must be a mapping, got {env_kwargs!r}")
+
+
 def _run_files(path: Path) -> tuple[Path, Path | None, dict[str, Any], Path | None]:
     """``(model, vecnormalize or None, run record, run folder)`` of a zip or a run folder."""
     if path.is_dir():
-        record_path = path / "run.json"
-        record = json.loads(record_path.read_text()) if record_path.is_file() else {}
+        record = _run_record(path / "run.json")
         env_id = record.get("env_id")
         candidates = [path / "best_model.zip"]
         if env_id:
@@ -124,8 +143,7 @@ def _run_files(path: Path) -> tuple[Path, Path | None, dict[str, Any], Path | No
         return model, stats, record, path
     if not path.exists():
         raise ValueError(f"no model at {str(path)!r}")
-    sibling = path.parent / "run.json"
-    record = json.loads(sibling.read_text()) if sibling.is_file() else {}
+    record = _run_record(path.parent / "run.json")
     stats = _statistics(path.parent, path)
     return path, stats, record, path.parent if record else None
 
@@ -157,27 +175,21 @@ def load_policy(kind: str, path: str | Path, name: str | None = None) -> LoadedP
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from trav_env.training.hyperparams import algorithm_class
-    from trav_env.training.imitation import load_cloned_policy
 
-    path = Path(path).expanduser()
+    path = expand_path(str(path))
     label = name or f"{kind}:{path}"
     if kind == "bc":
-        if not path.is_file():
-            raise ValueError(f"no cloned policy at {str(path)!r}")
-        try:
-            policy, obs_rms = load_cloned_policy(path)
-            with zipfile.ZipFile(path) as archive:
-                meta = pickle.loads(archive.read("meta.pkl"))
-        except (FileNotFoundError, KeyError) as err:
-            raise ValueError(f"{path}: not a cloned policy ({err})") from None
-        agent = NormalizedPolicyAgent(policy, obs_rms, name=label)
-        return LoadedPolicy(
-            agent, kind, path, meta.get("env_id"), dict(meta.get("env_kwargs", {})), None
-        )
+        return _load_cloned(path, label)
     try:
         model_path, stats_path, record, run_dir = _run_files(path)
     except (OSError, json.JSONDecodeError) as err:
         raise ValueError(f"{path}: unreadable run files ({err})") from None
+    saved = _saved_algorithm(model_path)
+    if saved is not None and saved != kind:
+        raise ValueError(
+            f"{model_path}: a {saved.upper()} model, not a {kind.upper()} one; name it "
+            f"{saved}:{path}"
+        )
     cls = algorithm_class(kind)
     try:
         model = cls.load(model_path, device="cpu")
@@ -202,6 +214,50 @@ def load_policy(kind: str, path: str | Path, name: str | None = None) -> LoadedP
     agent = NormalizedPolicyAgent(model, obs_rms, clip, epsilon, name=label)
     env_kwargs = dict(record.get("env_kwargs", {}))
     return LoadedPolicy(agent, kind, model_path, record.get("env_id"), env_kwargs, run_dir)
+
+
+#: The module of each algorithm's policy classes (PPO's are SB3's common actor-critic ones).
+_POLICY_MODULES = {
+    "stable_baselines3.common.policies": "ppo",
+    "stable_baselines3.sac.policies": "sac",
+    "stable_baselines3.td3.policies": "td3",
+    "sb3_contrib.tqc.policies": "tqc",
+}
+
+
+def _saved_algorithm(model_path: Path) -> str | None:
+    """The policy kind an SB3 zip was saved by, read from the module of the policy class in
+    its ``data`` member; ``None`` when the zip does not say (a custom policy class, a
+    foreign file: the loader then judges it)."""
+    try:
+        with zipfile.ZipFile(model_path) as archive:
+            data = json.loads(archive.read("data"))
+        module = data["policy_class"]["__module__"]
+    except (OSError, zipfile.BadZipFile, KeyError, TypeError, ValueError):
+        return None
+    return _POLICY_MODULES.get(module) if isinstance(module, str) else None
+
+
+def _load_cloned(path: Path, label: str) -> LoadedPolicy:
+    """The cloned policy at ``path`` (its statistics checked by ``load_cloned_policy``), its
+    metadata checked: a mapping, of a string ``env_id`` and a mapping ``env_kwargs``."""
+    from trav_env.training.imitation import load_cloned_policy
+
+    if not path.is_file():
+        raise ValueError(f"no cloned policy at {str(path)!r}")
+    try:
+        policy, obs_rms = load_cloned_policy(path)
+        with zipfile.ZipFile(path) as archive:
+            meta = pickle.loads(archive.read("meta.pkl"))
+    except (FileNotFoundError, KeyError, pickle.UnpicklingError, EOFError) as err:
+        raise ValueError(f"{path}: not a cloned policy ({err})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: the metadata of a cloned policy is a mapping, got {meta!r:.60}")
+    _check_origin(path, meta.get("env_id"), meta.get("env_kwargs", {}))
+    agent = NormalizedPolicyAgent(policy, obs_rms, name=label)
+    return LoadedPolicy(
+        agent, "bc", path, meta.get("env_id"), dict(meta.get("env_kwargs", {})), None
+    )
 
 
 class _SpacesOnly(gym.Env):

@@ -3,7 +3,10 @@
 Every file is written atomically (:func:`trav_env.fileio.atomic_write`); the plots are
 the driven paths of every agent on the first few episodes, the success rate and paper
 cost per agent with their intervals, and the learning curves of the policies that came
-from ``trav-env train`` runs (their ``evaluations.npz``).
+from ``trav-env train`` runs (their ``evaluations.npz``). Agents are shown by their labels
+(:mod:`trav_env.training.labels`); the CSV and JSON also give each agent's full ``spec``.
+The JSON is strict (RFC 8259): a number that is not finite (the cost of an agent with no
+success) is ``null``.
 """
 
 from __future__ import annotations
@@ -12,21 +15,31 @@ import csv
 import io
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from matplotlib.figure import Figure
+from numpy.typing import NDArray
 
 from trav_env.envs.config import TRAVNAV_SCHEMA
 from trav_env.fileio import atomic_write
 from trav_env.plotting import map_axes, map_legend, new_axes, save_figure
 from trav_env.suites import suite_episode
-from trav_env.training.scoring import AgentSummary, EpisodeResult
+from trav_env.training.labels import expand_path
+from trav_env.training.scoring import AgentSpec, AgentSummary, EpisodeResult
 
-__all__ = ["COLUMNS", "markdown_table", "terminal_table", "write_outputs"]
+__all__ = [
+    "COLUMNS",
+    "agent_records",
+    "markdown_table",
+    "strict_json",
+    "summary_json",
+    "terminal_table",
+    "write_outputs",
+]
 
 #: (header, summary field or rate, format) of the tables.
 COLUMNS: tuple[tuple[str, str, str], ...] = (
@@ -116,12 +129,45 @@ def _csv(results: Sequence[EpisodeResult]) -> str:
 def summary_json(
     summaries: Sequence[AgentSummary], results: Sequence[EpisodeResult], meta: dict[str, Any]
 ) -> dict[str, Any]:
-    """The JSON document: the settings, each agent's summary and every episode's scalars."""
+    """The JSON document: the settings, each agent's summary (with the ``specs`` of its
+    runs) and every episode's scalars."""
+    specs: dict[str, list[str]] = {}
+    for result in results:
+        runs = specs.setdefault(result.task.agent.group, [])
+        if result.task.agent.spec not in runs:
+            runs.append(result.task.agent.spec)
     return {
         **meta,
-        "summary": [s.as_dict() for s in summaries],
+        "summary": [{**s.as_dict(), "specs": specs.get(s.agent, [])} for s in summaries],
         "episodes": [r.row() for r in results],
     }
+
+
+def agent_records(specs: Sequence[AgentSpec]) -> list[dict[str, str]]:
+    """The label and full spec of each agent (of each run, with several seeds), for the
+    JSON's settings."""
+    return [{"label": spec.name, "spec": spec.spec} for spec in specs]
+
+
+def strict_json(document: Any) -> str:
+    """``document`` as strict JSON (RFC 8259): NaN and infinities as ``null``, numpy
+    scalars and arrays as numbers and lists, anything else that JSON lacks (paths) as its
+    string."""
+    return json.dumps(_jsonable(document), indent=1, allow_nan=False)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray | np.generic):
+        return _jsonable(value.tolist())
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if value is None or isinstance(value, bool | int | str):
+        return value
+    return str(value)
 
 
 def write_outputs(
@@ -137,62 +183,75 @@ def write_outputs(
     written = [out / "summary.md", out / "episodes.csv", out / "results.json"]
     _write_text(written[0], markdown_table(summaries))
     _write_text(written[1], _csv(results))
-    _write_text(
-        written[2], json.dumps(summary_json(summaries, results, meta), indent=1, default=_json)
-    )
+    _write_text(written[2], strict_json(summary_json(summaries, results, meta)))
     if plots:
         written += _plots(out, summaries, results)
     return written
 
 
-def _json(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
-
-
 def _plots(
     out: Path, summaries: Sequence[AgentSummary], results: Sequence[EpisodeResult]
 ) -> list[Path]:
-    written = []
-    # success rate and paper cost per agent, with their intervals
-    fig = Figure(figsize=(9.0, 3.6))
-    left, right = fig.subplots(1, 2)
+    return [
+        _score_plot(out, summaries, results),
+        *_path_plots(out, results),
+        *_learning_curves(out, results),
+    ]
+
+
+def _score_plot(
+    out: Path, summaries: Sequence[AgentSummary], results: Sequence[EpisodeResult]
+) -> Path:
+    """Success rate and paper cost per agent with their intervals: horizontal bars, one row
+    per agent (first on top), the figure as tall as the agents need."""
     names = [s.agent for s in summaries]
+    rows = np.arange(len(names))
+    fig = Figure(figsize=(9.0, max(2.0, 1.0 + 0.3 * len(names))), layout="constrained")
+    left, right = fig.subplots(1, 2, sharey=True)
     rates = [s.rates["success"] for s in summaries]
+    left.barh(rows, rates, xerr=_success_errors(summaries), color="tab:green", capsize=3)
+    left.set_yticks(rows, names, fontsize=8)
+    left.invert_yaxis()
+    left.set_xlim(0, 1.05)
+    left.set_title("success rate (95 % interval)", fontsize=9)
+    costs, cost_errors = _cost_bars(summaries, results)
+    right.barh(rows, np.nan_to_num(costs), xerr=cost_errors, color="tab:blue", capsize=3)
+    for row in rows[np.isnan(costs)]:
+        right.text(0.0, row, " no success", va="center", fontsize=7, color="0.4")
+    right.set_title("paper cost over successes (95 % interval)", fontsize=9)
+    target = out / "scores.png"
+    save_figure(fig, target)
+    return target
+
+
+def _success_errors(summaries: Sequence[AgentSummary]) -> NDArray[np.float64]:
+    """``(2, agents)`` lower and upper error bars of the success rates: the IQM interval
+    over seeds, else the normal approximation of the binomial one (within [0, 1])."""
     errors = []
     for s in summaries:
+        rate = s.rates["success"]
         if s.over_seeds:
             low, high = s.over_seeds["success"]["iqm_ci95"]
-            errors.append((max(s.rates["success"] - low, 0.0), max(high - s.rates["success"], 0.0)))
+            errors.append((max(rate - low, 0.0), max(high - rate, 0.0)))
         else:
-            n = max(s.episodes, 1)
-            half = 1.96 * math.sqrt(max(s.rates["success"] * (1 - s.rates["success"]), 1e-12) / n)
-            errors.append((half, half))
-    left.bar(range(len(names)), rates, yerr=np.array(errors).T, color="tab:green", capsize=3)
-    left.set_xticks(range(len(names)), names, rotation=30, ha="right", fontsize=7)
-    left.set_ylim(0, 1.05)
-    left.set_title("success rate (95 % interval)", fontsize=9)
-    costs, cost_errors = [], []
+            half = 1.96 * math.sqrt(max(rate * (1 - rate), 1e-12) / max(s.episodes, 1))
+            errors.append((min(half, rate), min(half, 1.0 - rate)))
+    return np.array(errors).T
+
+
+def _cost_bars(
+    summaries: Sequence[AgentSummary], results: Sequence[EpisodeResult]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Mean paper cost over each agent's successes (NaN without one) and its 95 % half
+    interval."""
+    costs, errors = [], []
     for s in summaries:
         values = [
             r.record.cost for r in results if r.task.agent.group == s.agent and r.record.success
         ]
         costs.append(np.mean(values) if values else np.nan)
-        cost_errors.append(
-            1.96 * np.std(values) / math.sqrt(len(values)) if len(values) > 1 else 0.0
-        )
-    right.bar(range(len(names)), costs, yerr=cost_errors, color="tab:blue", capsize=3)
-    right.set_xticks(range(len(names)), names, rotation=30, ha="right", fontsize=7)
-    right.set_title("paper cost over successes (95 % interval)", fontsize=9)
-    fig.tight_layout()
-    save_figure(fig, out / "scores.png")
-    written.append(out / "scores.png")
-    written += _path_plots(out, results)
-    written += _learning_curves(out, results)
-    return written
+        errors.append(1.96 * np.std(values) / math.sqrt(len(values)) if len(values) > 1 else 0.0)
+    return np.array(costs, dtype=float), np.array(errors, dtype=float)
 
 
 def _path_plots(out: Path, results: Sequence[EpisodeResult], episodes: int = 4) -> list[Path]:
@@ -236,7 +295,7 @@ def _learning_curves(out: Path, results: Sequence[EpisodeResult]) -> list[Path]:
     for result in results:
         spec = result.task.agent
         if spec.is_policy and spec.name not in curves:
-            folder = Path(spec.path)
+            folder = expand_path(spec.path)
             folder = folder if folder.is_dir() else folder.parent
             log = folder / "evaluations.npz"
             if log.is_file():

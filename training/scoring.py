@@ -22,9 +22,12 @@ from __future__ import annotations
 
 import contextlib
 import math
+import numbers
+import os
 import re
+from collections import Counter
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,14 +41,18 @@ from trav_env.suites import SUITES, suite_episode
 from trav_env.training.backends import map_tasks
 from trav_env.training.evaluation import EpisodeRecord, run_episode
 from trav_env.training.extras import require
+from trav_env.training.labels import expand_path, path_label, split_label
 from trav_env.training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
 from trav_env.training.policies import POLICY_KINDS, LoadedPolicy, load_policy
+from trav_env.training.shipped import ShippedPolicy, shipped_policies
 
 __all__ = [
     "AgentSpec",
     "EpisodeResult",
     "EpisodeTask",
     "Workspace",
+    "agent_specs",
+    "check_env_kwargs",
     "episode_config",
     "evaluate_suite",
     "parse_agent",
@@ -57,20 +64,22 @@ __all__ = [
 
 @dataclass(frozen=True)
 class AgentSpec:
-    """An agent as named on the command line.
+    """An agent of an evaluation.
 
     Attributes:
-        name: the text as given (``"scvx"``, ``"ppo:runs/ppo/TravNav-v1_1"``).
+        name: its label in tables, files and plots (:mod:`trav_env.training.labels`).
         kind: a registry name, or a policy kind of :data:`~trav_env.training.policies.POLICY_KINDS`.
         path: the policy's path (``None`` for a classical agent).
-        group: what several training seeds of one policy share (its name without the run
-            number), for the aggregate over seeds.
+        group: the label that several training seeds of one policy share, for the aggregate
+            over seeds (``name`` itself for one run).
+        spec: the agent itself: ``scvx``, or ``kind:PATH`` (a shipped policy's full path).
     """
 
     name: str
     kind: str
     path: str | None = None
     group: str = ""
+    spec: str = ""
 
     @property
     def is_policy(self) -> bool:
@@ -78,7 +87,28 @@ class AgentSpec:
 
 
 def parse_agent(text: str) -> AgentSpec:
-    """The :class:`AgentSpec` of ``text``; ValueError naming it and the known names."""
+    """The :class:`AgentSpec` of ``text``: a classical agent (``scvx``), a trained policy
+    ``kind:PATH``, a shipped policy's index name, or any of them as ``NAME=AGENT``; labelled
+    as :mod:`trav_env.training.labels` says.
+
+    Raises:
+        ValueError: naming ``text`` and the known names, for an unknown agent, a bad label,
+            or a label that is another agent's name.
+    """
+    label, agent = split_label(text)
+    spec = _unlabelled_agent(agent)
+    if label is None or label == spec.name:
+        return spec
+    if label in AGENTS or label in _shipped_names():
+        raise ValueError(f"{text!r}: the label {label!r} is the name of another agent")
+    return replace(spec, name=label, group=label)
+
+
+def _shipped_names() -> list[str]:
+    return [policy.name for policy in shipped_policies()]
+
+
+def _unlabelled_agent(text: str) -> AgentSpec:
     kind, sep, path = text.partition(":")
     if sep:
         if kind not in POLICY_KINDS:
@@ -89,23 +119,106 @@ def parse_agent(text: str) -> AgentSpec:
         if not path:
             raise ValueError(f"{text!r}: give the policy's path, {kind}:PATH")
         require("train", f"agent {text!r}")
-        return AgentSpec(text, kind, path, re.sub(r"_\d+$", "", text.rstrip("/")))
-    if text not in AGENTS:
+        label = _policy_label(kind, path)
+        return AgentSpec(label, kind, path, label, text)
+    if text in AGENTS:
+        return AgentSpec(text, text, None, text, text)
+    shipped = next((p for p in shipped_policies() if p.name == text), None)
+    if shipped is None:
         raise ValueError(
-            f"unknown agent {text!r}; agents are {sorted(AGENTS)} and "
-            f"{', '.join(f'{k}:PATH' for k in POLICY_KINDS)}"
+            f"unknown agent {text!r}; agents are {sorted(AGENTS)}, the shipped policies "
+            f"{_shipped_names()} and {', '.join(f'{k}:PATH' for k in POLICY_KINDS)}"
         )
-    return AgentSpec(text, text, None, text)
+    require("train", f"agent {text!r}")
+    path = str(shipped.path)
+    return AgentSpec(text, shipped.kind, path, text, f"{shipped.kind}:{path}")
+
+
+def _policy_label(kind: str, path: str, parts: int = 1) -> str:
+    """A shipped policy's index name, else :func:`~trav_env.training.labels.path_label`."""
+    where = expand_path(path)
+    if where.exists():
+        for policy in shipped_policies():
+            if policy.kind == kind and any(os.path.samefile(p, where) for p in _places(policy)):
+                return policy.name
+    return path_label(kind, where, parts)
+
+
+def _places(policy: ShippedPolicy) -> list[Path]:
+    """The paths that name a shipped policy: its file, and the run folder of a run's zip."""
+    folder = policy.path.parent
+    is_run = policy.path.suffix == ".zip" and (folder / "run.json").is_file()
+    return [policy.path, folder] if is_run else [policy.path]
+
+
+def _target(spec: AgentSpec) -> str:
+    """What ``spec`` scores, whatever it is called: the agent, or the policy's file."""
+    if not spec.is_policy:
+        return spec.kind
+    return f"{spec.kind}:{os.path.abspath(expand_path(spec.path))}"
+
+
+def agent_specs(texts: Sequence[str], seeds: int = 1) -> list[AgentSpec]:
+    """The agents ``texts`` of one evaluation (:func:`parse_agent`), each with a label of its
+    own, with ``seeds`` training seeds of each policy (:func:`seed_runs`).
+
+    Labels of ``kind:PATH`` that coincide take more of their paths.
+
+    Raises:
+        ValueError: for a bad agent, an agent given twice without a label for each, a label
+            given twice, or seed runs of two policies that overlap.
+    """
+    parsed = [(split_label(text)[0] is not None, parse_agent(text)) for text in texts]
+    seen: dict[str, str] = {}
+    for (labelled, spec), text in zip(parsed, texts, strict=True):
+        if not labelled and _target(spec) in seen:
+            raise ValueError(
+                f"{text!r} names the same agent as {seen[_target(spec)]!r}; to score it "
+                f"twice, give each a label: a={text} b={text}"
+            )
+        seen.setdefault(_target(spec), text)
+    specs = _distinct_labels(parsed)
+    _refuse_repeated([s.name for s in specs], "agents")
+    runs = [run for spec in specs for run in seed_runs(spec, seeds)]
+    _refuse_repeated([r.name for r in runs], "seed runs")
+    return runs
+
+
+def _distinct_labels(parsed: list[tuple[bool, AgentSpec]]) -> list[AgentSpec]:
+    """The specs, the unlabelled policies among them with as much of their paths as tells
+    their labels apart."""
+    specs = [spec for _, spec in parsed]
+    changed, parts = True, 1
+    while changed:
+        changed, parts = False, parts + 1
+        counts = Counter(s.name for s in specs)
+        for k, (labelled, spec) in enumerate(parsed):
+            if not labelled and spec.is_policy and counts[specs[k].name] > 1:
+                label = _policy_label(spec.kind, spec.path, parts)
+                changed = changed or label != specs[k].name
+                specs[k] = replace(specs[k], name=label, group=label)
+    return specs
+
+
+def _refuse_repeated(labels: Sequence[str], what: str) -> None:
+    repeated = sorted(label for label, n in Counter(labels).items() if n > 1)
+    if repeated:
+        raise ValueError(
+            f"the label(s) {repeated} are given to several {what}; give each agent a label "
+            "of its own, NAME=AGENT"
+        )
 
 
 def seed_runs(spec: AgentSpec, seeds: int) -> list[AgentSpec]:
     """``seeds`` training seeds of a policy: its run folder's siblings of the same name with
-    another run number (``TravNav-v1_1``, ``_2``, ...), in order; a classical agent once."""
+    another run number (``TravNav-v1_1``, ``_2``, ...), in order, labelled by the policy's
+    label without its run number plus each run's (``sac:TravNav-v1_2``); a classical agent
+    once."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ValueError(f"seeds must be a positive integer, got {seeds!r}")
     if seeds == 1 or not spec.is_policy:
         return [spec]
-    path = Path(spec.path).expanduser()
+    path = expand_path(spec.path)
     match = re.fullmatch(r"(.*)_(\d+)", path.name)
     if not match:
         raise ValueError(f"{spec.path}: --seeds needs a run folder named <env>_<n>")
@@ -115,8 +228,16 @@ def seed_runs(spec: AgentSpec, seeds: int) -> list[AgentSpec]:
     )
     if len(runs) < seeds:
         raise ValueError(f"{spec.path}: --seeds {seeds} but {len(runs)} runs of this config")
+    group = re.sub(r"_\d+$", "", spec.name)
     return [
-        AgentSpec(f"{spec.kind}:{run}", spec.kind, str(run), spec.group) for run in runs[:seeds]
+        AgentSpec(
+            f"{group}_{run.name.rsplit('_', 1)[1]}",
+            spec.kind,
+            str(run),
+            group,
+            f"{spec.kind}:{run}",
+        )
+        for run in runs[:seeds]
     ]
 
 
@@ -142,16 +263,19 @@ class EpisodeResult:
     seed_group: str = ""
 
     def row(self) -> dict[str, Any]:
-        """The scalars of the episode, for CSV and JSON."""
-        return {
+        """The scalars of the episode, for CSV and JSON (``agent`` its label)."""
+        row = {
             "agent": self.task.agent.name,
             "group": self.task.agent.group,
+            "spec": self.task.agent.spec,
             "suite": self.task.suite,
             "episode": self.task.index,
             **self.record.summary(),
             "barn": self.barn,
             "optimal_time_s": self.optimal_time_s,
         }
+        row["agent"] = self.task.agent.name  # the label, not the agent's own name
+        return row
 
 
 class Workspace:
@@ -171,10 +295,47 @@ class Workspace:
         return self.agents[spec]
 
     def env(self, env_id: str, config: Mapping[str, Any]) -> gym.Env:
-        key = (env_id, tuple(sorted(config.items(), key=lambda kv: kv[0])))
+        key = (env_id, _hashable(config))
         if key not in self.envs:
             self.envs[key] = gym.make(gym_id(env_id), **config)
         return self.envs[key]
+
+
+def _hashable(value: Any) -> Any:
+    """``value`` with its lists as tuples and its dicts as sorted tuples of items, to key on."""
+    if isinstance(value, Mapping):
+        return tuple(sorted((k, _hashable(v)) for k, v in value.items()))
+    if isinstance(value, list | tuple):
+        return tuple(_hashable(v) for v in value)
+    return value
+
+
+def check_env_kwargs(env_kwargs: Mapping[str, Any], suite: str) -> None:
+    """ValueError naming the keys of the user's ``env_kwargs`` that ``suite`` sets itself for
+    each episode (its scenario, terrain seeds, ...), and any number in them that is not
+    finite."""
+    overrides, _ = suite_episode(suite, 0)
+    taken = [key for key in env_kwargs if key in overrides]
+    if taken:
+        them = "it" if len(taken) == 1 else "them"
+        settings = ", ".join(f"{k}={overrides[k]!r}" for k in taken)
+        raise ValueError(
+            f"env kwargs {', '.join(taken)}: the suite sets {them} for each episode (suite "
+            f"{suite!r}: {settings}); choose the episodes with the suite (--suite)"
+        )
+    for key, value in env_kwargs.items():
+        if not _finite(value):
+            raise ValueError(f"env kwargs {key}={value!r}: not a finite number")
+
+
+def _finite(value: Any) -> bool:
+    if isinstance(value, Mapping):
+        return all(_finite(v) for v in value.values())
+    if isinstance(value, list | tuple):
+        return all(_finite(v) for v in value)
+    if isinstance(value, numbers.Real) and not isinstance(value, numbers.Integral):
+        return math.isfinite(float(value))
+    return True
 
 
 _WORKSPACE: Workspace | None = None
@@ -243,14 +404,17 @@ def evaluate_suite(
     (agents, then episodes).
 
     Raises:
-        ValueError: for an unknown suite, a bad episode count, an agent or policy that
-            cannot be made (checked here, before any episode).
+        ValueError: for an unknown suite, a bad episode count, ``env_kwargs`` that the suite
+            sets (:func:`check_env_kwargs`) or that the env refuses, an agent or policy that
+            cannot be made, two agents of one label (checked here, before any episode).
     """
     if suite not in SUITES:
         raise ValueError(f"unknown suite {suite!r}; suites are {list(SUITES)}")
+    _refuse_repeated([spec.name for spec in agents], "agents")
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
     suite_episode(suite, episodes - 1)  # the suite has that many episodes
+    check_env_kwargs(env_kwargs or {}, suite)
     kwargs = tuple(sorted((env_kwargs or {}).items()))
     # bad agents and models fail here, before any episode runs
     probe = Workspace()
@@ -307,11 +471,13 @@ def _nanmean(values: Sequence[float]) -> float:
 
 
 def summarise(results: Sequence[EpisodeResult], reference: str = "scvx") -> list[AgentSummary]:
-    """Per agent group (module doc), in the order the agents first appear."""
+    """Per agent group (module doc), in the order the agents first appear; costs relative
+    to the first group of the agent ``reference`` (whatever its label)."""
     groups: dict[str, list[EpisodeResult]] = {}
     for result in results:
         groups.setdefault(result.task.agent.group, []).append(result)
-    expert = {r.task.index: r.record for r in groups.get(reference, []) if r.record.success}
+    expert_group = next((g for g, ms in groups.items() if ms[0].task.agent.kind == reference), "")
+    expert = {r.task.index: r.record for r in groups.get(expert_group, []) if r.record.success}
     summaries = []
     for group, members in groups.items():
         records = [m.record for m in members]

@@ -3,8 +3,8 @@
 Each is listed in the folder's ``index.json`` with its kind (``ppo``, ``sac``, ``bc``...),
 its path (a ``trav-env train`` run folder or a cloned-policy zip, relative to the folder),
 its env and env configuration, and the command that trained it; the folder's README
-gives the commands and their scores. ``trav-env evaluate --agents ppo:PATH`` scores one;
-``trav-env demo`` scores them all.
+gives the commands and their scores. ``trav-env evaluate --agents NAME`` scores one by its
+index name (``sac-travnav``), labelled by that name; ``trav-env demo`` scores them all.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ POLICIES_DIR = Path(__file__).resolve().parent / "reference_policies"
 
 @dataclass(frozen=True)
 class ShippedPolicy:
-    """A reference policy: ``kind:path`` names it as an agent."""
+    """A reference policy: its index ``name`` names it as an agent of ``trav-env evaluate``."""
 
     name: str
     kind: str
@@ -30,16 +30,6 @@ class ShippedPolicy:
     env_id: str
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     command: str = ""
-
-    @property
-    def agent(self) -> str:
-        """The agent name of ``trav-env evaluate`` (the path relative to the working folder
-        when it lies under it)."""
-        try:
-            path = self.path.relative_to(Path.cwd())
-        except ValueError:
-            path = self.path
-        return f"{self.kind}:{path}"
 
 
 def shipped_policies(folder: Path = POLICIES_DIR) -> list[ShippedPolicy]:

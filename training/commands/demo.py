@@ -42,8 +42,8 @@ from trav_env.scenarios import paper_scenario
 from trav_env.spline import BSplineSurface
 from trav_env.training.cli import check_int
 from trav_env.training.extras import MissingExtraError, require
-from trav_env.training.report import terminal_table, write_outputs
-from trav_env.training.scoring import evaluate_suite, parse_agent, summarise
+from trav_env.training.report import agent_records, terminal_table, write_outputs
+from trav_env.training.scoring import agent_specs, evaluate_suite, summarise
 from trav_env.training.shipped import POLICIES_DIR, shipped_policies
 
 #: The classical agents the demo scores beside the SCvx expert.
@@ -111,7 +111,7 @@ def _score(
     out: Path,
     env_kwargs: dict[str, Any] | None = None,
 ) -> None:
-    specs = [parse_agent(a) for a in agents]
+    specs = agent_specs(agents)
     results = evaluate_suite(
         specs, env_id, "test", episodes, env_kwargs=env_kwargs, workers=workers
     )
@@ -122,7 +122,7 @@ def _score(
         "env": env_id,
         "suite": "test",
         "episodes": episodes,
-        "agents": agents,
+        "agents": agent_records(specs),
         "env_kwargs": env_kwargs or {},
         "trav_env_version": version("trav-env"),
     }
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
 
     _plan_paper(args.out)
 
-    navigation = [m.agent for m in models if m.env_id == "TravNav-v1"]
+    navigation = [m.name for m in models if m.env_id == "TravNav-v1"]
     _score(
         f"2. TravNav-v1, test suite, {args.episodes} episodes per agent "
         f"(policies from {POLICIES_DIR})",
@@ -165,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
         args.workers,
         args.out / "evaluation",
     )
-    tracking = [m.agent for m in models if m.env_id == "TravTrack-v1"]
+    tracking = [m.name for m in models if m.env_id == "TravTrack-v1"]
     if tracking:
         bias = next(m for m in models if m.env_id == "TravTrack-v1").env_kwargs.get(
             "steering_bias", 0.0

@@ -2,23 +2,31 @@
 
 Examples::
 
-    trav-env evaluate --agents scvx astar-pp straight ppo:training/policies/ppo-travnav \\
+    trav-env evaluate --agents scvx astar-pp straight sac-travnav \\
         --suite test --episodes 200 --out out/evaluation
+    trav-env evaluate --agents scvx best=sac:runs/sac/TravNav-v1_2 --suite val --episodes 50
     trav-env evaluate --agents scvx ppo:runs/ppo/TravNav-v1_1 --seeds 3 --suite val --episodes 50
     trav-env evaluate --agents scvx mppi --suite paper --episodes 4 --json scores.json
 
 Every agent runs the same episodes (episode ``i`` of a suite has one scenario for all):
 the terrain splits ``train``, ``val``, ``test`` (disjoint seed ranges) or ``paper`` (the
 paper's scenario at tf = 8, 9, 10, 11 s). Agents are the classical ones (``scvx``,
-``scvx-mpc``, ``scvx-openloop``, ``astar-pp``, ``mppi``, ``straight``, ``random``) and
+``scvx-mpc``, ``scvx-openloop``, ``astar-pp``, ``mppi``, ``straight``, ``random``), the shipped
+policies by their index names (``sac-travnav``, ...: ``training/reference_policies``) and
 trained policies ``ppo:PATH``, ``sac:PATH``, ``tqc:PATH``, ``td3:PATH``, ``bc:PATH`` (a
 model zip or a ``trav-env train`` run folder; scored with their normalisation statistics,
-in the observation settings they were trained with). ``--seeds K`` scores K training
+in the observation settings they were trained with). ``NAME=AGENT`` labels an agent
+``NAME`` in every table, file and plot; without it an agent is labelled by its name, a
+policy by its kind and run folder or zip (``sac:TravNav-v1_2``); labels are unique (the
+same agent twice needs two labels). ``--seeds K`` scores K training
 seeds of each policy (the run folders ``<env>_1 .. <env>_K`` beside the one named) and
 adds the mean and spread over seeds and the IQM with a 95 % bootstrap interval.
+``--env-kwargs`` configures the env of every agent, except what the suite sets for each
+episode (``scenario``, ``terrain_seeds``, ...: choose those with ``--suite``).
 
 Prints a table; ``--out DIR`` writes ``summary.md``, ``episodes.csv``, ``results.json``
-and plots (scores, driven paths, learning curves); ``--json FILE`` the JSON alone.
+and plots (scores, driven paths, learning curves); ``--json FILE`` the JSON alone (strict
+JSON: a cost of no success is ``null``).
 ``--backend ray`` (with ``--num-cpus`` or ``--address``) runs the episodes as Ray tasks,
 with the same results as the local backend.
 """
@@ -26,7 +34,6 @@ with the same results as the local backend.
 from __future__ import annotations
 
 import argparse
-import json
 from importlib.metadata import version
 from pathlib import Path
 
@@ -35,8 +42,14 @@ from trav_env.fileio import atomic_write, check_writable_file
 from trav_env.suites import SUITES
 from trav_env.training.backends import BACKENDS
 from trav_env.training.cli import parse_key_values
-from trav_env.training.report import summary_json, terminal_table, write_outputs
-from trav_env.training.scoring import evaluate_suite, parse_agent, seed_runs, summarise
+from trav_env.training.report import (
+    agent_records,
+    strict_json,
+    summary_json,
+    terminal_table,
+    write_outputs,
+)
+from trav_env.training.scoring import agent_specs, check_env_kwargs, evaluate_suite, summarise
 
 #: The agents of ``--agents`` by default.
 DEFAULT_AGENTS = ("scvx", "astar-pp", "straight")
@@ -50,7 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         default=list(DEFAULT_AGENTS),
         metavar="AGENT",
-        help=f"agents and policies kind:PATH (default: {' '.join(DEFAULT_AGENTS)})",
+        help="agents, shipped policies and policies kind:PATH, each as AGENT or NAME=AGENT "
+        f"(default: {' '.join(DEFAULT_AGENTS)})",
     )
     parser.add_argument(
         "--env", default="TravNav-v1", choices=sorted(ENVIRONMENTS), help="env id (TravNav-v1)"
@@ -80,6 +94,10 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--seeds must lie in [1, 100], got {args.seeds}")
     if args.num_cpus is not None and args.num_cpus < 1:
         raise ValueError(f"--num-cpus must be >= 1, got {args.num_cpus}")
+    if args.backend != "ray":
+        for option, value in (("--address", args.address), ("--num-cpus", args.num_cpus)):
+            if value is not None:
+                raise ValueError(f"{option} is an option of --backend ray")
     if args.json is not None:
         check_writable_file(args.json, "--json")
     if args.out is not None:
@@ -87,9 +105,8 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--out {str(args.out)!r} is a file; give a folder")
         check_writable_file(args.out / "summary.md", "--out")
     env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
-    specs = []
-    for text in args.agents:
-        specs += seed_runs(parse_agent(text), args.seeds)
+    check_env_kwargs(env_kwargs, args.suite)
+    specs = agent_specs(args.agents, args.seeds)
     results = evaluate_suite(
         specs,
         args.env,
@@ -110,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
         "suite": args.suite,
         "episodes": args.episodes,
         "seeds": args.seeds,
-        "agents": args.agents,
+        "agents": agent_records(specs),
         "env_kwargs": env_kwargs,
         "trav_env_version": version("trav-env"),
     }
@@ -118,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
         paths = write_outputs(args.out, summaries, results, meta, plots=not args.no_plots)
         print(f"results: {', '.join(str(p) for p in paths[:3])} (+ {len(paths) - 3} plots)")
     if args.json is not None:
-        text = json.dumps(summary_json(summaries, results, meta), indent=1, default=str).encode()
+        text = strict_json(summary_json(summaries, results, meta)).encode()
         atomic_write(args.json, lambda handle: handle.write(text))
         print(f"json: {args.json}")
     return 0
