@@ -17,11 +17,12 @@ loop here is small: a few dozen lines of torch.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import pickle
 import zipfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -121,12 +122,53 @@ def clone(
     seed: int = 0,
 ) -> CloneResult:
     """Behaviour cloning (module doc) of ``demonstrations`` into an ``ActorCriticPolicy`` of
-    ``env``'s spaces (a new one, or ``policy`` continued, e.g. by DAgger)."""
+    ``env``'s spaces (a new one, or ``policy`` continued, e.g. by DAgger).
+
+    The same arguments give the same weights, bit for bit: torch is seeded with ``seed`` and
+    trains on one thread (a sum split over threads rounds differently), whatever the
+    process's thread count, which is restored afterwards."""
     for name, value in (("epochs", epochs), ("batch_size", batch_size)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
     if len(demonstrations) == 0:
         raise ValueError("no demonstrations to clone")
+    with _one_thread():
+        return _clone(
+            demonstrations,
+            env,
+            epochs=epochs,
+            batch_size=batch_size,
+            learning_rate=learning_rate,
+            net_arch=net_arch,
+            policy=policy,
+            obs_rms=obs_rms,
+            seed=seed,
+        )
+
+
+@contextlib.contextmanager
+def _one_thread() -> Iterator[None]:
+    """torch on one intra-op thread within, the process's count restored after."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _clone(
+    demonstrations: Demonstrations,
+    env: gym.Env,
+    *,
+    epochs: int,
+    batch_size: int,
+    learning_rate: float,
+    net_arch: tuple[int, ...],
+    policy: ActorCriticPolicy | None,
+    obs_rms: RunningMeanStd | None,
+    seed: int,
+) -> CloneResult:
     torch.manual_seed(seed)
     generator = np.random.default_rng(seed)
     if obs_rms is None:
@@ -189,6 +231,29 @@ def dagger(
     aggregated data."""
     if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 0:
         raise ValueError(f"rounds must be a non-negative integer, got {rounds!r}")
+    with _one_thread():  # the rollouts' actions too, as the clones'
+        return _dagger(
+            expert,
+            env,
+            demonstrations,
+            rounds,
+            episodes_per_round,
+            seeds_start,
+            epochs,
+            clone_kwargs,
+        )
+
+
+def _dagger(
+    expert: Agent,
+    env: gym.Env,
+    demonstrations: Demonstrations,
+    rounds: int,
+    episodes_per_round: int,
+    seeds_start: int,
+    epochs: int,
+    clone_kwargs: dict[str, Any],
+) -> tuple[CloneResult, Demonstrations]:
     result = clone(demonstrations, env, **clone_kwargs)
     data = demonstrations
     rng = np.random.default_rng(clone_kwargs.get("seed", 0))
@@ -215,11 +280,17 @@ def dagger(
     return result, data
 
 
+#: The date of every member of a cloned policy's zip (the zip format's earliest), so that
+#: the same policy gives the same bytes.
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+
+
 def save_cloned_policy(
     result: CloneResult, path: str | os.PathLike[str], meta: Mapping[str, Any]
 ) -> None:
     """Write the cloned policy (SB3's ``policy.save`` format) with its observation statistics
-    and ``meta`` (env id, config) into one zip, atomically."""
+    and ``meta`` (env id, config) into one zip, atomically. The same policy and ``meta``
+    give the same bytes (the members' dates are :data:`ZIP_DATE`)."""
     path = Path(path)
     buffer = io.BytesIO()
     result.policy.save(buffer)  # torch.save of SB3's policy format
@@ -229,9 +300,14 @@ def save_cloned_policy(
 
     def write(handle: Any) -> None:
         with zipfile.ZipFile(handle, "w") as archive:
-            archive.writestr("policy.pth", policy_bytes)
-            archive.writestr("obs_rms.pkl", stats)
-            archive.writestr("meta.pkl", extra)
+            for name, data in (
+                ("policy.pth", policy_bytes),
+                ("obs_rms.pkl", stats),
+                ("meta.pkl", extra),
+            ):
+                member = zipfile.ZipInfo(name, date_time=ZIP_DATE)
+                member.external_attr = 0o600 << 16  # rw-------, as writestr gives a name
+                archive.writestr(member, data)
 
     atomic_write(path, write)
 
@@ -251,6 +327,25 @@ def load_cloned_policy(path: str | os.PathLike[str]) -> tuple[ActorCriticPolicy,
             policy_bytes = archive.read("policy.pth")
             obs_rms = pickle.loads(archive.read("obs_rms.pkl"))
         policy = ActorCriticPolicy.load(io.BytesIO(policy_bytes), device="cpu")
-    except (zipfile.BadZipFile, KeyError, pickle.UnpicklingError, EOFError, RuntimeError) as err:
+    except (
+        zipfile.BadZipFile,
+        KeyError,
+        pickle.UnpicklingError,
+        EOFError,
+        RuntimeError,
+        AttributeError,
+        ImportError,
+        ValueError,
+    ) as err:
         raise ValueError(f"{path}: not a cloned policy of trav-env ({err})") from None
+    shape = policy.observation_space.shape
+    if not (
+        isinstance(obs_rms, RunningMeanStd)
+        and np.shape(obs_rms.mean) == shape
+        and np.shape(obs_rms.var) == shape
+    ):
+        raise ValueError(
+            f"{path}: its observation statistics are not a RunningMeanStd of the policy's "
+            f"observation shape {shape}"
+        )
     return policy, obs_rms

@@ -15,6 +15,12 @@ writes rl-baselines3-zoo's layout::
         run.json                seed, terrain splits, env config, package version, timings
         tb/                     TensorBoard          checkpoints/     for --resume
 
+The settings are checked, and the env, the model and an ``init_from`` policy made, before
+the run folder is: a refused run leaves nothing behind (a failure while the folder is
+first written removes what the run created, and only that). Every file is written
+atomically (models, statistics, ``evaluations.npz``, checkpoints): a run killed while it
+saves leaves the previous file, or none, never half of one.
+
 A checkpoint holds the model, the training env (its episodes in flight and generators),
 the normalisation, the callbacks' counters and the random generators' states, so
 :func:`resume` continues to the same result as an uninterrupted run of the same seed (to
@@ -24,8 +30,10 @@ within SB3's own determinism).
 from __future__ import annotations
 
 import json
+import os
 import pickle
 import random
+import shutil
 import time
 from collections.abc import Mapping
 from importlib.metadata import version
@@ -39,6 +47,7 @@ import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 
@@ -46,11 +55,25 @@ import trav_env  # noqa: F401  (registers the environments)
 from trav_env.baselines import gym_id
 from trav_env.fileio import atomic_write
 from trav_env.suites import SPLITS
-from trav_env.training.hyperparams import Hyperparams, algorithm_class, load_hyperparams
+from trav_env.training.hyperparams import (
+    MAX_TIMESTEPS,
+    Hyperparams,
+    algorithm_class,
+    check_against_env,
+    config_name,
+    load_hyperparams,
+)
 from trav_env.training.imitation import load_cloned_policy
-from trav_env.training.vec_env import make_native_vec_env
+from trav_env.training.vec_env import EPISODE_END_KEYS, make_native_vec_env
 
-__all__ = ["SeededEvalCallback", "resume", "run_directory", "train"]
+__all__ = [
+    "SeededEvalCallback",
+    "resume",
+    "run_directory",
+    "save_model",
+    "save_statistics",
+    "train",
+]
 
 #: The seed of the validation episodes of every evaluation during training.
 VALIDATION_SEED = 0
@@ -61,12 +84,26 @@ BEST_STATISTICS = "best_vecnormalize.pkl"
 
 class SeededEvalCallback(EvalCallback):
     """SB3's ``EvalCallback`` on the same validation episodes every time (the eval env is
-    re-seeded before each evaluation), so the curve compares like with like."""
+    re-seeded before each evaluation), so the curve compares like with like.
+
+    ``evaluations.npz`` is written atomically (SB3 writes it in place): to a hidden file
+    beside it, which then replaces it."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        if self.log_path is not None:
+            folder, name = os.path.split(self.log_path)
+            self.final_log = Path(folder) / f"{name}.npz"
+            self.log_path = os.path.join(folder, f".{name}.partial")
 
     def _on_step(self) -> bool:
-        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+        evaluating = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+        if evaluating:
             self.eval_env.seed(VALIDATION_SEED)
-        return super()._on_step()
+        result = super()._on_step()
+        if evaluating and self.log_path is not None:
+            os.replace(f"{self.log_path}.npz", self.final_log)
+        return result
 
     def state(self) -> dict[str, Any]:
         """What a checkpoint keeps of the callback."""
@@ -85,20 +122,35 @@ class SeededEvalCallback(EvalCallback):
             setattr(self, key, value)
 
 
-class SaveBestStatistics(BaseCallback):
-    """On a new best evaluation, saves the training env's ``VecNormalize`` statistics next
-    to ``best_model.zip`` (the final ``vecnormalize.pkl`` is the last model's)."""
+class SaveBest(BaseCallback):
+    """On a new best evaluation, saves the model as ``best_model.zip`` and the training
+    env's ``VecNormalize`` statistics beside it (the final ``vecnormalize.pkl`` is the last
+    model's), each atomically."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, model_path: Path, statistics_path: Path) -> None:
         super().__init__()
-        self.path = path
+        self.model_path = model_path
+        self.statistics_path = statistics_path
 
     def _on_step(self) -> bool:
-        normalize = self.model.get_vec_normalize_env() if self.model is not None else None
+        if self.model is None:
+            return True
+        save_model(self.model, self.model_path)
+        normalize = self.model.get_vec_normalize_env()
         if normalize is not None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            normalize.save(str(self.path))
+            save_statistics(normalize, self.statistics_path)
         return True
+
+
+def save_model(model: BaseAlgorithm, path: str | Path) -> None:
+    """``model.save(path)``, atomically: a reader (or a run killed while saving) sees the
+    old file or the new one, never half of one."""
+    atomic_write(Path(path), model.save)
+
+
+def save_statistics(normalize: VecNormalize, path: str | Path) -> None:
+    """``VecNormalize.save(path)`` (a pickle of the wrapper, without its env), atomically."""
+    atomic_write(Path(path), lambda handle: pickle.dump(normalize, handle))
 
 
 class Checkpoints(BaseCallback):
@@ -128,6 +180,31 @@ def run_directory(out: Path, algo: str, env_id: str) -> Path:
     while (base / f"{env_id}_{n}").exists():
         n += 1
     return base / f"{env_id}_{n}"
+
+
+def _claim_run_directory(out: Path, algo: str, env_id: str) -> tuple[Path, list[Path]]:
+    """Create the next free run folder (:func:`run_directory`; a folder another run takes
+    meanwhile is skipped); returns it and the folders this call created, outermost first."""
+    created = [p for p in (Path(out), Path(out) / algo) if not p.exists()]
+    (Path(out) / algo).mkdir(parents=True, exist_ok=True)
+    while True:
+        run_dir = run_directory(out, algo, env_id)
+        try:
+            run_dir.mkdir()
+        except FileExistsError:
+            continue
+        return run_dir, [*created, run_dir]
+
+
+def _remove_created(created: list[Path]) -> None:
+    """Remove the folders a refused run created: its run folder with what it holds, the
+    parent folders if they are still empty (another run may have written there)."""
+    shutil.rmtree(created[-1], ignore_errors=True)
+    for folder in reversed(created[:-1]):
+        try:
+            folder.rmdir()
+        except OSError:
+            break
 
 
 def _training_env(params: Hyperparams, seed: int) -> VecEnv:
@@ -197,96 +274,167 @@ def train(
     """Train ``algo`` on ``env_id`` with the settings of ``config`` (default the package's
     file); returns the run folder (module doc).
 
+    Everything is checked, and the env, the model and the ``init_from`` policy are made,
+    before the run folder is: a refused run leaves no folder behind.
+
     Args:
         algo: ``ppo``, ``sac``, ``td3`` or ``tqc``.
         env_id: ``TravNav-v1`` or ``TravTrack-v1``.
-        config: a zoo-format YAML file.
+        config: a zoo-format YAML file, or the name of one of the package's
+            (``reward_study/sac-geodesic-control-1.5.yml``;
+            :func:`~trav_env.training.hyperparams.resolve_config`).
         seed: the training seed (model, envs).
         timesteps: overrides the file's ``n_timesteps``.
         out: the parent folder of the zoo layout.
         eval_freq, eval_episodes: evaluation on ``val`` every ``eval_freq`` steps (in all
             envs), ``eval_episodes`` episodes; 0 turns it off.
         checkpoint_freq: steps between checkpoints (0: none).
-        init_from: ``bc:PATH``, a behaviour-cloned policy (:mod:`trav_env.training.imitation`) whose
-            weights and observation statistics start the training.
+        init_from: ``bc:PATH``, a behaviour-cloned policy (:mod:`trav_env.training.imitation`)
+            whose weights and observation statistics start the training.
         progress: show a progress bar.
         verbose: SB3's verbosity.
 
     Raises:
-        ValueError: for a bad setting (before any training), a bad ``init_from``.
+        ValueError: for a bad setting or a bad ``init_from`` (before any folder is made).
+        FileNotFoundError: for a missing config or ``init_from`` file.
     """
     params = load_hyperparams(algo, env_id, config)
     if timesteps is not None:
-        if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1:
-            raise ValueError(f"timesteps must be a positive integer, got {timesteps!r}")
+        if (
+            isinstance(timesteps, bool)
+            or not isinstance(timesteps, int)
+            or not 1 <= timesteps <= MAX_TIMESTEPS
+        ):
+            raise ValueError(f"timesteps must be an integer in [1, 1e9], got {timesteps!r}")
         params.n_timesteps = timesteps
-    for name, value in (("eval_freq", eval_freq), ("eval_episodes", eval_episodes)):
+    for name, value in (
+        ("eval_freq", eval_freq),
+        ("eval_episodes", eval_episodes),
+        ("checkpoint_freq", checkpoint_freq),
+    ):
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
         raise ValueError(f"seed must be an integer in [0, 2^31), got {seed!r}")
-    # the env config is checked before anything is built
-    gym.make(gym_id(params.env_id), **params.env_kwargs).close()
-    run_dir = run_directory(Path(out), algo, params.env_id)
-    (run_dir / params.env_id).mkdir(parents=True)
-    cls = algorithm_class(algo)
+    cloned = _read_init_from(init_from) if init_from is not None else None
+    _check_env(params)
     set_random_seed(seed)
     env = _training_env(params, seed)
-    model = cls(
-        params.policy,
-        env,
-        seed=seed,
-        device="cpu",
-        verbose=verbose,
-        tensorboard_log=str(run_dir / "tb"),
-        **params.algo_kwargs,
-    )
-    if init_from is not None:
-        _initialise(model, env, init_from)
-    _write_yaml(run_dir / params.env_id / "config.yml", _yaml_safe(params.raw))
-    _write_yaml(
-        run_dir / params.env_id / "args.yml",
-        {
+    model = _make_model(params, env, seed, verbose)
+    if cloned is not None:
+        _initialise(model, env, *cloned)
+    eval_env = _eval_env(params)
+    run_dir, created = _claim_run_directory(Path(out), algo, params.env_id)
+    model.tensorboard_log = str(run_dir / "tb")
+    try:
+        (run_dir / params.env_id).mkdir()
+        _write_yaml(run_dir / params.env_id / "config.yml", _yaml_safe(params.raw))
+        _write_yaml(
+            run_dir / params.env_id / "args.yml",
+            {
+                "algo": algo,
+                "env": params.env_id,
+                "seed": seed,
+                "n_timesteps": params.n_timesteps,
+                "conf_file": config_name(params.source),
+                "eval_freq": eval_freq,
+                "eval_episodes": eval_episodes,
+                "init_from": init_from,
+            },
+        )
+        record = {
             "algo": algo,
-            "env": params.env_id,
+            "env_id": params.env_id,
             "seed": seed,
             "n_timesteps": params.n_timesteps,
-            "conf_file": params.source,
+            "hyperparams": config_name(params.source),
+            "env_kwargs": _yaml_safe(params.env_kwargs),
+            "env_config": _yaml_safe(env.get_attr("config")[0]),
+            "terrain_splits": {"train": str(SPLITS["train"]), "val": str(SPLITS["val"])},
+            "trav_env_version": version("trav-env"),
             "eval_freq": eval_freq,
             "eval_episodes": eval_episodes,
+            "checkpoint_freq": checkpoint_freq,
             "init_from": init_from,
-        },
+        }
+        _write_json(run_dir / "run.json", record)
+    except BaseException:
+        _remove_created(created)
+        raise
+    _learn(
+        model, run_dir, params, eval_freq, eval_episodes, checkpoint_freq, progress, None, eval_env
     )
-    record = {
-        "algo": algo,
-        "env_id": params.env_id,
-        "seed": seed,
-        "n_timesteps": params.n_timesteps,
-        "hyperparams": params.source,
-        "env_kwargs": _yaml_safe(params.env_kwargs),
-        "env_config": _yaml_safe(env.get_attr("config")[0]),
-        "terrain_splits": {"train": str(SPLITS["train"]), "val": str(SPLITS["val"])},
-        "trav_env_version": version("trav-env"),
-        "eval_freq": eval_freq,
-        "eval_episodes": eval_episodes,
-        "checkpoint_freq": checkpoint_freq,
-        "init_from": init_from,
-    }
-    _write_json(run_dir / "run.json", record)
-    _learn(model, run_dir, params, eval_freq, eval_episodes, checkpoint_freq, progress, None)
     return run_dir
 
 
+def _episode_info_keys(env: gym.Env) -> set[str]:
+    """The keys of a training env's info at an episode's end (:mod:`~trav_env.training.vec_env`:
+    the episode-end keys; every key of the env's info in goal mode, where each step's info
+    is built)."""
+    keys = {*EPISODE_END_KEYS, "terminal_observation", "TimeLimit.truncated"}
+    if isinstance(env.observation_space, gym.spaces.Dict):
+        env.reset(seed=0)
+        _, _, _, _, info = env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
+        keys |= set(info)
+    return keys
+
+
+def _check_env(params: Hyperparams) -> None:
+    """The env config (the env's own checks) and the settings that depend on the env
+    (:func:`~trav_env.training.hyperparams.check_against_env`)."""
+    env = gym.make(gym_id(params.env_id), **params.env_kwargs)
+    try:
+        check_against_env(params, env.observation_space, env.action_space, _episode_info_keys(env))
+    finally:
+        env.close()
+
+
+def _action_noise(params: Hyperparams, env: VecEnv) -> Any:
+    """The zoo's ``noise_type``/``noise_std`` as SB3's action noise (``None`` without)."""
+    if params.noise is None:
+        return None
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+    noise_type, std = params.noise
+    n_actions = int(np.prod(env.action_space.shape))
+    sigma = np.asarray(std, dtype=np.float64) * np.ones(n_actions)
+    noise_class = NormalActionNoise if noise_type == "normal" else OrnsteinUhlenbeckActionNoise
+    return noise_class(mean=np.zeros(n_actions), sigma=sigma)
+
+
+def _make_model(params: Hyperparams, env: VecEnv, seed: int, verbose: int) -> BaseAlgorithm:
+    """The algorithm's model on ``env``; anything SB3 or torch still refuses is a ValueError
+    naming the file."""
+    cls = algorithm_class(params.algo)
+    kwargs = dict(params.algo_kwargs)
+    noise = _action_noise(params, env)
+    if noise is not None:
+        kwargs["action_noise"] = noise
+    try:
+        return cls(params.policy, env, seed=seed, device="cpu", verbose=verbose, **kwargs)
+    except (AssertionError, TypeError, ValueError, OverflowError, MemoryError, RuntimeError) as err:
+        raise ValueError(
+            f"{params.where}: {cls.__name__} refused the settings ({type(err).__name__}: {err})"
+        ) from None
+
+
 def _callbacks(
-    run_dir: Path, params: Hyperparams, eval_freq: int, eval_episodes: int, checkpoint_freq: int
+    run_dir: Path,
+    params: Hyperparams,
+    eval_freq: int,
+    eval_episodes: int,
+    checkpoint_freq: int,
+    eval_env: VecEnv,
 ) -> tuple[CallbackList, SeededEvalCallback, Checkpoints]:
     evaluation = SeededEvalCallback(
-        _eval_env(params),
+        eval_env,
         n_eval_episodes=max(eval_episodes, 1),
         eval_freq=max(eval_freq // params.n_envs, 1) if eval_freq else 0,
         log_path=str(run_dir),
-        best_model_save_path=str(run_dir),
-        callback_on_new_best=SaveBestStatistics(run_dir / params.env_id / BEST_STATISTICS),
+        best_model_save_path=None,  # SaveBest saves it (atomically)
+        callback_on_new_best=SaveBest(
+            run_dir / "best_model.zip", run_dir / params.env_id / BEST_STATISTICS
+        ),
         deterministic=True,
         verbose=0,
     )
@@ -303,9 +451,10 @@ def _learn(
     checkpoint_freq: int,
     progress: bool,
     restored: Mapping[str, Any] | None,
+    eval_env: VecEnv,
 ) -> None:
     callbacks, evaluation, checkpoints = _callbacks(
-        run_dir, params, eval_freq, eval_episodes, checkpoint_freq
+        run_dir, params, eval_freq, eval_episodes, checkpoint_freq, eval_env
     )
     if restored is not None:
         evaluation.restore(restored["evaluation"])
@@ -318,10 +467,10 @@ def _learn(
         progress_bar=progress,
         tb_log_name="run",
     )
-    model.save(run_dir / f"{params.env_id}.zip")
+    save_model(model, run_dir / f"{params.env_id}.zip")
     normalize = model.get_vec_normalize_env()
     if normalize is not None:
-        normalize.save(str(run_dir / params.env_id / "vecnormalize.pkl"))
+        save_statistics(normalize, run_dir / params.env_id / "vecnormalize.pkl")
     summary = json.loads((run_dir / "run.json").read_text())
     summary.setdefault("train_seconds", []).append(time.perf_counter() - started)
     summary["num_timesteps"] = int(model.num_timesteps)
@@ -331,14 +480,16 @@ def _learn(
 def save_checkpoint(
     model: BaseAlgorithm, run_dir: Path, evaluation: SeededEvalCallback, checkpoints: Checkpoints
 ) -> Path:
-    """Write a resumable checkpoint of ``model`` in ``run_dir/checkpoints``; its path."""
+    """Write a resumable checkpoint of ``model`` in ``run_dir/checkpoints``; its path. Each
+    file is written atomically, the state last: a checkpoint without its state is skipped
+    by :func:`resume`."""
     folder = run_dir / _CHECKPOINTS
     folder.mkdir(exist_ok=True)
     steps = int(model.num_timesteps)
     stem = folder / f"checkpoint_{steps:010d}"
-    model.save(f"{stem}.zip")
+    save_model(model, f"{stem}.zip")
     if isinstance(model, OffPolicyAlgorithm):
-        model.save_replay_buffer(f"{stem}_replay.pkl")
+        atomic_write(Path(f"{stem}_replay.pkl"), model.save_replay_buffer)
     state = {
         "env": _env_state(model.get_env()),
         "evaluation": evaluation.state(),
@@ -390,17 +541,48 @@ def _restore_env(state: Mapping[str, Any]) -> VecEnv:
     return normalize
 
 
+#: The keys of ``run.json`` that :func:`resume` reads, and their types.
+_RECORD_KEYS = {
+    "algo": str,
+    "env_id": str,
+    "hyperparams": str,
+    "n_timesteps": int,
+    "eval_freq": int,
+    "eval_episodes": int,
+    "checkpoint_freq": int,
+}
+#: The keys of a checkpoint's state.
+_STATE_KEYS = ("env", "evaluation", "checkpoint_last", "rng", "num_timesteps")
+
+
+def _read_record(run_dir: Path) -> dict[str, Any]:
+    """``run_dir/run.json``, checked for what :func:`resume` reads."""
+    path = run_dir / "run.json"
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ValueError(f"{run_dir}: not a trav-env run folder ({err})") from None
+    if not isinstance(record, dict):
+        raise ValueError(f"{path}: expected a JSON object, got a {type(record).__name__}")
+    missing = sorted(k for k in _RECORD_KEYS if k not in record)
+    if missing:
+        raise ValueError(f"{path}: missing key(s) {missing} of a trav-env run")
+    for key, kind in _RECORD_KEYS.items():
+        value = record[key]
+        if isinstance(value, bool) or not isinstance(value, kind):
+            raise ValueError(f"{path}: {key} must be a {kind.__name__}, got {value!r}")
+    return record
+
+
 def resume(run_dir: str | Path, progress: bool = True) -> Path:
     """Continue the run in ``run_dir`` from its last checkpoint to its ``n_timesteps``.
 
     Raises:
-        ValueError: if ``run_dir`` is not a run folder or has no checkpoint.
+        ValueError: if ``run_dir`` is not a run folder (no ``run.json``, or one that is not
+            a JSON object with the keys a run writes) or has no intact checkpoint.
     """
     run_dir = Path(run_dir)
-    try:
-        record = json.loads((run_dir / "run.json").read_text())
-    except (OSError, ValueError) as err:
-        raise ValueError(f"{run_dir}: not a trav-env run folder ({err})") from None
+    record = _read_record(run_dir)
     states = sorted((run_dir / _CHECKPOINTS).glob("checkpoint_*_state.pkl"))
     if not states:
         raise ValueError(f"{run_dir}: no checkpoint to resume from")
@@ -408,10 +590,12 @@ def resume(run_dir: str | Path, progress: bool = True) -> Path:
     stem = str(last)[: -len("_state.pkl")]
     try:
         state = pickle.loads(last.read_bytes())
-    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError) as err:
+    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, ImportError) as err:
         raise ValueError(f"{last}: a corrupt checkpoint ({err})") from None
+    if not isinstance(state, dict) or any(k not in state for k in _STATE_KEYS):
+        raise ValueError(f"{last}: a corrupt checkpoint (not a trav-env checkpoint's state)")
     params = load_hyperparams(record["algo"], record["env_id"], record["hyperparams"])
-    params.n_timesteps = int(record["n_timesteps"])
+    params.n_timesteps = record["n_timesteps"]
     cls = algorithm_class(record["algo"])
     env = _restore_env(state["env"])
     model = cls.load(
@@ -430,26 +614,38 @@ def resume(run_dir: str | Path, progress: bool = True) -> Path:
         model,
         run_dir,
         params,
-        int(record["eval_freq"]),
-        int(record["eval_episodes"]),
-        int(record["checkpoint_freq"]),
+        record["eval_freq"],
+        record["eval_episodes"],
+        record["checkpoint_freq"],
         progress,
         state,
+        _eval_env(params),
     )
     return run_dir
 
 
-def _initialise(model: BaseAlgorithm, env: VecEnv, init_from: str) -> None:
-    """Start ``model`` from a behaviour-cloned policy (``bc:PATH``)."""
-    kind, _, path = init_from.partition(":")
+def _read_init_from(init_from: str) -> tuple[ActorCriticPolicy, Any, str]:
+    """The cloned policy of ``bc:PATH``: ``(policy, obs_rms, path)``."""
+    kind, _, path = str(init_from).partition(":")
     if kind != "bc" or not path:
         raise ValueError(f"init_from must be 'bc:PATH', got {init_from!r}")
     policy, obs_rms = load_cloned_policy(path)
+    return policy, obs_rms, path
+
+
+def _initialise(model: BaseAlgorithm, env: VecEnv, policy: Any, obs_rms: Any, path: str) -> None:
+    """Start ``model`` from a behaviour-cloned policy (its weights and statistics)."""
     try:
         model.policy.load_state_dict(policy.state_dict())
     except RuntimeError as err:
         raise ValueError(
-            f"{path}: the cloned policy does not fit {type(model).__name__}'s ({err})"
+            f"{path}: the cloned policy does not fit {type(model).__name__}'s ({_brief(str(err))})"
         ) from None
     if isinstance(env, VecNormalize) and obs_rms is not None:
         env.obs_rms = obs_rms
+
+
+def _brief(text: str, limit: int = 300) -> str:
+    """``text`` on one line, cut at ``limit`` characters."""
+    line = " ".join(part.strip() for part in text.splitlines() if part.strip())
+    return line if len(line) <= limit else f"{line[:limit]}..."

@@ -10,9 +10,11 @@ Examples::
 The expert drives episodes ``0 .. episodes-1`` of the ``train`` split (DAgger rounds take
 the episodes after those); ``--dataset`` reads a Minari dataset of ``trav-env dataset``
 instead. The env is configured by the ``env_kwargs`` of the PPO hyperparameters of
-``--env`` (``training/hyperparams/ppo.yml``, or ``--config``), so the cloned policy fits
-the PPO run it starts. The file holds SB3's ``ActorCriticPolicy`` with its observation
-statistics; ``trav-env evaluate --agents bc:PATH`` scores it.
+``--env`` (the package's ``ppo.yml``, or ``--config``: a file path or a package config's
+name, as ``trav-env train`` takes), so the cloned policy fits the PPO run it starts. The
+file holds SB3's ``ActorCriticPolicy`` with its observation statistics;
+``trav-env evaluate --agents bc:PATH`` scores it. The same command writes the same bytes
+(seeded, on one torch thread, fixed dates in the zip).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from trav_env.baselines.registry import AGENTS, make_agent
 from trav_env.fileio import check_writable_file
 from trav_env.training.cli import check_int
 from trav_env.training.datasets import load_demonstrations
-from trav_env.training.hyperparams import HYPERPARAMS_DIR, load_hyperparams
+from trav_env.training.hyperparams import load_hyperparams
 from trav_env.training.imitation import clone, collect_demonstrations, dagger, save_cloned_policy
 
 
@@ -44,7 +46,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--net-arch", type=int, nargs="+", default=[128, 128], help="hidden layers (128 128)"
     )
-    parser.add_argument("--config", type=Path, default=None, help="zoo YAML for env_kwargs")
+    parser.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE|NAME",
+        help="zoo YAML for env_kwargs (a file, or a package config's name; ppo.yml)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="torch and shuffling seed (0)")
     parser.add_argument(
         "--out", type=Path, default=Path("runs/bc/TravNav-v1.zip"), help="the policy file"
@@ -60,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     for width in args.net_arch:
         check_int(width, "--net-arch", 1, 4096)
     check_writable_file(args.out, "--out")
-    params = load_hyperparams("ppo", args.env, args.config or HYPERPARAMS_DIR / "ppo.yml")
+    params = load_hyperparams("ppo", args.env, args.config)
     env_kwargs = {**params.env_kwargs, "terrain_seeds": "train"}
     env = gym.make(gym_id(args.env), **env_kwargs)
     expert = make_agent(args.expert)

@@ -7,9 +7,12 @@ Examples::
     trav-env train --algo ppo --env TravNav-v1 --init-from bc:runs/bc/TravNav-v1.zip
     trav-env train --resume runs/ppo/TravNav-v1_1
 
-The settings are rl-baselines3-zoo's YAML (``training/hyperparams/<algo>.yml`` by default,
-``--config FILE`` for your own; the same files run with ``python -m rl_zoo3.train --algo
-ppo --env TravNav-v1 --gym-packages trav_env -conf training/hyperparams/ppo.yml``). The
+The settings are rl-baselines3-zoo's YAML (the package's ``<algo>.yml`` by default;
+``--config`` takes a file path, or the name of one of the package's files, such as
+``--config reward_study/sac-geodesic-control-1.5.yml``, which works from any folder; the
+same files run with ``python -m rl_zoo3.train --algo ppo --env TravNav-v1 --gym-packages
+trav_env -conf training/hyperparams/ppo.yml`` from the repository). Every setting is
+checked before anything is made: a refused run leaves no folder. The
 training env is the native batched env on the ``train`` terrains; evaluation during
 training uses the ``val`` terrains; the run is written in the zoo's layout under
 ``--out/<algo>/<env>_<n>/`` (final and best models, normalisation statistics,
@@ -23,7 +26,7 @@ import argparse
 from pathlib import Path
 
 from trav_env.baselines import ENVIRONMENTS
-from trav_env.training.hyperparams import algorithm_class
+from trav_env.training.hyperparams import MAX_TIMESTEPS, algorithm_class
 from trav_env.training.train import resume, train
 
 _ALGOS = ("ppo", "sac", "td3", "tqc")
@@ -34,7 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--env", default="TravNav-v1", choices=sorted(ENVIRONMENTS), help="env id (TravNav-v1)"
     )
-    parser.add_argument("--config", type=Path, default=None, help="a zoo-format YAML file")
+    parser.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE|NAME",
+        help="a zoo-format YAML file, or a package config's name (reward_study/x.yml)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="training seed (0)")
     parser.add_argument("--timesteps", type=int, default=None, help="overrides n_timesteps")
     parser.add_argument("--out", type=Path, default=Path("runs"), help="output folder (runs/)")
@@ -53,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         run_dir = resume(args.resume, progress=not args.no_progress)
         print(f"resumed and finished: {run_dir}")
         return 0
-    if args.timesteps is not None and not 1 <= args.timesteps <= 10**9:
+    if args.timesteps is not None and not 1 <= args.timesteps <= MAX_TIMESTEPS:
         raise ValueError(f"--timesteps must lie in [1, 1e9], got {args.timesteps}")
     for name in ("eval_freq", "eval_episodes", "checkpoint_freq"):
         if getattr(args, name) < 0:

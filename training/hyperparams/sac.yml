@@ -1,4 +1,5 @@
 # SAC on TravNav-v1, in rl-baselines3-zoo's format (see ppo.yml).
+#   trav-env train --algo sac --env TravNav-v1
 TravNav-v1:
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'

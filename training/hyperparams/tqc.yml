@@ -1,4 +1,5 @@
 # TQC (sb3-contrib) with HER on TravNav-v1's goal mode, in rl-baselines3-zoo's format.
+#   trav-env train --algo tqc --env TravNav-v1
 TravNav-v1:
   n_timesteps: !!float 3e5
   policy: 'MultiInputPolicy'

@@ -1,5 +1,5 @@
 # Reward study: PPO of ppo.yml on TravNav-v1 with env_kwargs {}.
-#   trav-env train --algo ppo --env TravNav-v1 --config training/hyperparams/reward_study/euclidean.yml --timesteps 300000 --seed 1
+#   trav-env train --algo ppo --env TravNav-v1 --config reward_study/euclidean.yml --timesteps 300000 --seed 1
 TravNav-v1:
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'

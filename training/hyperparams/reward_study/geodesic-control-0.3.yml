@@ -1,5 +1,5 @@
 # Reward study: PPO of ppo.yml on TravNav-v1, geodesic progress, control weight 0.3.
-#   trav-env train --algo ppo --env TravNav-v1 --config training/hyperparams/reward_study/geodesic-control-0.3.yml --timesteps 1000000 --seed 1 --eval-freq 0
+#   trav-env train --algo ppo --env TravNav-v1 --config reward_study/geodesic-control-0.3.yml --timesteps 1000000 --seed 1 --eval-freq 0
 TravNav-v1:
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'

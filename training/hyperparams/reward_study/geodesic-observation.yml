@@ -1,5 +1,5 @@
 # Observation study: PPO of ppo.yml on TravNav-v1, geodesic progress, control weight 1, geodesic observation.
-#   trav-env train --algo ppo --env TravNav-v1 --config training/hyperparams/reward_study/geodesic-observation.yml --timesteps 2000000 --seed 1 --eval-freq 0
+#   trav-env train --algo ppo --env TravNav-v1 --config reward_study/geodesic-observation.yml --timesteps 2000000 --seed 1 --eval-freq 0
 TravNav-v1:
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'

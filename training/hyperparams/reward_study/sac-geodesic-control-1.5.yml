@@ -1,5 +1,5 @@
 # SAC on TravNav-v1 with the geodesic observation and the control cost weighted 1.5, in rl-baselines3-zoo's format:
-#   trav-env train --algo sac --env TravNav-v1 --config training/hyperparams/reward_study/sac-geodesic-control-1.5.yml --seed 1 --timesteps 600000 --eval-freq 0 --checkpoint-freq 0
+#   trav-env train --algo sac --env TravNav-v1 --config reward_study/sac-geodesic-control-1.5.yml --seed 1 --timesteps 600000 --eval-freq 0 --checkpoint-freq 0
 TravNav-v1:
   n_timesteps: !!float 6e5
   policy: 'MlpPolicy'
