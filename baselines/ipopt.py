@@ -1,7 +1,7 @@
 """Direct NLP baseline: the OCP of eq. (10) transcribed for IPOPT through CasADi.
 
 The same problem as :mod:`trav_env.baselines.scvx` (eq. 10 with the safety margins of
-eqs. 13-14), but handed whole, non-convex, to an interior-point NLP solver:
+eqs. 13-14), but handed whole, non-convex, to an interior-point NLP solver::
 
     min   sum_{k<N} u1_k^2 + u2_k^2 + S(x_k, y_k)
     s.t.  X_{k+1} = Phi(X_k, U_k, U_{k+1}, dt)                 (first-order hold, RK4)
@@ -25,14 +25,24 @@ the planner's) and reused: the control points, the grid origin and spacing, ``tf
 the robot limits are NLP parameters, while the start, the goal, the box and
 ``omega_max`` are variable bounds (IPOPT removes fixed variables). The warm time of a
 plan therefore excludes building. CasADi is an optional extra: ``pip install trav-env[ipopt]``.
+
+Set-ups (:class:`IpoptConfig`): ``substeps`` RK4 steps per interval (10, SCvx's, plans
+exact to about 1e-8 m; 1 makes a coarser NLP, exact to about 1e-4 m on the paper's
+scenario, at about half the time), the Hessian (exact or L-BFGS), IPOPT's barrier update
+and CasADi's JIT compilation. The dynamics are SX functions with exact derivatives; the
+map's B-spline, whose coefficients are parameters, exists only in MX, so the NLP is MX
+(``expand`` does not apply). ``trav-env bench planner`` times the set-ups against SCvx.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import shutil
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -105,6 +115,13 @@ class IpoptConfig:
         constraint_tolerance: IPOPT ``constr_viol_tol`` (absolute). 1e-8.
         feasibility_tolerance: a converged plan whose defects, boundary errors or inequality
             violations exceed this is reported ``infeasible`` (SCvx's). 1e-6.
+        hessian_approximation: IPOPT ``hessian_approximation``, ``"exact"`` (CasADi's
+            exact Hessian of the Lagrangian) or ``"limited-memory"`` (L-BFGS). "exact".
+        mu_strategy: IPOPT ``mu_strategy``, ``"monotone"`` or ``"adaptive"``. "monotone".
+        jit: compile the NLP's functions to C when the NLP is built (CasADi's JIT through
+            the ``gcc`` command, ``-O3``, its files in the temporary folder while the
+            planner lives): a build takes 10-30 s longer, a warm plan of the paper scenario
+            10-25 % less time. False.
     """
 
     final_time: float = PAPER.final_time
@@ -118,6 +135,9 @@ class IpoptConfig:
     tolerance: float = 1e-8
     constraint_tolerance: float = 1e-8
     feasibility_tolerance: float = 1e-6
+    hessian_approximation: Literal["exact", "limited-memory"] = "exact"
+    mu_strategy: Literal["monotone", "adaptive"] = "monotone"
+    jit: bool = False
 
     def __post_init__(self) -> None:
         for name in ("substeps", "max_iterations"):
@@ -134,6 +154,17 @@ class IpoptConfig:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
         if self.init not in ("astar", "straight"):
             raise ValueError(f"init must be 'astar' or 'straight', got {self.init!r}")
+        if self.hessian_approximation not in ("exact", "limited-memory"):
+            raise ValueError(
+                "hessian_approximation must be 'exact' or 'limited-memory', got "
+                f"{self.hessian_approximation!r}"
+            )
+        if self.mu_strategy not in ("monotone", "adaptive"):
+            raise ValueError(
+                f"mu_strategy must be 'monotone' or 'adaptive', got {self.mu_strategy!r}"
+            )
+        if not isinstance(self.jit, bool):
+            raise ValueError(f"jit must be True or False, got {self.jit!r}")
 
     def as_dict(self) -> dict[str, Any]:
         values = asdict(self)
@@ -244,7 +275,6 @@ class _Transcription:
         # Dynamics defects in SX (cheap exact derivatives), called from the MX graph.
         w_sx = ca.SX.sym("w", num_variables)
         tf_sx = ca.SX.sym("tf")
-        lam_sx = ca.SX.sym("lam", 3 * n)
         X_sx = ca.reshape(w_sx[: 3 * nodes], 3, nodes)
         U_sx = ca.reshape(w_sx[3 * nodes : 5 * nodes], 2, nodes)
         flow = self.foh_step.map(n)(X_sx[:, :-1], U_sx[:, :-1], U_sx[:, 1:], tf_sx / n)
@@ -252,11 +282,6 @@ class _Transcription:
         defects = ca.Function("defects", [w_sx, tf_sx], [defects_sx])
         defects_jacobian = ca.Function(
             "defects_jacobian", [w_sx, tf_sx], [ca.jacobian(defects_sx, w_sx)]
-        )
-        defects_hessian = ca.Function(
-            "defects_hessian",
-            [w_sx, tf_sx, lam_sx],
-            [ca.triu(ca.hessian(ca.dot(lam_sx, defects_sx), w_sx)[0])],
         )
 
         # Map terms in MX: the spline inlined at each node, derivatives built with common
@@ -276,18 +301,20 @@ class _Transcription:
             T + epsilon - tau0 - s,
         )
         g = ca.vertcat(defects(w, tf), g_map)
-        lam_f = ca.MX.sym("lam_f")
-        lam_g = ca.MX.sym("lam_g", g.shape[0])
-        hessian = ca.triu(
-            ca.hessian(lam_f * cost + ca.dot(lam_g[3 * n :], g_map), w)[0]
-        ) + defects_hessian(w, tf, lam_g[: 3 * n])
         jacobian = ca.vertcat(defects_jacobian(w, tf), ca.jacobian(g_map, w))
-        cse = {"cse": True}
+        function_options: dict[str, Any] = {"cse": True}
+        if config.jit:
+            function_options |= {
+                "jit": True,
+                "compiler": "shell",
+                "jit_options": {"flags": ["-O3"], "directory": tempfile.gettempdir() + os.sep},
+            }
         options = {
-            "grad_f": ca.Function("grad_f", [w, p], [cost, ca.gradient(cost, w)], cse),
-            "jac_g": ca.Function("jac_g", [w, p], [g, jacobian], cse),
-            "hess_lag": ca.Function("hess_lag", [w, p, lam_f, lam_g], [hessian], cse),
+            "grad_f": ca.Function("grad_f", [w, p], [cost, ca.gradient(cost, w)], function_options),
+            "jac_g": ca.Function("jac_g", [w, p], [g, jacobian], function_options),
             "print_time": False,
+            # no multipliers of the parameters (one more derivative evaluation, unused)
+            "calc_lam_p": False,
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
             # keep the iterates inside the bounds (no relaxation): margins stay >= 0
@@ -295,7 +322,24 @@ class _Transcription:
             "ipopt.max_iter": int(config.max_iterations),
             "ipopt.tol": float(config.tolerance),
             "ipopt.constr_viol_tol": float(config.constraint_tolerance),
+            "ipopt.hessian_approximation": config.hessian_approximation,
+            "ipopt.mu_strategy": config.mu_strategy,
         }
+        if config.hessian_approximation == "exact":
+            lam_sx = ca.SX.sym("lam", 3 * n)
+            defects_hessian = ca.Function(
+                "defects_hessian",
+                [w_sx, tf_sx, lam_sx],
+                [ca.triu(ca.hessian(ca.dot(lam_sx, defects_sx), w_sx)[0])],
+            )
+            lam_f = ca.MX.sym("lam_f")
+            lam_g = ca.MX.sym("lam_g", g.shape[0])
+            hessian = ca.triu(
+                ca.hessian(lam_f * cost + ca.dot(lam_g[3 * n :], g_map), w)[0]
+            ) + defects_hessian(w, tf, lam_g[: 3 * n])
+            options["hess_lag"] = ca.Function(
+                "hess_lag", [w, p, lam_f, lam_g], [hessian], function_options
+            )
         self.solver = ca.nlpsol("trajectory", "ipopt", {"x": w, "p": p, "f": cost, "g": g}, options)
         self.lbg = np.concatenate([np.zeros(3 * n), np.full(3 * nodes, -np.inf)])
         self.ubg = np.zeros(g.shape[0])
@@ -329,6 +373,8 @@ class IpoptPlanner:
         _casadi()
         self.config = replace(config or IpoptConfig(), **overrides)
         c = self.config
+        if c.jit and shutil.which("gcc") is None:
+            raise ValueError("jit=True compiles with gcc, which is not on the PATH")
         #: the initial guesses SCvx starts from (its A* graph kept per map)
         self.initial_trajectories = InitialTrajectories(c.init, c.astar_length_weight)
         self._transcriptions: dict[tuple[int, int, int], _Transcription] = {}

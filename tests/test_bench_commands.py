@@ -1,5 +1,5 @@
-"""The bench vec, bench train and bench env (TravTrack section) commands at tiny sizes, run
-in-process through trav_env.training.cli.main."""
+"""The bench vec, bench train, bench env (TravTrack section) and bench planner commands at
+tiny sizes, run in-process through trav_env.training.cli.main."""
 
 from __future__ import annotations
 
@@ -129,3 +129,98 @@ def test_bench_scale_refuses_a_ray_address(capsys, monkeypatch):
 def test_bench_commands_reject_bad_arguments(capsys, argv, message):
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_bench_planner_json(capsys, monkeypatch):
+    """The planner bench at its smallest: one round on the paper scenario, two random
+    scenarios of one round; without gcc the JIT set-ups are skipped and said so."""
+    pytest.importorskip("casadi")
+    import shutil
+
+    import numpy as np
+
+    from trav_env.baselines.scvx import SCvxConfig
+    from trav_env.scenarios import random_scenario
+    from trav_env.spline import BSplineSurface
+    from trav_env.training.commands.bench_planner import IPOPT_SETUPS, scenario_final_time
+
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    argv = ["bench", "planner", "--repeats", "1", "--scenarios", "2"]
+    report = _run_json(capsys, [*argv, "--scenario-repeats", "1", "--robustness", "2"])
+    setups = [name for name, s in IPOPT_SETUPS.items() if not s.get("jit")]
+    assert list(report["setups"]) == setups and "ipopt_rk4" in setups
+    assert report["skipped"] == [
+        f"{name}: gcc is not on the PATH" for name, s in IPOPT_SETUPS.items() if s.get("jit")
+    ]
+    assert report["setups"]["ipopt_rk4"]["substeps"] == 1
+    assert report["setups"]["ipopt_straight"]["substeps"] == SCvxConfig().substeps
+    scvx = report["scvx"]
+    for name in ("scvx", *setups):
+        entry = report[name]
+        assert entry["cold_s"] > 0 and entry["warm_s"] > 0 and entry["iterations"] >= 1
+        assert entry["status"] == "converged"
+    # one round: each ratio is SCvx's time over the set-up's; the reference is the fastest
+    for name in setups:
+        assert report[name]["ratio"] == pytest.approx(scvx["warm_s"] / report[name]["warm_s"])
+        assert report[name]["ratio_quartiles"] == [report[name]["ratio"]] * 3
+        assert report[name]["cpu_ratio"] > 0
+    fastest = min(setups, key=lambda name: report[name]["warm_s"])
+    assert report["ipopt"]["setup"] == fastest
+    assert report["ratio"] == report[fastest]["ratio"]
+    gap = (scvx["cost"] - report[fastest]["cost"]) / report[fastest]["cost"]
+    assert report["cost_gap"] == pytest.approx(gap)
+    # one RK4 step per interval: the cost of the 10-substep set-up, to 0.5 %
+    assert report["ipopt_rk4"]["cost"] == pytest.approx(report["ipopt_straight"]["cost"], rel=5e-3)
+    polished = report["ipopt_from_scvx"]
+    assert polished["cost_gap"] == pytest.approx(
+        (scvx["cost"] - polished["cost"]) / polished["cost"]
+    )
+
+    random = report["random"]
+    assert random["num_scenarios"] == 2 and random["repeats"] == 1
+    scenarios = random["per_scenario"]
+    config = SCvxConfig()
+    for i, entry in enumerate(scenarios):
+        scenario = random_scenario(np.random.default_rng([0, i]))
+        assert entry["name"] == scenario.name
+        spline = BSplineSurface.from_map(scenario.map)
+        tf = scenario_final_time(scenario, spline, config.limits, config.epsilon)
+        assert entry["final_time"] == pytest.approx(tf) and tf >= 8.0
+    for name in ("scvx", *setups):
+        assert random["successes"][name] == sum(s["plans"][name]["succeeded"] for s in scenarios)
+    for name in setups:
+        both = [s["plans"] for s in scenarios if s["plans"]["scvx"]["succeeded"]]
+        both = [p for p in both if p[name]["succeeded"]]
+        ratios = [p["scvx"]["warm_s"] / p[name]["warm_s"] for p in both]
+        assert random["setups"][name]["compared"] == len(both)
+        if ratios:
+            assert random["setups"][name]["ratio"] == pytest.approx(float(np.median(ratios)))
+    compared = [name for name in setups if random["setups"][name]["compared"]]
+    if compared:
+        best = max(compared, key=lambda name: random["setups"][name]["ratio"])
+        assert random["ipopt"] == best
+        assert random["ratio"] == random["setups"][best]["ratio"]
+
+    robustness = report["robustness"]
+    assert robustness["num_scenarios"] == 2
+    for init in ("straight", "astar"):
+        counted = sum(robustness[init]["statuses"].values()) + len(robustness[init]["exceptions"])
+        assert counted == 2
+        assert 0 <= robustness[init]["successes"] <= 2
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--repeats", "0"], "--repeats must be >= 1, got 0"),
+        (["--repeats", "1001"], "--repeats must be <= 1000 (MAX_REPEATS), got 1001"),
+        (["--scenarios", "-1"], "--scenarios must be >= 0, got -1"),
+        (["--scenarios", "1001"], "--scenarios must be <= 1000 (MAX_SCENARIOS), got 1001"),
+        (["--scenario-repeats", "0"], "--scenario-repeats must be >= 1, got 0"),
+        (["--robustness", "1001"], "--robustness must be <= 1000 (MAX_ROBUSTNESS), got 1001"),
+    ],
+)
+def test_bench_planner_rejects_bad_arguments(capsys, argv, message):
+    assert main(["bench", "planner", *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err

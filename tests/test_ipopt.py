@@ -1,9 +1,8 @@
 """The direct IPOPT baseline: CasADi twins of the core maths, a plan checked independently,
-bad input, and the planner benchmark command."""
+its set-ups (one RK4 step, limited-memory Hessian, JIT), bad input."""
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 
@@ -195,6 +194,80 @@ def test_nlp_is_built_once_and_parameters_change_the_solution(planner, bump):
     np.testing.assert_allclose(warm.X, second.X, atol=1e-5)
 
 
+def rk4_foh_step(x, u_a, u_b, dt):
+    """Independent reference: one classical RK4 step of the Dubins ODE under the linear
+    control from ``u_a`` to ``u_b``."""
+
+    def f(state, u):
+        return np.array([u[0] * math.cos(state[2]), u[0] * math.sin(state[2]), u[1]])
+
+    u_mid = 0.5 * (u_a + u_b)
+    k1 = f(x, u_a)
+    k2 = f(x + 0.5 * dt * k1, u_mid)
+    k3 = f(x + 0.5 * dt * k2, u_mid)
+    k4 = f(x + dt * k3, u_b)
+    return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def test_one_rk4_step_per_interval_meets_the_dynamics_at_the_substeps_cost(planner, bump):
+    """substeps=1: the plan satisfies its own one-step RK4 dynamics to the feasibility
+    tolerance, the exact flow to RK4's error, and costs what the 10-substep plan costs."""
+    traversability_map, spline = bump
+    fine = IpoptPlanner(planner.config, init="straight")
+    coarse = IpoptPlanner(planner.config, init="straight", substeps=1)
+    reference = fine.plan(spline, START, GOAL, traversability_map=traversability_map)
+    result = coarse.plan(spline, START, GOAL, traversability_map=traversability_map)
+    assert result.status is PlanStatus.CONVERGED, result.settings["ipopt_status"]
+    assert result.settings["substeps"] == 1
+    X, U = result.X, result.U
+    dt = FINAL_TIME / N
+    rk4 = np.array([rk4_foh_step(X[k], U[k], U[k + 1], dt) for k in range(N)])
+    np.testing.assert_allclose(X[1:], rk4, rtol=0, atol=1e-6)
+    exact = np.array([foh_flow(X[k], U[k], U[k + 1], dt) for k in range(N)])
+    error = np.abs(X[1:] - exact).max()
+    assert 1e-7 < error < 1e-3  # RK4's error at dt = 0.2 s: present, and small
+    assert result.margins["dynamics"].min() >= 0.0
+    assert result.cost == pytest.approx(reference.cost, rel=1e-4)
+    np.testing.assert_allclose(result.X, reference.X, atol=1e-3)
+
+
+def test_limited_memory_hessian_reaches_the_exact_hessians_plan(planner, bump):
+    traversability_map, spline = bump
+    exact = planner.plan(spline, START, GOAL, traversability_map=traversability_map)
+    quasi = IpoptPlanner(planner.config, hessian_approximation="limited-memory").plan(
+        spline, START, GOAL, traversability_map=traversability_map
+    )
+    assert quasi.converged and quasi.settings["hessian_approximation"] == "limited-memory"
+    check_plan(quasi, spline, START, GOAL, FINAL_TIME)
+    assert quasi.cost == pytest.approx(exact.cost, rel=1e-6)
+
+
+def test_jit_plans_equal_the_interpreted_ones(planner, bump, tmp_path, monkeypatch):
+    """jit=True compiles the NLP's functions (shared libraries in the temp folder while the
+    planner lives, none left after, none in the working folder) and plans the same."""
+    import gc
+    import tempfile
+
+    traversability_map, spline = bump
+    work, temp = tmp_path / "work", tmp_path / "temp"
+    work.mkdir()
+    temp.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    interpreted = IpoptPlanner(planner.config, substeps=1)
+    compiled = IpoptPlanner(planner.config, substeps=1, jit=True)
+    kwargs = {"traversability_map": traversability_map}
+    first = interpreted.plan(spline, START, GOAL, **kwargs)
+    second = compiled.plan(spline, START, GOAL, **kwargs)
+    assert any(path.suffix == ".so" for path in temp.iterdir())
+    assert second.converged and second.iterations == first.iterations
+    np.testing.assert_allclose(second.X, first.X, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(second.U, first.U, rtol=0, atol=1e-9)
+    del compiled
+    gc.collect()
+    assert list(temp.iterdir()) == [] and list(work.iterdir()) == []
+
+
 # -- bad input ----------------------------------------------------------------------------
 
 
@@ -224,51 +297,27 @@ def test_bad_config_raises():
         IpoptPlanner(substeps=0)
     with pytest.raises(ValueError, match="init"):
         IpoptPlanner(init="zigzag")
+    with pytest.raises(ValueError, match=r"hessian_approximation.*'bfgs'"):
+        IpoptPlanner(hessian_approximation="bfgs")
+    with pytest.raises(ValueError, match=r"mu_strategy.*'fast'"):
+        IpoptPlanner(mu_strategy="fast")
+    with pytest.raises(ValueError, match="jit must be True or False, got 'yes'"):
+        IpoptPlanner(jit="yes")
+
+
+def test_jit_without_gcc_is_a_clear_error(monkeypatch):
+    import shutil
+
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(ValueError, match="gcc"):
+        IpoptPlanner(jit=True)
+    IpoptPlanner()  # without JIT no compiler is needed
 
 
 def test_missing_casadi_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "casadi", None)
-    with pytest.raises(ImportError, match=r"pip install trav-env\[ipopt\]"):
+    with pytest.raises(ImportError, match=r'pip install "trav-env\[ipopt\]"'):
         IpoptPlanner()
-
-
-# -- the benchmark command ------------------------------------------------------------------
-
-
-def test_bench_planner_prints_json(capsys):
-    from trav_env.training.cli import main
-
-    assert main(["bench", "planner", "--repeats", "1", "--robustness", "2", "--json"]) == 0
-    report = json.loads(capsys.readouterr().out)
-    for name in ("scvx", "ipopt", "ipopt_straight", "ipopt_astar"):
-        entry = report[name]
-        assert {"cold_s", "warm_s", "iterations", "cost"} <= set(entry)
-        assert entry["cold_s"] > 0 and entry["warm_s"] > 0 and entry["iterations"] >= 1
-    # the reference is the faster IPOPT set-up
-    faster = min(report["ipopt_straight"]["warm_s"], report["ipopt_astar"]["warm_s"])
-    assert report["ipopt"]["warm_s"] == faster
-    assert report[f"ipopt_{report['ipopt']['init']}"]["warm_s"] == faster
-    assert report["ratio"] == pytest.approx(report["scvx"]["warm_s"] / report["ipopt"]["warm_s"])
-    low, middle, high = report["ratio_quartiles"]
-    assert low <= middle <= high and low > 0
-    gap = (report["scvx"]["cost"] - report["ipopt"]["cost"]) / report["ipopt"]["cost"]
-    assert report["cost_gap"] == pytest.approx(gap)
-    polished = report["ipopt_from_scvx"]
-    gap = (report["scvx"]["cost"] - polished["cost"]) / polished["cost"]
-    assert polished["cost_gap"] == pytest.approx(gap)
-    robustness = report["robustness"]
-    assert robustness["num_scenarios"] == 2
-    for init in ("straight", "astar"):
-        counted = sum(robustness[init]["statuses"].values()) + len(robustness[init]["exceptions"])
-        assert counted == 2
-        assert 0 <= robustness[init]["successes"] <= 2
-
-
-def test_bench_planner_rejects_bad_arguments(capsys):
-    from trav_env.training.cli import main
-
-    assert main(["bench", "planner", "--repeats", "0"]) == 2
-    assert "--repeats" in capsys.readouterr().err
 
 
 def test_scvx_reaches_the_cost_ipopt_reaches_on_the_paper_scenario():
