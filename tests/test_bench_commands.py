@@ -132,8 +132,8 @@ def test_bench_commands_reject_bad_arguments(capsys, argv, message):
 
 
 def test_bench_planner_json(capsys, monkeypatch):
-    """The planner bench at its smallest: one round on the paper scenario, two random
-    scenarios of one round; without gcc the JIT set-ups are skipped and said so."""
+    """The planner bench at a small size: three rounds on the paper scenario, two random
+    scenarios of two rounds; without gcc the JIT set-ups are skipped and said so."""
     pytest.importorskip("casadi")
     import shutil
 
@@ -145,8 +145,8 @@ def test_bench_planner_json(capsys, monkeypatch):
     from trav_env.training.commands.bench_planner import IPOPT_SETUPS, scenario_final_time
 
     monkeypatch.setattr(shutil, "which", lambda name: None)
-    argv = ["bench", "planner", "--repeats", "1", "--scenarios", "2"]
-    report = _run_json(capsys, [*argv, "--scenario-repeats", "1", "--robustness", "2"])
+    argv = ["bench", "planner", "--repeats", "3", "--scenarios", "2"]
+    report = _run_json(capsys, [*argv, "--scenario-repeats", "2", "--robustness", "2"])
     setups = [name for name, s in IPOPT_SETUPS.items() if not s.get("jit")]
     assert list(report["setups"]) == setups and "ipopt_rk4" in setups
     assert report["skipped"] == [
@@ -159,12 +159,17 @@ def test_bench_planner_json(capsys, monkeypatch):
         entry = report[name]
         assert entry["cold_s"] > 0 and entry["warm_s"] > 0 and entry["iterations"] >= 1
         assert entry["status"] == "converged"
-    # one round: each ratio is SCvx's time over the set-up's; the reference is the fastest
+    # each ratio is the median of the per-round ratios; the reference has the largest
+    for name in ("scvx", *setups):
+        assert len(report[name]["rounds_s"]) == len(report[name]["rounds_cpu_s"]) == 3
+        assert report[name]["warm_s"] == pytest.approx(np.median(report[name]["rounds_s"]))
     for name in setups:
-        assert report[name]["ratio"] == pytest.approx(scvx["warm_s"] / report[name]["warm_s"])
-        assert report[name]["ratio_quartiles"] == [report[name]["ratio"]] * 3
-        assert report[name]["cpu_ratio"] > 0
-    fastest = min(setups, key=lambda name: report[name]["warm_s"])
+        for key, rounds in (("ratio", "rounds_s"), ("cpu_ratio", "rounds_cpu_s")):
+            ratios = np.divide(scvx[rounds], report[name][rounds])
+            assert report[name][key] == pytest.approx(np.median(ratios))
+        q1, median, q3 = report[name]["ratio_quartiles"]
+        assert q1 <= median <= q3 and median == pytest.approx(report[name]["ratio"])
+    fastest = max(setups, key=lambda name: report[name]["ratio"])
     assert report["ipopt"]["setup"] == fastest
     assert report["ratio"] == report[fastest]["ratio"]
     gap = (scvx["cost"] - report[fastest]["cost"]) / report[fastest]["cost"]
@@ -177,7 +182,7 @@ def test_bench_planner_json(capsys, monkeypatch):
     )
 
     random = report["random"]
-    assert random["num_scenarios"] == 2 and random["repeats"] == 1
+    assert random["num_scenarios"] == 2 and random["repeats"] == 2
     scenarios = random["per_scenario"]
     config = SCvxConfig()
     for i, entry in enumerate(scenarios):
@@ -191,7 +196,7 @@ def test_bench_planner_json(capsys, monkeypatch):
     for name in setups:
         both = [s["plans"] for s in scenarios if s["plans"]["scvx"]["succeeded"]]
         both = [p for p in both if p[name]["succeeded"]]
-        ratios = [p["scvx"]["warm_s"] / p[name]["warm_s"] for p in both]
+        ratios = [np.median(np.divide(p["scvx"]["rounds_s"], p[name]["rounds_s"])) for p in both]
         assert random["setups"][name]["compared"] == len(both)
         if ratios:
             assert random["setups"][name]["ratio"] == pytest.approx(float(np.median(ratios)))

@@ -30,7 +30,8 @@ Then ``--repeats`` rounds on the paper scenario (tf = 8 s, N = 40): in round ``r
 SCvx plan, then one plan of each IPOPT set-up, so that all see the same load of a shared
 machine; a planner's warm time is the median of its rounds, and ``ratio = scvx warm /
 ipopt warm`` is the median of the per-round ratios (with their quartiles, a measure of
-the machine's noise; ``cpu_ratio`` the same of process CPU times). The reference
+the machine's noise; ``cpu_ratio`` the same of process CPU times; ``rounds_s`` and
+``rounds_cpu_s`` the times of every round). The reference
 (``ipopt``) is the fastest set-up: the one with the largest ratio. ``cost_gap = (scvx
 cost - ipopt cost) / ipopt cost``. Targets: ratio <= 0.5, |cost_gap| <= 2 %, SCvx
 iterations <= 15. As the problem is non-convex the planners may stop at different local
@@ -399,6 +400,8 @@ def _paper_comparison(
             "cold_s": cold[name],
             "warm_s": statistics.median(wall[name]),
             "warm_cpu_s": statistics.median(cpu[name]),
+            "rounds_s": wall[name],
+            "rounds_cpu_s": cpu[name],
             **_summary(plan),
         }
         if name != "scvx":
@@ -454,6 +457,7 @@ def _random_comparison(planners: dict[str, Any], num_scenarios: int, repeats: in
                 plans[name] = {
                     "succeeded": _succeeded(plan),
                     "warm_s": statistics.median(wall[name]),
+                    "rounds_s": wall[name],
                     **_summary(plan),
                 }
             for name, plan in plans.items():
