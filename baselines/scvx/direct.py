@@ -128,7 +128,8 @@ class ClarabelDirect:
         for con in prog.constraints:
             self._con_row[con.id] = row
             row += con.size
-        self._cones = dims_to_solver_cones(data["dims"])
+        self._dims = data["dims"]
+        self._cones = dims_to_solver_cones(self._dims)
         n, m = prog.x.size, prog.constr_size
         self.num_variables, self.num_rows = n, m
         # theta: each parameter at its column, and the constant 1
@@ -186,6 +187,19 @@ class ClarabelDirect:
                 self._updates.append((name, indices, slice(int(lo), int(hi))))
         self._solver: Any = None
         self._tolerance: float | None = None  # the kept solver's, None: the settings'
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Clarabel's settings, cones and solver do not pickle: the settings and cones are
+        # remade from their values and dimensions, the solver at the next solve (as after
+        # new_solver, which every plan starts with)
+        state = {k: v for k, v in self.__dict__.items() if k not in ("settings", "_cones")}
+        state["_solver"], state["_tolerance"] = None, None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.settings = self._settings(self._values)
+        self._cones = dims_to_solver_cones(self._dims)
 
     @staticmethod
     def _settings(values: dict[str, Any]) -> Any:
