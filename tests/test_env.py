@@ -123,6 +123,78 @@ def test_invalid_values_name_key(user, key):
         gym.make(ENV_ID, **user)
 
 
+FLOAT_KEYS = [k for k, v in TRAVNAV_SCHEMA.defaults().items() if isinstance(v, float)]
+
+
+@pytest.mark.parametrize("key", FLOAT_KEYS)
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_every_float_key_refuses_non_finite_values(key, bad):
+    assert len(FLOAT_KEYS) >= 25  # every float key, not the few a check happens to catch
+    with pytest.raises(ValueError, match=rf"invalid config {key}={bad!r}: must"):
+        make_config({key: bad})
+
+
+def test_steering_bias_nan_or_huge_is_refused_at_make():
+    for bad in (float("nan"), np.float64("nan"), float("-inf"), 10**400):
+        with pytest.raises(ValueError, match=r"invalid config steering_bias=.*: must"):
+            gym.make(ENV_ID, steering_bias=bad)
+
+
+def test_the_schema_refuses_non_finite_floats_whatever_a_keys_check():
+    # the finiteness check is the schema's own: a key whose check lets NaN through, or a
+    # tuple of floats, is still refused
+    schema = TRAVNAV_SCHEMA.extend(
+        options={
+            "gain": Option(1.0, "a gain", float),
+            "pair": Option((0.0, 1.0), "two numbers", lambda v: tuple(float(x) for x in v)),
+        }
+    )
+    assert schema.make({"gain": 2.0, "pair": [1, 2]})["pair"] == (1.0, 2.0)
+    with pytest.raises(ValueError, match=r"invalid config gain=nan: must be a finite number"):
+        schema.make({"gain": math.nan})
+    with pytest.raises(ValueError, match=r"invalid config pair=\(0.0, inf\): must be a finite"):
+        schema.make({"pair": (0.0, math.inf)})
+
+
+@pytest.mark.parametrize("mode", [1, ["human"], 2.5, b"human"])
+def test_a_render_mode_that_is_no_string_is_refused_naming_the_modes(mode):
+    for maker in (lambda: gym.make(ENV_ID, render_mode=mode), lambda: make(render_mode=mode)):
+        with pytest.raises(ValueError, match="render_mode") as err:
+            maker()
+        assert repr(mode) in str(err.value)
+        assert "'human'" in str(err.value) and "'rgb_array'" in str(err.value)
+    assert gym.make(ENV_ID, render_mode="rgb_array_list").render_mode == "rgb_array_list"
+
+
+def test_epsilon_that_leaves_no_free_ground_below_tau0_is_refused_at_make():
+    # random scenarios join nodes with T < tau0 through ground with T < tau1 - epsilon
+    with pytest.raises(ValueError, match=r"epsilon=0.85: .* at most tau1 - tau0 = 0.7\b"):
+        gym.make(ENV_ID, epsilon=0.85)
+    with pytest.raises(ValueError, match=r"epsilon=0.35: .* tau1 - tau0 = 0.3\b"):
+        make_config({"epsilon": 0.35, "tau0": 0.5, "tau1": 0.8})
+    assert make_config({"epsilon": 0.7})["epsilon"] == 0.7  # the bound itself
+    assert make_config({"epsilon": 0.85, "scenario": "paper"})["epsilon"] == 0.85  # no drawing
+
+
+def test_a_reset_that_finds_no_scenario_names_epsilon():
+    env = make(epsilon=0.6, terrain_seeds=[0])  # free ground only below T = 0.3
+    with pytest.raises(RuntimeError, match=r"tau1 - epsilon = 0.3\).*epsilon"):
+        env.reset(seed=0)
+
+
+@pytest.mark.parametrize("seed", [True, False, np.bool_(True), 1.0, "3", -1, [3], 2.5])
+def test_a_reset_seed_must_be_a_non_negative_integer(seed):
+    env = make()
+    with pytest.raises(ValueError, match="seed must be None or a non-negative integer") as err:
+        env.reset(seed=seed)
+    assert repr(seed) in str(err.value)
+
+
+def test_a_numpy_integer_seed_is_the_same_seed():
+    a, b = make(), make()
+    assert repr(a.reset(seed=np.int64(7))) == repr(b.reset(seed=7))
+
+
 def test_terrain_seed_forms():
     assert make_config({"terrain_seeds": (3, 7)})["terrain_seeds"] == range(3, 7)
     assert make_config({"terrain_seeds": "train:1000"})["terrain_seeds"] == range(1000)

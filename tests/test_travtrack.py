@@ -270,6 +270,26 @@ def test_config_validation(cache_dir):
         make(cache_dir, planner=3)
 
 
+TRACK_FLOAT_KEYS = [k for k, v in TRAVTRACK_SCHEMA.defaults().items() if isinstance(v, float)]
+
+
+@pytest.mark.parametrize("key", TRACK_FLOAT_KEYS)
+def test_every_float_key_refuses_nan_and_infinities(key):
+    assert {"grace_time", "tracking_clip", "steering_bias"} <= set(TRACK_FLOAT_KEYS)
+    for bad in (math.nan, math.inf, -math.inf):
+        with pytest.raises(ValueError, match=rf"invalid config {key}={bad!r}: must"):
+            TRAVTRACK_SCHEMA.make({key: bad})
+
+
+def test_nan_steering_bias_and_a_render_mode_that_is_no_string_are_refused(cache_dir):
+    with pytest.raises(ValueError, match="invalid config steering_bias=nan"):
+        gym.make("TravTrack-v1", scenario="paper", plan_cache_dir=cache_dir, steering_bias=math.nan)
+    for mode in (1, ["rgb_array"]):
+        with pytest.raises(ValueError, match="render_mode") as err:
+            gym.make("TravTrack-v1", scenario="paper", plan_cache_dir=cache_dir, render_mode=mode)
+        assert repr(mode) in str(err.value) and "'rgb_array'" in str(err.value)
+
+
 def test_a_suite_planned_ahead_serves_every_pool_reset_without_planning(tmp_path, capsys):
     """``trav-env plan --suite train --episodes 3 --out DIR`` stores the references of
     episodes 0..2; a TravTrack env with ``episode_pool=3`` on that store draws only those

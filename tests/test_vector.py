@@ -4,7 +4,9 @@ truncation flags, VecNormalize, HER)."""
 
 from __future__ import annotations
 
+import os
 import pickle
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -13,7 +15,8 @@ from gymnasium.vector import AutoresetMode
 
 import trav_env  # noqa: F401  (registers the environments)
 from trav_env.baselines.references import make_travtrack_env
-from trav_env.envs.vector import TravNavVectorEnv
+from trav_env.envs import vector as vector_module
+from trav_env.envs.vector import TravNavVectorEnv, available_memory, sub_env_bytes
 from trav_env.training.vec_env import NativeVecEnv, make_native_vec_env
 
 ENV_ID = "trav_env:TravNav-v1"
@@ -187,6 +190,89 @@ def test_bad_steps_raise():
         vector.reset(seed=[1, 2, 3])
     with pytest.raises(ValueError, match="options"):
         vector.reset(options={"map": None})
+
+
+@pytest.mark.parametrize(
+    ("seed", "match"),
+    [
+        (True, "seed must be .*, got True"),
+        ("abc", "seed must be .*, got 'abc'"),
+        (-1, "seed must be .*, got -1"),
+        (2.5, "seed must be .*, got 2.5"),
+        ([1, "a"], r"seed\[1\] must be .*, got 'a'"),
+        ([True, 2], r"seed\[0\] must be .*, got True"),
+        ([4, -3], r"seed\[1\] must be .*, got -3"),
+        (np.zeros((2, 1), int), r"seed must be .*, got array"),
+    ],
+)
+def test_a_bad_reset_seed_is_refused_before_any_sub_env_resets(seed, match):
+    vector = TravNavVectorEnv(2)
+    vector.reset(seed=0)
+    state = vector._work.copy()
+    with pytest.raises(ValueError, match=match):
+        vector.reset(seed=seed)
+    assert np.array_equal(vector._work, state)  # no sub-env was reset
+
+
+def test_seeds_as_a_numpy_array_or_numpy_integers():
+    a, b = TravNavVectorEnv(2), TravNavVectorEnv(2)
+    assert repr(a.reset(seed=np.array([5, 9]))) == repr(b.reset(seed=[5, 9]))
+    assert repr(a.reset(seed=np.int64(3))) == repr(b.reset(seed=3))
+
+
+@pytest.mark.parametrize("seed", ["abc", True, -2, 1.5])
+def test_the_sb3_adapter_refuses_a_bad_seed_at_seed(seed):
+    venv = make_native_vec_env(ENV_ID, 2)
+    with pytest.raises(ValueError, match="seed must be None or a non-negative integer") as err:
+        venv.seed(seed)
+    assert repr(seed) in str(err.value)
+    assert venv.seed(np.int64(4)) == [4, 5]
+
+
+def test_a_batch_beyond_the_memory_is_refused_before_it_is_made(monkeypatch):
+    per_env = sub_env_bytes(TravNavVectorEnv(1).envs[0])
+    assert 150_000 < per_env < 300_000  # the docstring's figure: about 0.23 MB
+    # a machine with room for 100 sub-envs
+    monkeypatch.setattr(vector_module, "available_memory", lambda: 100 * per_env + 1)
+    assert TravNavVectorEnv(100).num_envs == 100
+    with pytest.raises(ValueError, match="num_envs=65536 needs about") as err:
+        gym.make_vec(ENV_ID, num_envs=65536, vectorization_mode="vector_entry_point")
+    message = str(err.value)
+    assert f"needs about {65536 * per_env / 2**30:.2f} GiB" in message
+    assert f"({65536 * per_env} bytes, {per_env} per sub-env" in message
+    assert f"({100 * per_env + 1} bytes) of memory available; at most 100 sub-envs" in message
+
+
+def test_the_memory_check_uses_the_machines_memory():
+    available = available_memory()
+    physical = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    assert available is not None and 0 < available <= physical
+    # 65,536 sub-envs on a 301 x 301 map need about 250 GB: refused at once
+    started = time.perf_counter()
+    with pytest.raises(ValueError, match="num_envs=65536 needs about"):
+        TravNavVectorEnv(65536, h=0.05)
+    assert time.perf_counter() - started < 5.0
+
+
+@pytest.mark.parametrize(
+    "config",
+    [{}, {"coarse_patch_size": 5, "progress_metric": "geodesic", "h": 0.25}, {"obs_mode": "goal"}],
+)
+def test_the_memory_estimate_covers_what_a_sub_env_holds(config):
+    vector = TravNavVectorEnv(2, **config)
+    vector.reset(seed=0)
+    env = vector.envs[1]
+    spline_map, spline, pooled = env._map_cache
+    held = (
+        vector._episodes[1].nbytes  # its episode row
+        + spline_map.values.nbytes
+        + spline.coefficients.nbytes
+        + (0 if pooled is None else pooled.nbytes)
+        + vector._work[1].nbytes
+        + vector._obs[1].nbytes
+    )
+    estimate = sub_env_bytes(env)
+    assert held <= estimate <= held + 40_000  # the arrays, and the Python objects around them
 
 
 def test_sb3_adapter_reports_episode_ends_as_sb3_expects():

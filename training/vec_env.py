@@ -23,6 +23,7 @@ from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
+from trav_env.envs.config import check_seed
 from trav_env.envs.vector import TravNavVectorEnv
 
 __all__ = ["NativeVecEnv", "make_native_vec_env"]
@@ -96,6 +97,7 @@ class NativeVecEnv(VecEnv):
         self.vector_env.close()
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        seed = check_seed(seed)
         if seed is None:
             seed = int(np.random.default_rng().integers(0, 2**31 - 1))
         self._seeds = [seed + i for i in range(self.num_envs)]

@@ -172,7 +172,8 @@ def random_scenario(
             break
     raise RuntimeError(
         f"no start/goal pair at least {min_distance} m apart on connected free ground "
-        f"after {max_tries} terrains; relax min_distance, tau0 or border_margin"
+        f"(T < tau1 - epsilon = {tau1 - epsilon:.6g}) after {max_tries} terrains; relax "
+        "min_distance, tau0, epsilon or border_margin"
     )
 
 

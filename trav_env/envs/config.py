@@ -42,6 +42,7 @@ __all__ = [
     "TRAVNAV_SCHEMA",
     "ConfigSchema",
     "Option",
+    "check_seed",
     "default_config",
     "make_config",
 ]
@@ -62,7 +63,10 @@ def _real(value: Any, what: str) -> float:
     """``value`` as a float if it is a real number (numpy scalars included, bools not)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"must be {what}")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # an integer beyond float's range
+        raise ValueError(f"must be {what}, finite") from None
 
 
 def positive_float(value: Any) -> float:
@@ -109,7 +113,7 @@ def at_most(check: Check, high: float, low: float | None = None) -> Check:
 
     def bounded(value: Any) -> Any:
         v = check(value)
-        if v is not None and (v > high or (low is not None and v < low)):
+        if v is not None and not (v <= high and (low is None or v >= low)):  # NaN too
             span = f"in [{low:g}, {high:g}]" if low is not None else f"at most {high:g}"
             raise ValueError(f"must be {span} (the documented limit)")
         return v
@@ -190,6 +194,31 @@ def terrain_seeds_check(value: Any) -> range | list[int]:
     raise ValueError("must be None, a split name, a list of seeds, a (low, high) tuple or a range")
 
 
+def _finite_floats(value: Any) -> Any:
+    """``value`` (a checked config value) if every float in it is finite, at any nesting
+    of tuples and lists; ValueError otherwise. Every key of a schema passes through it, so
+    no float key takes NaN or an infinity whatever its own check."""
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError("must be a finite number")
+    elif isinstance(value, (tuple, list)):
+        for item in value:
+            _finite_floats(item)
+    return value
+
+
+def check_seed(value: Any, what: str = "seed") -> int | None:
+    """A reset seed: ``None`` or a non-negative integer (numpy's included, as a Python
+    ``int``); ValueError naming ``what`` and the value otherwise (a bool is not a seed)."""
+    if value is None or (type(value) is int and value >= 0):
+        return value
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{what} must be None or a non-negative integer, got {value!r}")
+    if value < 0:
+        raise ValueError(f"{what} must be None or a non-negative integer, got {value!r}")
+    return int(value)
+
+
 # ---------------------------------------------------------------------------
 # the schema
 
@@ -264,7 +293,7 @@ class ConfigSchema:
         for key, option in self.options.items():
             value = user.get(key, option.default)
             try:
-                config[key] = option.check(value)
+                config[key] = _finite_floats(option.check(value))
             except ValueError as err:
                 raise ValueError(f"invalid config {key}={value!r}: {err}") from None
         for key, derive in self.derived.items():
@@ -366,7 +395,9 @@ def _check_relations(config: dict[str, Any]) -> None:
 def _check_random_scenarios_exist(config: dict[str, Any], nodes: tuple[Any, Any]) -> None:
     """What :func:`~trav_env.scenarios.random_scenario` needs of any terrain: grid nodes
     with ``T < tau0`` (so ``tau0 > 0``, as ``T >= 0``), at least ``border_margin`` inside
-    the bounds, two of them ``min_distance`` apart; Perlin terrains that float32 can draw
+    the bounds, two of them ``min_distance`` apart, joined through ground with ``T < tau1 -
+    epsilon`` (so ``epsilon <= tau1 - tau0``: lower free ground than the endpoints' own
+    threshold leaves hardly any terrain such a pair); Perlin terrains that float32 can draw
     over the bounds. Otherwise every reset would raise."""
     try:
         check_perlin_range(config["bounds"], config["octaves"], config["terrain_scale"])
@@ -376,6 +407,14 @@ def _check_random_scenarios_exist(config: dict[str, Any], nodes: tuple[Any, Any]
         raise ValueError(
             f"invalid config tau0={config['tau0']!r}: random starts and goals are nodes with "
             "T < tau0, and T >= 0, so no random scenario exists"
+        )
+    if config["epsilon"] > config["tau1"] - config["tau0"]:
+        raise ValueError(
+            f"invalid config epsilon={config['epsilon']!r}: random scenarios join a start and "
+            f"a goal (nodes with T < tau0 = {config['tau0']!r}) through ground with T < tau1 - "
+            f"epsilon, so epsilon must be at most tau1 - tau0 = "
+            f"{config['tau1'] - config['tau0']:.6g}; above it hardly any terrain has such a "
+            "pair and resets fail"
         )
     m = config["border_margin"]
     x, y = nodes
@@ -469,7 +508,8 @@ TRAVNAV_SCHEMA = ConfigSchema(
         "tau1": Option(PAPER.tau1, "T above which ground is non-traversable (NTA)", unit_interval),
         "epsilon": Option(
             PAPER.epsilon,
-            "spline error margin (eq. 15); random maps connect start and goal below tau1 - epsilon",
+            "spline error margin (eq. 15); random maps connect start and goal below tau1 - "
+            "epsilon (so scenario='random' needs epsilon <= tau1 - tau0)",
             nonnegative_float,
         ),
         "speed_limit_mode": Option(

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
 from trav_env.envs import kernel
-from trav_env.envs.config import TRAVNAV_SCHEMA, ConfigSchema
+from trav_env.envs.config import TRAVNAV_SCHEMA, ConfigSchema, check_seed
 from trav_env.envs.kernel import (
     GEODESIC_FIELDS,
     GOAL_HEAD,
@@ -76,6 +76,19 @@ _MAX_CLIP = _I.period + _P.max_clip
 _TRAVERSABILITY = _I.period + _P.traversability
 _MAX_TRAVERSABILITY = _I.period + _P.max_traversability
 _REWARDS = slice(_I.rewards, _I.rewards + len(REWARD_TERMS))
+#: Attributes a pickle leaves out: views of ``_work`` (relinked on unpickling) and the
+#: renderer and window (remade by the next ``render``).
+_UNPICKLED = ("_state", "_info", "_renderer", "_window")
+
+
+class _RenderModes(list):
+    """``metadata["render_modes"]``: ``in`` refuses a mode that is not a string with a
+    ValueError naming it and the modes (``gym.make`` asks it before it calls the env)."""
+
+    def __contains__(self, mode: object) -> bool:
+        if mode is not None and not isinstance(mode, str):
+            raise ValueError(f"render_mode must be None or one of {list(self)}, got {mode!r}")
+        return super().__contains__(mode)
 
 
 class TravNavEnv(gym.Env):
@@ -240,7 +253,7 @@ class TravNavEnv(gym.Env):
     * v0: initial version (removed; ``gym.make("TravNav-v0")`` names its successor).
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 5}  # noqa: RUF012
+    metadata = {"render_modes": _RenderModes(["human", "rgb_array"]), "render_fps": 5}  # noqa: RUF012
     config_schema: ConfigSchema = TRAVNAV_SCHEMA
 
     def __init__(self, render_mode: str | None = None, **config: Any) -> None:
@@ -283,18 +296,42 @@ class TravNavEnv(gym.Env):
         self._patch_offsets = _patch_offsets(c["patch_size"], c["patch_spacing"])
         self._coarse_offsets = _patch_offsets(c["coarse_patch_size"], c["coarse_patch_spacing"])
         self._weights = np.array([float(c.get(name, 0.0)) for name in REWARD_TERMS])
-        self._obs = np.zeros(self._low.shape, dtype=np.float32)
-        self._work = np.zeros(STATE.size + INFO.size)  # the kernel's state, then its info
-        self._state = self._work[: STATE.size]
-        self._info = self._work[STATE.size :]
+        self._episode = np.zeros(0)  # the kernel's episode array: each reset rewrites it in place
+        self._link_arrays(np.zeros(STATE.size + INFO.size), np.zeros(self._low.shape, np.float32))
         self._state[_S.done] = 1.0
         self._paper: Scenario | None = None
         self._map_cache: tuple[TraversabilityMap, BSplineSurface, NDArray | None] | None = None
-        self._episode = np.zeros(0)  # the kernel's episode array: each reset rewrites it in place
         self._renderer = None
         self._window = None
         self.scenario: Scenario | None = None
         self.spline: BSplineSurface | None = None
+
+    def _link_arrays(
+        self,
+        work: NDArray[np.float64],
+        obs: NDArray[np.float32],
+        episode: NDArray[np.float64] | None = None,
+    ) -> None:
+        """Keep the kernel's state and info in ``work`` (``STATE.size + INFO.size``, the
+        state then the info: ``_state`` and ``_info`` are its views), the observation in
+        ``obs`` and, if given, the episode in ``episode`` (the current episode is copied
+        into it, and later resets pack theirs into it): the one place that makes these
+        links, for a new env, an unpickled one and a vector env's rows."""
+        self._work = work
+        self._state = work[: STATE.size]
+        self._info = work[STATE.size :]
+        self._obs = obs
+        if episode is not None:
+            episode[:] = self._episode
+            self._episode = episode
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k not in _UNPICKLED}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._renderer = self._window = None
+        self._link_arrays(self._work, self._obs)
 
     # ------------------------------------------------------------------ layout
 
@@ -434,7 +471,7 @@ class TravNavEnv(gym.Env):
         """:meth:`reset` without building its observation and info dict, or rendering: the
         new episode's scenario, arrays, state, info array and observation array (what a
         vector env's autoreset needs)."""
-        super().reset(seed=seed)
+        super().reset(seed=check_seed(seed))
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"reset options must be a mapping, got {type(options).__name__}")
         self.scenario = self._make_scenario(options or {})
@@ -610,6 +647,32 @@ class TravNavEnv(gym.Env):
         """``(reference (t, X, U) or None, preview times, tracking clip, worst tracking
         rate)``: none for TravNav; TravTrack overrides."""
         return None, np.zeros(0), 0.0, 0.0
+
+    def _episode_bytes(self) -> int:
+        """Bytes of the float64 arrays a random scenario's reset makes and keeps, on the
+        config's grid of ``n`` nodes (``nx x ny``): the episode array (:func:`kernel.
+        pack_episode`: its header, observation bounds, patch offsets, the spline's ``(nx + 2)
+        (ny + 2)`` control points, the map and, as configured, its max-pooled and geodesic
+        twins), and the map and spline (and max-pooled map) the env keeps. A vector env's
+        memory check (:class:`~trav_env.envs.vector.TravNavVectorEnv`) adds them up."""
+        c = self.config
+        x, y = grid_axes(c["bounds"], c["h"])
+        nodes, control_points = x.size * y.size, (x.size + 2) * (y.size + 2)
+        pooled = nodes if c["coarse_patch_size"] else 0
+        geodesic = nodes if c["progress_metric"] == "geodesic" else 0
+        episode = (
+            kernel.EPISODE.size
+            + 2  # a Perlin terrain's axes
+            + 2 * self._low.size
+            + self._patch_offsets.size
+            + self._coarse_offsets.size
+            + control_points
+            + nodes
+            + pooled
+            + geodesic
+        )
+        kept = nodes + control_points + pooled
+        return 8 * (episode + kept)
 
     def _pack_episode(self, goal: NDArray[np.float64]) -> NDArray[np.float64]:
         m, spline = self.scenario.map, self.spline

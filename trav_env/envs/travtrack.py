@@ -292,6 +292,12 @@ class TravTrackEnv(TravNavEnv):
         )
         return (plan.t, plan.X, plan.U), self._preview_times, clip, worst
 
+    def _episode_bytes(self) -> int:
+        # the reference in the episode (t, X, U: 6 per node) and its preview times, and the
+        # plan kept (t, X, U, the initial guess and the margins: about 16 per node)
+        nodes = self.config["num_intervals"] + 1
+        return super()._episode_bytes() + 8 * (self.config["preview_steps"] + 22 * nodes)
+
     def _info_dict(self, v: list[float]) -> dict[str, Any]:
         info = super()._info_dict(v)
         info["tracking_error"] = v[_I.tracking_error]

@@ -20,6 +20,7 @@ resets it, with reward 0) or ``"SameStep"`` (the episode is reset in the step th
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -31,13 +32,21 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
 from trav_env.envs import kernel
+from trav_env.envs.config import check_seed
 from trav_env.envs.kernel import INFO, REWARD_TERMS, STATE
 from trav_env.envs.travnav import TravNavEnv
 from trav_env.envs.travtrack import TravTrackEnv
 from trav_env.physics import PERIOD
 from trav_env.plans import ReferencePlanner
 
-__all__ = ["VECTOR_INFO_KEYS", "TravNavVectorEnv", "TravTrackVectorEnv"]
+__all__ = [
+    "VECTOR_INFO_KEYS",
+    "TravNavVectorEnv",
+    "TravTrackVectorEnv",
+    "available_memory",
+    "check_memory",
+    "sub_env_bytes",
+]
 
 _I = INFO.at
 _P = PERIOD.at
@@ -70,13 +79,71 @@ _TRACKING_KEYS = {
     "heading_error": (_W + _I.heading_error, "float"),
 }
 _EVENT_CODES = {"out_of_bounds": 1.0, "nta": 2.0, "goal": 3.0}
+#: Python objects of a sub-env (config, spaces, scenario, generator), bytes: measured at the
+#: default config (about 25 kB), rounded up.
+_OBJECT_BYTES = 32 * 2**10
+
+
+def sub_env_bytes(env: TravNavEnv) -> int:
+    """Memory a sub-env of ``env``'s config takes once reset, bytes (an estimate): its float64
+    episode array, map and spline (8 bytes per map node, about 4 to 6 times), its rows of the
+    batch's state, info and observation arrays, and its Python objects. At the default
+    config (a 76 x 76 map) about 0.23 MB."""
+    rows = 8 * (STATE.size + INFO.size + 2 + 1) + env._obs.nbytes  # work, desired, terrain
+    return env._episode_bytes() + rows + _OBJECT_BYTES
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the process can still take: ``MemAvailable`` of ``/proc/meminfo``
+    (else the physical memory, ``os.sysconf``), less a cgroup's ``memory.max`` if that is
+    lower; None if the system tells neither."""
+    available = None
+    try:
+        with open("/proc/meminfo") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    available = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    if available is None:
+        try:
+            available = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (OSError, ValueError, AttributeError):
+            return None
+    try:  # a container's limit (cgroup v2)
+        with (
+            open("/sys/fs/cgroup/memory.max") as limit,
+            open("/sys/fs/cgroup/memory.current") as current,
+        ):
+            text = limit.read().strip()
+            if text != "max":
+                available = min(available, max(0, int(text) - int(current.read().strip())))
+    except (OSError, ValueError):
+        pass
+    return available
+
+
+def check_memory(num_envs: int, per_env: int) -> None:
+    """ValueError, naming ``num_envs``, the bytes needed and the bytes available, if
+    ``num_envs`` sub-envs of ``per_env`` bytes (:func:`sub_env_bytes`) do not fit in the
+    memory the machine has left (:func:`available_memory`)."""
+    available = available_memory()
+    needed = num_envs * per_env
+    if available is not None and needed > available:
+        raise ValueError(
+            f"num_envs={num_envs} needs about {needed / 2**30:.2f} GiB ({needed} bytes, "
+            f"{per_env} per sub-env at this config), more than the {available / 2**30:.2f} "
+            f"GiB ({available} bytes) of memory available; at most {available // per_env} "
+            "sub-envs fit"
+        )
 
 
 class TravNavVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` TravNav-v1 episodes stepped by one compiled call (module doc).
 
     Args:
-        num_envs: ``M``, the number of sub-envs (>= 1).
+        num_envs: ``M``, the number of sub-envs (1 to 65,536, as memory allows: below).
         autoreset_mode: ``"NextStep"`` (default) or ``"SameStep"`` (an
             :class:`~gymnasium.vector.AutoresetMode` or its value).
         num_threads: threads of a step. 1 (the default): the calling thread. More: numba's
@@ -85,6 +152,14 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
             it to step envs alone. ``None``: all of numba's threads.
         render_mode: ``None`` (a batch does not render).
         config: the single env's configuration keys (every sub-env has the same).
+
+    Memory: a sub-env takes about 0.23 MB at the default config (:func:`sub_env_bytes`:
+    four float64 arrays of the map's size, the map and its spline's control points in
+    its episode array and again in the scenario it keeps, one or two more with a coarse
+    patch or the geodesic metric, and about 32 kB of Python objects), so 65,536 of them
+    about 15 GB; ``num_envs`` sub-envs that need more than the memory available
+    (:func:`available_memory`) are refused before any is made (ValueError naming the
+    bytes).
 
     The observation and action spaces are the single env's, batched (goal mode: a dict of
     arrays, and :meth:`compute_reward` for HER); scenarios come from the config (random
@@ -129,8 +204,10 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.num_threads = num_threads
         self.render_mode = None
-        self.envs: list[TravNavEnv] = [self._make_env(config) for _ in range(self.num_envs)]
-        first = self.envs[0]
+        first = self._make_env(config)  # checks the config
+        check_memory(self.num_envs, sub_env_bytes(first))
+        self.envs: list[TravNavEnv] = [first]
+        self.envs += [self._make_env(config) for _ in range(self.num_envs - 1)]
         self.config = first.config
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space
@@ -144,8 +221,7 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         self._episodes: NDArray[np.float64] | None = None  # (num_envs, size), at the first reset
         self._terrains: NDArray[np.float64] | None = None
         self._link_rows()
-        for env in self.envs:
-            env._state[_S.done] = 1.0
+        self._work[:, _S.done] = 1.0  # no episode yet
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
         self._info_keys = dict(VECTOR_INFO_KEYS)
         if isinstance(first, TravTrackEnv):
@@ -155,13 +231,11 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         return TravNavEnv(**config)
 
     def _link_rows(self) -> None:
-        """Make each sub-env write its state, info and observation into the batch's rows
-        (its episode array is linked by :meth:`_reset_env`)."""
+        """Make each sub-env keep its state, info, observation and (once the batch has
+        them, from the first reset) episode in the batch's rows."""
+        episodes = self._episodes
         for i, env in enumerate(self.envs):
-            env._work = self._work[i]
-            env._state = self._work[i, : STATE.size]
-            env._info = self._work[i, STATE.size :]
-            env._obs = self._obs[i]
+            env._link_arrays(self._work[i], self._obs[i], None if episodes is None else episodes[i])
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         # a pickle copies the sub-envs' rows apart from the batch's arrays: link them again
@@ -182,12 +256,20 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
             raise ValueError("the native vector env takes no reset options (its config sets them)")
         if seed is None:
             seeds: list[int | None] = [None] * self.num_envs
-        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            seeds = [int(seed) + i for i in range(self.num_envs)]
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            first = check_seed(seed)
+            seeds = [first + i for i in range(self.num_envs)]
+        elif (isinstance(seed, Sequence) and not isinstance(seed, (str, bytes))) or (
+            isinstance(seed, np.ndarray) and seed.ndim == 1
+        ):
+            if len(seed) != self.num_envs:
+                raise ValueError(f"reset needs {self.num_envs} seeds, got {len(seed)}")
+            seeds = [check_seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
         else:
-            seeds = list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"reset needs {self.num_envs} seeds, got {len(seeds)}")
+            raise ValueError(
+                f"seed must be None, a non-negative integer or a list of {self.num_envs} "
+                f"(each an integer or None), got {seed!r}"
+            )
         for i, env_seed in enumerate(seeds):
             self._reset_env(i, env_seed)
         self._needs_reset[:] = False
@@ -281,9 +363,8 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         if self._terrains.shape[1:] != terrain.shape:
             raise RuntimeError("sub-envs drive on terrains of different shapes")
         row = self._episodes[i]
-        if not np.may_share_memory(episode, row):  # its first episode, or the first since a pickle
-            row[:] = episode
-            env._episode = row  # the sub-env packs its next episodes into its row
+        if not np.may_share_memory(episode, row):  # its first episode
+            env._link_arrays(self._work[i], self._obs[i], row)  # it packs the next into its row
         self._terrains[i] = terrain
 
     def _infos(self, mask: NDArray[np.bool_]) -> dict[str, Any]:
