@@ -64,7 +64,7 @@ def test_every_json_the_evaluation_writes_is_strict(argv, tmp_path, capsys):
         random = next(s for s in document["summary"] if s["agent"] == "random")
         assert random["rates"]["success"] == 0.0
         assert random["cost"] is None and random["time_to_goal_s"] is None
-        assert random["cost_vs_scvx"] is None
+        assert random["vs_expert"] == {"episodes": 0}
         assert all(isinstance(row["spec"], str) for row in document["episodes"])
 
 

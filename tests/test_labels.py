@@ -130,7 +130,7 @@ def test_every_output_shows_the_labels_and_keeps_the_specs(tmp_path, capsys):
     assert str(POLICIES_DIR) not in printed
     assert [
         line.split(" | ")[0].strip("| ")
-        for line in (out / "summary.md").read_text().splitlines()[2:]
+        for line in (out / "summary.md").read_text().split("\n\n")[0].splitlines()[2:]
     ] == labels
     assert str(POLICIES_DIR) not in (out / "summary.md").read_text()
     with open(out / "episodes.csv") as handle:

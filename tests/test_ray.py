@@ -13,6 +13,7 @@ import pytest
 from trav_env.training.backends import check_address
 from trav_env.training.cli import main
 from trav_env.training.datasets import DatasetRequest, generate_dataset
+from trav_env.training.evaluation import TIMING_FIELDS
 from trav_env.training.scoring import evaluate_suite, parse_agent
 
 ray = pytest.importorskip("ray")
@@ -30,7 +31,7 @@ def _ray_session():
 
 
 def _untimed(result):
-    timing = {"wall_time_s", "reset_time_s", "decision_time_s"}
+    timing = set(TIMING_FIELDS)
     return repr({k: v for k, v in result.row().items() if k not in timing})  # nan == nan
 
 
@@ -72,6 +73,13 @@ def test_bench_scale_times_every_backend_on_the_same_episodes(capsys):
         assert run["identical"] and run["episodes_per_s"] > 0
         assert run["episodes_per_s"] == pytest.approx(3 / run["seconds"])
     assert figures["identical"]
+
+
+def test_a_running_cluster_s_address_passes_the_check():
+    """The protocol-level check against the GCS of the module's Ray session."""
+    address = ray.get_runtime_context().gcs_address
+    host, port = check_address(address)
+    assert f"{host}:{port}" == address
 
 
 def test_an_address_where_no_cluster_answers_is_a_clear_error_in_bounded_time(capsys):

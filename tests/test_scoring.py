@@ -18,6 +18,7 @@ from trav_env.baselines.agents import PolicyAgent
 from trav_env.baselines.registry import make_agent
 from trav_env.suites import SPLITS, suite_episode
 from trav_env.training import cli
+from trav_env.training.evaluation import TIMING_FIELDS
 from trav_env.training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
 from trav_env.training.policies import LoadedPolicy
 from trav_env.training.scoring import (
@@ -105,7 +106,7 @@ def test_the_same_suite_gives_the_same_numbers_locally_and_across_workers():
     first = evaluate_suite(agents, "TravNav-v1", "val", 4, progress=False)
     again = evaluate_suite(agents, "TravNav-v1", "val", 4, progress=False)
     parallel = evaluate_suite(agents, "TravNav-v1", "val", 4, workers=2, progress=False)
-    timing = {"wall_time_s", "reset_time_s", "decision_time_s"}
+    timing = set(TIMING_FIELDS)
 
     def untimed(result):  # repr: nan equals nan
         return repr({k: v for k, v in result.row().items() if k not in timing})
@@ -136,8 +137,30 @@ def test_summary_rates_and_costs_are_the_records(tmp_path):
     wins = [r for r in straight if r.success]
     if wins:
         assert s.cost == pytest.approx(np.mean([r.cost for r in wins]))
-    assert summaries["scvx"].cost_vs_scvx == pytest.approx(1.0)
+        integrals = [r.cost * r.final_time / 40 for r in wins]  # dt = tf / N, N = 40
+        assert s.cost_integral == pytest.approx(np.mean(integrals))
+    expert = {r.task.index: r.record for r in results if r.task.agent.name == "scvx"}
+    pairs = [
+        (r.record.cost, expert[r.task.index].cost)
+        for r in results
+        if r.task.agent.name == "straight" and r.record.success and expert[r.task.index].success
+    ]
+    assert s.vs_expert["episodes"] == len(pairs)
+    if pairs:
+        a, b = np.array(pairs).T
+        assert s.vs_expert["ratio_of_means"][0] == pytest.approx(a.sum() / b.sum())
+        assert s.vs_expert["median_ratio"][0] == pytest.approx(np.median(a / b))
+        assert s.vs_expert["fraction_cheaper"][0] == pytest.approx(np.mean(a < b))
+    assert summaries["scvx"].ratio_of_means() == pytest.approx(1.0)
     assert 0.0 <= s.barn <= 0.5 and s.decision_time_s > 0
+    # compute per episode: at least the decisions and the reset, every episode
+    computes = [r.compute_time_s for r in straight]
+    assert s.compute_s == pytest.approx(
+        [np.median(computes), np.percentile(computes, 95), max(computes)]
+    )
+    assert all(r.compute_time_s >= r.reset_time_s > 0 for r in straight)
+    # one run of a classical agent: no IQM over runs, and the summary says so
+    assert s.runs == 1 and "one run" in s.over_runs["note"]
 
 
 def test_the_command_writes_every_file_with_every_metric(tmp_path, capsys):
@@ -175,8 +198,10 @@ def test_the_command_writes_every_file_with_every_metric(tmp_path, capsys):
         "clipped_steps",
         "max_speed_clip",
         "decision_time_s",
-        "planning_time_s",
-        "cost_vs_scvx",
+        "compute_s",
+        "vs_expert",
+        "cost_integral",
+        "over_runs",
     ):
         assert key in summary, key
     with open(out / "episodes.csv") as handle:
@@ -255,3 +280,35 @@ def test_policies_drive_on_one_torch_thread_and_the_count_is_restored(monkeypatc
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def test_barn_takes_each_scenarios_shortest_path_and_separates_successful_agents():
+    """OT is each episode's geodesic start-goal distance over the top speed (not the env's
+    tf), so two agents that both succeed score apart by their times."""
+    from trav_env.geodesic import geodesic_length
+    from trav_env.training.metrics import barn_score
+
+    results = evaluate_suite(
+        [parse_agent(name) for name in ("scvx", "astar-pp")],
+        "TravNav-v1",
+        "val",
+        3,
+        progress=False,
+    )
+    optimal = {r.task.index: r.optimal_time_s for r in results}
+    assert len(set(optimal.values())) == 3  # one per scenario
+    env = gym.make("trav_env:TravNav-v1", terrain_seeds="val")
+    for index, ot in optimal.items():
+        env.reset(seed=index)
+        scenario, limits = env.unwrapped.scenario, env.unwrapped.limits
+        length = geodesic_length(scenario.map, scenario.start, scenario.goal, limits.tau1)
+        assert ot == pytest.approx(length / limits.max_speed)
+        assert length >= np.hypot(*(np.subtract(scenario.goal, scenario.start)[:2])) - 1e-9
+    for r in results:
+        assert r.barn == pytest.approx(
+            barn_score(r.record.success, r.record.sim_time_s, r.optimal_time_s)
+        )
+    both = [i for i in optimal if all(r.record.success for r in results if r.task.index == i)]
+    assert both
+    barn = {(r.task.agent.name, r.task.index): r.barn for r in results}
+    assert any(barn["scvx", i] != barn["astar-pp", i] for i in both)

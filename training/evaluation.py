@@ -22,11 +22,22 @@ from numpy.typing import NDArray
 from trav_env.baselines.agents import Agent
 from trav_env.plans import PlanResult
 
-__all__ = ["OUTCOMES", "EpisodeRecord", "Outcome", "evaluate", "run_episode"]
+__all__ = ["OUTCOMES", "TIMING_FIELDS", "EpisodeRecord", "Outcome", "evaluate", "run_episode"]
 
 Outcome = Literal["success", "nta", "out_of_bounds", "timeout"]
 #: The outcomes of an episode, exactly one per episode.
 OUTCOMES: tuple[Outcome, ...] = ("success", "nta", "out_of_bounds", "timeout")
+
+
+#: the fields of an :class:`EpisodeRecord` that are wall times (everything else is the same
+#: for the same episode wherever it runs)
+TIMING_FIELDS = (
+    "wall_time_s",
+    "reset_time_s",
+    "decision_time_s",
+    "compute_time_s",
+    "reference_planning_s",
+)
 
 
 @dataclass
@@ -43,7 +54,11 @@ class EpisodeRecord:
         success, nta, out_of_bounds, timeout: the outcome as flags (exactly one is true).
         steps: control periods taken.
         sim_time_s: simulated time at the end, seconds.
-        cost: the paper's objective summed over the steps, ``cost_control + cost_traversability``.
+        cost: the planner's objective (the paper's (10)) summed over the control periods,
+            ``sum_k u1_k^2 + u2_k^2 + T(x_k)`` = ``cost_control + cost_traversability``.
+        cost_integral: the same integrand integrated over time, ``cost * period_s``
+            ((m/s)^2 s + (rad/s)^2 s + s).
+        period_s: the control period ``dt``, seconds.
         cost_control: ``sum_k u1_k^2 + u2_k^2`` of the applied controls ((m/s)^2 + (rad/s)^2).
         cost_traversability: ``sum_k T(x_k)`` on the true terrain at the nodes.
         cost_on_spline: the paper's objective with the spline ``T~`` (as a planner computes it),
@@ -64,6 +79,12 @@ class EpisodeRecord:
         path_length: length of the driven path (straight segments between the periods'
             states), metres.
         decision_time_s: median wall time of the agent's ``predict`` over the steps, seconds.
+        compute_time_s: the agent's compute in the episode, seconds: every ``predict``
+            (re-planning included) summed, its ``reset`` (planning at the start), and the
+            planning of the env's reference inside ``env.reset`` where it has one
+            (TravTrack: the reference plan's solve time, whether planned now or read
+            from the plan store).
+        reference_planning_s: that last part alone (0 without a reference), seconds.
         clipped_steps: fraction of the steps in which the speed limit held the speed below
             the command.
         max_speed_clip: largest command minus applied speed, m/s.
@@ -84,6 +105,8 @@ class EpisodeRecord:
     steps: int
     sim_time_s: float
     cost: float
+    cost_integral: float
+    period_s: float
     cost_control: float
     cost_traversability: float
     cost_on_spline: float
@@ -97,6 +120,8 @@ class EpisodeRecord:
     plan_deviation: float
     path_length: float = math.nan
     decision_time_s: float = math.nan
+    compute_time_s: float = math.nan
+    reference_planning_s: float = 0.0
     clipped_steps: float = 0.0
     max_speed_clip: float = 0.0
     mean_speed_clip: float = 0.0
@@ -185,6 +210,9 @@ def run_episode(
     plan = agent.plan
     plan_deviation = math.nan if plan is None else _plan_deviation(driven, stamps, plan)
     at_tf = min(int(np.searchsorted(stamps, float(unwrapped.final_time) - 1e-9)), len(stamps) - 1)
+    env_reference = getattr(unwrapped, "reference", None)
+    reference_planning = float(getattr(env_reference, "solve_time_s", 0.0) or 0.0)
+    cost = cost_control + cost_traversability
     return EpisodeRecord(
         agent=agent.name,
         scenario=str(unwrapped.scenario.name),
@@ -198,7 +226,9 @@ def run_episode(
         timeout=outcome == "timeout",
         steps=steps,
         sim_time_s=float(unwrapped.time),
-        cost=cost_control + cost_traversability,
+        cost=cost,
+        cost_integral=cost * float(unwrapped.dt),
+        period_s=float(unwrapped.dt),
         cost_control=cost_control,
         cost_traversability=cost_traversability,
         cost_on_spline=cost_control + spline_traversability,
@@ -212,6 +242,8 @@ def run_episode(
         plan_deviation=plan_deviation,
         path_length=float(np.sum(np.hypot(*np.diff(driven[:, :2], axis=0).T))),
         decision_time_s=float(np.median(decisions)) if decisions else math.nan,
+        compute_time_s=float(np.sum(decisions)) + reset_time + reference_planning,
+        reference_planning_s=reference_planning,
         clipped_steps=len(clips) / max(steps, 1),
         max_speed_clip=max(clips, default=0.0),
         mean_speed_clip=float(np.mean(clips)) if clips else 0.0,

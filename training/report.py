@@ -1,8 +1,8 @@
 """The evaluation's outputs: a terminal table, a markdown table, CSV, JSON and plots.
 
 Every file is written atomically (:func:`trav_env.fileio.atomic_write`); the plots are
-the driven paths of every agent on the first few episodes, the success rate and paper
-cost per agent with their intervals, and the learning curves of the policies that came
+the driven paths of every agent on the first few episodes, the success rate and cost per
+agent with their intervals, and the learning curves of the policies that came
 from ``trav-env train`` runs (their ``evaluations.npz``). Agents are shown by their labels
 (:mod:`trav_env.training.labels`); the CSV and JSON also give each agent's full ``spec``.
 The JSON is strict (RFC 8259): a number that is not finite (the cost of an agent with no
@@ -29,7 +29,7 @@ from trav_env.fileio import atomic_write
 from trav_env.plotting import map_axes, map_legend, new_axes, save_figure
 from trav_env.suites import suite_episode
 from trav_env.training.labels import expand_path
-from trav_env.training.scoring import AgentSpec, AgentSummary, EpisodeResult
+from trav_env.training.scoring import AgentSpec, AgentSummary, EpisodeResult, improvement_table
 
 __all__ = [
     "COLUMNS",
@@ -41,26 +41,53 @@ __all__ = [
     "write_outputs",
 ]
 
-#: (header, summary field or rate, format) of the tables.
+#: (header, summary field, format) of the tables. ``rate:X`` is a rate, ``vs:X`` a paired
+#: cost statistic against the expert (value and 95 % interval), ``compute:i`` the median,
+#: p95 and max of the compute per episode.
 COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("success", "rate:success", "{:.1%}"),
     ("nta", "rate:nta", "{:.1%}"),
     ("out", "rate:out_of_bounds", "{:.1%}"),
     ("timeout", "rate:timeout", "{:.1%}"),
-    ("paper cost", "cost", "{:.1f}"),
-    ("cost / scvx", "cost_vs_scvx", "{:.3f}"),
+    ("cost (sum)", "cost", "{:.1f}"),
+    ("cost (integral)", "cost_integral", "{:.1f}"),
+    ("cost / expert: ratio of means", "vs:ratio_of_means", "{:.3f}"),
+    ("median ratio", "vs:median_ratio", "{:.3f}"),
+    ("cheaper", "vs:fraction_cheaper", "{:.0%}"),
     ("path [m]", "path_length", "{:.2f}"),
     ("time to goal [s]", "time_to_goal_s", "{:.2f}"),
     ("BARN", "barn", "{:.3f}"),
     ("clipped steps", "clipped_steps", "{:.1%}"),
-    ("max clip [m/s]", "max_speed_clip", "{:.2f}"),
-    ("decision [ms]", "decision_time_s", "ms"),
-    ("planning [ms]", "planning_time_s", "ms"),
+    ("compute/episode [ms] median", "compute:0", "ms"),
+    ("p95", "compute:1", "ms"),
+    ("max", "compute:2", "ms"),
+)
+#: what the table's columns mean, printed under it
+LEGEND = (
+    "cost (sum): the planner's objective, sum over control periods of u1^2 + u2^2 + T, mean "
+    "over successes; cost (integral): the same integrand integrated over time (sum x dt). "
+    "cost / expert: on the episodes both solve, paired, with 95 % bootstrap intervals. "
+    "BARN: success x OT / clip(time, 2 OT, 8 OT), OT = shortest traversable path / top speed. "
+    "compute: decisions, re-plans and reset planning summed per episode."
 )
 
 
+def _value(summary: AgentSummary, key: str) -> Any:
+    if key.startswith("rate:"):
+        return summary.rates[key[5:]]
+    if key.startswith("vs:"):
+        stat = summary.vs_expert.get(key[3:])
+        return None if stat is None else stat
+    if key.startswith("compute:"):
+        return summary.compute_s[int(key[8:])]
+    return getattr(summary, key)
+
+
 def _cell(summary: AgentSummary, key: str, fmt: str) -> str:
-    value = summary.rates[key[5:]] if key.startswith("rate:") else getattr(summary, key)
+    value = _value(summary, key)
+    if isinstance(value, list):  # [value, low, high]
+        point, low, high = (fmt.format(v) for v in value)
+        return f"{point} [{low}, {high}]"
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "-"
     if fmt == "ms":
@@ -68,14 +95,17 @@ def _cell(summary: AgentSummary, key: str, fmt: str) -> str:
     return fmt.format(value)
 
 
-def _seed_note(summary: AgentSummary) -> str:
-    if not summary.over_seeds:
+def _runs_note(summary: AgentSummary) -> str:
+    """rliable's aggregate over runs, or why there is none."""
+    over = summary.over_runs
+    if over.get("runs", 1) < 2:
         return ""
-    success = summary.over_seeds["success"]
-    low, high = success["iqm_ci95"]
+    success = over["success"]
+    runs = ", ".join(f"{v:.1%}" for v in success["runs"])
+    (iqm_value, low, high), (mean, m_low, m_high) = success["iqm"], success["mean"]
     return (
-        f" ({summary.seeds} seeds: success {success['mean']:.1%} +- {success['std']:.1%}, "
-        f"IQM {success['iqm']:.1%} [{low:.1%}, {high:.1%}])"
+        f" ({over['runs']} runs: success {runs}; IQM {iqm_value:.1%} [{low:.1%}, {high:.1%}], "
+        f"mean {mean:.1%} [{m_low:.1%}, {m_high:.1%}] over runs)"
     )
 
 
@@ -92,8 +122,8 @@ def terminal_table(summaries: Sequence[AgentSummary]) -> str:
         for row in [headers, *rows]
     ]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    notes = [f"{s.agent}{_seed_note(s)}" for s in summaries if s.over_seeds]
-    return "\n".join(lines + notes)
+    notes = [f"{s.agent}{_runs_note(s)}" for s in summaries if _runs_note(s)]
+    return "\n".join([*lines, *notes, LEGEND])
 
 
 def markdown_table(summaries: Sequence[AgentSummary]) -> str:
@@ -106,10 +136,10 @@ def markdown_table(summaries: Sequence[AgentSummary]) -> str:
     for s in summaries:
         lines.append(
             "| "
-            + " | ".join([s.agent + _seed_note(s), *(_cell(s, k, f) for _, k, f in COLUMNS)])
+            + " | ".join([s.agent + _runs_note(s), *(_cell(s, k, f) for _, k, f in COLUMNS)])
             + " |"
         )
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n\n" + LEGEND + "\n"
 
 
 def _write_text(path: Path, text: str) -> None:
@@ -139,6 +169,7 @@ def summary_json(
     return {
         **meta,
         "summary": [{**s.as_dict(), "specs": specs.get(s.agent, [])} for s in summaries],
+        "probability_of_improvement": improvement_table(results),
         "episodes": [r.row() for r in results],
     }
 
@@ -202,7 +233,7 @@ def _plots(
 def _score_plot(
     out: Path, summaries: Sequence[AgentSummary], results: Sequence[EpisodeResult]
 ) -> Path:
-    """Success rate and paper cost per agent with their intervals: horizontal bars, one row
+    """Success rate and cost per agent with their intervals: horizontal bars, one row
     per agent (first on top), the figure as tall as the agents need."""
     names = [s.agent for s in summaries]
     rows = np.arange(len(names))
@@ -218,20 +249,21 @@ def _score_plot(
     right.barh(rows, np.nan_to_num(costs), xerr=cost_errors, color="tab:blue", capsize=3)
     for row in rows[np.isnan(costs)]:
         right.text(0.0, row, " no success", va="center", fontsize=7, color="0.4")
-    right.set_title("paper cost over successes (95 % interval)", fontsize=9)
+    right.set_title("cost (sum over periods) over successes (95 % interval)", fontsize=9)
     target = out / "scores.png"
     save_figure(fig, target)
     return target
 
 
 def _success_errors(summaries: Sequence[AgentSummary]) -> NDArray[np.float64]:
-    """``(2, agents)`` lower and upper error bars of the success rates: the IQM interval
-    over seeds, else the normal approximation of the binomial one (within [0, 1])."""
+    """``(2, agents)`` lower and upper error bars of the success rates: the interval of the
+    mean over runs (stratified bootstrap) with several runs, else the normal approximation of
+    the binomial one (within [0, 1])."""
     errors = []
     for s in summaries:
         rate = s.rates["success"]
-        if s.over_seeds:
-            low, high = s.over_seeds["success"]["iqm_ci95"]
+        if s.over_runs.get("runs", 1) > 1:
+            _, low, high = s.over_runs["success"]["mean"]
             errors.append((max(rate - low, 0.0), max(high - rate, 0.0)))
         else:
             half = 1.96 * math.sqrt(max(rate * (1 - rate), 1e-12) / max(s.episodes, 1))
@@ -242,7 +274,7 @@ def _success_errors(summaries: Sequence[AgentSummary]) -> NDArray[np.float64]:
 def _cost_bars(
     summaries: Sequence[AgentSummary], results: Sequence[EpisodeResult]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Mean paper cost over each agent's successes (NaN without one) and its 95 % half
+    """Mean cost (sum over periods) over each agent's successes (NaN without one) and its 95 % half
     interval."""
     costs, errors = [], []
     for s in summaries:

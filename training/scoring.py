@@ -8,14 +8,21 @@ An agent is named as on the command line (:func:`parse_agent`): a classical agen
 or a trained policy ``kind:PATH`` (:mod:`trav_env.training.policies`), scored in the env
 configuration it was trained with (its observation settings) under the suite's scenarios.
 
-:func:`summarise` gives, per agent: success, NTA, out-of-bounds and timeout rates; over
-successes the paper cost ``sum_k u1^2 + u2^2 + T``, the path length and the time to goal;
-the cost relative to the SCvx expert on the episodes both solve; the BARN score
-(:func:`~trav_env.training.metrics.barn_score`, with the SCvx plan's time ``tf`` as the optimal
-time); how often and how much the continuous speed limit clipped the commanded speed; the
-median decision time per step and planning time per episode. With several training
-seeds of a policy, the mean and spread over seeds and the IQM with its 95 % stratified
-bootstrap interval (:mod:`trav_env.training.metrics`).
+:func:`summarise` gives, per agent (a group of training seeds counts as one agent):
+success, NTA, out-of-bounds and timeout rates; over successes the cost (the planner's
+objective, ``sum_k u1^2 + u2^2 + T`` over the control periods, and the same integrand
+integrated over time beside it), the path length and the time to goal; the cost against
+the SCvx expert's on the episodes both solve, as paired statistics with bootstrap
+intervals (ratio of means, median per-episode ratio, fraction of episodes cheaper:
+:func:`~trav_env.training.metrics.paired_cost_statistics`); the BARN score with each
+scenario's optimal time ``OT`` = its shortest traversable path (the geodesic distance
+through ``T <= tau1``) at the top speed (:func:`~trav_env.training.metrics.barn_score`);
+the compute per episode (median, p95 and max of every decision, re-plan and reset
+planning summed); how often and how much the speed limit clipped the commanded speed.
+Over the runs of an agent (its training seeds), rliable's protocol: one score per run and
+task (its success rate on the suite), the IQM, mean and median across runs with
+stratified bootstrap intervals over runs, and the performance profile; with one run,
+the summary says so instead (an IQM of one run means nothing).
 """
 
 from __future__ import annotations
@@ -33,16 +40,29 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from numpy.typing import NDArray
 
 from trav_env.baselines import gym_id
 from trav_env.baselines.agents import Agent
 from trav_env.baselines.registry import AGENTS, make_agent
+from trav_env.geodesic import geodesic_length
 from trav_env.suites import SUITES, suite_episode
 from trav_env.training.backends import map_tasks
 from trav_env.training.evaluation import EpisodeRecord, run_episode
 from trav_env.training.extras import require
 from trav_env.training.labels import expand_path, path_label, split_label
-from trav_env.training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
+from trav_env.training.metrics import (
+    aggregate_mean,
+    aggregate_median,
+    barn_score,
+    bootstrap_interval,
+    improvement_interval,
+    iqm,
+    paired_cost_statistics,
+    performance_profile,
+    probability_of_improvement,
+    spread,
+)
 from trav_env.training.policies import POLICY_KINDS, LoadedPolicy, load_policy
 from trav_env.training.shipped import ShippedPolicy, shipped_policies
 
@@ -55,7 +75,10 @@ __all__ = [
     "check_env_kwargs",
     "episode_config",
     "evaluate_suite",
+    "improvement_table",
+    "optimal_time",
     "parse_agent",
+    "run_scores",
     "run_task",
     "seed_runs",
     "summarise",
@@ -382,9 +405,19 @@ def run_task(task: EpisodeTask) -> EpisodeResult:
         agent.seed(task.index)  # agents with generators: the same actions wherever it runs
     with _one_torch_thread() if loaded is not None else contextlib.nullcontext():
         record = run_episode(agent, env, seed=seed)
-    optimal = float(env.unwrapped.final_time)
+    optimal = optimal_time(env)
     barn = barn_score(record.success, record.sim_time_s, optimal)
     return EpisodeResult(task, record, barn, optimal, task.agent.group)
+
+
+def optimal_time(env: gym.Env) -> float:
+    """BARN's optimal time of the env's episode, seconds: the shortest path from the start
+    to the goal through traversable ground (``T <= tau1``, on the episode's map) driven at
+    the top speed (:func:`~trav_env.geodesic.geodesic_length` / ``max_speed``)."""
+    unwrapped: Any = env.unwrapped
+    scenario, limits = unwrapped.scenario, unwrapped.limits
+    length = geodesic_length(scenario.map, scenario.start, scenario.goal, limits.tau1)
+    return max(length, 1e-9) / float(limits.max_speed)
 
 
 def evaluate_suite(
@@ -440,29 +473,61 @@ def evaluate_suite(
     )
 
 
+#: thresholds of the performance profiles of success (fractions of episodes)
+PROFILE_TAUS = tuple(np.round(np.linspace(0.5, 1.0, 11), 3))
+#: bootstrap replications of the intervals (rliable's default)
+BOOTSTRAP_REPS = 2000
+
+
 @dataclass
 class AgentSummary:
-    """What :func:`summarise` says of one agent (or one group of training seeds)."""
+    """What :func:`summarise` says of one agent (or one group of training seeds).
+
+    Attributes:
+        agent: the label.
+        episodes: episodes per run.
+        runs: training seeds (1 for a classical agent).
+        rates: success, nta, out_of_bounds and timeout, over every run's episodes.
+        cost: mean over successes of the cost summed over periods (the planner's objective).
+        cost_integral: the same, integrated over time (``cost * dt``).
+        path_length: mean over successes, metres. time_to_goal_s: mean, seconds.
+        barn: mean BARN score over the episodes.
+        vs_expert: the paired cost statistics against the expert on the episodes both
+            solve: ``{"episodes": n, "ratio_of_means": [value, low, high],
+            "median_ratio": [...], "fraction_cheaper": [...]}`` (95 % intervals), or
+            ``{"episodes": 0}`` without a common success.
+        compute_s: ``[median, p95, max]`` of the compute per episode, seconds.
+        decision_time_s: median wall time of one decision, seconds.
+        clipped_steps, max_speed_clip, max_speed_excess: the speed limit's clipping.
+        over_runs: rliable's protocol over runs: for ``success`` and ``barn``, the score of
+            each run, and ``iqm``, ``mean`` and ``median`` as ``[value, low, high]``;
+            ``success_profile``: the fraction of runs above each of ``profile_taus`` with
+            its interval. With one run: ``{"runs": 1, "note": ...}``.
+    """
 
     agent: str
     episodes: int
-    seeds: int
+    runs: int
     rates: dict[str, float]
     cost: float
+    cost_integral: float
     path_length: float
     time_to_goal_s: float
-    cost_vs_scvx: float
-    common_successes: int
     barn: float
+    vs_expert: dict[str, Any]
+    compute_s: list[float]
+    decision_time_s: float
     clipped_steps: float
     max_speed_clip: float
-    decision_time_s: float
-    planning_time_s: float
     max_speed_excess: float
-    over_seeds: dict[str, Any] = field(default_factory=dict)
+    over_runs: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
+
+    def ratio_of_means(self) -> float:
+        """The cost's ratio of means against the expert (NaN without a common success)."""
+        return self.vs_expert["ratio_of_means"][0] if self.vs_expert["episodes"] else math.nan
 
 
 def _nanmean(values: Sequence[float]) -> float:
@@ -470,9 +535,68 @@ def _nanmean(values: Sequence[float]) -> float:
     return float(np.mean(finite)) if finite else math.nan
 
 
+def _with_interval(value: float, interval: tuple[float, float]) -> list[float]:
+    return [float(value), float(interval[0]), float(interval[1])]
+
+
+def _vs_expert(members: Sequence[EpisodeResult], expert: Mapping[int, EpisodeRecord]) -> dict:
+    """Paired cost statistics on the episodes both solve (pooled over runs)."""
+    pairs = [
+        (m.record.cost, expert[m.task.index].cost)
+        for m in members
+        if m.record.success and m.task.index in expert
+    ]
+    if not pairs:
+        return {"episodes": 0}
+    costs, reference = np.array(pairs).T
+    stats = paired_cost_statistics(costs, reference, reps=BOOTSTRAP_REPS)
+    return {"episodes": len(pairs), **{name: list(v) for name, v in stats.items()}}
+
+
+def run_scores(members: Sequence[EpisodeResult]) -> dict[str, NDArray[np.float64]]:
+    """The score matrices ``(runs, 1)`` of rliable's protocol: each run's success rate and
+    mean BARN score on the suite (the one task), runs in order of appearance."""
+    runs: dict[str, list[EpisodeResult]] = {}
+    for m in members:
+        runs.setdefault(m.task.agent.name, []).append(m)
+    return {
+        "success": np.array([[np.mean([r.record.success for r in rs])] for rs in runs.values()]),
+        "barn": np.array([[np.mean([r.barn for r in rs])] for rs in runs.values()]),
+    }
+
+
+def _over_runs(scores: Mapping[str, NDArray[np.float64]]) -> dict[str, Any]:
+    runs = len(scores["success"])
+    if runs < 2:
+        return {"runs": 1, "note": "one run: no IQM or interval over runs"}
+    out: dict[str, Any] = {"runs": runs}
+    for name, matrix in scores.items():
+        out[name] = {
+            "runs": matrix[:, 0].tolist(),
+            **{
+                stat: _with_interval(function(matrix), bootstrap_interval(matrix, function))
+                for stat, function in (
+                    ("iqm", iqm),
+                    ("mean", aggregate_mean),
+                    ("median", aggregate_median),
+                )
+            },
+        }
+    matrix = scores["success"]
+    out["profile_taus"] = list(PROFILE_TAUS)
+    out["success_profile"] = [
+        _with_interval(
+            performance_profile(matrix, [tau])[0],
+            bootstrap_interval(matrix, lambda m, t=tau: float(np.mean(m > t))),
+        )
+        for tau in PROFILE_TAUS
+    ]
+    return out
+
+
 def summarise(results: Sequence[EpisodeResult], reference: str = "scvx") -> list[AgentSummary]:
-    """Per agent group (module doc), in the order the agents first appear; costs relative
-    to the first group of the agent ``reference`` (whatever its label)."""
+    """Per agent group (module doc), in the order the agents first appear; costs against
+    the first group of the agent kind ``reference`` (whatever its label)."""
     groups: dict[str, list[EpisodeResult]] = {}
     for result in results:
         groups.setdefault(result.task.agent.group, []).append(result)
@@ -486,51 +610,44 @@ def summarise(results: Sequence[EpisodeResult], reference: str = "scvx") -> list
             outcome: float(np.mean([r.outcome == outcome for r in records]))
             for outcome in ("success", "nta", "out_of_bounds", "timeout")
         }
-        common = [
-            (m.record.cost, expert[m.task.index].cost)
-            for m in members
-            if m.record.success and m.task.index in expert
-        ]
-        ratio = (
-            float(np.mean([a for a, _ in common]) / np.mean([b for _, b in common]))
-            if common
-            else math.nan
-        )
-        runs: dict[str, list[EpisodeResult]] = {}
-        for m in members:
-            runs.setdefault(m.task.agent.name, []).append(m)
-        over_seeds: dict[str, Any] = {}
-        if len(runs) > 1:
-            by_run = [sorted(rs, key=lambda r: r.task.index) for rs in runs.values()]
-            success = np.array([[float(r.record.success) for r in rs] for rs in by_run])
-            barn = np.array([[r.barn for r in rs] for rs in by_run])
-            for name, matrix in (("success", success), ("barn", barn)):
-                mean, std = mean_and_std(matrix.mean(axis=1))
-                low, high = bootstrap_interval(matrix, iqm)
-                over_seeds[name] = {
-                    "mean": mean,
-                    "std": std,
-                    "iqm": iqm(matrix),
-                    "iqm_ci95": [low, high],
-                }
+        scores = run_scores(members)
+        runs = len(scores["success"])
         summaries.append(
             AgentSummary(
                 agent=group,
-                episodes=len(records),
-                seeds=len(runs),
+                episodes=len(records) // runs,
+                runs=runs,
                 rates=rates,
                 cost=_nanmean([r.cost for r in successes]),
+                cost_integral=_nanmean([r.cost_integral for r in successes]),
                 path_length=_nanmean([r.path_length for r in successes]),
                 time_to_goal_s=_nanmean([r.sim_time_s for r in successes]),
-                cost_vs_scvx=ratio,
-                common_successes=len(common),
                 barn=float(np.mean([m.barn for m in members])),
+                vs_expert=_vs_expert(members, expert),
+                compute_s=list(spread([r.compute_time_s for r in records])),
+                decision_time_s=float(np.median([r.decision_time_s for r in records])),
                 clipped_steps=float(np.mean([r.clipped_steps for r in records])),
                 max_speed_clip=max((r.max_speed_clip for r in records), default=0.0),
-                decision_time_s=float(np.median([r.decision_time_s for r in records])),
-                planning_time_s=float(np.median([r.reset_time_s for r in records])),
                 max_speed_excess=max(r.max_speed_excess for r in records),
-                over_seeds=over_seeds,
+                over_runs=_over_runs(scores),
             )
         )
     return summaries
+
+
+def improvement_table(results: Sequence[EpisodeResult]) -> dict[str, list[float]]:
+    """rliable's probability of improvement on success between every ordered pair of agents
+    of which one has several runs: ``{"A > B": [P, low, high]}`` (95 % interval)."""
+    groups: dict[str, list[EpisodeResult]] = {}
+    for result in results:
+        groups.setdefault(result.task.agent.group, []).append(result)
+    scores = {g: run_scores(ms)["success"] for g, ms in groups.items()}
+    table = {}
+    for a, x in scores.items():
+        for b, y in scores.items():
+            if a != b and max(len(x), len(y)) > 1:
+                table[f"{a} > {b}"] = _with_interval(
+                    probability_of_improvement(x, y),
+                    improvement_interval(x, y, reps=BOOTSTRAP_REPS),
+                )
+    return table
