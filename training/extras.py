@@ -18,6 +18,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "data": ("minari", "pyarrow", "h5py"),
     "ray": ("ray",),
     "ipopt": ("casadi",),
+    "geo": ("rasterio",),
 }
 
 

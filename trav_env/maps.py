@@ -567,12 +567,15 @@ def elevation_to_traversability(
         return ndimage.uniform_filter(a, size=window, mode="nearest")[inner]
 
     # local coordinates: use the node offsets within the window (a plane fit
-    # z ~ a + b u + c v with u, v in metres, centred, so the normal equations decouple)
+    # z ~ a + b u + c v with u, v in metres, centred, so the normal equations decouple);
+    # the window means of z * u and z * v, separably: u varies along axis 0 only, v along 1
     offsets = (np.arange(window) - r) * h
-    u, v = np.meshgrid(offsets, offsets, indexing="ij")
-    su2 = float(np.mean(u**2))
-    zu = ndimage.correlate(zp, u / u.size, mode="nearest")[inner]  # mean of z * u
-    zv = ndimage.correlate(zp, v / v.size, mode="nearest")[inner]
+    su2 = float(np.mean(offsets**2))
+    weights = offsets / window
+    along_0 = ndimage.uniform_filter1d(zp, size=window, axis=1, mode="nearest")
+    along_1 = ndimage.uniform_filter1d(zp, size=window, axis=0, mode="nearest")
+    zu = ndimage.correlate1d(along_0, weights, axis=0, mode="nearest")[inner]  # mean of z * u
+    zv = ndimage.correlate1d(along_1, weights, axis=1, mode="nearest")[inner]
     slope_x = zu / su2
     slope_y = zv / su2
     z_mean = mean(zp)
@@ -830,6 +833,54 @@ class TraversabilityMap:
             return cls(values, x, y, params)
         except ValueError as err:
             raise ValueError(f"{path}: {err}") from None
+
+    @classmethod
+    def from_dem(
+        cls,
+        path: str | os.PathLike[str],
+        cell_size: float | tuple[float, float] | None = None,
+        *,
+        bounds: ArrayLike = PAPER.bounds,
+        h: float = PAPER.h,
+        scale: float = 1.0,
+        offset: tuple[float, float] | None = None,
+        nodata: float | None = None,
+        **limits: Any,
+    ) -> TraversabilityMap:
+        """The map of a window of a digital elevation model over ``bounds``.
+
+        ``path`` is a GeoTIFF (through rasterio: ``pip install "trav-env[geo]"``; metres
+        per cell from its transform, a geographic CRS's degrees converted at the window's
+        latitude) or an ``.npy``/``.npz`` array ``[row, col]`` (row 0 north) with
+        ``cell_size`` metres per cell. The window covers ``bounds`` at ``scale`` env metres
+        per DEM metre (elevation scaled alike, so slopes are kept), its south-west corner
+        ``offset`` metres from the raster's south-west node (None: centred); only its cells
+        are read. No-data cells (``nodata`` for arrays) are non-traversable. ``limits``:
+        :class:`trav_env.dem.DemLimits` (slope, roughness, step, footprint, fine).
+
+        The map samples the true terrain of :func:`trav_env.dem.dem_window` (which returns
+        both) at its nodes: :func:`elevation_to_traversability` of the bicubic spline of the
+        elevation on a raster ``fine`` times finer than ``h``.
+
+        Raises:
+            FileNotFoundError: no file at ``path``.
+            ModuleNotFoundError: a GeoTIFF without rasterio (``name="rasterio"``).
+            ValueError: naming the file and the fault: no CRS or cell size, all no-data,
+                NaN, not 2-D, smaller than the window (:func:`trav_env.dem.read_dem`).
+        """
+        from trav_env.dem import dem_window  # the DEM module builds on this one
+
+        traversability_map, _ = dem_window(
+            path,
+            cell_size,
+            bounds=bounds,
+            h=h,
+            scale=scale,
+            offset=offset,
+            nodata=nodata,
+            **limits,
+        )
+        return traversability_map
 
 
 #: What makes a Perlin map and its terrain: :meth:`TraversabilityMap.perlin` or a bank of it.

@@ -7,6 +7,10 @@ on. A *suite* fixes each episode's scenario by its index alone: episode ``i`` of
 terrain seed drawn from the split by the reset's generator), the same for every agent,
 worker and backend.
 ``paper`` is the paper's scenario at its four final times.
+
+The DEM splits ``dem-train``, ``dem-val`` and ``dem-test`` are windows of real elevation
+data from disjoint bands of the tiles (:mod:`trav_env.dem`): their suites are alike,
+episode ``i`` of ``dem-test`` the env's ``reset(seed=i)`` with ``terrain_seeds="dem-test"``.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from typing import Any
 
 from trav_env.paper import PAPER
 
-__all__ = ["SPLITS", "SUITES", "split_seeds", "suite_episode"]
+__all__ = ["DEM_SPLITS", "SPLITS", "SUITES", "split_seeds", "suite_episode"]
 
 #: Terrain seeds of each split.
 SPLITS: dict[str, range] = {
@@ -23,8 +27,10 @@ SPLITS: dict[str, range] = {
     "val": range(2**31, 2**31 + 2**24),
     "test": range(2**32, 2**32 + 2**24),
 }
-#: Suites of the evaluation: the splits, and ``paper``.
-SUITES = (*SPLITS, "paper")
+#: The splits of the real-terrain family (:mod:`trav_env.dem`): disjoint bands of DEM tiles.
+DEM_SPLITS = ("dem-train", "dem-val", "dem-test")
+#: Suites of the evaluation: the splits, ``paper`` and the DEM splits.
+SUITES = (*SPLITS, "paper", *DEM_SPLITS)
 
 
 def split_seeds(name: str) -> range:
@@ -50,11 +56,13 @@ def suite_episode(suite: str, index: int) -> tuple[dict[str, Any], int]:
                 f"{', '.join(f'{t:g}' for t in PAPER.final_times)} s), got index {index}"
             )
         return {"scenario": "paper", "final_time": PAPER.final_times[index]}, 0
-    split_seeds(suite)
+    if suite not in DEM_SPLITS:
+        split_seeds(suite)
     # episode i is reset(seed=i) itself, whatever training pool a policy's config names
     return {
         "scenario": "random",
         "terrain_seeds": suite,
         "episode_pool": None,
         "terrain_bank": 0,
+        "dem_path": None,
     }, index

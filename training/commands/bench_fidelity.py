@@ -62,10 +62,12 @@ import gymnasium as gym
 import noise
 import numpy as np
 from numpy.typing import NDArray
+from scipy.interpolate import RegularGridInterpolator
 from tqdm import tqdm
 
 import trav_env  # noqa: F401  (registers TravNav-v1)
 from trav_env.baselines.heuristics import StraightToGoalAgent
+from trav_env.maps import RasterTerrain
 from trav_env.training.cli import parse_key_values
 
 ENV_ID = "trav_env:TravNav-v1"
@@ -102,12 +104,21 @@ class TrueTerrain:
     """``T`` of the periods' Perlin terrains through the ``noise`` package:
     ``clip((pnoise2(x / scale + ox, y / scale + oy) - low) * inv_span, 0, 1)`` (the
     documented field of :class:`trav_env.maps.PerlinTerrain`), each point on the terrain of
-    its period ``rows``."""
+    its period ``rows``; of raster terrains (DEM windows), their bilinear interpolation by
+    :class:`scipy.interpolate.RegularGridInterpolator`."""
 
     def __init__(self, terrains: list[Any]) -> None:
+        self.rasters = None
+        if terrains and all(isinstance(t, RasterTerrain) for t in terrains):
+            # raster truths (DEM windows, terrain_seeds='dem-train'): bilinear through scipy
+            self.rasters = [RegularGridInterpolator((t.x, t.y), t.values) for t in terrains]
+            return
         for t in terrains:
             if not hasattr(t, "_ox"):
-                raise ValueError(f"bench fidelity needs Perlin terrains, got {type(t).__name__}")
+                raise ValueError(
+                    f"bench fidelity needs Perlin terrains or raster terrains (not a mix), "
+                    f"got {type(t).__name__}"
+                )
         self.scale = np.array([t.scale for t in terrains])
         self.ox = np.array([t._ox for t in terrains])
         self.oy = np.array([t._oy for t in terrains])
@@ -121,6 +132,16 @@ class TrueTerrain:
     def __call__(self, x: NDArray, y: NDArray, rows: NDArray) -> NDArray[np.float64]:
         x, y, rows = np.broadcast_arrays(x, y, rows)
         r = rows.ravel()
+        if self.rasters is not None:  # outside a raster: its nearest border value
+            t = np.empty(r.size)
+            for row in np.unique(r):
+                at = r == row
+                f = self.rasters[row]
+                gx, gy = f.grid
+                px = np.clip(x.ravel()[at], gx[0], gx[-1])
+                py = np.clip(y.ravel()[at], gy[0], gy[-1])
+                t[at] = f(np.column_stack([px, py]))
+            return t.reshape(x.shape)
         u = (x.ravel() / self.scale[r] + self.ox[r]).tolist()
         v = (y.ravel() / self.scale[r] + self.oy[r]).tolist()
         raw = np.fromiter(
@@ -733,9 +754,11 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(figures, indent=2))
         return 0
+    dem = str(figures["config"].get("terrain_seeds", "")).startswith("dem-")
+    truth = "the DEM rasters by scipy" if dem else "the noise package's terrain"
     print(
         f"TravNav-v1 physics against a {1e3 * figures['reference_step_s']:g} ms RK4 reference on "
-        f"the noise package's terrain, {figures['mode']} mode: {figures['episodes']} random "
+        f"{truth}, {figures['mode']} mode: {figures['episodes']} random "
         f"scenarios (reset seeds 0..{figures['episodes'] - 1}) per policy"
     )
     head = (

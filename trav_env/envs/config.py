@@ -22,12 +22,14 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from trav_env.dem import check_terrain_source, terrain_family
 from trav_env.maps import DEFAULT_PERLIN_SCALE, check_bounds, check_perlin_range, grid_axes
 from trav_env.paper import PAPER
 from trav_env.suites import SPLITS, split_seeds
@@ -138,6 +140,15 @@ def one_of(*choices: Any) -> Check:
     return check
 
 
+def path_string(value: Any) -> str:
+    """A file path (a string or an ``os.PathLike``) as a string."""
+    if isinstance(value, os.PathLike):
+        value = os.fspath(value)
+    if not isinstance(value, str) or not value:
+        raise ValueError("must be a file path")
+    return value
+
+
 def optional(check: Check) -> Check:
     def wrapped(value: Any) -> Any:
         return None if value is None else check(value)
@@ -157,10 +168,14 @@ def _seed(value: Any) -> int:
 def terrain_seeds_check(value: Any) -> range | list[int]:
     """A split name (``"train"``, ``"val"``, ``"test"``) or its first ``n`` seeds
     (``"train:1000"``, the form a YAML config can write), a ``range``, a ``(low, high)``
-    tuple (= ``range(low, high)``) or a list of seeds; None is the ``train`` split."""
+    tuple (= ``range(low, high)``) or a list of seeds; None is the ``train`` split. A DEM
+    split (``"dem-test"``) or a mix (``"train+dem-train"``) is a :mod:`trav_env.dem` family."""
     if value is None:
         return SPLITS["train"]
     if isinstance(value, str):
+        family = terrain_family(value, terrain_seeds_check)
+        if family is not None:
+            return family
         name, colon, count = value.partition(":")
         seeds = split_seeds(name)
         if not colon:
@@ -458,7 +473,8 @@ TRAVNAV_SCHEMA = ConfigSchema(
         "terrain_seeds": Option(
             None,
             "terrain seeds: a split ('train', 'val', 'test'), its first n ('train:1000'), a "
-            "list, (low, high) or a range; None: 'train'",
+            "list, (low, high) or a range; None: 'train'; real terrain: 'dem-train', "
+            "'dem-val', 'dem-test'; a mix drawn uniformly: 'train+dem-train'",
             terrain_seeds_check,
         ),
         "min_distance": Option(
@@ -480,6 +496,22 @@ TRAVNAV_SCHEMA = ConfigSchema(
             "(LRU, about 50 kB each at the default grid): a terrain drawn again is not made "
             "anew, bitwise the same; with terrain_seeds n seeds, a bank of them (<= 10^5)",
             at_most(nonnegative_int, 10**5),
+        ),
+        "dem_path": Option(
+            None,
+            "a DEM file (GeoTIFF, .npy, .npz: trav_env.dem.read_dem) whose window over the "
+            "bounds is every random scenario's terrain (terrain_seeds unused); None: none",
+            optional(path_string),
+        ),
+        "dem_cell_size": Option(
+            None,
+            "metres per DEM cell (needed for arrays and GeoTIFFs without a CRS)",
+            optional(positive_float),
+        ),
+        "dem_scale": Option(
+            1.0,
+            "env metres per DEM metre, elevation too (slopes kept)",
+            at_most(positive_float, 1e6),
         ),
         "fit": Option(
             "paper",
@@ -599,7 +631,7 @@ TRAVNAV_SCHEMA = ConfigSchema(
             480, "side of rendered frames, pixels (16 to 4096)", at_most(positive_int, 4096, 16)
         ),
     },
-    checks=[_check_relations],
+    checks=[_check_relations, check_terrain_source],
     derived={"time_limit": lambda config: 2.0 * config["final_time"]},
 )
 

@@ -12,6 +12,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
+from trav_env.dem import draw_scenario
 from trav_env.envs import kernel
 from trav_env.envs.config import TRAVNAV_SCHEMA, ConfigSchema, check_seed
 from trav_env.envs.kernel import (
@@ -28,7 +29,7 @@ from trav_env.maps import Terrain, TraversabilityMap, compiled_terrain, grid_axe
 from trav_env.physics import PERIOD, PHYSICS, advance
 from trav_env.plans import PlanRequest
 from trav_env.robot import RobotLimits
-from trav_env.scenarios import Scenario, check_endpoint, paper_scenario, random_scenario
+from trav_env.scenarios import Scenario, check_endpoint, paper_scenario
 from trav_env.spline import BSplineSurface
 
 __all__ = ["TravNavEnv", "goal_distance", "read_step_infos"]
@@ -212,6 +213,10 @@ class TravNavEnv(gym.Env):
     a process), so a terrain drawn again is not made anew: with ``terrain_seeds`` a set of
     ``n`` seeds, e.g. ``"train:1000"`` (the split's first 1,000), a training bank whose
     resets only draw a new start and goal (the episodes are bitwise those made without it).
+    ``terrain_seeds="dem-train"`` (``"dem-val"``, ``"dem-test"``) draws windows of real
+    elevation data instead (:mod:`trav_env.dem`), ``"train+dem-train"`` either family, and
+    ``dem_path`` a user's DEM (GeoTIFF, ``.npy``, ``.npz``), its window over the bounds at
+    ``dem_scale`` env metres per DEM metre.
     ``scenario="paper"``: the paper's map, start and goal. ``reset(options={"map": m,
     "start": s, "goal": g})`` uses your own map: ``m`` a :class:`TraversabilityMap` (its
     bilinear interpolation is the terrain), a :class:`~trav_env.maps.PerlinTerrain` or
@@ -236,7 +241,9 @@ class TravNavEnv(gym.Env):
 
     ## Version History
     * v1, added later without a change of behaviour: the ``terrain_bank`` key (a cache of
-      terrains; the episodes are bitwise those without it).
+      terrains; the episodes are bitwise those without it); real terrain
+      (:mod:`trav_env.dem`): ``terrain_seeds`` DEM splits (``"dem-test"``) and mixes
+      (``"train+dem-train"``), the ``dem_path``, ``dem_cell_size`` and ``dem_scale`` keys.
     * v1: the speed limit (9) holds along the whole path (it was read at the period's
       start and held), NTA entries, bounds exits and goal passes are detected anywhere
       in a period with a certified bound (they were checked at 2 substeps), the reward is
@@ -803,20 +810,8 @@ class TravNavEnv(gym.Env):
         rng = self.np_random
         if c["episode_pool"] is not None:  # episode i: the generator reset(seed=i) seeds
             rng = np.random.default_rng(int(rng.integers(c["episode_pool"])))
-        return random_scenario(
-            rng,
-            terrain_seeds=c["terrain_seeds"],
-            bounds=c["bounds"],
-            h=c["h"],
-            octaves=c["octaves"],
-            scale=c["terrain_scale"],
-            tau0=c["tau0"],
-            tau1=c["tau1"],
-            epsilon=c["epsilon"],
-            min_distance=c["min_distance"],
-            border_margin=c["border_margin"],
-            terrain_bank=c["terrain_bank"],
-        )
+        # Perlin seeds (random_scenario), DEM windows, a mix of them or a user's DEM
+        return draw_scenario(rng, c)
 
 
 def _geodesic_distance_bound(config: Mapping[str, Any]) -> float:
