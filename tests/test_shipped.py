@@ -26,10 +26,11 @@ import yaml
 from stable_baselines3 import PPO, SAC
 
 import trav_env  # noqa: F401  (registers the environments)
+from trav_env.suites import SPLITS
 from trav_env.training.commands import imitate as imitate_command
 from trav_env.training.commands import train as train_command
 from trav_env.training.hyperparams import HYPERPARAMS_DIR, algorithm_class
-from trav_env.training.policies import load_policy
+from trav_env.training.policies import TRAINING_ONLY, load_policy
 from trav_env.training.shipped import POLICIES_DIR, shipped_policies
 from trav_env.training.slim import ROLLOUT_STATE, slim_model
 
@@ -82,7 +83,8 @@ def test_a_shipped_policy_loads_and_acts_in_its_env(policy):
     loaded = load_policy(policy.kind, policy.path)
     assert loaded.env_id == policy.env_id
     if policy.env_id.startswith("TravTrack"):
-        assert loaded.env_kwargs == policy.env_kwargs
+        observed = {k: v for k, v in loaded.env_kwargs.items() if k not in TRAINING_ONLY}
+        assert observed == policy.env_kwargs
         return  # its env plans a reference at reset: scored by the demo and the evaluation tests
     make = f"trav_env:{policy.env_id}"
     env = gym.make(make, terrain_seeds="val", **policy.env_kwargs)
@@ -105,8 +107,8 @@ def test_a_shipped_model_loads_with_sb3s_loader_in_its_slim_form(policy, tmp_pat
     copy = tmp_path / "model.zip"
     slim_model(policy.path, copy)
     assert copy.read_bytes() == policy.path.read_bytes()
-    # its normalisation statistics sit in the run's layout beside it
-    assert (policy.path.parent / policy.env_id / "vecnormalize.pkl").is_file()
+    # its normalisation statistics sit beside it, where SB3's VecNormalize.load finds them
+    assert (policy.path.parent / "vecnormalize.pkl").is_file()
 
 
 @pytest.mark.parametrize("policy", SB3_POLICIES, ids=_ids(SB3_POLICIES))
@@ -124,7 +126,10 @@ def test_a_shipped_runs_record_is_its_index_command(policy):
     settings = yaml.safe_load(source.read_text())[policy.env_id]
     assert config["n_timesteps"] == record["n_timesteps"] == args["n_timesteps"]
     assert {**settings, "n_timesteps": config["n_timesteps"]} == config
-    assert record["env_kwargs"] == settings.get("env_kwargs", {}) == policy.env_kwargs
+    assert record["env_kwargs"] == settings.get("env_kwargs", {})
+    # the index keeps what the policy observes, not what chose its training episodes
+    observed = {k: v for k, v in record["env_kwargs"].items() if k not in TRAINING_ONLY}
+    assert observed == policy.env_kwargs
     # the index's command gives these settings
     command = _parse(policy.command, "train", train_command.add_arguments)
     assert (command.algo, command.env, command.seed) == (
@@ -178,7 +183,7 @@ def test_every_file_a_shipped_record_names_is_package_data():
             continue
         folder = policy.path.parent
         record = json.loads((folder / "run.json").read_text())
-        named |= {folder / "run.json", folder / policy.env_id / "vecnormalize.pkl"}
+        named |= {folder / "run.json", folder / "vecnormalize.pkl"}
         named |= {folder / policy.env_id / n for n in ("args.yml", "config.yml")}
         named.add(HYPERPARAMS_DIR / record["hyperparams"])
         config = _parse(policy.command, "train", train_command.add_arguments).config
@@ -288,3 +293,32 @@ def test_slimming_a_missing_or_foreign_file_is_a_value_error(trained, tmp_path):
         "other.zip",
         "truncated.zip",
     ]
+
+
+@pytest.mark.parametrize("policy", POLICIES, ids=_ids(POLICIES))
+def test_a_shipped_policy_loads_in_one_call_with_its_env(policy):
+    """``load_policy(name)``: the agent with its normalisation, and an env for a split with
+    the index's observation settings and none of the training-only ones."""
+    loaded = load_policy(policy.name)
+    assert loaded.agent.name == policy.name
+    if (policy.path.parent / "vecnormalize.pkl").is_file():
+        assert loaded.agent.obs_rms is not None
+    with pytest.raises(ValueError, match="split"):
+        loaded.make_env("nope")
+    if policy.env_id.startswith("TravTrack"):
+        return  # its env plans a reference at reset: scored by the demo and the evaluation tests
+    env = loaded.make_env("test")
+    config = env.unwrapped.config
+    assert config["terrain_seeds"] == SPLITS["test"] and config["episode_pool"] is None
+    for key, value in policy.env_kwargs.items():
+        assert config[key] == value, key
+    loaded.check_env(env)
+    observation, info = env.reset(seed=0)
+    loaded.agent.reset(env, info)
+    action, _ = loaded.agent.predict(observation, deterministic=True)
+    assert env.action_space.contains(np.asarray(action, dtype=env.action_space.dtype))
+
+
+def test_an_unknown_shipped_name_lists_the_shipped_ones():
+    with pytest.raises(ValueError, match=r"sac-geo-control1\.5-travnav"):
+        load_policy("no-such-policy")

@@ -31,7 +31,7 @@ from trav_env.training.labels import expand_path
 if TYPE_CHECKING:
     from stable_baselines3.common.running_mean_std import RunningMeanStd
 
-__all__ = ["POLICY_KINDS", "LoadedPolicy", "NormalizedPolicyAgent", "load_policy"]
+__all__ = ["POLICY_KINDS", "TRAINING_ONLY", "LoadedPolicy", "NormalizedPolicyAgent", "load_policy"]
 
 #: Agent name prefixes of trained policies (``ppo:PATH``, ...).
 POLICY_KINDS = ("ppo", "sac", "td3", "tqc", "bc")
@@ -72,6 +72,11 @@ class NormalizedPolicyAgent(PolicyAgent):
         return super().predict(self.normalize(observation), state, episode_start, deterministic)
 
 
+#: env settings that choose the training episodes, not what the policy observes: a policy is
+#: scored without them (:meth:`LoadedPolicy.make_env`)
+TRAINING_ONLY = ("terrain_seeds", "episode_pool", "terrain_bank", "scenario")
+
+
 @dataclass
 class LoadedPolicy:
     """A trained policy: the agent, where it came from and what it was trained on.
@@ -91,6 +96,20 @@ class LoadedPolicy:
     env_id: str | None = None
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     run_dir: Path | None = None
+
+    def make_env(self, split: str = "test", **overrides: Any) -> gym.Env:
+        """The policy's env on the terrains of ``split`` (``"test"``, ``"val"``, ...): its
+        training-time observation and reward settings, none of its training-only ones
+        (:data:`TRAINING_ONLY`), then ``overrides``. Episode ``i`` is ``reset(seed=i)``."""
+        from trav_env.baselines import gym_id
+        from trav_env.suites import SPLITS
+
+        if self.env_id is None:
+            raise ValueError(f"{self.path}: the policy's record names no env id")
+        if split not in SPLITS:
+            raise ValueError(f"unknown split {split!r}; splits are {sorted(SPLITS)}")
+        settings = {k: v for k, v in self.env_kwargs.items() if k not in TRAINING_ONLY}
+        return gym.make(gym_id(self.env_id), **{**settings, "terrain_seeds": split, **overrides})
 
     def check_env(self, env: gym.Env) -> None:
         """ValueError unless ``env``'s observation and action spaces are the policy's."""
@@ -149,26 +168,38 @@ def _run_files(path: Path) -> tuple[Path, Path | None, dict[str, Any], Path | No
 
 
 def _statistics(folder: Path, model: Path) -> Path | None:
-    """The ``VecNormalize`` statistics of ``model`` in its run ``folder``: those saved with
-    the best model for ``best_model.zip``, else the final ones."""
+    """The ``VecNormalize`` statistics of ``model``: beside it (``vecnormalize.pkl`` in its
+    folder, as the shipped policies have them), else in its run ``folder``'s zoo layout
+    (``<env>/vecnormalize.pkl``); for ``best_model.zip`` those saved with the best model
+    first."""
     from trav_env.training.train import BEST_STATISTICS
 
     names = (BEST_STATISTICS, "vecnormalize.pkl") if model.name == "best_model.zip" else ()
     for name in (*names, "vecnormalize.pkl"):
+        beside = model.parent / name
+        if beside.is_file():
+            return beside
         found = next(iter(sorted(folder.glob(f"*/{name}"))), None)
         if found is not None:
             return found
     return None
 
 
-def load_policy(kind: str, path: str | Path, name: str | None = None) -> LoadedPolicy:
-    """The policy ``kind`` (:data:`POLICY_KINDS`) at ``path`` (module doc).
+def load_policy(kind: str, path: str | Path | None = None, name: str | None = None) -> LoadedPolicy:
+    """The policy ``kind`` (:data:`POLICY_KINDS`) at ``path`` (module doc), or, with no
+    ``path``, the shipped policy whose index name is ``kind``::
+
+        policy = load_policy("sac-geo-control1.5-travnav")
+        env = policy.make_env("test")  # its observation settings, on the test terrains
+        action, _ = policy.agent.predict(env.reset(seed=0)[0])
 
     Raises:
         ValueError: naming the path, for an unknown kind, a missing or corrupt file, or a
             model of another algorithm.
         MissingExtraError: without the ``train`` extra (SB3 and torch).
     """
+    if path is None:
+        return _load_shipped(kind)
     if kind not in POLICY_KINDS:
         raise ValueError(f"unknown policy kind {kind!r}; known: {list(POLICY_KINDS)}")
     require("train", f"policy {kind}:{path}")
@@ -258,6 +289,24 @@ def _load_cloned(path: Path, label: str) -> LoadedPolicy:
     return LoadedPolicy(
         agent, "bc", path, meta.get("env_id"), dict(meta.get("env_kwargs", {})), None
     )
+
+
+def _load_shipped(name: str) -> LoadedPolicy:
+    """The shipped policy ``name`` (``training/reference_policies/index.json``), labelled by
+    its name, with the index's env id and observation settings."""
+    from trav_env.training.shipped import shipped_policies
+
+    policies = {policy.name: policy for policy in shipped_policies()}
+    if name not in policies:
+        raise ValueError(
+            f"{name!r} is neither a shipped policy nor a kind with a path; shipped: "
+            f"{sorted(policies)}; kinds: {', '.join(f'{k}:PATH' for k in POLICY_KINDS)}"
+        )
+    shipped = policies[name]
+    loaded = load_policy(shipped.kind, shipped.path, name=name)
+    loaded.env_id = shipped.env_id
+    loaded.env_kwargs = dict(shipped.env_kwargs)
+    return loaded
 
 
 class _SpacesOnly(gym.Env):
