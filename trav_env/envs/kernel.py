@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from trav_env.compiled_terrain import PARAMETERS as TERRAIN_PARAMETERS
-from trav_env.compiled_terrain import bilinear_value_and_gradient_at
+from trav_env.compiled_terrain import bilinear_value_and_gradient_at, terrain_value_and_gradient
 from trav_env.layout import Layout
 from trav_env.physics import (
     EVENT_GOAL,
@@ -29,6 +29,7 @@ from trav_env.physics import (
     PERIOD,
     PHYSICS,
     advance,
+    speed_limit,
 )
 from trav_env.spline import surface_point
 
@@ -44,6 +45,7 @@ __all__ = [
     "action_to_control",
     "goal_distance",
     "observe",
+    "start",
     "step",
     "step_batch",
 ]
@@ -513,6 +515,51 @@ def step(
     info[_I.spline_traversability] = spline_node
     info[_I.tracking_error] = tracking_error
     info[_I.heading_error] = heading_error
+
+
+@numba.njit(cache=True)
+def start(
+    episode: NDArray[np.float64],
+    terrain: NDArray[np.float64],
+    work: NDArray[np.float64],
+    obs: NDArray[np.float32],
+    x: float,
+    y: float,
+    theta: float,
+) -> None:
+    """Begin an episode at the start ``(x, y, theta)`` (m, m, rad): the :data:`STATE` and
+    :data:`INFO` fields of ``work`` as a reset reports them (no period yet) and the
+    observation ``obs``. ``episode`` and ``terrain`` as :func:`step`."""
+    state = work[:_STATE_SIZE]
+    info = work[_STATE_SIZE:]
+    ph = _E.physics
+    p = _PH
+    tx, ty = int(episode[_E.terrain_x]), int(episode[_E.terrain_y])
+    t = terrain_value_and_gradient(
+        episode[_E.terrain : _E.terrain + TERRAIN_PARAMETERS],
+        terrain,
+        episode[tx : tx + int(episode[_E.terrain_nx])],
+        episode[ty : ty + int(episode[_E.terrain_ny])],
+        x,
+        y,
+    )[0]
+    limit = speed_limit(
+        t, episode[ph + p.max_speed], episode[ph + p.speed_gain], episode[ph + p.tau0]
+    )
+    state[:] = 0.0
+    state[_S.x], state[_S.y], state[_S.theta] = x, y, theta
+    state[_S.traversability] = t
+    state[_S.speed_limit] = limit
+    state[_S.distance] = goal_distance(episode, x, y)
+    tracking_error, heading_error = observe(episode, state, obs)
+    info[:] = 0.0
+    info[_I.distance_to_goal] = state[_S.distance]
+    info[_I.previous_x], info[_I.previous_y] = x, y
+    info[_I.period + _PO.x], info[_I.period + _PO.y] = x, y
+    info[_I.period + _PO.traversability] = t
+    info[_I.period + _PO.speed_limit] = limit
+    info[_I.period + _PO.max_traversability] = t
+    info[_I.tracking_error], info[_I.heading_error] = tracking_error, heading_error
 
 
 @numba.njit(cache=True)

@@ -486,28 +486,13 @@ class TravNavEnv(gym.Env):
         self._terrain = compiled_terrain(self.scenario.terrain)
         start, goal = self.scenario.start, self.scenario.goal
         self._episode = self._pack_episode(goal)
-        state = self._state
-        state[:] = 0.0
-        state[_S.x], state[_S.y], state[_S.theta] = start
-        t = self._terrain_value(start[0], start[1])
-        state[_S.traversability] = t
-        state[_S.speed_limit] = self.limits.speed_limit(t)
-        state[_S.distance] = kernel.goal_distance(self._episode, start[0], start[1])
-        tracking_error, heading_error = kernel.observe(self._episode, state, self._obs)
+        kernel.start(self._episode, self._terrain.values, self._work, self._obs, *start)
         self._desired_goal = np.minimum(
             np.maximum(goal[:2], self._position_low), self._position_high
         )
         self._path_x, self._path_y = [float(start[0])], [float(start[1])]
         if self._renderer is not None:
             self._renderer.start_episode(self.scenario)
-        self._info[:] = 0.0
-        self._info[_I.distance_to_goal] = state[_S.distance]
-        self._info[_I.previous_x], self._info[_I.previous_y] = start[0], start[1]
-        self._info[_I.period + _P.x], self._info[_I.period + _P.y] = start[0], start[1]
-        self._info[_I.period + _P.traversability] = t
-        self._info[_I.period + _P.speed_limit] = state[_S.speed_limit]
-        self._info[_I.period + _P.max_traversability] = t
-        self._info[_I.tracking_error], self._info[_I.heading_error] = tracking_error, heading_error
 
     def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self.scenario is None:
@@ -593,9 +578,6 @@ class TravNavEnv(gym.Env):
         self._renderer = None
 
     # ------------------------------------------------------------------ internals
-
-    def _terrain_value(self, x: float, y: float) -> float:
-        return float(self.scenario.terrain.value_at(float(x), float(y)))
 
     def _spline_and_pooled(
         self, traversability_map: TraversabilityMap
