@@ -55,7 +55,17 @@ from trav_env.dynamics import DubinsCar, nearest_turn, wrap_angle
 from trav_env.plan_store import CachedPlanner, PlanStore
 from trav_env.plans import PlanRequest, PlanResult, PlanStatus, ReferencePlanner
 
-__all__ = ["ExpertMode", "SCvxExpert", "TrackingWeights", "plan_discretizer", "tvlqr_gains"]
+__all__ = [
+    "POSITION_MARGIN",
+    "ExpertMode",
+    "SCvxExpert",
+    "TrackingWeights",
+    "plan_discretizer",
+    "tvlqr_gains",
+]
+
+#: metres the expert's plans keep from the map's border (its tracking error stays well below)
+POSITION_MARGIN = 0.25
 
 ExpertMode = Literal["track", "mpc", "openloop"]
 
@@ -147,7 +157,9 @@ class SCvxExpert(PrivilegedAgent):
             ``init``) tried in turn when the reset plan's dynamics defect exceeds
             ``defect_tolerance``.
         defect_tolerance: largest dynamics defect of an acceptable plan, m (or rad).
-        planner_overrides: fields of :class:`~trav_env.baselines.scvx.SCvxConfig` for the planner.
+        planner_overrides: fields of :class:`~trav_env.baselines.scvx.SCvxConfig` for the planner;
+            ``position_margin`` defaults to :data:`POSITION_MARGIN` (the plan keeps off the
+            map's edge by more than the tracking error, so the car does not leave the map).
     """
 
     reference_label = "SCvx plan"
@@ -178,6 +190,7 @@ class SCvxExpert(PrivilegedAgent):
         self.replan_every = replan_every
         self.min_replan_intervals = min_replan_intervals
         #: The reset planner with its fallbacks.
+        planner_overrides.setdefault("position_margin", POSITION_MARGIN)
         self.planners = FallbackPlanner(fallback_inits, defect_tolerance, **planner_overrides)
         #: What plans the reset plan: the planners, through the store if there is one.
         self.reference_planner: ReferencePlanner = (

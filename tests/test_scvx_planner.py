@@ -545,3 +545,35 @@ def test_a_plan_does_not_depend_on_the_plans_before_it(paper, paper_spline):
     again = paper_plan(used)
     for plan in (after, again):
         assert plan.X.tobytes() == fresh.X.tobytes() and plan.U.tobytes() == fresh.U.tobytes()
+
+
+def test_position_margin_keeps_the_plan_off_the_maps_edge():
+    """On ground that is cheapest at the left edge, the plan runs along the edge; with a
+    position margin its nodes keep that distance from it (the endpoints are farther)."""
+    from trav_env.baselines.scvx.planner import _inner_bounds
+    from trav_env.maps import TraversabilityMap
+    from trav_env.spline import BSplineSurface
+
+    axis = np.linspace(-10.0, 10.0, 101)
+    values = np.clip((axis[:, None] + 10.0) / 0.6, 0.0, 1.0) * 0.5 + 0.0 * axis[None, :]
+    terrain_map = TraversabilityMap(values, axis, axis.copy())
+    spline = BSplineSurface.from_map(terrain_map)
+    start, goal = np.array([-9.6, -6.0, np.pi / 2]), np.array([-9.6, 6.0, np.pi / 2])
+    lowest = {}
+    for margin in (0.0, 0.25):
+        plan = SCvxPlanner(position_margin=margin, init="straight").plan(
+            spline, start, goal, final_time=8.0, traversability_map=terrain_map
+        )
+        assert plan.converged
+        lowest[margin] = float(plan.X[:, 0].min())
+    assert lowest[0.0] < -10.0 + 0.15  # hugs the edge
+    assert lowest[0.25] >= -10.0 + 0.25 - 1e-6
+    # the box never cuts off an endpoint nearer the border than the margin
+    assert _inner_bounds((-10, 10, -10, 10), 0.25, (-9.9, 0.0), (0.0, 9.95)) == (
+        -9.9,
+        9.75,
+        -9.75,
+        9.95,
+    )
+    with pytest.raises(ValueError, match="position_margin"):
+        SCvxPlanner(position_margin=-1.0)

@@ -93,6 +93,10 @@ class SCvxConfig(SCvxSettings):
             ``trust_radius_init``) of a plan warm-started with ``initial``: a previous plan
             is already close to a solution, and a small first step keeps the re-plan near
             it (a radius of 1 lets the first subproblem move every node by a metre). 0.2.
+        position_margin: distance, metres, that the plan's nodes keep from the map's border:
+            the box bounds of (10) shrunk by it on each side (no closer than the start and
+            goal themselves). A tracking controller follows a plan with some error, and an
+            env ends its episode when the car leaves the map. 0.0.
         limits: the robot (speed and turn limits, ``K``, ``tau0``, ``tau1``).
     """
 
@@ -108,6 +112,7 @@ class SCvxConfig(SCvxSettings):
     continuation_solver_tolerance: float = 1e-3
     continuation_max_iterations: int = 25
     warm_start_trust_radius: float = 0.2
+    position_margin: float = 0.0
     limits: RobotLimits = field(default_factory=RobotLimits)
 
     def validate(self) -> None:
@@ -135,6 +140,11 @@ class SCvxConfig(SCvxSettings):
         if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1:
             raise ValueError(
                 f"continuation_max_iterations must be a positive integer, got {limit!r}"
+            )
+        if not (np.isfinite(self.position_margin) and self.position_margin >= 0):
+            raise ValueError(
+                "position_margin must be a non-negative number of metres, got "
+                f"{self.position_margin!r}"
             )
         if self.init not in ("astar", "straight"):
             raise ValueError(f"init must be 'astar' or 'straight', got {self.init!r}")
@@ -179,6 +189,9 @@ class SCvxPlanner:
     ) -> TraversabilityProblem:
         """The validated problem (raises :class:`ValueError` on bad input)."""
         c = self.config
+        bounds = None
+        if c.position_margin > 0:
+            bounds = _inner_bounds(spline.bounds, c.position_margin, start, goal)
         return TraversabilityProblem(
             spline,
             start,
@@ -189,6 +202,7 @@ class SCvxPlanner:
             epsilon=c.epsilon,
             slack_weight=c.slack_weight,
             initial_control=initial_control,
+            bounds=bounds,
         )
 
     def prepare(
@@ -471,3 +485,23 @@ def initial_trajectory(
     problem.goal = X0[-1].copy()
     X0, U0 = problem.clip_to_bounds(X0, U0)
     return X0, U0, init_name
+
+
+def _inner_bounds(
+    bounds: tuple[float, float, float, float], margin: float, *points: ArrayLike
+) -> tuple[float, float, float, float]:
+    """``bounds`` ``(x_min, x_max, y_min, y_max)`` shrunk by ``margin`` metres on each side,
+    but never past the given points (a start or goal nearer the border keeps its side at
+    the point); points outside ``bounds`` are left for the problem to refuse."""
+    x_min, x_max, y_min, y_max = (float(b) for b in bounds)
+    xs, ys = [], []
+    for point in points:
+        p = np.asarray(point, dtype=float).ravel()
+        if p.size >= 2 and np.all(np.isfinite(p[:2])):
+            xs.append(float(p[0]))
+            ys.append(float(p[1]))
+    low_x = min([x_min + margin, *xs]) if xs else x_min + margin
+    high_x = max([x_max - margin, *xs]) if xs else x_max - margin
+    low_y = min([y_min + margin, *ys]) if ys else y_min + margin
+    high_y = max([y_max - margin, *ys]) if ys else y_max - margin
+    return (max(low_x, x_min), min(high_x, x_max), max(low_y, y_min), min(high_y, y_max))
