@@ -521,3 +521,15 @@ def test_env_dem_path_without_cell_size(tmp_path):
     np.save(path, raster(60, 60, 2.0))
     with pytest.raises(ValueError, match=r"invalid config dem_path=.*no cell size"):
         gym.make("trav_env:TravNav-v1", dem_path=str(path))
+
+
+def test_bench_fidelity_reads_dem_truths_independently():
+    from trav_env.training.commands.bench_fidelity import TrueTerrain
+
+    window = split_windows("dem-val", BOUNDS)[3]
+    _, terrain = window_truth(window, BOUNDS, 0.2)
+    reference = TrueTerrain([terrain, terrain])
+    rng = np.random.default_rng(1)
+    px, py = rng.uniform(-8.0, 8.0, size=(2, 500))  # some beyond the bounds: border values
+    rows = rng.integers(2, size=500)
+    np.testing.assert_allclose(reference(px, py, rows), terrain(px, py), rtol=0, atol=1e-12)
