@@ -262,6 +262,7 @@ def test_the_memory_estimate_covers_what_a_sub_env_holds(config):
     vector = TravNavVectorEnv(2, **config)
     vector.reset(seed=0)
     env = vector.envs[1]
+    assert env.spline is not None  # a batched reset makes its map and spline when asked
     spline_map, spline, pooled = env._map_cache
     held = (
         vector._episodes[1].nbytes  # its episode row

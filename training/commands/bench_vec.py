@@ -76,18 +76,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 class _ResetTimer:
-    """Wraps the vector env's per-sub-env reset and adds up its wall time."""
+    """Wraps the vector env's reset of its ending sub-envs and adds up its wall time."""
 
-    def __init__(self, reset: Callable[[int, int | None], None]) -> None:
+    def __init__(self, reset: Callable[..., None]) -> None:
         self._reset = reset
         self.seconds = 0.0
         self.count = 0
 
-    def __call__(self, i: int, seed: int | None) -> None:
+    def __call__(self, which: np.ndarray, seeds: Any = None) -> None:
         start = time.perf_counter()
-        self._reset(i, seed)
+        self._reset(which, seeds)
         self.seconds += time.perf_counter() - start
-        self.count += 1
+        self.count += len(which)
 
 
 def _single_round(env: gym.Env, actions: np.ndarray, needs_reset: bool) -> tuple[float, bool]:
@@ -141,10 +141,10 @@ def measure(num_envs: int, steps: int, rounds: int, seed: int) -> dict[str, Any]
     )
     try:
         base = getattr(vec, "unwrapped", vec)
-        if not callable(getattr(base, "_reset_env", None)):
-            raise RuntimeError("the vector env has no _reset_env to time its resets by")
-        timer = _ResetTimer(base._reset_env)
-        base._reset_env = timer  # the instance attribute shadows the method
+        if not callable(getattr(base, "_reset_envs", None)):
+            raise RuntimeError("the vector env has no _reset_envs to time its resets by")
+        timer = _ResetTimer(base._reset_envs)
+        base._reset_envs = timer  # the instance attribute shadows the method
         single.action_space.seed(seed)
         single.reset(seed=seed)
         vec.reset(seed=seed + 1)

@@ -310,8 +310,11 @@ class TravNavEnv(gym.Env):
         self._map_cache: tuple[TraversabilityMap, BSplineSurface, NDArray | None] | None = None
         self._renderer = None
         self._window = None
-        self.scenario: Scenario | None = None
-        self.spline: BSplineSurface | None = None
+        self._scenario: Scenario | None = None
+        self._spline: BSplineSurface | None = None
+        # (terrain seed, start, goal) of an episode a vector env's batched reset began, whose
+        # scenario, spline and compiled terrain are made when first asked for
+        self._recipe: tuple[int, NDArray[np.float64], NDArray[np.float64]] | None = None
 
     def _link_arrays(
         self,
@@ -329,8 +332,21 @@ class TravNavEnv(gym.Env):
         self._info = work[STATE.size :]
         self._obs = obs
         if episode is not None:
-            episode[:] = self._episode
+            if self._episode.size:  # (none before the first reset)
+                episode[:] = self._episode
             self._episode = episode
+
+    def use_rows(
+        self,
+        work: NDArray[np.float64],
+        obs: NDArray[np.float32],
+        episode: NDArray[np.float64] | None = None,
+    ) -> None:
+        """Keep the state and info in ``work`` (``STATE.size + INFO.size``), the observation
+        in ``obs`` and, if given, the episode in ``episode`` (its size; the current episode
+        is copied into it, and later resets pack theirs into it): a native vector env's
+        rows."""
+        self._link_arrays(work, obs, episode)
 
     def __getstate__(self) -> dict[str, Any]:
         return {k: v for k, v in self.__dict__.items() if k not in _UNPICKLED}
@@ -388,6 +404,29 @@ class TravNavEnv(gym.Env):
     # ------------------------------------------------------------------ public API
 
     @property
+    def scenario(self) -> Scenario | None:
+        """The current :class:`Scenario` (None before the first reset)."""
+        if self._recipe is not None:
+            self._make_recipe_scenario()
+        return self._scenario
+
+    @scenario.setter
+    def scenario(self, value: Scenario | None) -> None:
+        self._recipe = None
+        self._scenario = value
+
+    @property
+    def spline(self) -> BSplineSurface | None:
+        """The :class:`BSplineSurface` of the current scenario's map (``fit`` from the config)."""
+        if self._recipe is not None:
+            self._make_recipe_scenario()
+        return self._spline
+
+    @spline.setter
+    def spline(self, value: BSplineSurface | None) -> None:
+        self._spline = value
+
+    @property
     def state(self) -> NDArray[np.float64]:
         """Copy of the robot state ``(x, y, theta)``: metres, metres, radians (unwrapped)."""
         return self._state[_S.x : _S.theta + 1].copy()
@@ -422,7 +461,7 @@ class TravNavEnv(gym.Env):
         (time s, x, y m, theta rad, speed m/s; the speed is linear in time between rows),
         and the period's :data:`~trav_env.physics.PERIOD` figures. The env's state is not
         changed. For checking the physics against an independent integration."""
-        if self.scenario is None:
+        if self.scenario is None:  # (also makes a batched reset's terrain)
             raise RuntimeError("call reset() before period_trace()")
         x, y, theta = (float(v) for v in np.asarray(state, dtype=float).reshape(3))
         u1, u2 = self.control_from_action(action)
@@ -495,8 +534,10 @@ class TravNavEnv(gym.Env):
             self._renderer.start_episode(self.scenario)
 
     def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        if self.scenario is None:
-            raise RuntimeError("call reset() before step()")
+        if self._scenario is None:
+            if self._recipe is None:
+                raise RuntimeError("call reset() before step()")
+            self._make_recipe_scenario()
         if self._state[_S.done]:
             raise RuntimeError("the episode has ended (terminated or truncated); call reset()")
         a_speed, a_turn = _check_action(action)
@@ -576,6 +617,53 @@ class TravNavEnv(gym.Env):
             self._window.close()
             self._window = None
         self._renderer = None
+
+    # ------------------------------------------------------------------ batched resets
+
+    def begin_batched_reset(self, seed: int | None) -> np.random.Generator:
+        """The first half of a reset that a native vector env computes for many sub-envs at
+        once (:mod:`trav_env.envs.batch_reset`): seed the env as :meth:`reset` does and return
+        the generator its random scenario is drawn from (``episode_pool``'s episode's)."""
+        super().reset(seed=check_seed(seed))
+        rng = self.np_random
+        if self.config["episode_pool"] is not None:
+            rng = np.random.default_rng(int(rng.integers(self.config["episode_pool"])))
+        return rng
+
+    def end_batched_reset(
+        self, terrain_seed: int, start: NDArray[np.float64], goal: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The second half: the episode on the Perlin terrain ``terrain_seed`` from ``start``
+        to ``goal`` (``(x, y, theta)``) has been packed into this env's episode, state and
+        observation rows; its :attr:`scenario` and :attr:`spline` are made when first read.
+        Returns the desired goal (the goal's position clipped into the bounds)."""
+        self._scenario = self._spline = None
+        self._recipe = (int(terrain_seed), start, goal)
+        self._desired_goal = np.minimum(
+            np.maximum(goal[:2], self._position_low), self._position_high
+        )
+        self._path_x, self._path_y = [float(start[0])], [float(start[1])]
+        return self._desired_goal
+
+    def _make_recipe_scenario(self) -> None:
+        """The scenario, spline and compiled terrain of a batched reset's episode: bitwise
+        those :func:`~trav_env.scenarios.random_scenario` makes for its terrain seed."""
+        seed, start, goal = self._recipe
+        self._recipe = None
+        c = self.config
+        make_map = (
+            TraversabilityMap.perlin_bank(c["terrain_bank"])
+            if c["terrain_bank"]
+            else TraversabilityMap.perlin
+        )
+        traversability_map, terrain = make_map(
+            octaves=c["octaves"], seed=seed, h=c["h"], bounds=c["bounds"], scale=c["terrain_scale"]
+        )
+        self._scenario = Scenario(terrain, traversability_map, start, goal, f"random-{seed}")
+        self._spline, _ = self._spline_and_pooled(traversability_map)
+        self._terrain = compiled_terrain(terrain)
+        if self._renderer is not None:
+            self._renderer.start_episode(self._scenario)
 
     # ------------------------------------------------------------------ internals
 

@@ -31,7 +31,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
-from trav_env.envs import kernel
+from trav_env.envs import batch_reset, kernel
 from trav_env.envs.config import check_seed
 from trav_env.envs.kernel import INFO, REWARD_TERMS, STATE
 from trav_env.envs.travnav import TravNavEnv
@@ -223,6 +223,10 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         self._link_rows()
         self._work[:, _S.done] = 1.0  # no episode yet
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
+        # batched resets where the config allows (TravTrack plans each reference apart)
+        supported = type(first) is TravNavEnv and batch_reset.supports(self.config)
+        self._batch = batch_reset.PerlinResets(self.config) if supported else None
+        self._template: NDArray[np.float64] | None = None  # an episode row of the config
         self._info_keys = dict(VECTOR_INFO_KEYS)
         if isinstance(first, TravTrackEnv):
             self._info_keys.update(_TRACKING_KEYS)
@@ -235,7 +239,7 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         them, from the first reset) episode in the batch's rows."""
         episodes = self._episodes
         for i, env in enumerate(self.envs):
-            env._link_arrays(self._work[i], self._obs[i], None if episodes is None else episodes[i])
+            env.use_rows(self._work[i], self._obs[i], None if episodes is None else episodes[i])
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         # a pickle copies the sub-envs' rows apart from the batch's arrays: link them again
@@ -270,8 +274,7 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
                 f"seed must be None, a non-negative integer or a list of {self.num_envs} "
                 f"(each an integer or None), got {seed!r}"
             )
-        for i, env_seed in enumerate(seeds):
-            self._reset_env(i, env_seed)
+        self._reset_envs(np.arange(self.num_envs), seeds)
         self._needs_reset[:] = False
         return self._observations(), self._infos(np.ones(self.num_envs, dtype=bool))
 
@@ -295,8 +298,7 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         infos = self._infos(active)
         done = terminated | truncated
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
-            for i in np.flatnonzero(resetting):
-                self._reset_env(i, None)
+            self._reset_envs(np.flatnonzero(resetting))
             if resetting.any():
                 reset_infos = self._infos(resetting)
                 for key, value in reset_infos.items():
@@ -318,8 +320,7 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
                     k: ({t: c.copy() for t, c in v.items()} if isinstance(v, dict) else v.copy())
                     for k, v in infos.items()
                 }
-                for i in np.flatnonzero(done):
-                    self._reset_env(i, None)
+                self._reset_envs(np.flatnonzero(done))
                 infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
                 infos["final_info"], infos["_final_info"] = final_info, done.copy()
         return self._observations(), rewards, terminated, truncated, infos
@@ -349,6 +350,39 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
             "desired_goal": self._desired.copy(),
         }
 
+    def _reset_envs(
+        self, which: NDArray[np.intp], seeds: Sequence[int | None] | None = None
+    ) -> None:
+        """Reset sub-envs ``which`` (with ``seeds``, default unseeded): in one batch
+        (:mod:`~trav_env.envs.batch_reset`) where the config allows, else one by one."""
+        if which.size == 0:
+            return
+        seeds = [None] * which.size if seeds is None else list(seeds)
+        if self._batch is None or self._template is None:
+            self._reset_env(int(which[0]), seeds[0])
+            if self._batch is not None:
+                self._template = self._episodes[which[0]].copy()
+            which, seeds = which[1:], seeds[1:]
+        if self._batch is None:
+            for i, seed in zip(which, seeds, strict=True):
+                self._reset_env(int(i), seed)
+            return
+        if which.size == 0:
+            return
+        envs = [self.envs[i] for i in which]
+        rngs = [env.begin_batched_reset(seed) for env, seed in zip(envs, seeds, strict=True)]
+        recipes = self._batch.reset(
+            self._episodes,
+            self._terrains,
+            self._work,
+            self._obs,
+            which.astype(np.int64),
+            rngs,
+            self._template,
+        )
+        for i, env, recipe in zip(which, envs, recipes, strict=True):
+            self._desired[i] = env.end_batched_reset(*recipe)
+
     def _reset_env(self, i: int, seed: int | None) -> None:
         env = self.envs[i]
         env._start_episode(seed, None)
@@ -360,11 +394,12 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
                 raise RuntimeError("sub-envs packed episodes of different sizes")
             self._episodes = np.zeros((self.num_envs, episode.size))
             self._terrains = np.zeros((self.num_envs, *terrain.shape))
+            self._link_rows()
         if self._terrains.shape[1:] != terrain.shape:
             raise RuntimeError("sub-envs drive on terrains of different shapes")
         row = self._episodes[i]
         if not np.may_share_memory(episode, row):  # its first episode
-            env._link_arrays(self._work[i], self._obs[i], row)  # it packs the next into its row
+            env.use_rows(self._work[i], self._obs[i], row)  # it packs the next into its row
         self._terrains[i] = terrain
 
     def _infos(self, mask: NDArray[np.bool_]) -> dict[str, Any]:
