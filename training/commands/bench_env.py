@@ -5,10 +5,12 @@ Both environments run in the same process, in alternating rounds, with random
 actions (TravNav: random scenarios, a new random terrain every episode). ``ratio`` =
 TravNav steps/s / Pendulum steps/s with step time excluding resets (target >= 1.0);
 ``ratio_with_resets`` the same with the resets at episode ends included in the time
-(Pendulum ends at its 200-step limit; target >= 0.5). Figures are medians over the rounds
+(Pendulum ends at its 200-step limit; target >= 0.6). Figures are medians over the rounds
 (each ratio: the median of the per-round ratios). The time of a TravNav reset that draws a
-new random terrain is reported apart, over ``--resets`` resets: median (target < 0.6 ms)
-and max (target ``target_reset_ms``, 25 ms).
+new random terrain is reported twice: inside the episodes of the timed rounds (each reset
+at an episode's end, between steps, as training sees it: ``reset_in_episodes_median_ms``
+and ``_mean_ms``), and over ``--resets`` resets back to back (``reset_median_ms``, target
+< 0.6 ms, and max, target ``target_reset_ms``, 25 ms), where the caches stay warm.
 
 Terrain bank (``--terrain-bank N``, default 1000; 0 skips it): a third env in the same
 rounds, ``TravNav-v1`` with ``terrain_seeds="train:N", terrain_bank=N``, so each reset draws a
@@ -64,7 +66,7 @@ MAX_TRACK_RESETS = 10**5
 #: largest pool the bench plans itself (a plan takes 0.1 to 0.5 s), and with --plan-store
 MAX_PLANNED_POOL = 1000
 MAX_EPISODE_POOL = 10**7
-TARGET_RATIO_WITH_RESETS = 0.5
+TARGET_RATIO_WITH_RESETS = 0.6
 TARGET_RESET_MEDIAN_MS = 0.6
 TARGET_TRACK_RESET_MEDIAN_MS = 2.0
 TARGET_TRACK_RESET_MAX_MS = 50.0
@@ -106,8 +108,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _step_rate(env: gym.Env, actions: np.ndarray, seed: int) -> tuple[float, float]:
-    """(steps/s excluding resets, steps/s including resets) over ``len(actions)`` steps."""
+def _step_rate(
+    env: gym.Env, actions: np.ndarray, seed: int, resets: list[float] | None = None
+) -> tuple[float, float]:
+    """(steps/s excluding resets, steps/s including resets) over ``len(actions)`` steps;
+    the wall time of each reset at an episode's end is appended to ``resets``."""
     env.reset(seed=seed)
     stepping = 0.0
     wall = time.perf_counter()
@@ -121,7 +126,10 @@ def _step_rate(env: gym.Env, actions: np.ndarray, seed: int) -> tuple[float, flo
             done = terminated or truncated
         stepping += time.perf_counter() - start
         if done:
+            start = time.perf_counter()
             env.reset()
+            if resets is not None:
+                resets.append(time.perf_counter() - start)
     wall = time.perf_counter() - wall
     return total / stepping, total / wall
 
@@ -271,9 +279,10 @@ def measure(
     rates: dict[str, list[float]] = {k: [] for k in envs}
     wall_rates: dict[str, list[float]] = {k: [] for k in envs}
     ratios, wall_ratios, bank_ratios = [], [], []
+    in_episode: dict[str, list[float]] = {k: [] for k in envs}
     for r in range(rounds):
         for name, env in envs.items():
-            rate, wall_rate = _step_rate(env, actions[name], seed + r)
+            rate, wall_rate = _step_rate(env, actions[name], seed + r, in_episode[name])
             rates[name].append(rate)
             wall_rates[name].append(wall_rate)
         ratios.append(rates["travnav"][-1] / rates["pendulum"][-1])
@@ -291,6 +300,9 @@ def measure(
         "travnav_steps_per_s_with_resets": statistics.median(wall_rates["travnav"]),
         "pendulum_steps_per_s_with_resets": statistics.median(wall_rates["pendulum"]),
         "reset_median_ms": 1e3 * statistics.median(reset_times),
+        "reset_in_episodes_median_ms": 1e3 * statistics.median(in_episode["travnav"] or [0.0]),
+        "reset_in_episodes_mean_ms": 1e3 * statistics.fmean(in_episode["travnav"] or [0.0]),
+        "resets_in_episodes": len(in_episode["travnav"]),
         "reset_max_ms": 1e3 * max(reset_times),
         "steps_per_round": steps,
         "rounds": rounds,
@@ -348,8 +360,13 @@ def run(args: argparse.Namespace) -> int:
         f"(target >= {TARGET_RATIO_WITH_RESETS:g})"
     )
     print(
-        f"reset with a new random terrain: median {figures['reset_median_ms']:.2f} ms "
-        f"(target < {TARGET_RESET_MEDIAN_MS:g} ms), max {figures['reset_max_ms']:.1f} ms "
+        f"reset with a new random terrain, inside episodes: median "
+        f"{figures['reset_in_episodes_median_ms']:.2f} ms, mean "
+        f"{figures['reset_in_episodes_mean_ms']:.2f} ms over {figures['resets_in_episodes']}"
+    )
+    print(
+        f"reset with a new random terrain, back to back: median {figures['reset_median_ms']:.2f} "
+        f"ms (target < {TARGET_RESET_MEDIAN_MS:g} ms), max {figures['reset_max_ms']:.1f} ms "
         f"(target <= 25 ms)"
     )
     if figures["terrain_bank"]:

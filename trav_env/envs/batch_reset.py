@@ -31,7 +31,7 @@ from trav_env.physics import PHYSICS
 from trav_env.scenarios import _draw_endpoints, random_scenario
 from trav_env.spline import _paper_coefficients
 
-__all__ = ["PerlinResets", "draw_maps", "start_episodes", "supports"]
+__all__ = ["PerlinResets", "draw_maps", "draw_maps_parallel", "start_episodes", "supports"]
 
 _E = EPISODE.at
 _GOAL_X = _E.physics + PHYSICS.at.goal_x
@@ -60,9 +60,10 @@ def supports(config: Mapping[str, Any]) -> bool:
 
 
 @numba.njit(cache=True)
-def draw_maps(
+def _draw_map(
     rows: NDArray[np.float64],
     which: NDArray[np.int64],
+    k: int,
     map_at: int,
     gx: NDArray[np.float64],
     gy: NDArray[np.float64],
@@ -81,31 +82,45 @@ def draw_maps(
     normalised: NDArray[np.float64],
     ends: NDArray[np.int64],
 ) -> None:
+    nx, ny = gx.size, gy.size
+    row = rows[which[k]]
+    values = row[map_at : map_at + nx * ny].reshape((nx, ny))
+    pnoise2_smooth_grid(
+        gx * inv_scale + offsets[k, 0],
+        gy * inv_scale + offsets[k, 1],
+        octaves,
+        persistence,
+        lacunarity,
+        repeat,
+        bases[k],
+        values,
+    )
+    normalised[k, 0], normalised[k, 1] = _normalise(values)
+    si, sj, gi, gj = _draw_endpoints(
+        values, gx, gy, tau0, free_below, inner, min_distance, draws[k, 0], draws[k, 1]
+    )
+    ends[k, 0], ends[k, 1], ends[k, 2], ends[k, 3] = si, sj, gi, gj
+
+
+@numba.njit(cache=True)
+def draw_maps(rows, which, *args):
     """For each ``k``: the Perlin map of offsets ``offsets[k]`` and base ``bases[k]`` on the
     grid ``(gx, gy)``, normalised to ``[0, 1]`` (its ``(low, inv_span)`` in
     ``normalised[k]``), written into row ``which[k]`` at ``map_at``, and the grid indices
     ``(si, sj, gi, gj)`` of its start and goal for the draws ``draws[k]`` in ``ends[k]``
     (``-1`` if there is no pair): the arithmetic of :class:`~trav_env.maps.PerlinTerrain`
-    and :func:`~trav_env.scenarios.random_scenario`."""
-    nx, ny = gx.size, gy.size
+    and :func:`~trav_env.scenarios.random_scenario`. Arguments: ``rows, which, map_at, gx,
+    gy, inv_scale, offsets, bases, octaves, persistence, lacunarity, repeat, tau0,
+    free_below, inner, min_distance, draws, normalised, ends``."""
     for k in range(which.size):
-        row = rows[which[k]]
-        values = row[map_at : map_at + nx * ny].reshape((nx, ny))
-        pnoise2_smooth_grid(
-            gx * inv_scale + offsets[k, 0],
-            gy * inv_scale + offsets[k, 1],
-            octaves,
-            persistence,
-            lacunarity,
-            repeat,
-            bases[k],
-            values,
-        )
-        normalised[k, 0], normalised[k, 1] = _normalise(values)
-        si, sj, gi, gj = _draw_endpoints(
-            values, gx, gy, tau0, free_below, inner, min_distance, draws[k, 0], draws[k, 1]
-        )
-        ends[k, 0], ends[k, 1], ends[k, 2], ends[k, 3] = si, sj, gi, gj
+        _draw_map(rows, which, k, *args)
+
+
+@numba.njit(cache=True, parallel=True)
+def draw_maps_parallel(rows, which, *args):
+    """:func:`draw_maps` over numba's threads."""
+    for k in numba.prange(which.size):
+        _draw_map(rows, which, k, *args)
 
 
 @numba.njit(cache=True)
@@ -167,9 +182,11 @@ class PerlinResets:
         which: NDArray[np.int64],
         rngs: list[np.random.Generator],
         template: NDArray[np.float64],
+        parallel: bool = False,
     ) -> list[tuple[int, NDArray[np.float64], NDArray[np.float64]]]:
         """Reset rows ``which`` (``rngs[k]`` the generator of row ``which[k]``'s scenario) on
-        an episode of ``template``'s layout; returns each row's ``(terrain seed, start,
+        an episode of ``template``'s layout (the maps over numba's threads with ``parallel``);
+        returns each row's ``(terrain seed, start,
         goal)``.
 
         Raises:
@@ -192,7 +209,7 @@ class PerlinResets:
                 draws[j] = rng.random(2)
                 offsets[j] = np.random.default_rng(seed).uniform(0.0, 1.0, size=2)
             normalised = np.empty((n, 2))
-            draw_maps(
+            (draw_maps_parallel if parallel else draw_maps)(
                 rows,
                 which[pending],
                 int(template[_E.map]),

@@ -379,6 +379,7 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
             which.astype(np.int64),
             rngs,
             self._template,
+            parallel=self.num_threads != 1,
         )
         for i, env, recipe in zip(which, envs, recipes, strict=True):
             self._desired[i] = env.end_batched_reset(*recipe)
