@@ -76,7 +76,7 @@ def _draw_map(
     repeat: float,
     tau0: float,
     free_below: float,
-    inner: tuple[float, float, float, float],
+    inner: NDArray[np.float64],
     min_distance: float,
     draws: NDArray[np.float64],
     normalised: NDArray[np.float64],
@@ -169,7 +169,7 @@ class PerlinResets:
             raise ValueError("terrain_seeds must not be empty")
         b = (float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1]))
         m = c["border_margin"]
-        self.inner = (b[0] + m, b[1] - m, b[2] + m, b[3] - m)
+        self.inner = np.array([b[0] + m, b[1] - m, b[2] + m, b[3] - m])
         self.inv_scale = 1.0 / c["terrain_scale"]
         self.gradient_bound = pnoise2_gradient_bound(c["octaves"], _PERSISTENCE, _LACUNARITY)
 
