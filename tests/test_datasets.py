@@ -215,3 +215,79 @@ def test_a_damaged_shard_is_named_and_kept():
     shard.unlink()
     generate_dataset(request("trav-env/damaged-v0"), progress=False)
     assert_same_episodes(episodes_of("trav-env/damaged-v0"), episodes_of("trav-env/first-v0"))
+
+
+def everything_under(root: Path) -> list[str]:
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*")) if root.exists() else []
+
+
+@pytest.mark.parametrize("bad", ["t/x-v0", "a.b/x-v0", "ab/x.y-v0", "ab//x-v0", "é1/x-v0"])
+def test_an_id_minari_would_refuse_is_refused_before_any_work(bad, capsys):
+    """Minari wants a namespace of 2+ characters without '.': refused at once (one line
+    naming the id, exit 2), with nothing recorded and no folder left; the same run with a
+    good id then finishes."""
+    root = datasets_root()
+    argv = ["dataset", "--agent", "straight", "--episodes", "2", "--shard-size", "1"]
+    argv += ["--ref-episodes", "1", "--no-progress"]
+    assert main([*argv, "--id", bad]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("trav-env dataset: error: dataset id must be") and repr(bad) in err
+    assert err.count("\n") == 1
+    assert everything_under(root) == []
+    for fmt in ("npz", "hdf5"):  # the plain format keeps the same rule
+        with pytest.raises(ValueError, match="dataset id must be"):
+            request(bad, data_format=fmt)
+    good = "ab/x-v0"
+    assert main([*argv, "--id", good]) == 0
+    assert len(episodes_of(good)) == 2 and not leftovers(root)
+
+
+def test_every_id_the_package_accepts_is_one_minari_accepts():
+    """Ids drawn at random from the characters that matter: the package's rule is at least
+    as strict as Minari's own parser."""
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    rng = np.random.default_rng(0)
+    alphabet = [*"ab1_-./", "-v0", "-v12", "é"]
+    accepted = 0
+    for _ in range(5000):
+        dataset_id = "".join(rng.choice(alphabet, size=rng.integers(1, 10)))
+        try:
+            request(dataset_id)
+        except ValueError:
+            continue
+        accepted += 1
+        namespace, name, version = parse_dataset_id(dataset_id)  # raises if Minari refuses
+        ours, _, rest = dataset_id.rpartition("/")
+        our_name, _, digits = rest.rpartition("-v")
+        assert (namespace or "", name, version) == (ours, our_name, int(digits))
+    assert accepted > 100
+
+
+def test_minari_s_own_parser_is_asked_before_any_work(monkeypatch):
+    """An id the package's rule accepts but the installed Minari refuses (a later Minari
+    may be stricter) is refused before any episode is recorded, leaving nothing."""
+    import minari.dataset.minari_dataset as minari_ids
+
+    def stricter(dataset_id):
+        raise ValueError(f"Malformed dataset ID: {dataset_id}.")
+
+    monkeypatch.setattr(minari_ids, "parse_dataset_id", stricter)
+    with pytest.raises(ValueError, match=r"'ab/strict-v0' is refused by Minari: Malformed"):
+        generate_dataset(request("ab/strict-v0"), progress=False)
+    assert everything_under(datasets_root()) == []
+
+
+def test_a_refused_run_leaves_no_work_folder():
+    """Refusals after the id's lock is taken (a dataset of the id with other settings, an
+    agent whose model is missing) leave no folder behind."""
+    root = datasets_root()
+    generate_dataset(request("trav-env/kept-v0"), progress=False)
+    before = everything_under(root)
+    with pytest.raises(ValueError, match="exists with other settings"):
+        generate_dataset(request("trav-env/kept-v0", episodes=7), progress=False)
+    with pytest.raises(ValueError, match="no model"):
+        generate_dataset(request("trav-env/m-v0", agent="ppo:/nonexistent/model.zip"))
+    with pytest.raises(ValueError, match="unknown backend"):
+        generate_dataset(request("trav-env/b-v0"), backend="nope")
+    assert everything_under(root) == before and not leftovers(root)

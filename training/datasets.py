@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 from trav_env.baselines.agents import Agent
 from trav_env.fileio import atomic_write, read_npz
 from trav_env.suites import SPLITS, suite_episode
-from trav_env.training.backends import map_tasks
+from trav_env.training.backends import check_backend, map_tasks
 from trav_env.training.demonstrations import Demonstrations
 from trav_env.training.extras import require
 from trav_env.training.scoring import AgentSpec, EpisodeTask, Workspace, episode_config, parse_agent
@@ -63,8 +63,17 @@ __all__ = [
 
 #: Formats of :func:`generate_dataset`: Minari's two, and the plain archive.
 DATASET_FORMATS = ("hdf5", "arrow", "npz")
-#: Minari's dataset ids: ``(namespace/)(env_name/)dataset_name-v<version>``.
-_ID = re.compile(r"^(?:[A-Za-z0-9_.-]+/){0,2}[A-Za-z0-9_.-]+-v\d+$")
+#: Dataset ids: ``(namespace/)name-v<version>``, the namespace of at most two levels
+#: ``a/b`` and of 2 or more characters, each level and the name of ASCII letters, digits,
+#: ``_`` and ``-`` (no ``.``). Every id it accepts is a valid Minari id (Minari's rule
+#: allows more: any depth, any word character).
+_ID = re.compile(r"(?:(?P<namespace>[A-Za-z0-9_-]+(?:/[A-Za-z0-9_-]+)?)/)?[A-Za-z0-9_-]+-v\d+")
+#: What :data:`_ID` accepts, in words (for its error message).
+_ID_RULE = (
+    "namespace/name-v<k>: an optional namespace of 2 or more characters (at most two "
+    "levels a/b), then the name, each of ASCII letters, digits, '_' and '-' (no '.'), "
+    "then -v and the version"
+)
 _PARTIAL, _STAGING = ".trav-env-partial", ".trav-env-staging"
 _SIDECAR = "trav-env.json"  # the settings, beside Minari's files in the dataset's folder
 #: Largest episode count of a dataset.
@@ -82,6 +91,17 @@ def _minari() -> Any:
     import minari  # the optional extra
 
     return minari
+
+
+def check_minari_id(dataset_id: str) -> None:
+    """ValueError unless the installed Minari parses ``dataset_id`` (its own rule, which
+    :class:`DatasetRequest`'s is stricter than)."""
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    try:
+        parse_dataset_id(dataset_id)
+    except (TypeError, ValueError) as err:  # TypeError: Minari's parser on an id without -v<k>
+        raise ValueError(f"dataset id {dataset_id!r} is refused by Minari: {err}") from None
 
 
 @dataclass(frozen=True)
@@ -112,13 +132,9 @@ class DatasetRequest:
     env_kwargs: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
-        if not isinstance(self.dataset_id, str) or not _ID.match(self.dataset_id):
-            raise ValueError(
-                f"dataset id must be Minari's namespace/name-v<k> (letters, digits, '_', '-', "
-                f"'.'), got {self.dataset_id!r}"
-            )
-        if ".." in self.dataset_id.split("/"):
-            raise ValueError(f"dataset id must not contain '..', got {self.dataset_id!r}")
+        match = _ID.fullmatch(self.dataset_id) if isinstance(self.dataset_id, str) else None
+        if match is None or len(match["namespace"] or "ab") < 2:
+            raise ValueError(f"dataset id must be {_ID_RULE}; got {self.dataset_id!r}")
         if self.suite not in SPLITS:
             raise ValueError(f"unknown suite {self.suite!r}; suites are {list(SPLITS)}")
         if self.data_format not in DATASET_FORMATS:
@@ -323,8 +339,10 @@ def _reference_return(task: _ReferenceTask) -> float:
 
 
 @contextlib.contextmanager
-def _locked(folder: Path) -> Iterator[None]:
-    """Hold ``folder/.lock``: one run per dataset id at a time."""
+def _locked(folder: Path, top: Path) -> Iterator[None]:
+    """Hold ``folder/.lock``: one run per dataset id at a time. A run that recorded
+    nothing there (refused, or stopped before its manifest) leaves no folder: ``folder``
+    and the folders up to ``top`` are removed if they hold nothing else."""
     folder.mkdir(parents=True, exist_ok=True)
     lock = FileLock(str(folder / ".lock"), timeout=0)  # filelock: portable, no fcntl
     try:
@@ -336,7 +354,28 @@ def _locked(folder: Path) -> Iterator[None]:
     try:
         yield
     finally:
+        try:
+            unused = {p.name for p in folder.iterdir()} <= {".lock"}
+        except OSError:  # removed by the run (finished)
+            unused = False
+        if unused:
+            (folder / ".lock").unlink(missing_ok=True)
         lock.release()
+        if unused:
+            _remove_empty(folder, top)
+
+
+def _remove_empty(leaf: Path, top: Path) -> None:
+    """Remove ``leaf`` and its parents up to ``top`` (included) while they are empty."""
+    for parent in (leaf, *leaf.parents):
+        if parent != top and top not in parent.parents:
+            break
+        try:
+            parent.rmdir()  # only when empty
+        except FileNotFoundError:
+            continue
+        except OSError:
+            break
 
 
 def _final_path(root: Path, request: DatasetRequest) -> Path:
@@ -424,13 +463,13 @@ def generate_dataset(
     """
     if request.data_format != "npz":
         _minari()
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        check_minari_id(request.dataset_id)
+    check_backend(backend, workers, address)
     suite_episode(request.suite, request.episodes - 1)
     root = datasets_root()
     final = _final_path(root, request)
     folder = root / _PARTIAL / request.dataset_id
-    with _locked(folder):
+    with _locked(folder, root / _PARTIAL):
         existing = _existing_settings(final, request)
         if existing is not None:
             if existing != request.settings():
@@ -631,11 +670,7 @@ def _remove_work(root: Path, folder: Path, request: DatasetRequest) -> None:
         shutil.rmtree(stale, ignore_errors=True)
     shutil.rmtree(folder, ignore_errors=True)  # the lock file goes with it
     for top, leaf in ((root / _PARTIAL, folder), (staging, staging / request.dataset_id)):
-        for parent in (leaf, *leaf.parents):
-            if parent != top and top not in parent.parents:
-                break
-            with contextlib.suppress(OSError):
-                parent.rmdir()  # only when empty
+        _remove_empty(leaf, top)
 
 
 # ------------------------------------------------------------------------ reading

@@ -8,15 +8,16 @@ Examples::
         --id trav-env/ppo-v0 --backend ray --address 10.0.0.1:6379
     trav-env dataset --agent scvx --episodes 50 --id trav-env/scvx-v0 --format npz
 
-Episode ``i`` of the dataset is episode ``i`` of ``--suite`` (its scenario fixed by the
-index), so the dataset is the same whatever ``--workers`` and ``--backend``. A run killed
-at any moment (Ctrl-C, SIGKILL) loses at most the shards in flight: the same command again
-finishes it. The dataset is written under Minari's folder (``$MINARI_DATASETS_PATH`` or
-``~/.minari/datasets``) and opens with ``minari.load_dataset(ID)``; ``--format npz`` writes
-``<folder>/<ID>.npz`` instead, readable without Minari
-(:func:`trav_env.training.datasets.load_npz_dataset`). ``ref_min_score`` is the random agent's mean
-return and ``ref_max_score`` the SCvx expert's, over the suite's first ``--ref-episodes``
-episodes.
+The id is checked by Minari's own rule (and the package's, a little stricter) before any
+episode is recorded. Episode ``i`` of the dataset is episode ``i`` of ``--suite`` (its
+scenario fixed by the index), so the dataset is the same whatever ``--workers`` and
+``--backend``. A run killed at any moment (Ctrl-C, SIGKILL) loses at most the shards in
+flight: the same command again finishes it; a refused one leaves nothing. The dataset is
+written under Minari's folder (``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``) and
+opens with ``minari.load_dataset(ID)``; ``--format npz`` writes ``<folder>/<ID>.npz``
+instead, readable without Minari (:func:`trav_env.training.datasets.load_npz_dataset`).
+``ref_min_score`` is the random agent's mean return and ``ref_max_score`` the SCvx
+expert's, over the suite's first ``--ref-episodes`` episodes.
 """
 
 from __future__ import annotations
@@ -42,7 +43,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--agent", default="scvx", help="the agent, as evaluate names it (scvx)")
     parser.add_argument("--episodes", type=int, required=True, help=f"1 to {MAX_EPISODES}")
-    parser.add_argument("--id", required=True, help="dataset id, namespace/name-v<k>")
+    parser.add_argument(
+        "--id",
+        required=True,
+        help="dataset id, namespace/name-v<k>: the namespace of 2 or more characters (at most "
+        "two levels a/b), namespace and name of letters, digits, '_' and '-'",
+    )
     parser.add_argument("--suite", choices=tuple(SPLITS), default="train", help="(train)")
     parser.add_argument("--format", choices=DATASET_FORMATS, default="hdf5", help="(hdf5)")
     parser.add_argument("--workers", type=int, default=1, help="worker processes (1)")
