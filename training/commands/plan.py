@@ -10,16 +10,24 @@ With ``--suite``, the references of ``TravTrack-v1``'s episodes ``0 .. episodes-
 suite (``reset(seed=i)``, at each ``--tf``, default the env's 8 s) are planned ahead, in
 parallel, into the plan store ``--out``; a ``TravTrack-v1`` made with ``plan_cache_dir=OUT``
 (and ``episode_pool=N`` to draw its training episodes among them) then resets from the
-store without planning. Episodes already in the store are not planned again.
+store without planning. A plan is keyed on everything that can change it, so the env
+reads the store only with the settings it was planned with: ``final_time`` (``--tf``),
+``num_intervals`` (``--num-intervals``), ``fit`` (``--fit``), ``reference_time_budget``
+(``--time-budget``, default the env's 2 s) and the planner's settings (``--init``,
+``--solver``, ``--smoothing``); the defaults are the env's own. Episodes already in the
+store are not planned again.
 
 The table has, per final time: status, iterations, wall time, the paper's cost, the
 largest spline value T~ at the nodes, and the largest true T along the continuous
 path (the plan's controls integrated densely on the true terrain).
 
 Every argument and both output paths are checked before any planning: ``--tf`` finite
-and positive, ``--seed`` >= 0, ``2 <= --num-intervals <= 1000``, ``1 <=
---verify-substeps <= 1000``, ``0 <= --smoothing <=`` the domain size (15 m), ``--solver``
-one of CLARABEL, ECOS. ``--json`` is written (atomically) before the figures.
+and positive, ``--seed`` >= 0 (a random scenario: not with ``--scenario paper``), ``2 <=
+--num-intervals <= 1000``, ``1 <= --verify-substeps <= 1000``, ``0 <= --smoothing <=`` the
+domain size (15 m), ``--solver`` one of CLARABEL, ECOS; with ``--suite``, each ``--tf``
+must give ``TravTrack-v1`` an episode of at most ``MAX_PERIODS`` control periods (the
+message names the smallest ``--tf`` that does) and ``0 < --time-budget <= 3600`` s.
+``--json`` is written (atomically) before the figures.
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ import numpy as np
 
 from trav_env.baselines.plotting import plot_figures
 from trav_env.baselines.scvx import SCvxConfig, SCvxPlanner
+from trav_env.envs.travtrack import TRAVTRACK_SCHEMA
 from trav_env.fileio import atomic_write, check_writable_file, check_writable_folder
 from trav_env.paper import PAPER
 from trav_env.plan_store import DEFAULT_MAX_BYTES, PlanStore, default_cache_dir
@@ -58,20 +67,30 @@ MAX_VERIFY_SUBSTEPS = 1000
 MAX_SMOOTHING = max(PAPER.bounds[1] - PAPER.bounds[0], PAPER.bounds[3] - PAPER.bounds[2])
 #: largest ``--episodes`` of ``--suite``
 MAX_SUITE_EPISODES = 10**7
+#: ``TravTrack-v1``'s default ``reference_time_budget``, s: ``--time-budget``'s default
+_DEFAULT_BUDGET = TRAVTRACK_SCHEMA.options["reference_time_budget"].default
+#: ``TravTrack-v1`` config keys ``--suite`` sets, and the options that set them
+_SUITE_KEYS = {
+    "final_time": "--tf",
+    "num_intervals": "--num-intervals",
+    "fit": "--fit",
+    "reference_time_budget": "--time-budget",
+    "plan_cache_max_mb": "--max-mb",
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenario",
         choices=("paper", "random"),
-        default="paper",
-        help="the paper's set-up or a random scenario (default paper)",
+        default=None,
+        help="the paper's set-up or a random scenario (default paper; random with --seed)",
     )
     parser.add_argument(
         "--seed",
         type=int,
         default=None,
-        help="seed of a random scenario, >= 0 (implies --scenario random)",
+        help="seed of a random scenario, >= 0 (implies --scenario random; default 0)",
     )
     parser.add_argument(
         "--tf",
@@ -133,6 +152,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the plan store folder (default the plan cache TravTrack-v1 reads by default: "
         "$TRAV_ENV_CACHE_DIR or ~/.cache/trav-env/plans)",
     )
+    suite.add_argument(
+        "--time-budget",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="wall time a plan may take, the env's reference_time_budget: an env reads the "
+        f"store with the budget it was planned with (default the env's {_DEFAULT_BUDGET:g} s)",
+    )
     suite.add_argument("--workers", type=int, default=1, help="worker processes (1)")
     suite.add_argument("--backend", choices=BACKENDS, default="local", help="local or ray")
     suite.add_argument("--address", default=None, help="a Ray cluster host:port")
@@ -153,6 +180,11 @@ def check_args(args: argparse.Namespace) -> None:
             raise ValueError(f"--tf values must be positive finite seconds, got {tf!r}")
     if args.seed is not None and args.seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
+    if args.seed is not None and args.scenario == "paper":
+        raise ValueError(
+            f"--seed {args.seed} draws a random scenario; the paper's has no seed: give "
+            "--scenario random (or no --scenario) with --seed, or drop --seed"
+        )
     check_int(
         args.num_intervals,
         "--num-intervals",
@@ -181,34 +213,116 @@ def check_args(args: argparse.Namespace) -> None:
         check_int(args.workers, "--workers", 1, 1024)
         check_number(args.max_mb, "--max-mb", positive=True, high=2**20, unit="MiB")
         check_writable_folder(args.out, "--out")
-        if args.plot is not None or args.json is not None or args.seed is not None:
-            raise ValueError("--suite plans into --out; --plot, --json and --seed do not apply")
-    elif args.episodes is not None or args.out is not None:
-        raise ValueError("--episodes and --out plan a suite ahead: give --suite too")
+        if (args.plot, args.json, args.seed, args.scenario) != (None,) * 4:
+            raise ValueError(
+                "--suite plans the suite's scenarios into --out; --plot, --json, --seed and "
+                "--scenario do not apply"
+            )
+        if args.time_budget is None:
+            args.time_budget = _DEFAULT_BUDGET
+        for tf in args.tf:
+            _check_suite_config(_suite_config(args, tf))
+    elif args.episodes is not None or args.out is not None or args.time_budget is not None:
+        raise ValueError("--episodes, --out and --time-budget plan a suite ahead: give --suite too")
     if args.json is not None:
         check_writable_file(args.json, "--json")
     if args.plot is not None:
         check_writable_folder(args.plot, "--plot")
 
 
-def run(args: argparse.Namespace) -> int:
-    check_args(args)
-    if args.suite is not None:
-        return plan_suite(args)
-    if args.seed is not None or args.scenario == "random":
-        scenario = random_scenario(0 if args.seed is None else args.seed)
-    else:
-        scenario = paper_scenario()
-    spline = BSplineSurface.from_map(scenario.map, fit=args.fit)
-    overrides = {}
+def _suite_config(args: argparse.Namespace, tf: float) -> dict[str, Any]:
+    """The ``TravTrack-v1`` config of ``--suite`` at final time ``tf`` (no folder)."""
+    return {
+        "terrain_seeds": args.suite,
+        "final_time": float(tf),
+        "num_intervals": args.num_intervals,
+        "fit": args.fit,
+        "reference_time_budget": args.time_budget,
+        "plan_cache_max_mb": args.max_mb,
+    }
+
+
+def _refusal(config: dict[str, Any]) -> str | None:
+    """Why ``TravTrack-v1`` refuses ``config``, or None."""
+    try:
+        TRAVTRACK_SCHEMA.make(config)
+    except ValueError as err:
+        return str(err)
+    return None
+
+
+def _smallest_final_time(config: dict[str, Any]) -> float | None:
+    """The smallest final time, to 3 significant digits, above ``config``'s (refused) one
+    that ``TravTrack-v1`` accepts with the rest of ``config`` (None: none up to its limit):
+    a bisection on the env's own check."""
+    high = TRAVTRACK_SCHEMA.options["final_time"].check.limits[1]
+
+    def accepted(tf: float) -> bool:
+        return _refusal({**config, "final_time": tf}) is None
+
+    low = config["final_time"]
+    if not accepted(high):
+        return None
+    while high / low > 1 + 1e-6:
+        middle = math.sqrt(low * high)
+        low, high = (low, middle) if accepted(middle) else (middle, high)
+    unit = 10.0 ** (math.floor(math.log10(high)) - 2)
+    step = math.ceil(high / unit)
+    while not accepted(float(f"{step * unit:.3g}")):
+        step += 1
+    return float(f"{step * unit:.3g}")
+
+
+def _check_suite_config(config: dict[str, Any]) -> None:
+    """ValueError naming the option if ``TravTrack-v1`` refuses the suite's ``config``."""
+    reason = _refusal(config)
+    if reason is None:
+        return
+    tf = config["final_time"]
+    if reason.startswith("invalid config time_limit="):  # derived from tf: too many periods
+        smallest = _smallest_final_time(config)
+        advice = (
+            ""
+            if smallest is None
+            else f"; the smallest --tf it accepts with {config['num_intervals']} intervals is "
+            f"{smallest:g} s"
+        )
+        raise ValueError(
+            f"--tf {tf:g} s is too short for --num-intervals {config['num_intervals']}: "
+            f"TravTrack-v1 refuses it ({reason}){advice}"
+        )
+    for key, option in _SUITE_KEYS.items():
+        if reason.startswith(f"invalid config {key}="):
+            value = config[key]
+            shown = f"{value:g}" if isinstance(value, float) else str(value)
+            raise ValueError(f"{option} {shown}: TravTrack-v1 refuses it ({reason})")
+    raise ValueError(f"--suite at --tf {tf:g} s: TravTrack-v1 refuses it ({reason})")
+
+
+def _planner_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The SCvx settings ``--init``, ``--smoothing`` and ``--solver`` give (the planner's
+    defaults for the others)."""
+    overrides: dict[str, Any] = {}
     if args.init is not None:
         overrides["init"] = args.init
     if args.smoothing is not None:
         overrides["continuation_smoothing"] = args.smoothing
     if args.solver is not None:
         first = args.solver.upper()
-        overrides["solvers"] = (first, *(s for s in SCvxConfig().solvers if s != first))
-    planner = SCvxPlanner(**overrides)
+        overrides["solvers"] = (first, *(s for s in SOLVERS if s != first))
+    return overrides
+
+
+def run(args: argparse.Namespace) -> int:
+    check_args(args)
+    if args.suite is not None:
+        return plan_suite(args)
+    if args.scenario == "random" or args.seed is not None:
+        scenario = random_scenario(0 if args.seed is None else args.seed)
+    else:
+        scenario = paper_scenario()
+    spline = BSplineSurface.from_map(scenario.map, fit=args.fit)
+    planner = SCvxPlanner(**_planner_overrides(args))
     limits = planner.config.limits
     for tf in args.tf:  # every bad input is reported before any solve
         planner.problem(spline, scenario.start, scenario.goal, tf, args.num_intervals)
@@ -282,33 +396,29 @@ def run(args: argparse.Namespace) -> int:
 
 @dataclass(frozen=True)
 class _SuiteTask:
-    """Episode ``index`` of ``suite`` at final time ``tf``, planned into ``store``."""
+    """Episode ``index`` of ``TravTrack-v1`` made with ``config`` (:func:`_suite_config`'s
+    pairs) and the SCvx ``planner`` overrides, planned into ``store``."""
 
-    suite: str
     index: int
-    tf: float
     store: str
-    max_mb: float
+    config: tuple[tuple[str, Any], ...]
     planner: tuple[tuple[str, Any], ...] = ()
 
 
-_ENVS: dict[tuple[str, float, str, float, tuple[tuple[str, Any], ...]], gym.Env] = {}
+_ENVS: dict[tuple[Any, ...], gym.Env] = {}
 
 
 def _plan_episode(task: _SuiteTask) -> dict[str, Any]:
     """Reset ``TravTrack-v1`` on the task's episode: its reference is planned (or found)
     in the store. One env per setting per worker process."""
-    key = (task.suite, task.tf, task.store, task.max_mb, task.planner)
+    key = (task.store, task.config, task.planner)
     env = _ENVS.get(key)
     if env is None:
         env = gym.make(
             "trav_env.baselines:TravTrack-v1",
-            terrain_seeds=task.suite,
-            final_time=task.tf,
             plan_cache_dir=task.store,
-            plan_cache_max_mb=task.max_mb,
-            reference_time_budget=60.0,
             planner=dict(task.planner) or None,
+            **dict(task.config),
         )
         _ENVS[key] = env
     cache = env.unwrapped.reference_planner
@@ -323,13 +433,9 @@ def _plan_episode(task: _SuiteTask) -> dict[str, Any]:
 
 def plan_suite(args: argparse.Namespace) -> int:
     """``--suite``: plan the suite's references ahead into the store ``--out``."""
-    overrides: dict[str, Any] = {}
-    if args.init is not None:
-        overrides["init"] = args.init
-    if args.solver is not None:
-        overrides["solvers"] = (args.solver, *(s for s in SOLVERS if s != args.solver))
+    planner = tuple(sorted(_planner_overrides(args).items()))
     tasks = [
-        _SuiteTask(args.suite, i, float(tf), str(args.out), args.max_mb, tuple(overrides.items()))
+        _SuiteTask(i, str(args.out), tuple(sorted(_suite_config(args, tf).items())), planner)
         for tf in args.tf
         for i in range(args.episodes)
     ]
@@ -346,7 +452,8 @@ def plan_suite(args: argparse.Namespace) -> int:
     times = np.array([r["solve_time_s"] for r in planned]) if planned else np.zeros(1)
     store = PlanStore(args.out, max_bytes=int(args.max_mb * 2**20))
     print(
-        f"suite {args.suite}, episodes 0..{args.episodes - 1}, tf {args.tf}: "
+        f"suite {args.suite}, episodes 0..{args.episodes - 1}, tf {args.tf}, "
+        f"time budget {args.time_budget:g} s: "
         f"{len(planned)} planned, {len(results) - len(planned)} already in the store; "
         f"{sum(r['converged'] for r in results)}/{len(results)} converged"
     )
