@@ -350,6 +350,14 @@ def test_unknown_solver_is_rejected_at_parse_time(capsys):
         (["bench", "planner", "--repeats", "100000"], "--repeats must be <= 1000"),
         (["bench", "planner", "--robustness", "-1"], "--robustness must be >= 0"),
         (["bench", "planner", "--robustness", "100000"], "--robustness must be <= 1000"),
+        (["bench", "fidelity", "--reference-step", "0"], "--reference-step must be >= 1e-05 s"),
+        (["bench", "fidelity", "--reference-step", "-0.001"], "--reference-step must be >= 1e-05"),
+        (["bench", "fidelity", "--reference-step", "1"], "--reference-step must be <= 0.01 s"),
+        (["bench", "fidelity", "--reference-step", "nan"], "--reference-step must be a finite"),
+        (["bench", "fidelity", "--reference-step", "3e-3"], "divide the control period 0.2 s"),
+        (["bench", "fidelity", "--seed", "-1"], "--seed must be >= 0, got -1"),
+        (["bench", "fidelity", "--episodes", "0"], "--episodes must be >= 1, got 0"),
+        (["bench", "fidelity", "--episodes", "10000000"], "--episodes must be <= 1000000"),
     ],
 )
 def test_limits_and_bad_values(argv, match, capsys, tmp_path, monkeypatch):

@@ -44,7 +44,9 @@ fraction of steps whose speed the limit clipped (``speed_clipped_time > 0``) and
 ``speed_command - speed`` (the period's mean loss, m/s), its mean over the clipped steps,
 and the largest ``speed_clip_max``. Targets: 0 missed events, excess <= 0.05 m/s.
 ``--set KEY=VALUE`` passes an env config key; ``--json`` prints one JSON object instead of
-the table (disagreements listed, up to 10 per policy).
+the table (disagreements listed, up to 10 per policy). Limits, checked before any work:
+``--episodes`` 1 to 10^6, ``--seed`` >= 0, ``--reference-step`` from 1e-5 to 1e-2 s and a
+whole fraction of the env's control period (``final_time / num_intervals``, 0.2 s).
 """
 
 from __future__ import annotations
@@ -68,12 +70,15 @@ from tqdm import tqdm
 import trav_env  # noqa: F401  (registers TravNav-v1)
 from trav_env.baselines.heuristics import StraightToGoalAgent
 from trav_env.maps import RasterTerrain
-from trav_env.training.cli import parse_key_values
+from trav_env.training.cli import check_int, check_number, parse_key_values
 
 ENV_ID = "trav_env:TravNav-v1"
 POLICIES = ("random_turning", "straight_to_goal")
 KINDS = ("out_of_bounds", "nta", "goal")  # the reference's ranking of simultaneous events
 TARGET_EXCESS = 0.05  # m/s
+MAX_EPISODES = 10**6  # episodes per policy: a day's run at about 10 ms an episode
+#: range of ``--reference-step``, s: finer than 10 us only slows the RK4 reference down
+REFERENCE_STEP_RANGE = (1e-5, 1e-2)
 STRADDLE = 2e-3  # s: events this close to a period boundary may fall on either side
 SUBSAMPLES = 20  # sub-intervals of a reference step where an event may hide
 BATCH = 4096  # periods re-integrated together
@@ -81,11 +86,16 @@ DETAILS = 10  # disagreements listed in the JSON, per policy
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--episodes", type=int, default=1000, help="episodes per policy")
-    parser.add_argument("--mode", choices=("clip", "penalize"), default="clip")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random turning")
     parser.add_argument(
-        "--reference-step", type=float, default=1e-3, help="RK4 step of the reference, s"
+        "--episodes", type=int, default=1000, help=f"episodes per policy, 1 to {MAX_EPISODES:.0e}"
+    )
+    parser.add_argument("--mode", choices=("clip", "penalize"), default="clip")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random turning, >= 0")
+    parser.add_argument(
+        "--reference-step",
+        type=float,
+        default=1e-3,
+        help="RK4 step of the reference, s: 1e-5 to 1e-2, dividing the control period (1e-3)",
     )
     parser.add_argument(
         "--set",
@@ -673,18 +683,21 @@ def measure(
 ) -> dict[str, Any]:
     """Run the benchmark and return its figures (see the module docstring); ``config``:
     more keys for the env (``speed_limit_mode`` is ``mode``)."""
-    if episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    check_int(episodes, "--episodes", 1, MAX_EPISODES)
+    check_int(seed, "--seed", 0)
+    low, high = REFERENCE_STEP_RANGE
+    check_number(reference_step, "--reference-step", low=low, high=high, unit="s")
     started = time.perf_counter()
     env = gym.make(ENV_ID, **{**(config or {}), "speed_limit_mode": mode})
     base = env.unwrapped
     c = base.config
     dt = base.dt
     per_period = dt / reference_step
-    if not (1e-5 <= reference_step <= 1e-2 and abs(per_period - round(per_period)) < 1e-6):
+    if abs(per_period - round(per_period)) >= 1e-6:
+        env.close()
         raise ValueError(
-            f"--reference-step must be in [1e-5, 1e-2] s and divide the period {dt:g} s, "
-            f"got {reference_step}"
+            f"--reference-step must divide the control period {dt:g} s into whole steps, "
+            f"got {reference_step:g} s"
         )
     physics = Physics(
         c["max_speed"], c["speed_gain"], c["tau0"], c["tau1"], c["goal_tolerance"], mode == "clip"
