@@ -73,7 +73,7 @@ def test_an_entry_whose_metadata_is_not_an_object_is_replaced(tmp_path):
     env = make_track(tmp_path)
     env.reset(seed=0)
     entry = _only_entry(tmp_path)
-    request = env.unwrapped.plan_request()
+    request = env.unwrapped.plan_request(env.unwrapped.config["reference_time_budget"])
     np.savez(
         entry, meta=np.array("[1, 2, 3]"), t=np.zeros(3), X=np.zeros((3, 3)), U=np.zeros((3, 2))
     )
@@ -144,7 +144,8 @@ def test_the_cache_size_bound_has_a_documented_default_and_is_configurable(tmp_p
     order = []
     for seed in range(5):
         env.reset(seed=seed)
-        key = plan_key(env.unwrapped.plan_request(), StraightPlanner().settings)
+        budget = env.unwrapped.config["reference_time_budget"]  # the request the env made
+        key = plan_key(env.unwrapped.plan_request(budget), StraightPlanner().settings)
         os.utime(tmp_path / "bounded" / f"{key}.npz", (1e9 + seed, 1e9 + seed))
         order.append(key)
     files = list((tmp_path / "bounded").glob("*.npz"))
