@@ -338,3 +338,45 @@ def test_make_vec_registration():
     assert isinstance(vector, TravNavVectorEnv)
     with pytest.raises(gym.error.Error, match="deprecated"), pytest.warns(DeprecationWarning):
         gym.make("trav_env:TravNav-v0")
+
+
+def _row_info(infos: dict, i: int) -> dict:
+    """Sub-env ``i``'s info dict out of a vector env's info arrays."""
+    row = {}
+    for key, value in infos.items():
+        if key.startswith("_"):
+            continue
+        if key == "rewards":
+            row[key] = {term: float(column[i]) for term, column in value.items()}
+        elif key == "previous_position":
+            row[key] = tuple(float(v) for v in value[i])
+        else:
+            row[key] = value[i].item()
+    return row
+
+
+@pytest.mark.parametrize("env_id", [ENV_ID, "trav_env.baselines:TravTrack-v1"])
+def test_vector_infos_are_the_single_envs_infos(env_id, tmp_path):
+    count = 3
+    config = {"terrain_seeds": [5, 6]}
+    if "TravTrack" in env_id:
+        config["plan_cache_dir"] = str(tmp_path)
+        singles = [make_travtrack_env(**config) for _ in range(count)]
+    else:
+        singles = [gym.make(env_id, **config) for _ in range(count)]
+    vector = gym.make_vec(env_id, num_envs=count, vectorization_mode="vector_entry_point", **config)
+    _, infos = vector.reset(seed=0)
+    for i, env in enumerate(singles):
+        _, info = env.reset(seed=i)
+        assert _row_info(infos, i) == info
+    rng = np.random.default_rng(1)
+    ended = np.zeros(count, bool)
+    for _ in range(40):
+        actions = rng.uniform(-1, 1, (count, 2)).astype(np.float32)
+        *_, terminated, truncated, infos = vector.step(actions)
+        for i, env in enumerate(singles):
+            info = env.reset()[1] if ended[i] else env.step(actions[i])[4]
+            assert _row_info(infos, i) == info
+        ended = terminated | truncated
+    if "TravTrack" in env_id:
+        assert {"reference_converged", "reference_cost", "reference_defect"} <= set(info)

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
 from trav_env.dem import draw_scenario
-from trav_env.envs import kernel
+from trav_env.envs import infos, kernel
 from trav_env.envs.config import TRAVNAV_SCHEMA, ConfigSchema, check_seed
 from trav_env.envs.kernel import (
     GEODESIC_FIELDS,
@@ -66,17 +66,8 @@ def read_step_infos(
 #: Reward terms that depend on the goal (recomputed by ``compute_reward`` for HER).
 _GOAL_TERMS = ("progress_reward", "success_reward", "timeout_penalty")
 _I = INFO.at
-_P = PERIOD.at
 _S = STATE.at
-# the info array's entries read by _info_dict
-_EVENT = _I.period + _P.event
-_SPEED_LIMIT = _I.period + _P.speed_limit
-_MAX_EXCESS = _I.period + _P.max_speed_excess
-_CLIPPED_TIME = _I.period + _P.clipped_time
-_MAX_CLIP = _I.period + _P.max_clip
-_TRAVERSABILITY = _I.period + _P.traversability
-_MAX_TRAVERSABILITY = _I.period + _P.max_traversability
-_REWARDS = slice(_I.rewards, _I.rewards + len(REWARD_TERMS))
+_W = STATE.size  # the info's offset in a work row
 #: Attributes a pickle leaves out: views of ``_work`` (relinked on unpickling) and the
 #: renderer and window (remade by the next ``render``).
 _UNPICKLED = ("_state", "_info", "_renderer", "_window")
@@ -508,7 +499,7 @@ class TravNavEnv(gym.Env):
         self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         self._start_episode(seed, options)
-        info = self._info_dict(self._info.tolist())
+        info = self._info_dict(self._work.tolist())
         if self.render_mode == "human":
             self.render()
         return self._observation(), info
@@ -542,7 +533,7 @@ class TravNavEnv(gym.Env):
             raise RuntimeError("the episode has ended (terminated or truncated); call reset()")
         a_speed, a_turn = _check_action(action)
         kernel.step(self._episode, self._terrain.values, self._work, self._obs, a_speed, a_turn)
-        values = self._info.tolist()  # Python floats, in one pass
+        values = self._work.tolist()  # Python floats, in one pass
         info = self._info_dict(values)
         observation = self._observation()
         if self.render_mode is not None:
@@ -551,8 +542,9 @@ class TravNavEnv(gym.Env):
             if self.render_mode == "human":
                 self.render()
         # the reward in goal mode too: goal_reward of the actual goal
-        terminated, truncated = values[_I.terminated] != 0.0, values[_I.truncated] != 0.0
-        return observation, values[_I.reward], terminated, truncated, info
+        terminated = values[_W + _I.terminated] != 0.0
+        truncated = values[_W + _I.truncated] != 0.0
+        return observation, values[_W + _I.reward], terminated, truncated, info
 
     def goal_reward(
         self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Mapping | Sequence[Mapping]
@@ -796,32 +788,16 @@ class TravNavEnv(gym.Env):
             "desired_goal": self._desired_goal.copy(),
         }
 
-    def _info_dict(self, v: list[float]) -> dict[str, Any]:
-        """The ``info`` dict of the last step (or reset) from the kernel's info array as a
-        list, ``self._info.tolist()``."""
-        event = v[_EVENT]
-        return {
-            "is_success": event == 3.0,
-            "nta": event == 2.0,
-            "out_of_bounds": event == 1.0,
-            "time_limit_reached": v[_I.truncated] != 0.0,
-            "speed_limit": v[_SPEED_LIMIT],
-            "speed": v[_I.speed],
-            "speed_command": v[_I.speed_command],
-            "turn_rate": v[_I.turn_rate],
-            "speed_excess": v[_MAX_EXCESS],
-            "speed_clipped_time": v[_CLIPPED_TIME],
-            "speed_clip_max": v[_MAX_CLIP],
-            "traversability": v[_TRAVERSABILITY],
-            "max_traversability": v[_MAX_TRAVERSABILITY],
-            "cost_control": v[_I.cost_control],
-            "cost_traversability": v[_I.cost_traversability],
-            "spline_traversability": v[_I.spline_traversability],
-            "distance_to_goal": v[_I.distance_to_goal],
-            "previous_position": (v[_I.previous_x], v[_I.previous_y]),
-            "time": float(self._state[_S.time]),
-            "rewards": dict(zip(REWARD_TERMS, v[_REWARDS], strict=True)),
-        }
+    @property
+    def episode_info(self) -> dict[str, Any]:
+        """The info entries fixed for the episode (none for TravNav; TravTrack's reference
+        figures)."""
+        return {}
+
+    def _info_dict(self, row: list[float]) -> dict[str, Any]:
+        """The ``info`` dict of the last step (or reset) from the kernel's work row as a
+        list, ``self._work.tolist()`` (:func:`trav_env.envs.infos.info_dict`)."""
+        return infos.info_dict(row)
 
     def _make_scenario(self, options: Mapping[str, Any]) -> Scenario:
         unknown = sorted(set(options) - {"map", "start", "goal"})

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from trav_env.envs import infos
 from trav_env.envs.config import (
     TRAVNAV_SCHEMA,
     ConfigSchema,
@@ -26,15 +27,13 @@ from trav_env.envs.config import (
     positive_float,
     positive_int,
 )
-from trav_env.envs.kernel import INFO, PREVIEW_WIDTH, TRACKING_HEAD
+from trav_env.envs.kernel import PREVIEW_WIDTH, TRACKING_HEAD
 from trav_env.envs.travnav import TravNavEnv
 from trav_env.layout import Layout
 from trav_env.plan_store import DEFAULT_MAX_BYTES, CachedPlanner, PlanStore, default_cache_dir
 from trav_env.plans import PlanResult, PlanStatus, ReferencePlanner, plan_defect
 
 __all__ = ["TRAVTRACK_SCHEMA", "TravTrackEnv"]
-
-_I = INFO.at
 
 
 def _optional_directory(value: Any) -> str | None:
@@ -298,9 +297,11 @@ class TravTrackEnv(TravNavEnv):
         nodes = self.config["num_intervals"] + 1
         return super()._episode_bytes() + 8 * (self.config["preview_steps"] + 22 * nodes)
 
-    def _info_dict(self, v: list[float]) -> dict[str, Any]:
-        info = super()._info_dict(v)
-        info["tracking_error"] = v[_I.tracking_error]
-        info["heading_error"] = v[_I.heading_error]
-        info.update(self._reference_info)
-        return info
+    @property
+    def episode_info(self) -> dict[str, Any]:
+        """The reference's figures: ``reference_converged``, ``reference_cost`` and
+        ``reference_defect`` (m)."""
+        return dict(self._reference_info)
+
+    def _info_dict(self, row: list[float]) -> dict[str, Any]:
+        return infos.info_dict(row, tracking=True, episode=self._reference_info)

@@ -31,16 +31,14 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
-from trav_env.envs import batch_reset, kernel
+from trav_env.envs import batch_reset, infos, kernel
 from trav_env.envs.config import check_seed
-from trav_env.envs.kernel import INFO, REWARD_TERMS, STATE
+from trav_env.envs.kernel import INFO, STATE
 from trav_env.envs.travnav import TravNavEnv
 from trav_env.envs.travtrack import TravTrackEnv
-from trav_env.physics import PERIOD
 from trav_env.plans import ReferencePlanner
 
 __all__ = [
-    "VECTOR_INFO_KEYS",
     "TravNavVectorEnv",
     "TravTrackVectorEnv",
     "available_memory",
@@ -49,36 +47,9 @@ __all__ = [
 ]
 
 _I = INFO.at
-_P = PERIOD.at
 _S = STATE.at
 _W = STATE.size  # the info's offset in a work row
 
-#: info key -> (work column, kind): the infos of a step, as arrays.
-VECTOR_INFO_KEYS: dict[str, tuple[int, str]] = {
-    "is_success": (_W + _I.period + _P.event, "goal"),
-    "nta": (_W + _I.period + _P.event, "nta"),
-    "out_of_bounds": (_W + _I.period + _P.event, "out_of_bounds"),
-    "time_limit_reached": (_W + _I.truncated, "flag"),
-    "speed_limit": (_W + _I.period + _P.speed_limit, "float"),
-    "speed": (_W + _I.speed, "float"),
-    "speed_command": (_W + _I.speed_command, "float"),
-    "turn_rate": (_W + _I.turn_rate, "float"),
-    "speed_excess": (_W + _I.period + _P.max_speed_excess, "float"),
-    "speed_clipped_time": (_W + _I.period + _P.clipped_time, "float"),
-    "speed_clip_max": (_W + _I.period + _P.max_clip, "float"),
-    "traversability": (_W + _I.period + _P.traversability, "float"),
-    "max_traversability": (_W + _I.period + _P.max_traversability, "float"),
-    "cost_control": (_W + _I.cost_control, "float"),
-    "cost_traversability": (_W + _I.cost_traversability, "float"),
-    "spline_traversability": (_W + _I.spline_traversability, "float"),
-    "distance_to_goal": (_W + _I.distance_to_goal, "float"),
-    "time": (_S.time, "float"),
-}
-_TRACKING_KEYS = {
-    "tracking_error": (_W + _I.tracking_error, "float"),
-    "heading_error": (_W + _I.heading_error, "float"),
-}
-_EVENT_CODES = {"out_of_bounds": 1.0, "nta": 2.0, "goal": 3.0}
 #: Python objects of a sub-env (config, spaces, scenario, generator), bytes: measured at the
 #: default config (about 25 kB), rounded up.
 _OBJECT_BYTES = 32 * 2**10
@@ -227,9 +198,9 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         supported = type(first) is TravNavEnv and batch_reset.supports(self.config)
         self._batch = batch_reset.PerlinResets(self.config) if supported else None
         self._template: NDArray[np.float64] | None = None  # an episode row of the config
-        self._info_keys = dict(VECTOR_INFO_KEYS)
-        if isinstance(first, TravTrackEnv):
-            self._info_keys.update(_TRACKING_KEYS)
+        self._tracking = isinstance(first, TravTrackEnv)
+        # the info entries fixed per episode (TravTrack's reference figures), by sub-env
+        self._episode_infos: dict[str, NDArray[Any]] = {}
 
     def _make_env(self, config: Mapping[str, Any]) -> TravNavEnv:
         return TravNavEnv(**config)
@@ -402,26 +373,14 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         if not np.may_share_memory(episode, row):  # its first episode
             env.use_rows(self._work[i], self._obs[i], row)  # it packs the next into its row
         self._terrains[i] = terrain
+        for key, value in env.episode_info.items():
+            if key not in self._episode_infos:
+                self._episode_infos[key] = np.zeros(self.num_envs, type(value))
+            self._episode_infos[key][i] = value
 
     def _infos(self, mask: NDArray[np.bool_]) -> dict[str, Any]:
         """The step's infos as arrays, with gymnasium's ``_key`` masks."""
-        work = self._work
-        infos: dict[str, Any] = {}
-        for key, (column, kind) in self._info_keys.items():
-            values = work[:, column]
-            if kind == "float":
-                infos[key] = values.copy()
-            elif kind == "flag":
-                infos[key] = values != 0.0
-            else:
-                infos[key] = values == _EVENT_CODES[kind]
-            infos[f"_{key}"] = mask
-        infos["previous_position"] = work[:, _W + _I.previous_x : _W + _I.previous_y + 1].copy()
-        infos["_previous_position"] = mask
-        terms = work[:, _W + _I.rewards : _W + _I.rewards + len(REWARD_TERMS)]
-        infos["rewards"] = {name: terms[:, k].copy() for k, name in enumerate(REWARD_TERMS)}
-        infos["_rewards"] = mask
-        return infos
+        return infos.info_arrays(self._work, mask, self._tracking, self._episode_infos)
 
 
 class TravTrackVectorEnv(TravNavVectorEnv):
