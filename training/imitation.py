@@ -17,12 +17,11 @@ loop here is small: a few dozen lines of torch.
 
 from __future__ import annotations
 
-import contextlib
 import io
 import os
 import pickle
 import zipfile
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +36,7 @@ from stable_baselines3.common.running_mean_std import RunningMeanStd
 from trav_env.baselines.agents import Agent
 from trav_env.fileio import atomic_write
 from trav_env.training.demonstrations import Demonstrations
+from trav_env.training.threads import one_torch_thread
 
 __all__ = [
     "CloneResult",
@@ -132,7 +132,7 @@ def clone(
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
     if len(demonstrations) == 0:
         raise ValueError("no demonstrations to clone")
-    with _one_thread():
+    with one_torch_thread():
         return _clone(
             demonstrations,
             env,
@@ -144,17 +144,6 @@ def clone(
             obs_rms=obs_rms,
             seed=seed,
         )
-
-
-@contextlib.contextmanager
-def _one_thread() -> Iterator[None]:
-    """torch on one intra-op thread within, the process's count restored after."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _clone(
@@ -231,7 +220,7 @@ def dagger(
     aggregated data."""
     if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 0:
         raise ValueError(f"rounds must be a non-negative integer, got {rounds!r}")
-    with _one_thread():  # the rollouts' actions too, as the clones'
+    with one_torch_thread():  # the rollouts' actions too, as the clones'
         return _dagger(
             expert,
             env,

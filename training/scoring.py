@@ -33,7 +33,7 @@ import numbers
 import os
 import re
 from collections import Counter
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -65,6 +65,7 @@ from trav_env.training.metrics import (
 )
 from trav_env.training.policies import POLICY_KINDS, LoadedPolicy, load_policy
 from trav_env.training.shipped import ShippedPolicy, shipped_policies
+from trav_env.training.threads import one_torch_thread
 
 __all__ = [
     "AgentSpec",
@@ -376,21 +377,6 @@ def episode_config(task: EpisodeTask, loaded: LoadedPolicy | None) -> tuple[dict
     return config, seed
 
 
-@contextlib.contextmanager
-def _one_torch_thread() -> Iterator[None]:
-    """Torch on one thread while a policy drives: it acts on one observation at a time, where
-    torch's thread pool only adds waits (with another process on the other core, a SAC
-    step takes 15-24 ms on torch's pool and 0.3 ms on one thread)."""
-    import torch  # a policy is driving, so the train extra is there
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
-
-
 def run_task(task: EpisodeTask) -> EpisodeResult:
     """Run one episode (in whatever process: agents and envs are made once per process)."""
     global _WORKSPACE
@@ -403,7 +389,7 @@ def run_task(task: EpisodeTask) -> EpisodeResult:
         loaded.check_env(env)
     if hasattr(agent, "seed"):
         agent.seed(task.index)  # agents with generators: the same actions wherever it runs
-    with _one_torch_thread() if loaded is not None else contextlib.nullcontext():
+    with one_torch_thread() if loaded is not None else contextlib.nullcontext():
         record = run_episode(agent, env, seed=seed)
     optimal = optimal_time(env)
     barn = barn_score(record.success, record.sim_time_s, optimal)
