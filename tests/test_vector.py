@@ -380,3 +380,36 @@ def test_vector_infos_are_the_single_envs_infos(env_id, tmp_path):
         ended = terminated | truncated
     if "TravTrack" in env_id:
         assert {"reference_converged", "reference_cost", "reference_defect"} <= set(info)
+
+
+@pytest.mark.parametrize("config", [{}, {"episode_pool": 7}, {"obs_mode": "goal"}])
+def test_batched_resets_pack_the_single_envs_episodes(config):
+    count = 8
+    vector = TravNavVectorEnv(count, **config)
+    assert vector._batch is not None  # random Perlin scenarios reset in one batch
+    vector.reset(seed=5)
+    singles, _ = _singles(count, 5, **config)
+    rng = np.random.default_rng(2)
+    ended = np.zeros(count, bool)
+    resets = 0
+    for _ in range(60):
+        actions = rng.uniform(-1, 1, (count, 2)).astype(np.float32)
+        *_, terminated, truncated, _ = vector.step(actions)
+        for i, env in enumerate(singles):
+            if ended[i]:
+                env.reset()
+                resets += 1
+            else:
+                env.step(actions[i])
+            assert vector._episodes[i].tobytes() == env.unwrapped._episode.tobytes()
+            assert vector._work[i].tobytes() == env.unwrapped._work.tobytes()
+        ended = terminated | truncated
+    assert resets > 0
+    for i, env in enumerate(singles):  # the scenario a batched reset makes when asked
+        made, single = vector.envs[i].scenario, env.unwrapped.scenario
+        assert made.name == single.name
+        assert made.map.values.tobytes() == single.map.values.tobytes()
+        assert made.start.tobytes() == single.start.tobytes()
+        assert made.goal.tobytes() == single.goal.tobytes()
+        spline = vector.envs[i].spline.coefficients
+        assert spline.tobytes() == env.unwrapped.spline.coefficients.tobytes()
