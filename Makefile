@@ -4,7 +4,7 @@ PYTHON ?= python3
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint format bench check-install
+.PHONY: install demo test lint format bench check-install docs
 
 # torch==2.13.0 first: a CPU build, so that stable-baselines3 does not pull a CUDA one.
 $(STAMP): pyproject.toml
@@ -37,6 +37,15 @@ bench: $(STAMP)
 	$(BIN)/trav-env bench train
 	$(BIN)/trav-env bench planner
 	$(BIN)/trav-env bench scale
+
+# The documentation (docs/_build/html), offline, warnings as errors: the episode animations and
+# the paper's plans are made first (docs/_generated), the results tables come from docs/results.
+docs: $(STAMP)
+	$(BIN)/python docs/scripts/animate.py docs/_generated
+	$(BIN)/python docs/scripts/record.py docs/_generated/paper_plans.json -- \
+		trav-env plan --scenario paper --tf 8 9 10 11 --plot docs/_generated/paper --json {json}
+	$(BIN)/sphinx-build -W --keep-going -n -q -b html docs docs/_build/html
+	@echo "docs: docs/_build/html/index.html"
 
 # The wheel in a fresh venv with no extra, as a new user installs it: the base commands run,
 # an extra's command names its extra, and only trav_env is importable.
