@@ -3,9 +3,10 @@
 Every file the package writes goes through :func:`atomic_write`: readers see the old file
 or the new one, never half of one, and the file gets the permissions of an ordinary
 ``open(path, "w")`` (``0o666`` less the user's umask). The data go first to a hidden
-temporary file beside the target, ``.<name>.<pid>.<random>.tmp``; one left by a writer
-that was killed (SIGKILL, power loss) is removed by the next write of the same file
-(:func:`remove_stale_temporaries`). Every ``.npz`` it reads goes
+temporary file beside the target, ``.<name>.<pid>.<random>.tmp``; those left by writers
+that were killed (SIGKILL, power loss) are removed by a process's first write into that
+folder, e.g. the re-run of the killed command (:func:`remove_stale_temporaries`). Every
+``.npz`` it reads goes
 through :func:`read_npz`, which turns a truncated, corrupt or oversized archive into a
 :class:`ValueError` that names the file, before any array is allocated.
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 import errno
 import math
 import os
+import re
 import tempfile
 import time
 import zipfile
@@ -45,6 +47,14 @@ STALE_TEMPORARY_AGE_S = 60.0
 #: A temporary file that names a running process is stale once older than this, s: no
 #: write takes a day, and the process id may have been reused since its writer died.
 LIVE_TEMPORARY_AGE_S = 86400.0
+#: The temporary files of :func:`atomic_write`: ``.<name>.<pid>.<random>.tmp``, and an
+#: earlier version's ``.<name>.<random>.tmp`` (``random``: :func:`tempfile.mkstemp`'s 8
+#: characters).
+_TEMPORARY = re.compile(r"\.(?P<name>.+?)(?:\.(?P<pid>\d+))?\.[a-z0-9_]{8}\.tmp")
+#: Folders this process has written into, so cleaned of stale temporary files already
+#: (once per folder: listing a folder of many files at every write would cost more than
+#: the write).
+_CLEANED: set[str] = set()
 
 
 def umask() -> int:
@@ -59,8 +69,9 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], objec
 
     The data go to a temporary file ``.<name>.<pid>.<random>.tmp`` in the same folder,
     flushed to disk, which then replaces ``path`` (:func:`os.replace`); readers see the
-    old file or the new one. The folder is created if needed, and stale temporary files
-    of ``path`` (a killed writer's) are removed first. On any error (Ctrl-C included) the
+    old file or the new one. The folder is created if needed; at this process's first
+    write into it, stale temporary files there (killed writers') are removed
+    (:func:`remove_stale_temporaries`). On any error (Ctrl-C included) the
     temporary file is removed and an existing file at ``path`` is left as it was. The file
     is created with mode ``0o666 & ~umask``, as ``open`` would. A symbolic link at
     ``path`` is kept: its target is written.
@@ -79,7 +90,10 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], objec
         raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
     _check_replaceable(path, "cannot write")
     path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(path.parent, path.name)
+    folder = os.path.realpath(path.parent)
+    if folder not in _CLEANED:
+        remove_stale_temporaries(folder)
+        _CLEANED.add(folder)
     prefix = f".{path.name}.{os.getpid()}."
     tmp: str | None = None
     try:
@@ -104,27 +118,6 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], objec
         raise
 
 
-def _temporary_pid(entry: str, name: str | None) -> tuple[bool, int | None]:
-    """Whether ``entry`` is a temporary file of :func:`atomic_write` (of the file ``name``,
-    or of any file), and the process id it names (``None``: it names none)."""
-    if not (entry.startswith(".") and entry.endswith(".tmp")):
-        return False, None
-    if name is None:
-        parts = entry[1 : -len(".tmp")].split(".")
-        if len(parts) >= 3 and parts[-2].isdigit():
-            return True, int(parts[-2])
-        return True, None
-    head = f".{name}."
-    if not entry.startswith(head) or len(entry) <= len(head) + len(".tmp"):
-        return False, None
-    parts = entry[len(head) : -len(".tmp")].split(".")
-    if len(parts) == 1:  # no process id (a temporary file of an earlier version)
-        return True, None
-    if len(parts) == 2 and parts[0].isdigit():
-        return True, int(parts[0])
-    return False, None  # another file's (``name`` is a prefix of its name)
-
-
 def _process_alive(pid: int) -> bool:
     """Whether process ``pid`` runs on this machine (``True`` where that cannot be told)."""
     if os.name != "posix":
@@ -139,30 +132,35 @@ def _process_alive(pid: int) -> bool:
 
 
 def remove_stale_temporaries(
-    folder: str | os.PathLike[str], name: str | None = None, age_s: float = STALE_TEMPORARY_AGE_S
+    folder: str | os.PathLike[str], age_s: float = STALE_TEMPORARY_AGE_S
 ) -> int:
-    """Remove the temporary files :func:`atomic_write` left in ``folder`` (of the file
-    ``name``, or of every file) when their writer is gone; their count.
+    """Remove the temporary files :func:`atomic_write` left in ``folder`` when their
+    writer is gone; their count.
 
-    A temporary file is stale if the process it names is not running on this machine, if
-    it names no process and is older than ``age_s`` seconds, or if it is older than
-    :data:`LIVE_TEMPORARY_AGE_S` (its process id reused since). Any other is a write under
-    way: kept. Files that cannot be removed are left.
+    A temporary file ``.<name>.<pid>.<random>.tmp`` is stale if process ``pid`` is not
+    running on this machine, or if it is older than :data:`LIVE_TEMPORARY_AGE_S` (the id
+    reused since); one that names no process (an earlier version's
+    ``.<name>.<random>.tmp``) if it is older than ``age_s`` seconds and its file ``name``
+    exists beside it. Any other file is kept, a write under way or not one of these.
+    Files that cannot be removed are left.
     """
     try:
-        entries = list(os.scandir(folder))
+        with os.scandir(folder) as scan:
+            entries = [e for e in scan if e.name[:1] == "." and e.name.endswith(".tmp")]
     except OSError:
         return 0
     now, removed = time.time(), 0
     for entry in entries:
-        ours, pid = _temporary_pid(entry.name, name)
-        if not ours:
+        match = _TEMPORARY.fullmatch(entry.name)
+        if match is None:
             continue
         try:
             age = now - entry.stat(follow_symlinks=False).st_mtime
-            if pid is None:
-                stale = age > age_s
+            if match["pid"] is None:
+                target = os.path.join(os.path.dirname(entry.path), match["name"])
+                stale = age > age_s and os.path.lexists(target)
             else:
+                pid = int(match["pid"])
                 stale = age > LIVE_TEMPORARY_AGE_S or not _process_alive(pid)
             if stale and entry.is_file(follow_symlinks=False):
                 os.unlink(entry.path)

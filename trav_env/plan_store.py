@@ -10,7 +10,7 @@ each file records the request it serves and the plan's dynamics defect, and a re
 checks both (:meth:`~trav_env.plans.PlanRequest.check_serves`), so a stale, corrupt or
 poisoned entry is a miss (and is replaced), never a wrong reference. The store holds at
 most ``max_bytes`` (oldest files evicted first); temporary files left by a killed writer
-are removed when a store is opened (and by the next write of the same plan).
+are removed when a store is opened.
 
 :class:`CachedPlanner` wraps any :class:`~trav_env.plans.ReferencePlanner`: memory (LRU),
 then the store, then the planner, whose plan is stored. If the store's folder cannot be
@@ -25,6 +25,7 @@ import functools
 import hashlib
 import json
 import os
+import time
 import warnings
 from collections import OrderedDict
 from collections.abc import Mapping
@@ -147,10 +148,22 @@ class PlanStore:
         return len(self.keys())
 
     def remove_orphans(self, age_s: float = ORPHAN_AGE_S) -> int:
-        """Remove the temporary files of killed writers (their process is gone, or they
-        name none and are older than ``age_s`` seconds:
-        :func:`~trav_env.fileio.remove_stale_temporaries`); their count."""
-        return remove_stale_temporaries(self.directory, None, age_s)
+        """Remove the temporary files of killed writers: those that name a process that
+        is gone (:func:`~trav_env.fileio.remove_stale_temporaries`), and any hidden
+        ``.tmp`` file older than ``age_s`` seconds (the store's folder holds plans only);
+        their count."""
+        removed = remove_stale_temporaries(self.directory, age_s)
+        if not self.directory.is_dir():
+            return removed
+        now = time.time()
+        for tmp in self.directory.glob(".*.tmp"):
+            try:
+                if now - tmp.stat().st_mtime > age_s:
+                    tmp.unlink()
+                    removed += 1
+            except OSError:
+                continue
+        return removed
 
     def get(self, key: str, request: PlanRequest) -> PlanResult | None:
         """The stored plan of ``key`` if it serves ``request``, else ``None`` (missing,
