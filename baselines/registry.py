@@ -1,16 +1,16 @@
 """Agents by name: ``make_agent("scvx")`` and the list :data:`AGENTS`.
 
-========== ==========================================================================
-name       agent
-========== ==========================================================================
-scvx       SCvx plan at reset, tracked by a TVLQR (:class:`~trav_env.baselines.expert.SCvxExpert`)
-scvx-mpc   the same, re-planning from the current state every few periods
+=============  ==========================================================================
+name           agent
+=============  ==========================================================================
+scvx           SCvx plan at reset, TVLQR tracking (:class:`~trav_env.baselines.expert.SCvxExpert`)
+scvx-mpc       the same, re-planning from the current state every few periods
 scvx-openloop  the SCvx plan replayed open loop
-astar-pp   grid A* plus pure pursuit (:class:`~trav_env.baselines.pure_pursuit.PurePursuitAgent`)
-mppi       MPPI (:class:`~trav_env.baselines.mppi.MPPIAgent`)
-straight   straight to the goal (:class:`~trav_env.baselines.heuristics.StraightToGoalAgent`)
-random     uniform random actions (:class:`~trav_env.baselines.heuristics.RandomAgent`)
-========== ==========================================================================
+astar-pp       grid A*, pure pursuit (:class:`~trav_env.baselines.pure_pursuit.PurePursuitAgent`)
+mppi           MPPI (:class:`~trav_env.baselines.mppi.MPPIAgent`)
+straight       straight to the goal (:class:`~trav_env.baselines.heuristics.StraightToGoalAgent`)
+random         uniform random actions (:class:`~trav_env.baselines.heuristics.RandomAgent`)
+=============  ==========================================================================
 
 Heavy modules (cvxpy for SCvx) are imported only when their agent is made.
 """

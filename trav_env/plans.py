@@ -5,7 +5,7 @@
 terrain :meth:`~PlanResult.verify`, and ``.npz`` :meth:`~PlanResult.save` /
 :meth:`~PlanResult.load`), :func:`plan_defect`, and the small protocol an environment
 asks a planner through: :class:`PlanRequest` in, :class:`PlanResult` out
-(:class:`ReferencePlanner`). Planners live in :mod:`baselines`; nothing here plans.
+(:class:`ReferencePlanner`). Planners live in :mod:`trav_env.baselines`; nothing here plans.
 """
 
 from __future__ import annotations

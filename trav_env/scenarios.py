@@ -107,7 +107,8 @@ def random_scenario(
 ) -> Scenario:
     """Draw a solvable scenario.
 
-    The terrain is a :class:`PerlinTerrain` with ``terrain_seed``, or else one drawn by
+    The terrain is a :class:`~trav_env.maps.PerlinTerrain` with ``terrain_seed``, or else one
+    drawn by
     ``rng`` from ``terrain_seeds`` (a range or a list; default ``[0, 2^31 - 1)``), a new
     one on each retry. Start and goal are grid nodes
     with ``T < tau0``, at least ``border_margin`` metres inside the bounds and

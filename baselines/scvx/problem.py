@@ -114,13 +114,12 @@ class SCPProblem(Protocol):
         state_scale: characteristic magnitude of each state, shape ``(n,)``: the trust
             region and the step tolerance are measured in these units.
         control_scale: the same for the controls, shape ``(m,)``.
-
-    Optional attributes (not checked by ``isinstance``; read by :func:`variable_bounds`):
-        state_bounds: ``(lower, upper)``, each of shape ``(N + 1, n)`` (``-inf``/``inf``
-            where unbounded; ``lower == upper`` fixes the entry, e.g. a boundary
-            condition), in the states' units. Problems of equal :attr:`structure_key`
-            must fix the same entries and bound the same ones.
-        control_bounds: the same for the controls, shape ``(N + 1, m)``.
+        state_bounds: optional (not checked by ``isinstance``; read by
+            :func:`variable_bounds`): ``(lower, upper)``, each of shape ``(N + 1, n)``
+            (``-inf``/``inf`` where unbounded; ``lower == upper`` fixes the entry, e.g. a
+            boundary condition), in the states' units. Problems of equal
+            :attr:`structure_key` must fix the same entries and bound the same ones.
+        control_bounds: optional, the same for the controls, shape ``(N + 1, m)``.
     """
 
     model: VehicleModel
