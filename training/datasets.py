@@ -133,7 +133,8 @@ class DatasetRequest:
 
     def __post_init__(self) -> None:
         match = _ID.fullmatch(self.dataset_id) if isinstance(self.dataset_id, str) else None
-        if match is None or len(match["namespace"] or "ab") < 2:
+        namespace = None if match is None else match["namespace"]
+        if match is None or (namespace is not None and len(namespace) < 2):
             raise ValueError(f"dataset id must be {_ID_RULE}; got {self.dataset_id!r}")
         if self.suite not in SPLITS:
             raise ValueError(f"unknown suite {self.suite!r}; suites are {list(SPLITS)}")
