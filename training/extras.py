@@ -1,9 +1,9 @@
 """The optional extras of the package, and the one-line error for a missing one.
 
 The base install (``pip install trav-env``) runs the maps, the spline, the envs, the
-planners and the classical agents. Training, datasets, Ray and IPOPT each need an extra;
-a command or agent that needs one fails at once with :class:`MissingExtraError`, whose
-message names the ``pip install`` line.
+planners and the classical agents. Training, SBX's JAX learners, datasets, Ray and IPOPT
+each need an extra; a command or agent that needs one fails at once with
+:class:`MissingExtraError`, whose message names the ``pip install`` line.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "data": ("minari", "pyarrow", "h5py"),
     "ray": ("ray",),
     "ipopt": ("casadi",),
+    "jax": ("jax", "sbx"),
     "geo": ("rasterio",),
 }
 

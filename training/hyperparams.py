@@ -19,6 +19,12 @@ values; :func:`parse_value` reads the same strings with a small evaluator that o
 literals, ``dict(...)`` calls and names of ``torch.nn`` (``nn.Tanh``), and ``lin_<x>``
 schedules. Every other key is an argument of the algorithm's constructor.
 
+The same file serves both learning libraries (:data:`LIBRARIES`): Stable-Baselines3 (torch;
+TQC from sb3-contrib) and SBX (Stable-Baselines-Jax, the same API on JAX; CrossQ exists only
+there). The settings are checked against the chosen library's classes: a key its algorithm
+or policy does not take is refused, and the zoo's activation names (``nn.ReLU``,
+``nn.Tanh``) become SBX's flax functions (``flax.linen.relu``, ``flax.linen.tanh``).
+
 A config is named by its path, or by its name among the package's own files
 (:func:`resolve_config`): ``ppo.yml``, ``reward_study/sac-geodesic-control-1.5.yml``, also
 written ``training/hyperparams/reward_study/sac-geodesic-control-1.5.yml``, work from any
@@ -41,6 +47,7 @@ import itertools
 import math
 import numbers
 import os
+import sys
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,13 +57,23 @@ import numpy as np
 import yaml
 from torch import nn
 
+from trav_env.training.extras import require
+
 __all__ = [
     "ALGORITHMS",
+    "DEFAULT_LIBRARY",
     "HYPERPARAMS_DIR",
+    "LIBRARIES",
+    "LIBRARY_ALGORITHMS",
     "MAX_TIMESTEPS",
+    "XLA_ONE_THREAD",
     "Hyperparams",
+    "algorithm_class",
     "check_against_env",
+    "check_library",
     "config_name",
+    "default_library",
+    "jax_on_one_thread",
     "load_hyperparams",
     "parse_value",
     "resolve_config",
@@ -115,24 +132,86 @@ _SCHEDULES = ("learning_rate", "clip_range", "clip_range_vf")
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 
 
-def _algorithms() -> dict[str, type]:
-    from sb3_contrib import TQC
-    from stable_baselines3 import PPO, SAC, TD3
+#: The learning libraries: ``sb3`` (Stable-Baselines3 on torch, TQC from sb3-contrib) and
+#: ``sbx`` (Stable-Baselines-Jax, the ``jax`` extra).
+LIBRARIES = ("sb3", "sbx")
+#: The algorithms of each library.
+LIBRARY_ALGORITHMS = {
+    "sb3": ("ppo", "sac", "td3", "tqc"),
+    "sbx": ("crossq", "ppo", "sac", "td3", "tqc"),
+}
+#: The library of each algorithm when none is named: the faster one as ``trav-env bench
+#: train`` measures it on the package's config, torch and JAX on one thread each (SAC:
+#: SBX at 1.5-1.9x SB3's steps/s, the gradient updates being 94 % of an SB3 SAC run; PPO
+#: with ``ppo.yml``'s minibatches of 256: SBX at 1.5-1.9x; TD3 and TQC, not measured
+#: faster on SBX, stay on SB3; CrossQ is SBX's only).
+DEFAULT_LIBRARY = {"ppo": "sbx", "sac": "sbx", "td3": "sb3", "tqc": "sb3", "crossq": "sbx"}
+#: XLA's flags for one CPU thread: set (unless the user set ``XLA_FLAGS``) before JAX is
+#: first imported, which is when XLA reads them. A policy acts on one observation at a time
+#: and training steps the env between updates, where a thread pool only adds waits.
+XLA_ONE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
-    return {"ppo": PPO, "sac": SAC, "td3": TD3, "tqc": TQC}
+
+def jax_on_one_thread() -> None:
+    """Set ``XLA_FLAGS`` to :data:`XLA_ONE_THREAD` unless the user set it, or JAX is already
+    imported (too late: XLA read its flags then)."""
+    if "jax" not in sys.modules:
+        os.environ.setdefault("XLA_FLAGS", XLA_ONE_THREAD)
 
 
-#: Algorithm name -> class (SB3 and sb3-contrib), made on first use.
-ALGORITHMS: dict[str, type] = {}
+def _algorithms(library: str) -> dict[str, type]:
+    if library == "sb3":
+        from sb3_contrib import TQC
+        from stable_baselines3 import PPO, SAC, TD3
+
+        return {"ppo": PPO, "sac": SAC, "td3": TD3, "tqc": TQC}
+    defaults = ", ".join(a for a, lib in DEFAULT_LIBRARY.items() if lib == "sbx")
+    require("jax", f"SBX (--library sbx, the default of {defaults}; --library sb3 needs no JAX)")
+    jax_on_one_thread()
+    import sbx
+
+    return {"crossq": sbx.CrossQ, "ppo": sbx.PPO, "sac": sbx.SAC, "td3": sbx.TD3, "tqc": sbx.TQC}
 
 
-def algorithm_class(name: str) -> type:
-    """The SB3 class of ``name`` (``ppo``, ``sac``, ``td3``, ``tqc``); ValueError otherwise."""
-    if not ALGORITHMS:
-        ALGORITHMS.update(_algorithms())
-    if name not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {name!r}; known: {sorted(ALGORITHMS)}")
-    return ALGORITHMS[name]
+#: Library -> algorithm name -> class, each library's made on first use.
+ALGORITHMS: dict[str, dict[str, type]] = {}
+
+
+def check_library(name: str, library: str) -> None:
+    """ValueError unless ``library`` is one of :data:`LIBRARIES` with an algorithm ``name``."""
+    if library not in LIBRARIES:
+        raise ValueError(f"unknown library {library!r}; the libraries are {list(LIBRARIES)}")
+    known = sorted({a for names in LIBRARY_ALGORITHMS.values() for a in names})
+    if name not in known:
+        raise ValueError(f"unknown algorithm {name!r}; known: {known}")
+    if name not in LIBRARY_ALGORITHMS[library]:
+        others = [lib for lib, names in LIBRARY_ALGORITHMS.items() if name in names]
+        raise ValueError(
+            f"{library} has no algorithm {name!r} (its algorithms are "
+            f"{list(LIBRARY_ALGORITHMS[library])}); {name} is in {' and '.join(others)}: "
+            f"use --library {others[0]}"
+        )
+
+
+def algorithm_class(name: str, library: str = "sb3") -> type:
+    """The class of algorithm ``name`` in ``library`` (:data:`LIBRARY_ALGORITHMS`).
+
+    Raises:
+        ValueError: for an unknown library or algorithm, or one the library does not have.
+        MissingExtraError: for ``sbx`` without the ``jax`` extra.
+    """
+    check_library(name, library)
+    if library not in ALGORITHMS:
+        ALGORITHMS[library] = _algorithms(library)
+    return ALGORITHMS[library][name]
+
+
+def default_library(name: str) -> str:
+    """The library ``trav-env train`` uses for algorithm ``name`` when none is named
+    (:data:`DEFAULT_LIBRARY`)."""
+    if name not in DEFAULT_LIBRARY:
+        raise ValueError(f"unknown algorithm {name!r}; known: {sorted(DEFAULT_LIBRARY)}")
+    return DEFAULT_LIBRARY[name]
 
 
 # ---------------------------------------------------------------------- finding a file
@@ -424,9 +503,16 @@ _CHECKS: dict[str, Callable[[Any], Any]] = {
     "target_noise_clip": lambda v: _real(v, 0.0),
     "top_quantiles_to_drop_per_net": lambda v: _integer(v, 0),
     "noise_std": _noise_std,
+    "qf_learning_rate": _optional(lambda v: _real(v, 0.0, open_low=True)),
+    "param_resets": _optional(lambda v: _widths(v)),
 }
-#: PPO's ``ent_coef`` is a number; SAC's and TQC's may be learnt (``auto``).
-_ENT_COEF = {"ppo": lambda v: _real(v, 0.0), "sac": _sac_ent_coef, "tqc": _sac_ent_coef}
+#: PPO's ``ent_coef`` is a number; SAC's, TQC's and CrossQ's may be learnt (``auto``).
+_ENT_COEF = {
+    "ppo": lambda v: _real(v, 0.0),
+    "sac": _sac_ent_coef,
+    "tqc": _sac_ent_coef,
+    "crossq": _sac_ent_coef,
+}
 
 
 def _optimizer_class(value: Any) -> Any:
@@ -449,6 +535,34 @@ def _activation(value: Any) -> Any:
     if not (isinstance(value, type) and issubclass(value, nn.Module)):
         raise _Bad("must be a torch.nn module class, such as nn.ReLU or nn.Tanh")
     return value
+
+
+#: The zoo's activation names (``torch.nn`` classes) and SBX's flax functions of the same
+#: maths.
+_FLAX_ACTIVATIONS = {
+    "ReLU": "relu",
+    "Tanh": "tanh",
+    "ELU": "elu",
+    "GELU": "gelu",
+    "SiLU": "silu",
+    "LeakyReLU": "leaky_relu",
+    "Sigmoid": "sigmoid",
+    "Softplus": "softplus",
+    "SELU": "selu",
+}
+
+
+def _flax_activation(value: Any) -> Any:
+    """An activation for SBX: the flax function of the zoo's ``nn.<Name>``."""
+    name = value.__name__ if isinstance(value, type) else None
+    if name not in _FLAX_ACTIVATIONS:
+        raise _Bad(
+            "must be one of the activations SBX takes: "
+            + ", ".join(f"nn.{n} (flax.linen.{f})" for n, f in _FLAX_ACTIVATIONS.items())
+        )
+    import flax.linen
+
+    return getattr(flax.linen, _FLAX_ACTIVATIONS[name])
 
 
 def _widths(value: Any) -> list[int]:
@@ -477,9 +591,26 @@ def _net_arch(algo: str) -> Callable[[Any], Any]:
     return check
 
 
-def _policy_checks(algo: str) -> dict[str, Callable[[Any], Any]]:
+def _policy_checks(algo: str, library: str = "sb3") -> dict[str, Callable[[Any], Any]]:
     """Checks of the policy's ``policy_kwargs`` (the keys the table names; any other key the
     constructor takes passes as is)."""
+    if library == "sbx":
+        classes = _never("is not read here: a class cannot be named in YAML")
+        return {
+            **_policy_checks(algo),
+            "activation_fn": _flax_activation,
+            "optimizer_class": classes,
+            "features_extractor_class": classes,
+            "actor_class": classes,
+            "critic_class": classes,
+            "vector_critic_class": classes,
+            "dropout_rate": _optional(lambda v: _real(v, 0.0, 1.0)),
+            "layer_norm": _flag,
+            "batch_norm": _flag,
+            "batch_norm_actor": _flag,
+            "batch_norm_momentum": lambda v: _real(v, 0.0, 1.0),
+            "renorm_warmup_steps": lambda v: _integer(v, 0),
+        }
     return {
         "net_arch": _net_arch(algo),
         "activation_fn": _activation,
@@ -540,9 +671,10 @@ class Hyperparams:
 
     Attributes:
         algo: the algorithm's name.
+        library: the library whose classes the settings are for (:data:`LIBRARIES`).
         env_id: the env id the settings are for.
         n_timesteps: training steps.
-        policy: the SB3 policy name.
+        policy: the policy name (``MlpPolicy``, ...).
         n_envs: parallel environments.
         normalize: ``VecNormalize`` keyword arguments (``None``: no normalisation).
         env_kwargs: the env's configuration keys.
@@ -565,6 +697,7 @@ class Hyperparams:
     noise: tuple[str, Any] | None = None
     raw: dict[str, Any] = field(default_factory=dict)
     source: str = ""
+    library: str = "sb3"
 
     @property
     def where(self) -> str:
@@ -589,23 +722,28 @@ def _check(where: str, key: str, value: Any, check: Callable[[Any], Any]) -> Any
 
 
 def _shown(value: Any) -> str:
+    if isinstance(value, type) and issubclass(value, nn.Module):
+        return f"nn.{value.__name__}"  # as the zoo's files name it
     text = getattr(value, "zoo_value", None) or repr(value)
     return text if len(text) <= 80 else f"{text[:80]}... ({len(text)} characters)"
 
 
 def load_hyperparams(
-    algo: str, env_id: str, path: str | os.PathLike[str] | None = None
+    algo: str, env_id: str, path: str | os.PathLike[str] | None = None, library: str = "sb3"
 ) -> Hyperparams:
     """The settings of ``algo`` on ``env_id`` from ``path`` (a path or a package name,
-    :func:`resolve_config`; default the package's ``<algo>.yml``), checked (module doc).
+    :func:`resolve_config`; default the package's ``<algo>.yml``), checked (module doc)
+    against the classes of ``library`` (:data:`LIBRARIES`).
 
     Raises:
         FileNotFoundError: for a missing file (naming where it was looked for).
         ValueError: naming the file, env id, key and value, for a file that is not YAML, an
             env id it does not have, an unknown key (the zoo's keys and the algorithm's
-            arguments are known) or a value of the wrong type or out of its range.
+            arguments are known) or a value of the wrong type or out of its range; for an
+            algorithm ``library`` does not have.
+        MissingExtraError: for ``sbx`` without the ``jax`` extra.
     """
-    cls = algorithm_class(algo)
+    cls = algorithm_class(algo, library)
     path = resolve_config(path if path is not None else f"{algo}.yml")
     document = _read_document(path)
     if not isinstance(document, Mapping):
@@ -627,8 +765,9 @@ def load_hyperparams(
     unknown = sorted(set(entry) - _ZOO_KEYS - accepted)
     if unknown:
         raise ValueError(
-            f"{where}: unknown key(s) {unknown}; the zoo's keys and {cls.__name__}'s "
-            f"arguments are {sorted(_ZOO_KEYS - set(_UNSUPPORTED) | accepted - set(_SET_BY_TRAIN))}"
+            f"{where}: unknown key(s) {_with_values(entry, unknown)}; the zoo's keys and "
+            f"{_qualified(cls)}'s arguments are "
+            f"{sorted(_ZOO_KEYS - set(_UNSUPPORTED) | accepted - set(_SET_BY_TRAIN))}"
         )
     for key in _UNSUPPORTED:
         if key in entry:
@@ -649,6 +788,7 @@ def load_hyperparams(
         n_envs=_check(where, "n_envs", values.get("n_envs", 1), lambda v: _integer(v, 1, MAX_ENVS)),
         raw=dict(entry),
         source=str(path),
+        library=library,
     )
     normalize = values.get("normalize", False)
     if normalize is True:
@@ -696,12 +836,28 @@ def _keyed(
     unknown = sorted(set(value) - known)
     if unknown:
         raise ValueError(
-            f"{where}: {key} has unknown key(s) {unknown}; {owner} takes {sorted(known)}"
+            f"{where}: {key} has unknown key(s) {_with_values(value, unknown)}; {owner} takes "
+            f"{sorted(known)}"
         )
     return {
         name: _check(where, f"{key}.{name}", item, checks[name]) if name in checks else item
         for name, item in value.items()
     }
+
+
+def _with_values(mapping: Mapping[str, Any], keys: Iterable[str]) -> str:
+    """``key=value, ...`` of ``keys`` in ``mapping``, each value as an error shows it."""
+    return ", ".join(f"{key}={_shown(mapping[key])}" for key in keys)
+
+
+#: How errors name the library a class comes from.
+_LIBRARY_NAMES = {"stable_baselines3": "SB3", "sb3_contrib": "sb3-contrib", "sbx": "SBX"}
+
+
+def _qualified(cls: type) -> str:
+    """A class with its library: ``SAC (SBX)``, ``TQC (sb3-contrib)``."""
+    top = cls.__module__.split(".")[0]
+    return f"{cls.__name__} ({_LIBRARY_NAMES.get(top, top)})"
 
 
 def _policy_name(cls: type, value: Any) -> str:
@@ -714,7 +870,7 @@ def _policy_name(cls: type, value: Any) -> str:
         )
     known = sorted(k for k in cls.policy_aliases if k != "CnnPolicy")
     if value not in known:
-        raise _Bad(f"is not one of {cls.__name__}'s policies {known}")
+        raise _Bad(f"is not one of {_qualified(cls)}'s policies {known}")
     return value
 
 
@@ -736,7 +892,7 @@ def _noise(where: str, algo: str, values: Mapping[str, Any]) -> tuple[str, Any] 
 
 def _check_together(where: str, algo: str, params: Hyperparams, kwargs: dict[str, Any]) -> None:
     """The checks of one key against another (SB3's assertions, with names)."""
-    cls = algorithm_class(algo)
+    cls = algorithm_class(algo, params.library)
     policy_class = cls.policy_aliases[params.policy]
     policy_kwargs = _check(where, "policy_kwargs", kwargs.get("policy_kwargs") or {}, _mapping)
     if "policy_kwargs" in kwargs:
@@ -745,8 +901,8 @@ def _check_together(where: str, algo: str, params: Hyperparams, kwargs: dict[str
             where,
             "policy_kwargs",
             policy_kwargs,
-            _policy_checks(algo),
-            f"{policy_class.__name__} ({params.policy})",
+            _policy_checks(algo, params.library),
+            f"{params.policy} of {_qualified(cls)}",
             known=_parameters(policy_class.__init__, skip),
         )
     if algo == "ppo" and kwargs.get("normalize_advantage", True):
@@ -865,8 +1021,9 @@ def memory_estimate(params: Hyperparams, observation_space: Any, action_space: A
         n_critics = (kwargs.get("policy_kwargs") or {}).get("n_critics", 2)
         outputs = (kwargs.get("policy_kwargs") or {}).get("n_quantiles", 1)
         actors = 2 if params.algo == "td3" else 1  # TD3 keeps a target actor
+        critics = 1 if params.algo == "crossq" else 2  # CrossQ keeps no target critics
         count = actors * _network_parameters(n_obs, actor, 2 * n_act)
-        count += 2 * n_critics * _network_parameters(n_obs + n_act, critic, outputs)
+        count += critics * n_critics * _network_parameters(n_obs + n_act, critic, outputs)
     parts["networks"] = 4 * 4 * count  # float32 weights, gradients, 2 Adam moments
     return parts
 
@@ -891,6 +1048,12 @@ def check_against_env(
 
     where = params.where
     goal_mode = isinstance(observation_space, spaces.Dict)
+    cls = algorithm_class(params.algo, params.library)
+    if goal_mode and "MultiInputPolicy" not in cls.policy_aliases:
+        raise ValueError(
+            f"{where}: {_qualified(cls)} has no policy for the env's dict observations "
+            "(obs_mode: goal); use --library sb3"
+        )
     if goal_mode and params.policy != "MultiInputPolicy":
         raise ValueError(
             f"{where}: policy {params.policy!r} cannot read the env's dict observations "
