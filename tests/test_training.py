@@ -107,7 +107,9 @@ def _params(run: Path) -> torch.Tensor:
 
 
 def test_a_run_writes_the_zoo_layout_and_resumes_to_the_same_result(tmp_path, tiny_config):
-    common = dict(config=tiny_config, seed=3, eval_freq=256, eval_episodes=2, progress=False)
+    common = dict(
+        config=tiny_config, seed=3, eval_freq=256, eval_episodes=2, progress=False, library="sb3"
+    )
     whole = train("ppo", "TravNav-v1", out=tmp_path / "a", checkpoint_freq=0, **common)
     assert whole == tmp_path / "a" / "ppo" / "TravNav-v1_1"
     for name in ("TravNav-v1.zip", "best_model.zip", "evaluations.npz", "run.json"):
@@ -168,7 +170,7 @@ def test_bad_runs_and_checkpoints(tmp_path, tiny_config):
     with pytest.raises(ValueError, match="tau1"):
         bad = tmp_path / "bad.yml"
         bad.write_text(TINY.replace("{patch_size: 3}", "{tau1: 3.0}"))
-        train("ppo", "TravNav-v1", config=bad, out=tmp_path / "c", progress=False)
+        train("ppo", "TravNav-v1", config=bad, out=tmp_path / "c", progress=False, library="sb3")
     assert not (tmp_path / "c").exists()  # nothing written for a bad config
     with pytest.raises(ValueError, match="init_from"):
         train(
@@ -278,12 +280,28 @@ def test_a_failure_while_the_run_folder_is_written_removes_only_what_the_run_mad
 
     monkeypatch.setattr(training, "_write_json", full_disk)
     with pytest.raises(OSError, match="No space"):
-        train("ppo", "TravNav-v1", config=tiny_config, out=out, eval_freq=0, progress=False)
+        train(
+            "ppo",
+            "TravNav-v1",
+            config=tiny_config,
+            out=out,
+            eval_freq=0,
+            progress=False,
+            library="sb3",
+        )
     assert sorted(p.name for p in (out / "ppo").iterdir()) == ["TravNav-v1_1"]
     assert (kept / "run.json").read_text() == "{}"
     fresh = tmp_path / "fresh"
     with pytest.raises(OSError, match="No space"):
-        train("ppo", "TravNav-v1", config=tiny_config, out=fresh, eval_freq=0, progress=False)
+        train(
+            "ppo",
+            "TravNav-v1",
+            config=tiny_config,
+            out=fresh,
+            eval_freq=0,
+            progress=False,
+            library="sb3",
+        )
     assert not fresh.exists()  # the folders it made, removed up to --out
 
 
@@ -351,6 +369,7 @@ def test_a_failure_while_the_model_is_saved_leaves_no_half_written_zip(
             eval_freq=0,
             checkpoint_freq=0,
             progress=False,
+            library="sb3",
         )
     run = tmp_path / "ppo" / "TravNav-v1_1"
     assert run.is_dir()  # the run's record stays, for a rerun to see
@@ -473,7 +492,9 @@ def test_sac_with_the_zoos_action_noise_trains(tmp_path):
         "  noise_type: normal\n  noise_std: [0.1, 0.3]\n"
         '  policy_kwargs: "dict(net_arch=[8])"\n'
     )
-    run = train("sac", "TravNav-v1", config=config, out=tmp_path, eval_freq=0, progress=False)
+    run = train(
+        "sac", "TravNav-v1", config=config, out=tmp_path, eval_freq=0, progress=False, library="sb3"
+    )
     assert (run / "TravNav-v1.zip").is_file()
     env = DummyVecEnv([lambda: gym.make("trav_env:TravNav-v1", patch_size=3)])
     noise = training._action_noise(load_hyperparams("sac", "TravNav-v1", config), env)

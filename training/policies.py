@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 __all__ = ["POLICY_KINDS", "TRAINING_ONLY", "LoadedPolicy", "NormalizedPolicyAgent", "load_policy"]
 
 #: Agent name prefixes of trained policies (``ppo:PATH``, ...).
-POLICY_KINDS = ("ppo", "sac", "td3", "tqc", "bc")
+POLICY_KINDS = ("ppo", "sac", "td3", "tqc", "crossq", "bc")
 
 
 class NormalizedPolicyAgent(PolicyAgent):
@@ -221,7 +221,7 @@ def load_policy(kind: str, path: str | Path | None = None, name: str | None = No
             f"{model_path}: a {saved.upper()} model, not a {kind.upper()} one; name it "
             f"{saved}:{path}"
         )
-    cls = algorithm_class(kind)
+    cls = algorithm_class(kind, _saved_library(model_path, record))
     try:
         model = cls.load(model_path, device="cpu")
     except (zipfile.BadZipFile, ValueError, KeyError, RuntimeError, EOFError) as err:
@@ -253,7 +253,25 @@ _POLICY_MODULES = {
     "stable_baselines3.sac.policies": "sac",
     "stable_baselines3.td3.policies": "td3",
     "sb3_contrib.tqc.policies": "tqc",
+    "sbx.ppo.policies": "ppo",
+    "sbx.sac.policies": "sac",
+    "sbx.td3.policies": "td3",
+    "sbx.tqc.policies": "tqc",
+    "sbx.crossq.policies": "crossq",
 }
+
+
+def _saved_library(model_path: Path, record: dict[str, Any]) -> str:
+    """The library a model was trained with: its run record's ``library``, else ``sbx`` for
+    a zip whose policy class is SBX's (module ``sbx.*``), else ``sb3``."""
+    if "library" in record:
+        return str(record["library"])
+    try:
+        with zipfile.ZipFile(model_path) as archive:
+            module = json.loads(archive.read("data"))["policy_class"]["__module__"]
+    except (OSError, zipfile.BadZipFile, KeyError, TypeError, ValueError):
+        return "sb3"
+    return "sbx" if isinstance(module, str) and module.split(".")[0] == "sbx" else "sb3"
 
 
 def _saved_algorithm(model_path: Path) -> str | None:

@@ -1,18 +1,20 @@
-"""Training with Stable-Baselines3 (sb3-contrib for TQC): ``trav-env train``.
+"""Training with Stable-Baselines3 (sb3-contrib for TQC) or SBX (JAX): ``trav-env train``.
 
 :func:`train` reads the settings of an algorithm on an env from a zoo-format file
-(:mod:`trav_env.training.hyperparams`), builds the training env (the native batched env,
-:mod:`trav_env.training.vec_env`, on the ``train`` terrain split; ``VecMonitor``; ``VecNormalize``
-if asked), evaluates on ``val`` terrains as it goes (:class:`SeededEvalCallback`, which
-re-seeds the same validation episodes every time), checkpoints at rollout boundaries and
-writes rl-baselines3-zoo's layout::
+(:mod:`trav_env.training.hyperparams`), makes the model with the chosen library's class
+(``library``: ``sb3`` or ``sbx``; by default the faster one for the algorithm,
+:data:`~trav_env.training.hyperparams.DEFAULT_LIBRARY`), builds the training env (the
+native batched env, :mod:`trav_env.training.vec_env`, on the ``train`` terrain split;
+``VecMonitor``; ``VecNormalize`` if asked), evaluates on ``val`` terrains as it goes
+(:class:`SeededEvalCallback`, which re-seeds the same validation episodes every time),
+checkpoints at rollout boundaries and writes rl-baselines3-zoo's layout::
 
     <out>/<algo>/<env>_<n>/
         <env>.zip               final model          best_model.zip   best on val
         evaluations.npz         val curve (timesteps, results, ep_lengths, successes)
         <env>/config.yml        the settings         <env>/args.yml   the command's arguments
         <env>/vecnormalize.pkl  normalisation statistics (if any)
-        run.json                seed, terrain splits, env config, package version, timings
+        run.json                library, seed, terrain splits, env config, versions, timings
         tb/                     TensorBoard          checkpoints/     for --resume
 
 The settings are checked, and the env, the model and an ``init_from`` policy made, before
@@ -21,21 +23,31 @@ first written removes what the run created, and only that). Every file is writte
 atomically (models, statistics, ``evaluations.npz``, checkpoints): a run killed while it
 saves leaves the previous file, or none, never half of one.
 
+Training runs torch and JAX on one thread each: the networks are small, so a thread pool
+only adds waits, and on a machine shared with other processes it makes an SB3 SAC run many
+times slower (a 100k-step run that takes 16 minutes alone took hours beside other jobs).
+
 A checkpoint holds the model, the training env (its episodes in flight and generators),
 the normalisation, the callbacks' counters and the random generators' states, so
 :func:`resume` continues to the same result as an uninterrupted run of the same seed (to
-within SB3's own determinism).
+within SB3's own determinism; an SBX model's JAX key is kept too).
+
+:func:`train_seeds` trains several seeds of one config as parallel jobs, on local worker
+processes or on Ray (:func:`~trav_env.training.backends.map_tasks`), each a run of its own
+(``<env>_<n>``, numbered in seed order), with the same results on either backend.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pickle
 import random
 import shutil
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
@@ -56,11 +68,14 @@ from trav_env.baselines import gym_id
 from trav_env.fileio import atomic_write
 from trav_env.suites import SPLITS
 from trav_env.training.hyperparams import (
+    LIBRARIES,
     MAX_TIMESTEPS,
     Hyperparams,
     algorithm_class,
     check_against_env,
+    check_library,
     config_name,
+    default_library,
     load_hyperparams,
 )
 from trav_env.training.imitation import load_cloned_policy
@@ -68,11 +83,14 @@ from trav_env.training.vec_env import EPISODE_END_KEYS, make_native_vec_env
 
 __all__ = [
     "SeededEvalCallback",
+    "parse_seeds",
     "resume",
     "run_directory",
     "save_model",
     "save_statistics",
     "train",
+    "train_seeds",
+    "training_model",
 ]
 
 #: The seed of the validation episodes of every evaluation during training.
@@ -270,6 +288,8 @@ def train(
     init_from: str | None = None,
     progress: bool = True,
     verbose: int = 0,
+    library: str | None = None,
+    run_dir: str | Path | None = None,
 ) -> Path:
     """Train ``algo`` on ``env_id`` with the settings of ``config`` (default the package's
     file); returns the run folder (module doc).
@@ -278,7 +298,7 @@ def train(
     before the run folder is: a refused run leaves no folder behind.
 
     Args:
-        algo: ``ppo``, ``sac``, ``td3`` or ``tqc``.
+        algo: ``ppo``, ``sac``, ``td3``, ``tqc`` or ``crossq`` (SBX only).
         env_id: ``TravNav-v1`` or ``TravTrack-v1``.
         config: a zoo-format YAML file, or the name of one of the package's
             (``reward_study/sac-geodesic-control-1.5.yml``;
@@ -293,38 +313,52 @@ def train(
             whose weights and observation statistics start the training.
         progress: show a progress bar.
         verbose: SB3's verbosity.
+        library: ``sb3`` or ``sbx`` (default
+            :func:`~trav_env.training.hyperparams.default_library` of ``algo``; ``sb3``
+            with ``init_from``, a torch policy).
+        run_dir: an empty folder made for this run (by :func:`train_seeds`), used instead
+            of the next free ``<out>/<algo>/<env>_<n>`` and removed if the run is refused.
 
     Raises:
-        ValueError: for a bad setting or a bad ``init_from`` (before any folder is made).
+        ValueError: for a bad setting, a library without ``algo``, or a bad ``init_from``
+            (before any folder is made).
         FileNotFoundError: for a missing config or ``init_from`` file.
+        MissingExtraError: for ``library="sbx"`` without the ``jax`` extra.
     """
-    params = load_hyperparams(algo, env_id, config)
-    if timesteps is not None:
-        if (
-            isinstance(timesteps, bool)
-            or not isinstance(timesteps, int)
-            or not 1 <= timesteps <= MAX_TIMESTEPS
-        ):
-            raise ValueError(f"timesteps must be an integer in [1, 1e9], got {timesteps!r}")
-        params.n_timesteps = timesteps
-    for name, value in (
-        ("eval_freq", eval_freq),
-        ("eval_episodes", eval_episodes),
-        ("checkpoint_freq", checkpoint_freq),
-    ):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
-        raise ValueError(f"seed must be an integer in [0, 2^31), got {seed!r}")
-    cloned = _read_init_from(init_from) if init_from is not None else None
-    _check_env(params)
-    set_random_seed(seed)
-    env = _training_env(params, seed)
-    model = _make_model(params, env, seed, verbose)
-    if cloned is not None:
-        _initialise(model, env, *cloned)
-    eval_env = _eval_env(params)
-    run_dir, created = _claim_run_directory(Path(out), algo, params.env_id)
+    try:
+        params = _checked_params(
+            algo,
+            env_id,
+            config,
+            library,
+            timesteps,
+            eval_freq,
+            eval_episodes,
+            checkpoint_freq,
+            init_from,
+        )
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
+            raise ValueError(f"seed must be an integer in [0, 2^31), got {seed!r}")
+        if init_from is not None and params.library != "sb3":
+            raise ValueError(
+                f"init_from {init_from!r} starts a torch policy: it needs library 'sb3', got "
+                f"{params.library!r}"
+            )
+        cloned = _read_init_from(init_from) if init_from is not None else None
+        set_random_seed(seed)
+        env = _training_env(params, seed)
+        model = _make_model(params, env, seed, verbose)
+        if cloned is not None:
+            _initialise(model, env, *cloned)
+        eval_env = _eval_env(params)
+    except BaseException:
+        if run_dir is not None:
+            _remove_created([Path(run_dir)])
+        raise
+    if run_dir is None:
+        run_dir, created = _claim_run_directory(Path(out), algo, params.env_id)
+    else:
+        run_dir, created = Path(run_dir), [Path(run_dir)]
     model.tensorboard_log = str(run_dir / "tb")
     try:
         (run_dir / params.env_id).mkdir()
@@ -333,6 +367,7 @@ def train(
             run_dir / params.env_id / "args.yml",
             {
                 "algo": algo,
+                "library": params.library,
                 "env": params.env_id,
                 "seed": seed,
                 "n_timesteps": params.n_timesteps,
@@ -344,6 +379,8 @@ def train(
         )
         record = {
             "algo": algo,
+            "library": params.library,
+            "library_version": _library_version(params.library),
             "env_id": params.env_id,
             "seed": seed,
             "n_timesteps": params.n_timesteps,
@@ -365,6 +402,47 @@ def train(
         model, run_dir, params, eval_freq, eval_episodes, checkpoint_freq, progress, None, eval_env
     )
     return run_dir
+
+
+def _library_version(library: str) -> str:
+    """The installed version of ``library``'s package (``stable-baselines3``, ``sbx-rl``)."""
+    return version({"sb3": "stable-baselines3", "sbx": "sbx-rl"}[library])
+
+
+def _checked_params(
+    algo: str,
+    env_id: str,
+    config: str | Path | None,
+    library: str | None,
+    timesteps: int | None,
+    eval_freq: int,
+    eval_episodes: int,
+    checkpoint_freq: int,
+    init_from: str | None = None,
+) -> Hyperparams:
+    """The run's settings, checked (the file's, the counts', and against the env)."""
+    if library is None:
+        # a cloned policy is a torch one: SB3 takes it
+        library = "sb3" if init_from is not None else default_library(algo)
+    check_library(algo, library)
+    params = load_hyperparams(algo, env_id, config, library)
+    if timesteps is not None:
+        if (
+            isinstance(timesteps, bool)
+            or not isinstance(timesteps, int)
+            or not 1 <= timesteps <= MAX_TIMESTEPS
+        ):
+            raise ValueError(f"timesteps must be an integer in [1, 1e9], got {timesteps!r}")
+        params.n_timesteps = timesteps
+    for name, value in (
+        ("eval_freq", eval_freq),
+        ("eval_episodes", eval_episodes),
+        ("checkpoint_freq", checkpoint_freq),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+    _check_env(params)
+    return params
 
 
 def _episode_info_keys(env: gym.Env) -> set[str]:
@@ -403,9 +481,9 @@ def _action_noise(params: Hyperparams, env: VecEnv) -> Any:
 
 
 def _make_model(params: Hyperparams, env: VecEnv, seed: int, verbose: int) -> BaseAlgorithm:
-    """The algorithm's model on ``env``; anything SB3 or torch still refuses is a ValueError
+    """The algorithm's model on ``env``; anything the library still refuses is a ValueError
     naming the file."""
-    cls = algorithm_class(params.algo)
+    cls = algorithm_class(params.algo, params.library)
     kwargs = dict(params.algo_kwargs)
     noise = _action_noise(params, env)
     if noise is not None:
@@ -416,6 +494,13 @@ def _make_model(params: Hyperparams, env: VecEnv, seed: int, verbose: int) -> Ba
         raise ValueError(
             f"{params.where}: {cls.__name__} refused the settings ({type(err).__name__}: {err})"
         ) from None
+
+
+def training_model(params: Hyperparams, seed: int, verbose: int = 0) -> BaseAlgorithm:
+    """The model :func:`train` makes for ``params`` and ``seed``, on the same training env
+    (no run folder, no callbacks): what ``trav-env bench train`` times."""
+    set_random_seed(seed)
+    return _make_model(params, _training_env(params, seed), seed, verbose)
 
 
 def _callbacks(
@@ -460,13 +545,14 @@ def _learn(
         evaluation.restore(restored["evaluation"])
         checkpoints.last = restored["checkpoint_last"]
     started = time.perf_counter()
-    model.learn(
-        total_timesteps=params.n_timesteps - model.num_timesteps,
-        callback=callbacks,
-        reset_num_timesteps=restored is None,
-        progress_bar=progress,
-        tb_log_name="run",
-    )
+    with _torch_threads(1):
+        model.learn(
+            total_timesteps=params.n_timesteps - model.num_timesteps,
+            callback=callbacks,
+            reset_num_timesteps=restored is None,
+            progress_bar=progress,
+            tb_log_name="run",
+        )
     save_model(model, run_dir / f"{params.env_id}.zip")
     normalize = model.get_vec_normalize_env()
     if normalize is not None:
@@ -498,6 +584,8 @@ def save_checkpoint(
             "torch": torch.get_rng_state(),
             "numpy": np.random.get_state(),  # noqa: NPY002  (SB3 samples from it)
             "python": random.getstate(),
+            # an SBX model's JAX key (its loader re-makes it from the seed)
+            "jax": None if getattr(model, "key", None) is None else np.asarray(model.key),
         },
         "num_timesteps": steps,
     }
@@ -571,6 +659,10 @@ def _read_record(run_dir: Path) -> dict[str, Any]:
         value = record[key]
         if isinstance(value, bool) or not isinstance(value, kind):
             raise ValueError(f"{path}: {key} must be a {kind.__name__}, got {value!r}")
+    if record.get("library", "sb3") not in LIBRARIES:
+        raise ValueError(
+            f"{path}: library must be one of {list(LIBRARIES)}, got {record['library']!r}"
+        )
     return record
 
 
@@ -594,9 +686,10 @@ def resume(run_dir: str | Path, progress: bool = True) -> Path:
         raise ValueError(f"{last}: a corrupt checkpoint ({err})") from None
     if not isinstance(state, dict) or any(k not in state for k in _STATE_KEYS):
         raise ValueError(f"{last}: a corrupt checkpoint (not a trav-env checkpoint's state)")
-    params = load_hyperparams(record["algo"], record["env_id"], record["hyperparams"])
+    library = record.get("library", "sb3")  # runs recorded before SBX were SB3's
+    params = load_hyperparams(record["algo"], record["env_id"], record["hyperparams"], library)
     params.n_timesteps = record["n_timesteps"]
-    cls = algorithm_class(record["algo"])
+    cls = algorithm_class(record["algo"], library)
     env = _restore_env(state["env"])
     model = cls.load(
         f"{stem}.zip",
@@ -610,6 +703,10 @@ def resume(run_dir: str | Path, progress: bool = True) -> Path:
     torch.set_rng_state(state["rng"]["torch"])
     np.random.set_state(state["rng"]["numpy"])  # noqa: NPY002
     random.setstate(state["rng"]["python"])
+    if state["rng"].get("jax") is not None:
+        import jax.numpy as jnp
+
+        model.key = jnp.asarray(state["rng"]["jax"])
     _learn(
         model,
         run_dir,
@@ -649,3 +746,224 @@ def _brief(text: str, limit: int = 300) -> str:
     """``text`` on one line, cut at ``limit`` characters."""
     line = " ".join(part.strip() for part in text.splitlines() if part.strip())
     return line if len(line) <= limit else f"{line[:limit]}..."
+
+
+# ---------------------------------------------------------------------- several seeds
+
+#: Most seeds of one ``train_seeds`` call.
+MAX_SEEDS = 1000
+
+
+def parse_seeds(text: str) -> list[int]:
+    """Seeds written ``1-5`` (both ends in), ``1,3,5`` or both (``1-3,7``), in the order
+    written.
+
+    Raises:
+        ValueError: naming the bad part: not an integer, a range that runs backwards, a
+            seed outside ``[0, 2^31)``, a seed named twice, or more than
+            :data:`MAX_SEEDS` seeds.
+    """
+    seeds: list[int] = []
+    for part in str(text).split(","):
+        low, dash, high = part.strip().partition("-")
+        try:
+            first = int(low)
+            last = int(high) if dash else first
+        except ValueError:
+            raise ValueError(
+                f"--seeds {text!r}: {part.strip()!r} is not a seed or a range such as 1-5"
+            ) from None
+        if last < first:
+            raise ValueError(f"--seeds {text!r}: the range {part.strip()!r} runs backwards")
+        for seed in (first, last):
+            if not 0 <= seed < 2**31:
+                raise ValueError(f"--seeds {text!r}: seed {seed} is outside [0, 2^31)")
+        if len(seeds) + last - first + 1 > MAX_SEEDS:
+            raise ValueError(f"--seeds {text!r}: more than {MAX_SEEDS} seeds")
+        for seed in range(first, last + 1):
+            if seed in seeds:
+                raise ValueError(f"--seeds {text!r}: seed {seed} is named twice")
+            seeds.append(seed)
+    return seeds
+
+
+@dataclass(frozen=True)
+class SeedRun:
+    """One seed's job of :func:`train_seeds`, and what it made.
+
+    Attributes:
+        seed: the training seed.
+        run_dir: its run folder.
+        seconds: the job's wall time (set when it finished).
+        val_success: the last evaluation's success rate on ``val`` (``None`` without).
+    """
+
+    seed: int
+    run_dir: Path
+    seconds: float | None = None
+    val_success: float | None = None
+
+
+@dataclass(frozen=True)
+class _SeedJob:
+    algo: str
+    env_id: str
+    seed: int
+    run_dir: str
+    kwargs: tuple[tuple[str, Any], ...]
+
+
+@contextlib.contextmanager
+def _torch_threads(count: int) -> Iterator[None]:
+    """Torch on ``count`` intra-op threads within, the process's count restored after."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train_seed(job: _SeedJob) -> SeedRun:
+    """A seed's run, in this process or a worker."""
+    start = time.perf_counter()
+    run_dir = train(job.algo, job.env_id, seed=job.seed, run_dir=job.run_dir, **dict(job.kwargs))
+    success = None
+    evaluations = run_dir / "evaluations.npz"
+    if evaluations.is_file():
+        with np.load(evaluations) as data:
+            if len(data["successes"]):
+                success = float(np.mean(data["successes"][-1]))
+    return SeedRun(job.seed, run_dir, time.perf_counter() - start, success)
+
+
+def train_seeds(
+    algo: str,
+    env_id: str,
+    seeds: Sequence[int],
+    *,
+    backend: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    on_done: Callable[[SeedRun], None] | None = None,
+    config: str | Path | None = None,
+    library: str | None = None,
+    timesteps: int | None = None,
+    out: str | Path = "runs",
+    eval_freq: int = 10_000,
+    eval_episodes: int = 20,
+    checkpoint_freq: int = 50_000,
+    init_from: str | None = None,
+) -> list[SeedRun]:
+    """Train ``algo`` on ``env_id`` once per seed of ``seeds``, as parallel jobs
+    (:func:`~trav_env.training.backends.map_tasks`), each a :func:`train` run of its own
+    in the zoo layout; returns them in the order of ``seeds``.
+
+    The settings are checked once, then the run folders are claimed in the order of
+    ``seeds`` (``<out>/<algo>/<env>_<n>``, the next free numbers, safe against other runs
+    claiming at the same time), so a seed's folder does not depend on which job starts
+    first. Each job is the run :func:`train` makes of its seed (torch and JAX on one
+    thread), so a seed gives the same weights on any backend and number of workers. When
+    a job fails (or on Ctrl-C), the others are ended and the error raised; the folders of
+    jobs that had not started are removed, those of ended jobs keep their checkpoints
+    (:func:`resume` continues them).
+
+    Args:
+        backend, workers, address, num_cpus: where the jobs run (``local`` with ``workers``
+            processes, or ``ray``: a local Ray of ``num_cpus`` CPUs, or the cluster at
+            ``address``, whose workers must see ``out``).
+        on_done: called with each seed's :class:`SeedRun` as it finishes (in this process).
+        others: as :func:`train`.
+
+    Raises:
+        ValueError: for an empty or repeated seed list, a seed out of range, a bad backend
+            option (``address``/``num_cpus`` without Ray, ``workers < 1``, an address where
+            no Ray cluster answers), or any of :func:`train`'s, before a folder is made.
+    """
+    from trav_env.training.backends import check_backend, map_tasks
+
+    seeds = list(seeds)
+    if not seeds:
+        raise ValueError("seeds: give at least one seed")
+    for seed in seeds:
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
+            raise ValueError(f"seeds: each seed must be an integer in [0, 2^31), got {seed!r}")
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds: a seed is named twice in {seeds}")
+    if backend != "ray":
+        for option, value in (("address", address), ("num_cpus", num_cpus)):
+            if value is not None:
+                raise ValueError(f"{option} is an option of the ray backend, got {value!r}")
+    check_backend(backend, workers, address)  # a Ray address answers, before any folder
+    params = _checked_params(
+        algo,
+        env_id,
+        config,
+        library,
+        timesteps,
+        eval_freq,
+        eval_episodes,
+        checkpoint_freq,
+        init_from,
+    )
+    if init_from is not None:
+        if params.library != "sb3":
+            raise ValueError(
+                f"init_from {init_from!r} starts a torch policy: it needs library 'sb3', got "
+                f"{params.library!r}"
+            )
+        _read_init_from(init_from)
+    kwargs = {
+        "config": config,
+        "library": params.library,
+        "timesteps": timesteps,
+        "eval_freq": eval_freq,
+        "eval_episodes": eval_episodes,
+        "checkpoint_freq": checkpoint_freq,
+        "init_from": init_from,
+        "progress": False,
+    }
+    claimed: list[Path] = []
+    parents: list[Path] = []
+    try:
+        for _ in seeds:
+            run_dir, created = _claim_run_directory(Path(out), algo, params.env_id)
+            parents += [p for p in created[:-1] if p not in parents]
+            claimed.append(run_dir)
+    except BaseException:
+        _remove_unstarted(claimed, parents)
+        raise
+    jobs = [
+        _SeedJob(algo, params.env_id, seed, str(run_dir), tuple(kwargs.items()))
+        for seed, run_dir in zip(seeds, claimed, strict=True)
+    ]
+    try:
+        return map_tasks(
+            _train_seed,
+            jobs,
+            backend=backend,
+            workers=workers,
+            address=address,
+            num_cpus=num_cpus,
+            chunk_size=1,
+            progress=False,
+            description="seeds",
+            on_result=None if on_done is None else lambda _job, run: on_done(run),
+        )
+    except BaseException:
+        _remove_unstarted(claimed, parents)
+        raise
+
+
+def _remove_unstarted(claimed: list[Path], parents: list[Path]) -> None:
+    """Remove the claimed run folders that are still empty (their jobs never started), then
+    the parent folders made for them if nothing else is in them."""
+    for folder in claimed:
+        with contextlib.suppress(OSError):
+            folder.rmdir()  # only if empty
+    for folder in reversed(parents):
+        try:
+            folder.rmdir()
+        except OSError:
+            break
