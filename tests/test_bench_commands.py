@@ -39,8 +39,9 @@ def test_bench_vec_json(capsys):
 
 
 def test_bench_train_json(capsys):
-    argv = ["bench", "train", "--timesteps", "512", "--num-envs", "8", "--rollout-size", "256"]
-    figures = _run_json(capsys, argv)
+    argv = ["bench", "train", "--compare", "envs", "--timesteps", "512", "--num-envs", "8"]
+    figures = _run_json(capsys, [*argv, "--rollout-size", "256"])
+    assert figures["compare"] == "envs"
     assert figures["rollout_size"] == 256 and figures["threads"] == 1
     for name, envs, n_steps in (("native", 8, 32), ("dummy", 4, 64)):
         run = figures[name]
@@ -56,6 +57,66 @@ def test_bench_train_json(capsys):
         figures["native_steps_per_s"] / figures["dummy_steps_per_s"]
     )
     assert figures["collect_ratio"] > 0 and figures["env_ratio"] > 0
+
+
+TINY_SAC = """
+TravNav-v1:
+  n_timesteps: 1000
+  policy: 'MlpPolicy'
+  n_envs: 2
+  normalize: "{'norm_obs': True, 'norm_reward': False}"
+  env_kwargs: {patch_size: 3}
+  buffer_size: 500
+  batch_size: 8
+  learning_starts: 16
+  train_freq: 2
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[8])"
+"""
+
+
+def test_bench_train_times_sb3_and_sbx_alternately_after_a_warm_up(tmp_path):
+    pytest.importorskip("sbx")
+    from trav_env.training.commands.bench_train import measure_learners
+
+    config = tmp_path / "sac.yml"
+    config.write_text(TINY_SAC)
+    figures = measure_learners(["sac"], rounds=2, round_steps=8, warmup_steps=4, config=str(config))
+    assert figures["compare"] == "learners" and figures["rounds"] == 2
+    sac = figures["algos"]["sac"]
+    assert sac["round_steps"] == 8 and sac["n_envs"] == 2
+    for library in ("sb3", "sbx"):
+        warm = sac[library]["warmup"]
+        assert warm["random_steps"] == 16 and warm["first_updates_steps"] == 4
+        assert warm["random_s"] > 0 and warm["first_updates_s"] > 0
+        rates = sac[library]["steps_per_s"]
+        assert len(rates["rounds"]) == 2 and all(r > 0 for r in rates["rounds"])
+        assert rates["min"] <= rates["median"] <= rates["max"]
+    # the ratio of each round is SBX's rate over SB3's of the same round
+    expected = [
+        x / y
+        for x, y in zip(
+            sac["sbx"]["steps_per_s"]["rounds"], sac["sb3"]["steps_per_s"]["rounds"], strict=True
+        )
+    ]
+    assert sac["ratio"]["rounds"] == pytest.approx(expected)
+    assert figures["sac_ratio"] == sac["ratio"]["median"]
+    assert figures["target_sac_ratio"] == 1.7
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["--timesteps", "512"], "--timesteps is an option of --compare envs"),
+        (["--compare", "envs", "--rounds", "2"], "--rounds is an option of --compare learners"),
+        (["--algos", "crossq"], "'crossq' is not an algorithm of both libraries"),
+        (["--algos", "sac,sac"], "names an algorithm twice"),
+        (["--rounds", "0"], "--rounds must be >= 1"),
+    ],
+)
+def test_bench_train_refuses_bad_options(capsys, argv, match):
+    assert main(["bench", "train", *argv]) == 2
+    assert match in capsys.readouterr().err
 
 
 def _check_env_figures(figures: dict, resets: int) -> None:

@@ -32,7 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "spline-error": ("spline_error", "the B-spline error of both fits against the spacing h"),
     "plan": ("plan", "plan with SCvx on the paper's scenario, a random one or a suite"),
     "rollout": ("rollout", "roll out one episode of an agent: outcome, cost, time"),
-    "train": ("train", "train a policy with Stable-Baselines3 (needs the train extra)"),
+    "train": ("train", "train a policy with Stable-Baselines3 or SBX (train, jax extras)"),
     "imitate": ("imitate", "behaviour cloning and DAgger from the planner (train extra)"),
     "evaluate": ("evaluate", "score agents and trained policies against the planner on a suite"),
     "dataset": ("dataset", "record an agent's episodes as a Minari dataset or an .npz"),
@@ -44,7 +44,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "planner": ("bench_planner", "SCvx against IPOPT, alternated, and SCvx's robustness"),
     "fidelity": ("bench_fidelity", "the physics against an independent 1 ms reference"),
     "vec": ("bench_vec", "the native vector env's steps/s against the single env"),
-    "train": ("bench_train", "training env steps/s: native vector env against DummyVecEnv"),
+    "train": ("bench_train", "training steps/s: SB3 against SBX, or the vector envs"),
     "scale": ("bench_scale", "evaluation episodes/s on the local and Ray backends"),
 }
 
