@@ -2,21 +2,32 @@
 VENV ?= .venv
 PYTHON ?= python3
 BIN := $(VENV)/bin
+BASE := $(VENV)/.base
+DEMO_STAMP := $(VENV)/.installed-train
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint format bench check-install docs
+.PHONY: install demo test pytest lint format bench check-install docs
 
 # torch==2.13.0 first: a CPU build, so that stable-baselines3 does not pull a CUDA one.
-$(STAMP): pyproject.toml
+$(BASE):
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
+	touch $(BASE)
+
+# the demo needs the train extra only (SB3 for the shipped policies)
+$(DEMO_STAMP): pyproject.toml $(BASE)
+	$(BIN)/python -m pip install --quiet -e ".[train]"
+	touch $(DEMO_STAMP)
+
+# everything: every extra, the test, lint and docs tools
+$(STAMP): pyproject.toml $(BASE)
 	$(BIN)/python -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
 install: $(STAMP)
 
-demo: $(STAMP)
+demo: $(DEMO_STAMP)
 	$(BIN)/trav-env demo
 
 lint: $(STAMP)
@@ -27,7 +38,10 @@ format: $(STAMP)
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-test: lint
+# the whole suite: lint, the tests, the docs built with warnings as errors, the wheel's base install
+test: lint pytest docs check-install
+
+pytest: $(STAMP)
 	$(BIN)/pytest -n 2 --dist loadgroup --durations=15
 
 bench: $(STAMP)

@@ -95,6 +95,18 @@ def agent_label(agent: str) -> str:
     return AGENT_LABELS.get(agent) or _shipped_names().get(agent) or f"`{agent}`"
 
 
+def _interval(stat: list[float] | None, fmt: str = ".3f") -> str:
+    """``[value, low, high]`` as ``value [low, high]``."""
+    if not stat:
+        return "-"
+    value, low, high = stat
+    return f"{value:{fmt}} [{low:{fmt}}, {high:{fmt}}]"
+
+
+def _ms(x: float | None) -> str:
+    return "-" if x is None else f"{1e3 * x:.3g}"
+
+
 def _evaluation(record: dict[str, Any], relative: bool) -> Table:
     header = [
         "agent",
@@ -102,19 +114,20 @@ def _evaluation(record: dict[str, Any], relative: bool) -> Table:
         "NTA",
         "out",
         "timeout",
-        "paper cost",
-        "cost / SCvx (both solve)",
+        "cost (sum)",
+        "cost (integral)",
+        "cost / expert: ratio of means",
+        "median ratio",
+        "cheaper",
         "time to goal [s]",
         "BARN",
-        "steps clipped",
-        "max clip [m/s]",
-        "decision [ms/step]",
-        "planning [ms/episode]",
+        "compute per episode [ms]: median, p95, max",
+        "decision [ms]",
     ]
     rows = []
     for s in record["result"]["summary"]:
-        r = s["rates"]
-        planning = s.get("planning_time_s")
+        r, paired = s["rates"], s.get("vs_expert", {})
+        cheaper = paired.get("fraction_cheaper")
         rows.append(
             [
                 agent_label(s["agent"]),
@@ -123,20 +136,27 @@ def _evaluation(record: dict[str, Any], relative: bool) -> Table:
                 _pct(r["out_of_bounds"]),
                 _pct(r["timeout"]),
                 _num(s.get("cost")),
-                _num(s.get("cost_vs_scvx"), ".3f"),
+                _num(s.get("cost_integral")),
+                _interval(paired.get("ratio_of_means")),
+                _interval(paired.get("median_ratio")),
+                "-" if not cheaper else f"{cheaper[0]:.0%} [{cheaper[1]:.0%}, {cheaper[2]:.0%}]",
                 _num(s.get("time_to_goal_s"), ".2f"),
                 _num(s.get("barn"), ".3f"),
-                _pct(s.get("clipped_steps")),
-                _num(s.get("max_speed_clip"), ".2f"),
-                _num(1e3 * s["decision_time_s"], ".3g"),
-                "-" if not planning or planning < 1e-4 else _num(1e3 * planning, ".3g"),
+                ", ".join(_ms(v) for v in s["compute_s"]),
+                _ms(s.get("decision_time_s")),
             ]
         )
     result = record["result"]
     notes = [
         "",
         f"{result['env']}, suite `{result['suite']}`, {len(result.get('agents', []))} agents "
-        f"on the same episodes; env config {result.get('env_kwargs') or 'the defaults'}.",
+        f"on the same episodes; env config {result.get('env_kwargs') or 'the defaults'}. "
+        "Cost (sum): the planner's objective, the sum over control periods of "
+        "u1² + u2² + T, mean over successes; cost (integral): the same integrand integrated "
+        "over time. Cost / expert: paired, on the episodes both solve, with 95 % bootstrap "
+        "intervals. BARN: success x OT / clip(time, 2 OT, 8 OT), OT = the scenario's "
+        "shortest traversable path at the top speed. Compute: every decision, re-plan and "
+        "reset planning of an episode summed. One run per agent: no IQM over runs.",
     ]
     return header, rows, notes
 
@@ -146,6 +166,42 @@ def travnav_test200(record: dict[str, Any]) -> Table:
     return _evaluation(record, relative=True)
 
 
+def dem_test_classical(record: dict[str, Any]) -> Table:
+    """The classical agents zero-shot on 200 ``dem-test`` episodes."""
+    return _evaluation(record, relative=True)
+
+
+def dem_test_policies(record: dict[str, Any]) -> Table:
+    """The shipped policies (trained on Perlin terrains only) on 200 ``dem-test`` episodes."""
+    return _evaluation(record, relative=True)
+
+
+def transfer_gap(record: dict[str, Any]) -> Table:
+    """Each shipped policy's success on Perlin ``test`` (``travnav_test200.json``) against
+    ``dem-test`` (this record), the gap with a 95 % interval (normal approximation of the
+    difference of two independent proportions)."""
+    perlin_record = json.loads((ROOT / "docs" / "results" / "travnav_test200.json").read_text())
+    perlin = {s["agent"]: s for s in perlin_record["result"]["summary"]}
+    header = ["agent", "Perlin test", "dem-test", "gap (dem - Perlin), 95 % interval"]
+    rows = []
+    for s in record["result"]["summary"]:
+        if s["agent"] not in perlin:
+            continue
+        p, n = perlin[s["agent"]]["rates"]["success"], perlin[s["agent"]]["episodes"]
+        q, m = s["rates"]["success"], s["episodes"]
+        gap = q - p
+        half = 1.96 * (p * (1 - p) / n + q * (1 - q) / m) ** 0.5
+        rows.append(
+            [
+                agent_label(s["agent"]),
+                _pct(p),
+                _pct(q),
+                f"{100 * gap:+.1f} points [{100 * (gap - half):+.1f}, {100 * (gap + half):+.1f}]",
+            ]
+        )
+    return header, rows, ["", "Success rates, 200 episodes each; no policy saw a DEM terrain."]
+
+
 def travtrack_test200(record: dict[str, Any]) -> Table:
     """The tracking policy against SCvx's open-loop replay and TVLQR tracking."""
     return _evaluation(record, relative=True)
@@ -153,10 +209,19 @@ def travtrack_test200(record: dict[str, Any]) -> Table:
 
 def headline(record: dict[str, Any]) -> Table:
     """The README's table: the outcome rates and the cost ratio of each agent."""
-    header = ["agent", "success", "NTA", "out of bounds", "timeout", "cost / SCvx"]
+    header = [
+        "agent",
+        "success",
+        "NTA",
+        "out of bounds",
+        "timeout",
+        "cost / expert (ratio of means)",
+        "median ratio",
+        "BARN",
+    ]
     rows = []
     for s in record["result"]["summary"]:
-        r = s["rates"]
+        r, paired = s["rates"], s.get("vs_expert", {})
         rows.append(
             [
                 agent_label(s["agent"]),
@@ -164,7 +229,9 @@ def headline(record: dict[str, Any]) -> Table:
                 _pct(r["nta"]),
                 _pct(r["out_of_bounds"]),
                 _pct(r["timeout"]),
-                _num(s.get("cost_vs_scvx"), ".3f"),
+                _interval(paired.get("ratio_of_means")),
+                _interval(paired.get("median_ratio")),
+                _num(s.get("barn"), ".3f"),
             ]
         )
     return header, rows, []
