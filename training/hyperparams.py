@@ -42,6 +42,7 @@ value.
 from __future__ import annotations
 
 import ast
+import importlib.util
 import inspect
 import itertools
 import math
@@ -208,10 +209,18 @@ def algorithm_class(name: str, library: str = "sb3") -> type:
 
 def default_library(name: str) -> str:
     """The library ``trav-env train`` uses for algorithm ``name`` when none is named
-    (:data:`DEFAULT_LIBRARY`)."""
+    (:data:`DEFAULT_LIBRARY`); SB3 where SBX is the default but the ``jax`` extra is not
+    installed and the algorithm is in both (the run record names the library used)."""
     if name not in DEFAULT_LIBRARY:
         raise ValueError(f"unknown algorithm {name!r}; known: {sorted(DEFAULT_LIBRARY)}")
-    return DEFAULT_LIBRARY[name]
+    library = DEFAULT_LIBRARY[name]
+    if (
+        library == "sbx"
+        and name in LIBRARY_ALGORITHMS["sb3"]
+        and importlib.util.find_spec("sbx") is None
+    ):
+        return "sb3"
+    return library
 
 
 # ---------------------------------------------------------------------- finding a file
