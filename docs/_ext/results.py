@@ -464,18 +464,64 @@ def bench_train(record: dict[str, Any]) -> Table:
     return header, rows, notes
 
 
-def bench_planner(record: dict[str, Any]) -> Table:
-    """``trav-env bench planner``: SCvx against IPOPT on the paper's scenario."""
+def bench_learners(record: dict[str, Any]) -> Table:
+    """``trav-env bench train`` (``--compare learners``): SB3 against SBX, alternated."""
     r = record["result"]
-    best = min(("ipopt_straight", "ipopt_astar"), key=lambda k: r[k]["warm_s"])
+    header = [
+        "algorithm",
+        "SB3 steps/s",
+        "SBX steps/s",
+        "SBX / SB3 (per round)",
+        "warm-up",
+        "target",
+    ]
+    rows = []
+    for algo, a in r["algos"].items():
+        rate = {lib: a[lib]["steps_per_s"] for lib in ("sb3", "sbx")}
+        ratio = a["ratio"]
+        seconds = {
+            lib: a[lib]["warmup"]["random_s"] + a[lib]["warmup"]["first_updates_s"]
+            for lib in ("sb3", "sbx")
+        }
+        warm = f"SB3 {seconds['sb3']:.1f} s, SBX {seconds['sbx']:.1f} s"
+        target = ""
+        if algo == "sac":
+            target = (
+                f">= {r['target_sac_ratio']:g} ({_met(ratio['median'] >= r['target_sac_ratio'])})"
+            )
+        rows.append(
+            [
+                algo.upper(),
+                f"{rate['sb3']['median']:.0f} ({rate['sb3']['min']:.0f}-{rate['sb3']['max']:.0f})",
+                f"{rate['sbx']['median']:.0f} ({rate['sbx']['min']:.0f}-{rate['sbx']['max']:.0f})",
+                f"**{ratio['median']:.2f}** ({ratio['min']:.2f}-{ratio['max']:.2f})",
+                warm,
+                target,
+            ]
+        )
+    notes = [
+        "",
+        "Median (range) over the rounds. The warm-up (random steps, then the first updates: "
+        "JAX's compilation for SBX) is not in the rates.",
+    ]
+    return header, rows, notes
+
+
+def bench_planner(record: dict[str, Any]) -> Table:
+    """``trav-env bench planner``: SCvx against the fastest IPOPT set-up, alternated round by
+    round, on the paper's scenario and over random scenarios."""
+    r = record["result"]
+    best = r["ipopt"]["setup"]
     q = r["ratio_quartiles"]
+    setup = r["setups"][best]
     header = ["figure", "SCvx", "IPOPT", "ratio", "target"]
     rows = [
         [
             "warm plan, tf = 8 s (median)",
             f"{1e3 * r['scvx']['warm_s']:.0f} ms, {r['scvx']['iterations']} iterations",
             f"{1e3 * r[best]['warm_s']:.0f} ms, {r[best]['iterations']} iterations "
-            f"(from {'A*' if best == 'ipopt_astar' else 'a straight line'})",
+            f"(`{best}`: {setup['substeps']} RK4 step(s) per interval"
+            f"{', compiled' if setup['jit'] else ''}, from {setup['init']})",
             f"**{r['ratio']:.2f}** (per-round quartiles {q[0]:.2f}-{q[2]:.2f})",
             f"<= 0.5 ({_met(r['ratio'] <= 0.5)})",
         ],
@@ -494,6 +540,19 @@ def bench_planner(record: dict[str, Any]) -> Table:
             f"within 2 % ({_met(abs(r['cost_gap']) <= 0.02)})",
         ],
     ]
+    rnd = r.get("random")
+    if rnd and rnd.get("ratio") is not None:
+        rq = rnd["ratio_quartiles"]
+        rows.append(
+            [
+                f"warm plan, {rnd['num_scenarios']} random scenarios (median of per-scenario "
+                "ratios)",
+                f"converged on {rnd['successes']['scvx']}/{rnd['num_scenarios']}",
+                f"`{rnd['ipopt']}`: {rnd['successes'][rnd['ipopt']]}/{rnd['num_scenarios']}",
+                f"**{rnd['ratio']:.2f}** (quartiles {rq[0]:.2f}-{rq[2]:.2f})",
+                f"<= 0.5 ({_met(rnd['ratio'] <= 0.5)})",
+            ]
+        )
     rob = r.get("robustness")
     if rob:
         for init in ("astar", "straight"):
