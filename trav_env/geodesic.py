@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from trav_env.maps import TraversabilityMap, bilinear
 
-__all__ = ["geodesic_distance", "geodesic_length"]
+__all__ = ["geodesic_distance", "geodesic_length", "map_geodesic_field"]
 
 _SQRT2 = float(np.sqrt(2.0))
 
@@ -133,24 +133,14 @@ def geodesic_distance(
     return out.reshape((nx, ny))
 
 
-def geodesic_length(
-    traversability_map: TraversabilityMap,
-    start: ArrayLike,
-    goal: ArrayLike,
-    blocked_above: float,
-) -> float:
-    """Length of the shortest path from ``start`` to ``goal`` (``(x, y, ...)``, metres)
-    through ground with ``T <= blocked_above``: the geodesic field to the goal
-    (:func:`geodesic_distance`) interpolated bilinearly at the start, metres.
-
-    The grid path is 8-connected, so the length is at most about 8 % above the shortest
-    continuous path (4 % on average over headings); it is exact along the grid's axes and
-    diagonals.
-    """
+def map_geodesic_field(
+    traversability_map: TraversabilityMap, goal: ArrayLike, blocked_above: float
+) -> NDArray[np.float64]:
+    """:func:`geodesic_distance` to ``goal`` (``(x, y, ...)``, metres) on the nodes of a
+    map, through ground with ``T <= blocked_above``; shape ``traversability_map.shape``."""
     m = traversability_map
-    start_xy = np.asarray(start, dtype=float)[:2]
     goal_xy = np.asarray(goal, dtype=float)[:2]
-    field = geodesic_distance(
+    return geodesic_distance(
         m.values,
         float(m.x[0]),
         float(m.y[0]),
@@ -159,4 +149,23 @@ def geodesic_length(
         float(goal_xy[1]),
         blocked_above,
     )
+
+
+def geodesic_length(
+    traversability_map: TraversabilityMap,
+    start: ArrayLike,
+    goal: ArrayLike,
+    blocked_above: float,
+) -> float:
+    """Length of the shortest path from ``start`` to ``goal`` (``(x, y, ...)``, metres)
+    through ground with ``T <= blocked_above``: the geodesic field to the goal
+    (:func:`map_geodesic_field`) interpolated bilinearly at the start, metres.
+
+    The grid path is 8-connected, so the length is at most about 8 % above the shortest
+    continuous path (4 % on average over headings); it is exact along the grid's axes and
+    diagonals.
+    """
+    m = traversability_map
+    start_xy = np.asarray(start, dtype=float)[:2]
+    field = map_geodesic_field(m, goal, blocked_above)
     return float(bilinear(field, m.x, m.y, start_xy[0], start_xy[1]))

@@ -23,7 +23,7 @@ from trav_env.envs.kernel import (
     STATE,
     VECTOR_HEAD,
 )
-from trav_env.geodesic import geodesic_distance
+from trav_env.geodesic import map_geodesic_field
 from trav_env.layout import Layout
 from trav_env.maps import Terrain, TraversabilityMap, compiled_terrain, grid_axes
 from trav_env.physics import PERIOD, PHYSICS, advance
@@ -701,16 +701,8 @@ class TravNavEnv(gym.Env):
         """The progress reward's geodesic distance field (``progress_metric="geodesic"``)."""
         if self.config["progress_metric"] != "geodesic":
             return None
-        m, c = self.scenario.map, self.config
-        return geodesic_distance(
-            m.values,
-            float(m.x[0]),
-            float(m.y[0]),
-            m.h,
-            float(goal[0]),
-            float(goal[1]),
-            c["tau1"] - c["epsilon"],
-        )
+        c = self.config
+        return map_geodesic_field(self.scenario.map, goal, c["tau1"] - c["epsilon"])
 
     def _reference_arrays(self) -> tuple[Any, NDArray[np.float64], float, float]:
         """``(reference (t, X, U) or None, preview times, tracking clip, worst tracking
