@@ -4,6 +4,7 @@ metric, reproducibility across runs and workers, and bad agents or models."""
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from scipy import stats
 import trav_env  # noqa: F401  (registers the environments)
 from trav_env.baselines.agents import PolicyAgent
 from trav_env.baselines.registry import make_agent
-from trav_env.suites import SPLITS, suite_episode
+from trav_env.suites import SPLITS, suite_episode, validation_terrains
 from trav_env.training import cli
 from trav_env.training.evaluation import TIMING_FIELDS
 from trav_env.training.metrics import barn_score, bootstrap_interval, iqm, mean_and_std
@@ -64,9 +65,9 @@ def test_bootstrap_interval_by_hand():
 
 
 def test_suites_are_disjoint_and_fix_the_scenario():
-    assert (
-        SPLITS["train"].stop <= SPLITS["val"].start and SPLITS["val"].stop <= SPLITS["test"].start
-    )
+    ranges = sorted(SPLITS.values(), key=lambda r: r.start)
+    assert all(a.stop <= b.start for a, b in itertools.pairwise(ranges))
+    assert set(SPLITS) == {"train", "val", "test", "holdout"}
     overrides, seed = suite_episode("test", 7)
     assert overrides["terrain_seeds"] == "test" and seed == 7
     a = gym.make("trav_env:TravNav-v1", **overrides).unwrapped
@@ -77,6 +78,25 @@ def test_suites_are_disjoint_and_fix_the_scenario():
     assert int(a.scenario.name.split("-")[1]) in SPLITS["test"]
     with pytest.raises(ValueError, match="4 episodes"):
         suite_episode("paper", 4)
+
+
+@pytest.mark.parametrize(
+    ("training", "validation"),
+    [
+        (None, "val"),
+        ("train", "val"),
+        ("train:1000", "val"),
+        ((0, 5), "val"),
+        ("dem-train", "dem-val"),
+        ("train+dem-train", "val+dem-val"),
+        ("dem-train+train", "dem-val+val"),
+    ],
+)
+def test_a_policy_is_selected_on_the_validation_split_of_its_training_terrains(
+    training, validation
+):
+    assert validation_terrains(training) == validation
+    gym.make("trav_env:TravNav-v1", terrain_seeds=validation)  # a valid terrain_seeds
 
 
 def test_agents_are_parsed_and_bad_names_raise(tmp_path):

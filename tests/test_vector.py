@@ -38,6 +38,8 @@ def _singles(count: int, seed: int, **config) -> tuple[list[gym.Env], list[np.nd
             "geodesic_observation": True,
         },
         {"terrain_seeds": (0, 5), "terrain_bank": 5},  # the singles make each terrain anew
+        # Perlin and raster terrains in one batch: rows of both sizes, grown when needed
+        {"terrain_seeds": "train+dem-train", "progress_metric": "geodesic"},
     ],
 )
 def test_steps_bitwise_equal_to_single_envs_with_next_step_autoreset(config):

@@ -66,7 +66,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, Ve
 import trav_env  # noqa: F401  (registers the environments)
 from trav_env.baselines import gym_id
 from trav_env.fileio import atomic_write
-from trav_env.suites import SPLITS
+from trav_env.suites import SPLITS, validation_terrains
 from trav_env.training.hyperparams import (
     LIBRARIES,
     MAX_TIMESTEPS,
@@ -238,8 +238,9 @@ def _training_env(params: Hyperparams, seed: int) -> VecEnv:
 
 def _eval_env(params: Hyperparams) -> VecEnv:
     env_id = gym_id(params.env_id)
-    # the val suite's episodes, not the training pool's
-    kwargs = {**params.env_kwargs, "terrain_seeds": "val", "episode_pool": None}
+    # the validation split's episodes of the training terrains, not the training pool's
+    terrains = validation_terrains(params.env_kwargs.get("terrain_seeds", "train"))
+    kwargs = {**params.env_kwargs, "terrain_seeds": terrains, "episode_pool": None}
     # wrapped as the training env (VecMonitor, then VecNormalize): SB3 syncs the statistics
     venv: VecEnv = VecMonitor(DummyVecEnv([lambda: gym.make(env_id, **kwargs)]))
     if params.normalize is not None:

@@ -563,6 +563,13 @@ def start(
 
 
 @numba.njit(cache=True)
+def row_terrain(episode: NDArray[np.float64], terrain: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The values of ``episode``'s terrain in a batch's slot ``terrain`` (at least its
+    shape): the first ``terrain_nx x terrain_ny`` of them."""
+    return terrain[: int(episode[_E.terrain_nx]), : int(episode[_E.terrain_ny])]
+
+
+@numba.njit(cache=True)
 def step_batch(
     episodes: NDArray[np.float64],
     terrains: NDArray[np.float64],
@@ -572,12 +579,13 @@ def step_batch(
     active: NDArray[np.bool_],
 ) -> None:
     """:func:`step` for every row ``i`` with ``active[i]`` (rows: sub-envs; ``terrains`` is
-    ``(M, nx, ny)``), in the calling thread."""
+    ``(M, nx, ny)``, each row's terrain its first ``terrain_nx x terrain_ny`` values, so that
+    Perlin and raster terrains share a batch), in the calling thread."""
     for i in range(episodes.shape[0]):
         if active[i]:
             step(
                 episodes[i],
-                terrains[i],
+                row_terrain(episodes[i], terrains[i]),
                 works[i],
                 obs[i],
                 np.float64(actions[i, 0]),
@@ -599,7 +607,7 @@ def step_batch_parallel(
         if active[i]:
             step(
                 episodes[i],
-                terrains[i],
+                row_terrain(episodes[i], terrains[i]),
                 works[i],
                 obs[i],
                 np.float64(actions[i, 0]),
@@ -639,7 +647,9 @@ def pack_episode(
     reuse: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """The episode array of :func:`step`: the :data:`EPISODE` header and its arrays; written
-    into ``reuse`` (and returned) if that is a float64 array of the episode's size, else new.
+    into ``reuse`` (and returned) if that is a float64 array of at least the episode's size
+    (a vector env's row, sized for the largest episode of its batch; the rest is left as
+    it was, never read), else new.
 
     Shapes: ``physics (PHYSICS.size,)``, ``terrain_params (TERRAIN_PARAMETERS,)`` and a
     raster terrain's axes ``terrain_x (nx,)``, ``terrain_y (ny,)`` (Perlin: ``(1,)`` each),
@@ -708,7 +718,7 @@ def pack_episode(
         preview_count=len(preview_times),
         **offsets,
     )
-    if reuse is not None and reuse.shape == (at,) and reuse.dtype == np.float64:
+    if reuse is not None and reuse.ndim == 1 and reuse.size >= at and reuse.dtype == np.float64:
         episode = reuse
     else:
         episode = np.empty(at)

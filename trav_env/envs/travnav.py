@@ -324,7 +324,7 @@ class TravNavEnv(gym.Env):
         self._obs = obs
         if episode is not None:
             if self._episode.size:  # (none before the first reset)
-                episode[:] = self._episode
+                episode[: self._episode.size] = self._episode
             self._episode = episode
 
     def use_rows(
@@ -334,7 +334,7 @@ class TravNavEnv(gym.Env):
         episode: NDArray[np.float64] | None = None,
     ) -> None:
         """Keep the state and info in ``work`` (``STATE.size + INFO.size``), the observation
-        in ``obs`` and, if given, the episode in ``episode`` (its size; the current episode
+        in ``obs`` and, if given, the episode in ``episode`` (at least its size; the current episode
         is copied into it, and later resets pack theirs into it): a native vector env's
         rows."""
         self._link_arrays(work, obs, episode)

@@ -361,22 +361,38 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         self._desired[i] = env._desired_goal
         episode = env._episode
         terrain = env._terrain.values
-        if self._episodes is None or self._episodes.shape[1] != episode.size:
-            if self._episodes is not None:
-                raise RuntimeError("sub-envs packed episodes of different sizes")
-            self._episodes = np.zeros((self.num_envs, episode.size))
-            self._terrains = np.zeros((self.num_envs, *terrain.shape))
-            self._link_rows()
-        if self._terrains.shape[1:] != terrain.shape:
-            raise RuntimeError("sub-envs drive on terrains of different shapes")
+        self._fit_rows(episode.size, terrain.shape)
         row = self._episodes[i]
-        if not np.may_share_memory(episode, row):  # its first episode
+        if not np.may_share_memory(episode, row):  # its first episode, or a larger one
             env.use_rows(self._work[i], self._obs[i], row)  # it packs the next into its row
-        self._terrains[i] = terrain
+        nx, ny = terrain.shape
+        self._terrains[i, :nx, :ny] = terrain
         for key, value in env.episode_info.items():
             if key not in self._episode_infos:
                 self._episode_infos[key] = np.zeros(self.num_envs, type(value))
             self._episode_infos[key][i] = value
+
+    def _fit_rows(self, episode_size: int, terrain_shape: tuple[int, int]) -> None:
+        """Make the episode rows and terrain slots hold an episode of ``episode_size`` and a
+        terrain of ``terrain_shape``: made at the first reset, grown (the rows kept, the
+        sub-envs linked again) when a terrain family of a mix packs a larger one (a raster
+        terrain after Perlin ones); the kernel reads each row's own sizes."""
+        if self._episodes is None:
+            self._episodes = np.zeros((self.num_envs, episode_size))
+            self._terrains = np.zeros((self.num_envs, *terrain_shape))
+            self._link_rows()
+            return
+        width = max(self._episodes.shape[1], episode_size)
+        shape = tuple(np.maximum(self._terrains.shape[1:], terrain_shape))
+        if width == self._episodes.shape[1] and shape == self._terrains.shape[1:]:
+            return
+        episodes = np.zeros((self.num_envs, width))
+        episodes[:, : self._episodes.shape[1]] = self._episodes
+        terrains = np.zeros((self.num_envs, *shape))
+        nx, ny = self._terrains.shape[1:]
+        terrains[:, :nx, :ny] = self._terrains
+        self._episodes, self._terrains = episodes, terrains
+        self._link_rows()
 
     def _infos(self, mask: NDArray[np.bool_]) -> dict[str, Any]:
         """The step's infos as arrays, with gymnasium's ``_key`` masks."""
