@@ -10,6 +10,7 @@ its optimizers' moments.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import pickle
 import re
@@ -30,6 +31,7 @@ from trav_env.suites import SPLITS
 from trav_env.training.commands import imitate as imitate_command
 from trav_env.training.commands import train as train_command
 from trav_env.training.hyperparams import HYPERPARAMS_DIR, algorithm_class
+from trav_env.training.imitation import ZIP_DATE
 from trav_env.training.policies import TRAINING_ONLY, load_policy
 from trav_env.training.shipped import POLICIES_DIR, shipped_policies
 from trav_env.training.slim import ROLLOUT_STATE, slim_model
@@ -146,6 +148,32 @@ def test_a_shipped_runs_record_is_its_index_command(policy):
     if record["init_from"] is not None:  # a shipped policy, named by its path in the folder
         kind, _, path = record["init_from"].partition(":")
         assert (kind, POLICIES_DIR / path) in {(p.kind, p.path) for p in POLICIES}
+
+
+def test_the_cloned_policy_loads_with_sb3s_loader_as_the_clone_it_holds():
+    (policy,) = [p for p in POLICIES if p.kind == "bc"]
+    model = PPO.load(policy.path, device="cpu")
+    with zipfile.ZipFile(policy.path) as archive:
+        infos = archive.infolist()
+        stored = torch.load(io.BytesIO(archive.read("policy.pth")), weights_only=True)
+        meta = pickle.loads(archive.read("meta.pkl"))
+    assert {i.filename for i in infos} >= {"data", "policy.pth", "obs_rms.pkl", "meta.pkl"}
+    assert {i.date_time for i in infos} == {ZIP_DATE}  # rewritten for the same bytes
+    weights = model.policy.state_dict()
+    assert list(weights) == list(stored)
+    assert all(torch.equal(weights[k], stored[k]) for k in stored)  # bitwise
+    layers = model.policy.mlp_extractor.policy_net.children()
+    assert [m.out_features for m in layers if isinstance(m, torch.nn.Linear)] == meta["net_arch"]
+    # trav-env's agent of it is SB3's policy on the observations normalised by obs_rms
+    loaded = load_policy("bc", policy.path)
+    env = gym.make(f"trav_env:{policy.env_id}", terrain_seeds="val", **policy.env_kwargs)
+    rms = loaded.agent.obs_rms
+    for seed in range(20):
+        observation, _ = env.reset(seed=seed)
+        scaled = np.clip((observation - rms.mean) / np.sqrt(rms.var + 1e-8), -10, 10)
+        expected, _ = model.predict(scaled.astype(np.float32), deterministic=True)
+        action, _ = loaded.agent.predict(observation, deterministic=True)
+        assert np.asarray(action).tobytes() == expected.tobytes()
 
 
 def test_the_cloned_policys_record_is_its_index_command():

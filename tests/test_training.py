@@ -3,6 +3,7 @@ and bad input."""
 
 from __future__ import annotations
 
+import io
 import json
 import pickle
 from pathlib import Path
@@ -212,9 +213,52 @@ def test_behaviour_cloning_lowers_its_loss_and_starts_ppo(tmp_path, tiny_config)
         progress=False,
     )
     assert (run / "TravNav-v1.zip").is_file()
-    (tmp_path / "broken.zip").write_bytes(b"not a zip")
-    with pytest.raises(ValueError, match="not a cloned policy"):
-        load_cloned_policy(tmp_path / "broken.zip")
+    # the default warm-up: three rollouts of 64 steps in 4 envs, recorded
+    args = yaml.safe_load((run / "TravNav-v1" / "args.yml").read_text())
+    record = json.loads((run / "run.json").read_text())
+    assert args["critic_warmup_steps"] == record["critic_warmup_steps"] == 3 * 64 * 4
+
+
+def _state(policy) -> dict[str, torch.Tensor]:
+    return {name: tensor.detach().clone() for name, tensor in policy.state_dict().items()}
+
+
+def _same_weights(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
+    return list(a) == list(b) and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_cloned_policy_file_is_a_ppo_zip_of_the_cloned_weights(tmp_path):
+    import zipfile
+
+    from stable_baselines3 import PPO
+
+    env = gym.make("trav_env:TravNav-v1", patch_size=3)
+    result = clone(_random_demonstrations(64, env), env, epochs=2, net_arch=(8, 8))
+    path = tmp_path / "bc.zip"
+    save_cloned_policy(result, path, {"env_id": "TravNav-v1", "env_kwargs": {"patch_size": 3}})
+    model = PPO.load(path, device="cpu")  # SB3's own loader, nothing of trav-env's
+    assert _same_weights(_state(model.policy), _state(result.policy))
+    assert model.observation_space == env.observation_space
+    assert model.action_space == env.action_space
+    with zipfile.ZipFile(path) as archive:
+        names = archive.namelist()
+        obs_rms = pickle.loads(archive.read("obs_rms.pkl"))
+        meta = pickle.loads(archive.read("meta.pkl"))
+        stored = torch.load(io.BytesIO(archive.read("policy.pth")), weights_only=True)
+    sb3_members = {"data", "policy.pth", "pytorch_variables.pth", "_stable_baselines3_version"}
+    assert sb3_members <= set(names)
+    assert names[-2:] == ["obs_rms.pkl", "meta.pkl"]
+    assert _same_weights(stored, _state(result.policy))
+    np.testing.assert_array_equal(obs_rms.mean, result.obs_rms.mean)
+    np.testing.assert_array_equal(obs_rms.var, result.obs_rms.var)
+    assert meta == {
+        "losses": result.losses,
+        "env_id": "TravNav-v1",
+        "env_kwargs": {"patch_size": 3},
+    }
+    policy, statistics = load_cloned_policy(path)
+    assert _same_weights(_state(policy), _state(result.policy))
+    np.testing.assert_array_equal(statistics.mean, result.obs_rms.mean)
 
 
 def test_dagger_aggregates_expert_labels_on_the_policys_states():
@@ -462,21 +506,130 @@ def _tiny_yaml(tmp_path: Path) -> Path:
     return path
 
 
-def test_a_cloned_policy_with_statistics_of_another_shape_is_refused(tmp_path):
+def _rewritten(source: Path, target: Path, **members: bytes | None) -> Path:
+    """``source``'s zip with the members named (``obs_rms`` for ``obs_rms.pkl``...)
+    replaced, or dropped where ``None``."""
     import zipfile
 
+    with zipfile.ZipFile(source) as old, zipfile.ZipFile(target, "w") as new:
+        for name in old.namelist():
+            key = name.rsplit(".", 1)[0] if name.endswith((".pkl", ".pth")) else name
+            data = members.get(key, old.read(name))
+            if data is not None:
+                new.writestr(name, data)
+    return target
+
+
+def _written(target: Path, data: bytes) -> Path:
+    target.write_bytes(data)
+    return target
+
+
+def _old_format(source: Path, target: Path) -> Path:
+    """``source``'s clone in the custom zip of earlier versions: ``ActorCriticPolicy.save``'s
+    ``policy.pth``, ``obs_rms.pkl`` and ``meta.pkl``, no SB3 ``data``."""
+    import zipfile
+
+    policy, _ = load_cloned_policy(source)
+    buffer = io.BytesIO()
+    policy.save(buffer)
+    with zipfile.ZipFile(source) as old, zipfile.ZipFile(target, "w") as new:
+        new.writestr("policy.pth", buffer.getvalue())
+        for name in ("obs_rms.pkl", "meta.pkl"):
+            new.writestr(name, old.read(name))
+    return target
+
+
+def _plain_ppo(source: Path, target: Path) -> Path:
+    """A PPO zip of SB3's, without the clone's members."""
+    from stable_baselines3 import PPO
+
+    PPO.load(source, device="cpu").save(target)
+    return target
+
+
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [
+        (lambda bc, bad: _written(bad, b"not a zip"), "not a cloned policy"),
+        (lambda bc, bad: _rewritten(bc, bad, obs_rms=None), "not a cloned policy.*obs_rms.pkl"),
+        (lambda bc, bad: _rewritten(bc, bad, obs_rms=b"no pickle"), "not a cloned policy"),
+        (lambda bc, bad: _rewritten(bc, bad, data=b"{]"), "not a cloned policy"),
+        (lambda bc, bad: _rewritten(bc, bad, policy=b"not torch"), "not a cloned policy"),
+        (lambda bc, bad: _rewritten(bc, bad, data=None), "not a cloned policy"),
+        (lambda bc, bad: _old_format(bc, bad), "not a cloned policy"),
+        (lambda bc, bad: _plain_ppo(bc, bad), "not a cloned policy.*obs_rms.pkl"),
+        (
+            lambda bc, bad: _rewritten(bc, bad, obs_rms=pickle.dumps(_statistics((3,)))),
+            "its observation statistics are not a RunningMeanStd of the policy.s observation shape",
+        ),
+        (
+            lambda bc, bad: _rewritten(bc, bad, obs_rms=pickle.dumps([0.0])),
+            "its observation statistics are not a RunningMeanStd",
+        ),
+    ],
+    ids=[
+        "not-a-zip",
+        "no-statistics",
+        "statistics-not-a-pickle",
+        "data-not-json",
+        "weights-not-torch",
+        "no-data",
+        "old-format",
+        "plain-ppo",
+        "statistics-of-another-shape",
+        "statistics-not-statistics",
+    ],
+)
+def test_a_broken_cloned_policy_file_is_refused_naming_it(tmp_path, make, match):
+    import re
+
+    bad = make(_tiny_bc(tmp_path), tmp_path / "bad.zip")
+    with pytest.raises(ValueError, match=f"^{re.escape(str(bad))}: {match}"):
+        load_cloned_policy(bad)
+    with pytest.raises(ValueError, match=re.escape(str(bad))):
+        load_policy("bc", bad)
+
+
+def _statistics(shape: tuple[int, ...]):
     from stable_baselines3.common.running_mean_std import RunningMeanStd
 
-    path = _tiny_bc(tmp_path)
-    bad = tmp_path / "bad.zip"
-    with zipfile.ZipFile(path) as source, zipfile.ZipFile(bad, "w") as target:
-        for name in source.namelist():
-            data = source.read(name)
-            if name == "obs_rms.pkl":
-                data = pickle.dumps(RunningMeanStd(shape=(3,)))
-            target.writestr(name, data)
-    with pytest.raises(ValueError, match="observation statistics"):
-        load_cloned_policy(bad)
+    return RunningMeanStd(shape=shape)
+
+
+#: Clones a policy of random demonstrations and saves it to ``sys.argv[1]``.
+_SAVE_A_CLONE = """
+import sys
+import gymnasium as gym
+import numpy as np
+import trav_env
+from trav_env.training.demonstrations import Demonstrations
+from trav_env.training.imitation import clone, save_cloned_policy
+
+env = gym.make("trav_env:TravNav-v1", patch_size=3)
+rng = np.random.default_rng(0)
+n = 64
+observations = rng.normal(size=(n, *env.observation_space.shape)).astype(np.float32)
+actions = np.clip(rng.normal(size=(n, 2)), -1, 1).astype(np.float32)
+demos = Demonstrations(observations, actions, np.zeros(n), np.zeros(n, bool), [{}] * n)
+result = clone(demos, env, epochs=1, net_arch=(8,))
+save_cloned_policy(result, sys.argv[1], {"env_id": "TravNav-v1"})
+"""
+
+
+def test_a_cloned_policy_file_has_the_same_bytes_in_another_process(tmp_path):
+    import subprocess
+    import sys
+
+    for name in ("a.zip", "b.zip"):
+        subprocess.run(
+            [sys.executable, "-c", _SAVE_A_CLONE, str(tmp_path / name)], check=True, timeout=300
+        )
+    env = gym.make("trav_env:TravNav-v1", patch_size=3)
+    result = clone(_random_demonstrations(64, env), env, epochs=1, net_arch=(8,))
+    save_cloned_policy(result, tmp_path / "c.zip", {"env_id": "TravNav-v1"})
+    a, b, c = ((tmp_path / n).read_bytes() for n in ("a.zip", "b.zip", "c.zip"))
+    assert a == b == c
 
 
 def test_sac_with_the_zoos_action_noise_trains(tmp_path):
@@ -500,3 +653,122 @@ def test_sac_with_the_zoos_action_noise_trains(tmp_path):
     noise = training._action_noise(load_hyperparams("sac", "TravNav-v1", config), env)
     assert isinstance(noise, NormalActionNoise)
     np.testing.assert_array_equal(noise._sigma, [0.1, 0.3])
+
+
+# --- the critic's warm-up of a run from a cloned policy -------------------------------
+
+
+def _actor_and_critic(state: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """The actor's weights (policy_net, action_net, log_std) and the critic's (value_net)
+    of an ``ActorCriticPolicy``'s state dict, each flattened into one tensor."""
+    actor = [k for k in state if k.startswith(("mlp_extractor.policy_net.", "action_net."))]
+    critic = [k for k in state if k.startswith(("mlp_extractor.value_net.", "value_net."))]
+    assert actor and critic and "log_std" in state
+    assert len(actor) + len(critic) + 1 == len(state)  # nothing else learns
+    return (
+        torch.cat([state[k].flatten() for k in [*actor, "log_std"]]),
+        torch.cat([state[k].flatten() for k in critic]),
+    )
+
+
+def _checkpoint_weights(run: Path, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    from stable_baselines3 import PPO
+
+    model = PPO.load(run / "checkpoints" / f"checkpoint_{steps:010d}.zip", device="cpu")
+    return _actor_and_critic(model.policy.state_dict())
+
+
+def test_the_critic_warms_up_alone_then_the_actor_learns_and_resume_keeps_it(tmp_path, tiny_config):
+    from stable_baselines3 import PPO
+
+    bc = _tiny_bc(tmp_path, net_arch=(16, 16))
+    clone_actor, clone_critic = _actor_and_critic(load_cloned_policy(bc)[0].state_dict())
+    # rollouts of 64 steps in 4 envs (256), a checkpoint at each rollout's start after the
+    # first; the updates of the first two rollouts (steps 0-511) train the critic alone
+    common = dict(
+        config=tiny_config,
+        init_from=f"bc:{bc}",
+        critic_warmup_steps=400,  # rounded up to whole rollouts: 512
+        timesteps=1024,
+        eval_freq=0,
+        checkpoint_freq=256,
+        progress=False,
+    )
+    run = train("ppo", "TravNav-v1", out=tmp_path / "a", **common)
+    record = json.loads((run / "run.json").read_text())
+    args = yaml.safe_load((run / "TravNav-v1" / "args.yml").read_text())
+    assert record["critic_warmup_steps"] == args["critic_warmup_steps"] == 400
+    critics = [clone_critic]
+    for steps in (256, 512):
+        actor, critic = _checkpoint_weights(run, steps)
+        assert torch.equal(actor, clone_actor), steps  # bitwise the clone's
+        assert not torch.equal(critic, critics[-1]), steps  # the critic learns
+        critics.append(critic)
+    actor, critic = _checkpoint_weights(run, 768)
+    assert not torch.equal(actor, clone_actor)  # released after the warm-up
+    assert not torch.equal(critic, critics[-1])
+    final = _actor_and_critic(PPO.load(run / "TravNav-v1.zip", device="cpu").policy.state_dict())
+    # the same run "killed" during the warm-up, resumed: frozen as before, the same end
+    broken = train("ppo", "TravNav-v1", out=tmp_path / "b", **common)
+    for late in (broken / "checkpoints").glob("checkpoint_000000051*"):
+        late.unlink()
+    for late in (broken / "checkpoints").glob("checkpoint_000000076*"):
+        late.unlink()
+    (broken / "TravNav-v1.zip").unlink()
+    resumed = resume(broken, progress=False)
+    actor, _ = _checkpoint_weights(resumed, 512)
+    assert torch.equal(actor, clone_actor)
+    again = PPO.load(resumed / "TravNav-v1.zip", device="cpu").policy.state_dict()
+    assert all(torch.equal(a, b) for a, b in zip(final, _actor_and_critic(again), strict=True))
+    # without the warm-up the first update moves the actor
+    plain = train("ppo", "TravNav-v1", out=tmp_path / "c", **{**common, "critic_warmup_steps": 0})
+    assert not torch.equal(_checkpoint_weights(plain, 256)[0], clone_actor)
+    assert json.loads((plain / "run.json").read_text())["critic_warmup_steps"] == 0
+
+
+@pytest.mark.parametrize(
+    ("algo", "value", "with_clone", "match"),
+    [
+        ("ppo", -1, True, "critic_warmup_steps must be an integer in \\[0, 1e9\\], got -1"),
+        ("ppo", 2.5, True, "critic_warmup_steps must be an integer in \\[0, 1e9\\], got 2.5"),
+        ("ppo", True, True, "critic_warmup_steps must be an integer in \\[0, 1e9\\], got True"),
+        ("ppo", "256", True, "critic_warmup_steps must be an integer .*got '256'"),
+        ("ppo", 2 * 10**9, True, "critic_warmup_steps must be an integer .*got 2000000000"),
+        ("ppo", 256, False, "critic_warmup_steps 256 keeps the actor .*needs init_from"),
+        ("sac", 256, True, "critic_warmup_steps 256 .*on-policy algorithm \\(ppo\\), got 'sac'"),
+        ("sac", 256, False, "critic_warmup_steps 256 .*on-policy algorithm \\(ppo\\), got 'sac'"),
+    ],
+)
+def test_a_bad_critic_warmup_is_refused_naming_it_before_any_folder(
+    tmp_path, tiny_config, algo, value, with_clone, match
+):
+    from trav_env.training.train import train_seeds
+
+    config = tiny_config
+    if algo == "sac":
+        config = tmp_path / "sac.yml"
+        config.write_text(
+            "TravNav-v1:\n  n_timesteps: 48\n  policy: MlpPolicy\n  env_kwargs: {patch_size: 3}\n"
+        )
+    init_from = f"bc:{_tiny_bc(tmp_path, net_arch=(16, 16))}" if with_clone else None
+    out = tmp_path / "runs"
+    common = dict(config=config, out=out, init_from=init_from, critic_warmup_steps=value)
+    with pytest.raises(ValueError, match=match):
+        train(algo, "TravNav-v1", library="sb3", eval_freq=0, progress=False, **common)
+    with pytest.raises(ValueError, match=match):
+        train_seeds(algo, "TravNav-v1", [1, 2], library="sb3", eval_freq=0, **common)
+    assert not out.exists()
+
+
+def test_the_train_command_checks_its_critic_warmup(tmp_path, capsys):
+    from trav_env.training.cli import main
+
+    out = tmp_path / "runs"
+    for argv, message in (
+        (["--init-from", "bc:x.zip", "--critic-warmup", "-5"], "--critic-warmup must be >= 0"),
+        (["--critic-warmup", "256"], "--critic-warmup 256 trains the critic of a cloned policy"),
+        (["--resume", str(tmp_path), "--critic-warmup", "0"], "drop ['--critic-warmup']"),
+    ):
+        assert main(["train", "--algo", "ppo", "--out", str(out), *argv]) == 2
+        assert message in capsys.readouterr().err
+    assert not out.exists()

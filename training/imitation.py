@@ -1,7 +1,8 @@
 """Imitation of the planner: demonstrations, behaviour cloning and DAgger, on torch.
 
 The policies are Stable-Baselines3's own ``ActorCriticPolicy`` (the network PPO trains),
-so a cloned policy starts PPO as is (``trav-env train --init-from bc:PATH``). Behaviour
+so a cloned policy starts PPO as is (``trav-env train --init-from bc:PATH``), and its file
+is an SB3 PPO zip that ``PPO.load`` reads (:func:`save_cloned_policy`). Behaviour
 cloning maximises the log-likelihood of the expert's actions (in the env's action space,
 ``[-1, 1]^2``) under the policy's Gaussian, on observations normalised by the
 demonstrations' own statistics, which are saved with the policy and start PPO's
@@ -20,6 +21,7 @@ from __future__ import annotations
 import io
 import os
 import pickle
+import re
 import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -30,6 +32,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from numpy.typing import NDArray
+from stable_baselines3 import PPO
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 
@@ -272,28 +275,63 @@ def _dagger(
 #: The date of every member of a cloned policy's zip (the zip format's earliest), so that
 #: the same policy gives the same bytes.
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+#: The members of a cloned policy's zip beside SB3's: the observation statistics (a
+#: pickled ``RunningMeanStd``) and the metadata (a pickled dict).
+STATISTICS_MEMBER = "obs_rms.pkl"
+META_MEMBER = "meta.pkl"
+#: A memory address in a repr (``<function f at 0x7f...>``).
+_ADDRESS = re.compile(rb" at 0x[0-9a-fA-F]+")
+#: The constructor parameters of an ``ActorCriticPolicy`` that PPO passes itself.
+_PPO_OWN = ("observation_space", "action_space", "lr_schedule", "use_sde")
+
+
+def _as_ppo(policy: ActorCriticPolicy) -> PPO:
+    """A PPO (SB3's default hyperparameters, no env) whose policy has ``policy``'s class,
+    settings and weights. The caller's torch generator is left as it was (the network
+    PPO makes, then overwrites, draws its initial weights from a fork of it)."""
+    settings = policy._get_constructor_parameters()
+    model = PPO(
+        type(policy),
+        env=None,
+        use_sde=settings["use_sde"],
+        policy_kwargs={k: v for k, v in settings.items() if k not in _PPO_OWN},
+        device="cpu",
+        _init_setup_model=False,
+    )
+    model.observation_space = settings["observation_space"]
+    model.action_space = settings["action_space"]
+    model.n_envs = 1
+    with torch.random.fork_rng(devices=[]):
+        model._setup_model()
+    model.policy.load_state_dict(policy.state_dict())
+    return model
 
 
 def save_cloned_policy(
     result: CloneResult, path: str | os.PathLike[str], meta: Mapping[str, Any]
 ) -> None:
-    """Write the cloned policy (SB3's ``policy.save`` format) with its observation statistics
-    and ``meta`` (env id, config) into one zip, atomically. The same policy and ``meta``
-    give the same bytes (the members' dates are :data:`ZIP_DATE`)."""
+    """Write the cloned policy as an SB3 PPO zip (``PPO.load(path)`` reads it: a PPO of
+    SB3's default hyperparameters whose policy is the clone) that also holds the
+    observation statistics (:data:`STATISTICS_MEMBER`) and ``meta`` (env id, config) with
+    the training curve (:data:`META_MEMBER`), members SB3's loader skips; atomically. The
+    same policy and ``meta`` give the same bytes in any process (every member's date is
+    :data:`ZIP_DATE`; the memory addresses of SB3's readable reprs are dropped)."""
     path = Path(path)
     buffer = io.BytesIO()
-    result.policy.save(buffer)  # torch.save of SB3's policy format
-    policy_bytes = buffer.getvalue()
-    stats = pickle.dumps(result.obs_rms)
-    extra = pickle.dumps({"losses": result.losses, **dict(meta)})
+    _as_ppo(result.policy).save(buffer)
+    with zipfile.ZipFile(buffer) as saved:
+        members = [(info.filename, saved.read(info)) for info in saved.infolist()]
+    # SB3's data holds readable reprs beside each pickled value, of functions at their
+    # memory addresses, which differ from process to process
+    members = [
+        (name, _ADDRESS.sub(b"", data) if name == "data" else data) for name, data in members
+    ]
+    members.append((STATISTICS_MEMBER, pickle.dumps(result.obs_rms)))
+    members.append((META_MEMBER, pickle.dumps({"losses": result.losses, **dict(meta)})))
 
     def write(handle: Any) -> None:
         with zipfile.ZipFile(handle, "w") as archive:
-            for name, data in (
-                ("policy.pth", policy_bytes),
-                ("obs_rms.pkl", stats),
-                ("meta.pkl", extra),
-            ):
+            for name, data in members:
                 member = zipfile.ZipInfo(name, date_time=ZIP_DATE)
                 member.external_attr = 0o600 << 16  # rw-------, as writestr gives a name
                 archive.writestr(member, data)
@@ -302,7 +340,8 @@ def save_cloned_policy(
 
 
 def load_cloned_policy(path: str | os.PathLike[str]) -> tuple[ActorCriticPolicy, RunningMeanStd]:
-    """``(policy, obs_rms)`` from :func:`save_cloned_policy`'s file.
+    """``(policy, obs_rms)`` from :func:`save_cloned_policy`'s file: the policy of
+    ``PPO.load(path)`` and the statistics it was cloned on.
 
     Raises:
         FileNotFoundError: for a missing file.
@@ -313,20 +352,19 @@ def load_cloned_policy(path: str | os.PathLike[str]) -> tuple[ActorCriticPolicy,
         raise FileNotFoundError(f"no cloned policy {str(path)!r}")
     try:
         with zipfile.ZipFile(path) as archive:
-            policy_bytes = archive.read("policy.pth")
-            obs_rms = pickle.loads(archive.read("obs_rms.pkl"))
-        policy = ActorCriticPolicy.load(io.BytesIO(policy_bytes), device="cpu")
-    except (
-        zipfile.BadZipFile,
-        KeyError,
-        pickle.UnpicklingError,
-        EOFError,
-        RuntimeError,
-        AttributeError,
-        ImportError,
-        ValueError,
-    ) as err:
-        raise ValueError(f"{path}: not a cloned policy of trav-env ({err})") from None
+            obs_rms = pickle.loads(archive.read(STATISTICS_MEMBER))
+        model = PPO.load(path, device="cpu")
+    except Exception as err:  # SB3's loader raises many kinds on foreign files
+        raise ValueError(
+            f"{path}: not a cloned policy of trav-env (an SB3 PPO zip with "
+            f"{STATISTICS_MEMBER} and {META_MEMBER}; {type(err).__name__}: {_brief(err)})"
+        ) from None
+    policy = model.policy
+    if not isinstance(policy, ActorCriticPolicy):
+        raise ValueError(
+            f"{path}: not a cloned policy of trav-env (its policy is a "
+            f"{type(policy).__name__}, not an ActorCriticPolicy)"
+        )
     shape = policy.observation_space.shape
     if not (
         isinstance(obs_rms, RunningMeanStd)
@@ -338,3 +376,9 @@ def load_cloned_policy(path: str | os.PathLike[str]) -> tuple[ActorCriticPolicy,
             f"observation shape {shape}"
         )
     return policy, obs_rms
+
+
+def _brief(err: BaseException, limit: int = 200) -> str:
+    """``err``'s message on one line, cut at ``limit`` characters."""
+    line = " ".join(str(err).split())
+    return line if len(line) <= limit else f"{line[:limit]}..."

@@ -288,18 +288,19 @@ def _saved_algorithm(model_path: Path) -> str | None:
 
 
 def _load_cloned(path: Path, label: str) -> LoadedPolicy:
-    """The cloned policy at ``path`` (its statistics checked by ``load_cloned_policy``), its
-    metadata checked: a mapping, of a string ``env_id`` and a mapping ``env_kwargs``."""
-    from trav_env.training.imitation import load_cloned_policy
+    """The cloned policy at ``path`` (an SB3 PPO zip with its statistics and metadata,
+    read and checked by ``load_cloned_policy``), its metadata checked: a mapping, of a
+    string ``env_id`` and a mapping ``env_kwargs``."""
+    from trav_env.training.imitation import META_MEMBER, load_cloned_policy
 
     if not path.is_file():
         raise ValueError(f"no cloned policy at {str(path)!r}")
+    policy, obs_rms = load_cloned_policy(path)
     try:
-        policy, obs_rms = load_cloned_policy(path)
         with zipfile.ZipFile(path) as archive:
-            meta = pickle.loads(archive.read("meta.pkl"))
-    except (FileNotFoundError, KeyError, pickle.UnpicklingError, EOFError) as err:
-        raise ValueError(f"{path}: not a cloned policy ({err})") from None
+            meta = pickle.loads(archive.read(META_MEMBER))
+    except (KeyError, pickle.UnpicklingError, EOFError, AttributeError, ImportError) as err:
+        raise ValueError(f"{path}: not a cloned policy ({type(err).__name__}: {err})") from None
     if not isinstance(meta, dict):
         raise ValueError(f"{path}: the metadata of a cloned policy is a mapping, got {meta!r:.60}")
     _check_origin(path, meta.get("env_id"), meta.get("env_kwargs", {}))

@@ -35,6 +35,12 @@ within SB3's own determinism; an SBX model's JAX key is kept too).
 :func:`train_seeds` trains several seeds of one config as parallel jobs, on local worker
 processes or on Ray (:func:`~trav_env.training.backends.map_tasks`), each a run of its own
 (``<env>_<n>``, numbered in seed order), with the same results on either backend.
+
+A run started from a cloned policy (``init_from``) first warms its critic up
+(:class:`CriticWarmup`): for its first ``critic_warmup_steps`` timesteps (by default
+:data:`CRITIC_WARMUP_ROLLOUTS` rollouts' worth) the actor is frozen and only the value
+function learns, so that the first policy updates follow advantages of a critic fitted to
+the clone, not of a random one.
 """
 
 from __future__ import annotations
@@ -59,7 +65,9 @@ import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 
@@ -82,6 +90,7 @@ from trav_env.training.imitation import load_cloned_policy
 from trav_env.training.vec_env import EPISODE_END_KEYS, make_native_vec_env
 
 __all__ = [
+    "CriticWarmup",
     "SeededEvalCallback",
     "parse_seeds",
     "resume",
@@ -98,6 +107,9 @@ VALIDATION_SEED = 0
 _CHECKPOINTS = "checkpoints"
 #: The normalisation statistics of ``best_model.zip``, in ``<run>/<env>/``.
 BEST_STATISTICS = "best_vecnormalize.pkl"
+#: The rollouts (each ``n_steps`` in every env) of a run from ``init_from`` in which only
+#: the critic learns, unless ``critic_warmup_steps`` says otherwise.
+CRITIC_WARMUP_ROLLOUTS = 3
 
 
 class SeededEvalCallback(EvalCallback):
@@ -189,6 +201,45 @@ class Checkpoints(BaseCallback):
         if self.every > 0 and self.num_timesteps - self.last >= self.every:
             save_checkpoint(self.model, self.run_dir, self.evaluation, self)
             self.last = self.num_timesteps
+
+
+def _actor_parameters(policy: ActorCriticPolicy) -> list[torch.nn.Parameter]:
+    """The parameters of ``policy``'s actor: its features extractor (shared with the
+    critic unless ``share_features_extractor`` is off), ``mlp_extractor.policy_net``,
+    ``action_net`` and ``log_std`` (a Gaussian's; a categorical policy has none)."""
+    modules = (policy.pi_features_extractor, policy.mlp_extractor.policy_net, policy.action_net)
+    parameters = [p for module in modules for p in module.parameters()]
+    log_std = getattr(policy, "log_std", None)
+    if isinstance(log_std, torch.nn.Parameter):
+        parameters.append(log_std)
+    return parameters
+
+
+class CriticWarmup(BaseCallback):
+    """Only the value function of an on-policy model learns from the rollouts that start
+    before ``steps`` timesteps: at each rollout's start the actor's parameters (its
+    features extractor, ``mlp_extractor.policy_net``, ``action_net``, ``log_std``) are
+    frozen (``requires_grad`` off) while the model's ``num_timesteps`` is below ``steps``
+    and released from then on (the warm-up is rounded up to whole rollouts); they are
+    released when training ends too. The state is the model's step count alone, so a
+    resumed run freezes as the uninterrupted one."""
+
+    def __init__(self, steps: int) -> None:
+        super().__init__()
+        self.steps = int(steps)
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_start(self) -> None:
+        self._train_actor(self.model.num_timesteps >= self.steps)
+
+    def _on_training_end(self) -> None:
+        self._train_actor(True)
+
+    def _train_actor(self, trains: bool) -> None:
+        for parameter in _actor_parameters(self.model.policy):
+            parameter.requires_grad_(trains)
 
 
 def run_directory(out: Path, algo: str, env_id: str) -> Path:
@@ -287,6 +338,7 @@ def train(
     eval_episodes: int = 20,
     checkpoint_freq: int = 50_000,
     init_from: str | None = None,
+    critic_warmup_steps: int | None = None,
     progress: bool = True,
     verbose: int = 0,
     library: str | None = None,
@@ -312,6 +364,11 @@ def train(
         checkpoint_freq: steps between checkpoints (0: none).
         init_from: ``bc:PATH``, a behaviour-cloned policy (:mod:`trav_env.training.imitation`)
             whose weights and observation statistics start the training.
+        critic_warmup_steps: timesteps at the start in which only the value function
+            learns (:class:`CriticWarmup`; rounded up to whole rollouts); a positive value
+            needs ``init_from`` and an on-policy algorithm. Default: with ``init_from`` and
+            an on-policy algorithm :data:`CRITIC_WARMUP_ROLLOUTS` rollouts
+            (``3 * n_steps * n_envs``), else 0.
         progress: show a progress bar.
         verbose: SB3's verbosity.
         library: ``sb3`` or ``sbx`` (default
@@ -321,8 +378,8 @@ def train(
             of the next free ``<out>/<algo>/<env>_<n>`` and removed if the run is refused.
 
     Raises:
-        ValueError: for a bad setting, a library without ``algo``, or a bad ``init_from``
-            (before any folder is made).
+        ValueError: for a bad setting, a library without ``algo``, a bad ``init_from`` or
+            ``critic_warmup_steps`` (before any folder is made).
         FileNotFoundError: for a missing config or ``init_from`` file.
         MissingExtraError: for ``library="sbx"`` without the ``jax`` extra.
     """
@@ -340,6 +397,7 @@ def train(
         )
         if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
             raise ValueError(f"seed must be an integer in [0, 2^31), got {seed!r}")
+        _check_critic_warmup(critic_warmup_steps, params, init_from)
         if init_from is not None and params.library != "sb3":
             raise ValueError(
                 f"init_from {init_from!r} starts a torch policy: it needs library 'sb3', got "
@@ -351,6 +409,7 @@ def train(
         model = _make_model(params, env, seed, verbose)
         if cloned is not None:
             _initialise(model, env, *cloned)
+        warmup = _critic_warmup(critic_warmup_steps, model, init_from)
         eval_env = _eval_env(params)
     except BaseException:
         if run_dir is not None:
@@ -376,6 +435,7 @@ def train(
                 "eval_freq": eval_freq,
                 "eval_episodes": eval_episodes,
                 "init_from": init_from,
+                "critic_warmup_steps": warmup,
             },
         )
         record = {
@@ -394,13 +454,23 @@ def train(
             "eval_episodes": eval_episodes,
             "checkpoint_freq": checkpoint_freq,
             "init_from": init_from,
+            "critic_warmup_steps": warmup,
         }
         _write_json(run_dir / "run.json", record)
     except BaseException:
         _remove_created(created)
         raise
     _learn(
-        model, run_dir, params, eval_freq, eval_episodes, checkpoint_freq, progress, None, eval_env
+        model,
+        run_dir,
+        params,
+        eval_freq,
+        eval_episodes,
+        checkpoint_freq,
+        progress,
+        None,
+        eval_env,
+        warmup,
     )
     return run_dir
 
@@ -444,6 +514,43 @@ def _checked_params(
             raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
     _check_env(params)
     return params
+
+
+def _check_critic_warmup(
+    critic_warmup_steps: int | None, params: Hyperparams, init_from: str | None
+) -> None:
+    """``critic_warmup_steps`` (``None``: the default) checked: an integer in
+    ``[0, MAX_TIMESTEPS]``, and a positive one only for an on-policy algorithm started from
+    ``init_from`` (the actor it keeps)."""
+    if critic_warmup_steps is None:
+        return
+    value = critic_warmup_steps
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_TIMESTEPS:
+        raise ValueError(f"critic_warmup_steps must be an integer in [0, 1e9], got {value!r}")
+    if value == 0:
+        return
+    if not issubclass(algorithm_class(params.algo, params.library), OnPolicyAlgorithm):
+        raise ValueError(
+            f"critic_warmup_steps {value} trains an on-policy critic alone: it needs an "
+            f"on-policy algorithm (ppo), got {params.algo!r}"
+        )
+    if init_from is None:
+        raise ValueError(
+            f"critic_warmup_steps {value} keeps the actor of a cloned policy while the "
+            "critic learns: it needs init_from (bc:PATH)"
+        )
+
+
+def _critic_warmup(
+    critic_warmup_steps: int | None, model: BaseAlgorithm, init_from: str | None
+) -> int:
+    """The run's warm-up steps: ``critic_warmup_steps``, or by default
+    :data:`CRITIC_WARMUP_ROLLOUTS` rollouts of an on-policy ``model`` from ``init_from``."""
+    if critic_warmup_steps is not None:
+        return critic_warmup_steps
+    if init_from is None or not isinstance(model, OnPolicyAlgorithm):
+        return 0
+    return CRITIC_WARMUP_ROLLOUTS * model.n_steps * model.n_envs
 
 
 def _episode_info_keys(env: gym.Env) -> set[str]:
@@ -511,6 +618,7 @@ def _callbacks(
     eval_episodes: int,
     checkpoint_freq: int,
     eval_env: VecEnv,
+    critic_warmup_steps: int = 0,
 ) -> tuple[CallbackList, SeededEvalCallback, Checkpoints]:
     evaluation = SeededEvalCallback(
         eval_env,
@@ -525,7 +633,10 @@ def _callbacks(
         verbose=0,
     )
     checkpoints = Checkpoints(run_dir, checkpoint_freq, evaluation)
-    return CallbackList([evaluation, checkpoints]), evaluation, checkpoints
+    callbacks: list[BaseCallback] = [evaluation, checkpoints]
+    if critic_warmup_steps > 0:
+        callbacks.append(CriticWarmup(critic_warmup_steps))
+    return CallbackList(callbacks), evaluation, checkpoints
 
 
 def _learn(
@@ -538,9 +649,10 @@ def _learn(
     progress: bool,
     restored: Mapping[str, Any] | None,
     eval_env: VecEnv,
+    critic_warmup_steps: int = 0,
 ) -> None:
     callbacks, evaluation, checkpoints = _callbacks(
-        run_dir, params, eval_freq, eval_episodes, checkpoint_freq, eval_env
+        run_dir, params, eval_freq, eval_episodes, checkpoint_freq, eval_env, critic_warmup_steps
     )
     if restored is not None:
         evaluation.restore(restored["evaluation"])
@@ -660,6 +772,11 @@ def _read_record(run_dir: Path) -> dict[str, Any]:
         value = record[key]
         if isinstance(value, bool) or not isinstance(value, kind):
             raise ValueError(f"{path}: {key} must be a {kind.__name__}, got {value!r}")
+    warmup = record.get("critic_warmup_steps", 0)  # runs recorded before the warm-up had none
+    if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+        raise ValueError(
+            f"{path}: critic_warmup_steps must be a non-negative integer, got {warmup!r}"
+        )
     if record.get("library", "sb3") not in LIBRARIES:
         raise ValueError(
             f"{path}: library must be one of {list(LIBRARIES)}, got {record['library']!r}"
@@ -718,12 +835,14 @@ def resume(run_dir: str | Path, progress: bool = True) -> Path:
         progress,
         state,
         _eval_env(params),
+        record.get("critic_warmup_steps", 0),
     )
     return run_dir
 
 
-def _read_init_from(init_from: str) -> tuple[ActorCriticPolicy, Any, str]:
-    """The cloned policy of ``bc:PATH``: ``(policy, obs_rms, path)``."""
+def _read_init_from(init_from: str) -> tuple[ActorCriticPolicy, RunningMeanStd, str]:
+    """The cloned policy of ``bc:PATH`` (an SB3 PPO zip with its observation statistics,
+    :func:`~trav_env.training.imitation.load_cloned_policy`): ``(policy, obs_rms, path)``."""
     kind, _, path = str(init_from).partition(":")
     if kind != "bc" or not path:
         raise ValueError(f"init_from must be 'bc:PATH', got {init_from!r}")
@@ -731,15 +850,22 @@ def _read_init_from(init_from: str) -> tuple[ActorCriticPolicy, Any, str]:
     return policy, obs_rms, path
 
 
-def _initialise(model: BaseAlgorithm, env: VecEnv, policy: Any, obs_rms: Any, path: str) -> None:
-    """Start ``model`` from a behaviour-cloned policy (its weights and statistics)."""
+def _initialise(
+    model: BaseAlgorithm,
+    env: VecEnv,
+    policy: ActorCriticPolicy,
+    obs_rms: RunningMeanStd,
+    path: str,
+) -> None:
+    """Start ``model`` from a behaviour-cloned policy: its weights (all of them, the
+    critic's too) and its observation statistics, as the training env's."""
     try:
         model.policy.load_state_dict(policy.state_dict())
     except RuntimeError as err:
         raise ValueError(
             f"{path}: the cloned policy does not fit {type(model).__name__}'s ({_brief(str(err))})"
         ) from None
-    if isinstance(env, VecNormalize) and obs_rms is not None:
+    if isinstance(env, VecNormalize):
         env.obs_rms = obs_rms
 
 
@@ -856,6 +982,7 @@ def train_seeds(
     eval_episodes: int = 20,
     checkpoint_freq: int = 50_000,
     init_from: str | None = None,
+    critic_warmup_steps: int | None = None,
 ) -> list[SeedRun]:
     """Train ``algo`` on ``env_id`` once per seed of ``seeds``, as parallel jobs
     (:func:`~trav_env.training.backends.map_tasks`), each a :func:`train` run of its own
@@ -908,6 +1035,7 @@ def train_seeds(
         checkpoint_freq,
         init_from,
     )
+    _check_critic_warmup(critic_warmup_steps, params, init_from)
     if init_from is not None:
         if params.library != "sb3":
             raise ValueError(
@@ -923,6 +1051,7 @@ def train_seeds(
         "eval_episodes": eval_episodes,
         "checkpoint_freq": checkpoint_freq,
         "init_from": init_from,
+        "critic_warmup_steps": critic_warmup_steps,
         "progress": False,
     }
     claimed: list[Path] = []

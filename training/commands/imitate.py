@@ -12,7 +12,9 @@ the episodes after those); ``--dataset`` reads a Minari dataset of ``trav-env da
 instead. The env is configured by the ``env_kwargs`` of the PPO hyperparameters of
 ``--env`` (the package's ``ppo.yml``, or ``--config``: a file path or a package config's
 name, as ``trav-env train`` takes), so the cloned policy fits the PPO run it starts. The
-file holds SB3's ``ActorCriticPolicy`` with its observation statistics;
+file is an SB3 PPO zip whose policy is the clone (``PPO.load(PATH)`` reads it), with the
+observation statistics it was cloned on (``obs_rms.pkl``, to normalise observations as
+``VecNormalize`` does) and the command's settings (``meta.pkl``) as extra members;
 ``trav-env evaluate --agents bc:PATH`` scores it. The same command writes the same bytes
 (seeded, on one torch thread, fixed dates in the zip).
 """

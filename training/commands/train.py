@@ -24,6 +24,12 @@ statistics, ``config.yml``, ``evaluations.npz``, TensorBoard logs, checkpoints;
 ``run.json`` and ``args.yml`` name the library). ``--resume DIR`` continues a run from its
 last checkpoint to the same result as an uninterrupted run.
 
+With ``--init-from bc:PATH`` (PPO) the critic is warmed up first: for ``--critic-warmup
+STEPS`` timesteps (default three rollouts, ``3 * n_steps * n_envs``: 12,288 with
+``ppo.yml``; rounded up to whole rollouts; 0 turns it off) the actor stays the clone's and
+only the value function learns, so that the first policy updates follow a critic fitted to
+the clone rather than a random one. ``run.json`` and ``args.yml`` record the steps.
+
 Libraries (``--library``): ``sb3`` is Stable-Baselines3 on torch (TQC from sb3-contrib);
 ``sbx`` is SBX, Stable-Baselines-Jax (``pip install "trav-env[jax]"``): the same
 algorithms and zoo settings on JAX, whose compiled updates are faster where the gradient
@@ -108,6 +114,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--init-from", default=None, metavar="bc:PATH", help="start from a cloned policy"
     )
+    parser.add_argument(
+        "--critic-warmup",
+        type=int,
+        default=None,
+        metavar="STEPS",
+        help="with --init-from (ppo): steps at the start in which only the critic learns "
+        "(default 3 rollouts, 3 * n_steps * n_envs)",
+    )
     parser.add_argument("--eval-freq", type=int, default=20_000, help="steps between evaluations")
     parser.add_argument("--eval-episodes", type=int, default=20, help="val episodes per evaluation")
     parser.add_argument("--checkpoint-freq", type=int, default=100_000, help="steps per checkpoint")
@@ -128,7 +142,7 @@ def _check(args: argparse.Namespace) -> None:
     if args.resume is not None:
         given = [
             f"--{name.replace('_', '-')}"
-            for name in ("seeds", "library", "seed", *_JOB_OPTIONS)
+            for name in ("seeds", "library", "seed", "critic_warmup", *_JOB_OPTIONS)
             if getattr(args, name) is not None
         ]
         if given:
@@ -139,6 +153,14 @@ def _check(args: argparse.Namespace) -> None:
     for name in ("eval_freq", "eval_episodes", "checkpoint_freq"):
         if getattr(args, name) < 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
+    if args.critic_warmup is not None:
+        if args.critic_warmup < 0:
+            raise ValueError(f"--critic-warmup must be >= 0, got {args.critic_warmup}")
+        if args.critic_warmup > 0 and args.init_from is None:
+            raise ValueError(
+                f"--critic-warmup {args.critic_warmup} trains the critic of a cloned policy "
+                "alone: give --init-from bc:PATH"
+            )
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out {str(args.out)!r} is a file; give a folder")
     library = args.library if args.library is not None else default_library(args.algo)
@@ -182,6 +204,7 @@ def run(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         checkpoint_freq=args.checkpoint_freq,
         init_from=args.init_from,
+        critic_warmup_steps=args.critic_warmup,
     )
     if args.seeds is None:
         run_dir = train(
