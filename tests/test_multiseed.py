@@ -5,6 +5,7 @@ claim concurrently, scoring them as one agent, and bad input."""
 from __future__ import annotations
 
 import json
+import subprocess
 import threading
 from pathlib import Path
 
@@ -13,9 +14,16 @@ import pytest
 import torch
 
 import trav_env  # noqa: F401  (registers the environments)
+from trav_env.training import train as train_module
 from trav_env.training.cli import main
 from trav_env.training.scoring import agent_specs
-from trav_env.training.train import _claim_run_directory, parse_seeds, train, train_seeds
+from trav_env.training.train import (
+    _claim_run_directory,
+    parse_seeds,
+    source_commit,
+    train,
+    train_seeds,
+)
 
 TINY = """
 TravNav-v1:
@@ -95,6 +103,7 @@ def test_seeds_give_the_same_weights_on_one_worker_two_and_a_single_run(tmp_path
     for run in one:
         record = json.loads((run.run_dir / "run.json").read_text())
         assert record["seed"] == run.seed and record["library"] == "sb3"
+        assert record["commit"] == source_commit()
     two = train_seeds("ppo", "TravNav-v1", [2, 1], out=tmp_path / "two", workers=2, **common)
     _same(_seeds_of(one), _seeds_of(two))
     # and each job is the run that `trav-env train --seed N` makes, on one torch thread
@@ -200,3 +209,22 @@ def test_a_bad_config_claims_no_folder_for_any_seed(tmp_path):
             "ppo", "TravNav-v1", [1], backend="ray", address="127.0.0.1:1", out=tmp_path / "runs"
         )
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_run_records_the_commit_of_its_source(tmp_path):
+    """The checkout's HEAD by git itself (``+dirty`` when a tracked file differs); None
+    outside a git checkout."""
+    source = Path(train_module.__file__).resolve().parent
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=source, capture_output=True, text=True)
+    if head.returncode != 0:
+        assert source_commit() is None
+        return
+    status = subprocess.run(
+        ["git", "status", "--porcelain", "--untracked-files=no"],
+        cwd=source,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    expected = head.stdout.strip() + ("+dirty" if status.stdout.strip() else "")
+    assert source_commit() == expected

@@ -51,6 +51,7 @@ import os
 import pickle
 import random
 import shutil
+import subprocess
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -201,6 +202,30 @@ class Checkpoints(BaseCallback):
         if self.every > 0 and self.num_timesteps - self.last >= self.every:
             save_checkpoint(self.model, self.run_dir, self.evaluation, self)
             self.last = self.num_timesteps
+
+
+def source_commit() -> str | None:
+    """The git commit of the package's source when it runs from a git checkout (``+dirty``
+    appended when files differ from it), else None (an installed release: its version is
+    recorded beside)."""
+    source = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=source, capture_output=True, text=True, timeout=10
+        )
+        if head.returncode != 0:
+            return None
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=source,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    dirty = "+dirty" if status.returncode == 0 and status.stdout.strip() else ""
+    return head.stdout.strip() + dirty
 
 
 def _actor_parameters(policy: ActorCriticPolicy) -> list[torch.nn.Parameter]:
@@ -450,6 +475,7 @@ def train(
             "env_config": _yaml_safe(env.get_attr("config")[0]),
             "terrain_splits": {"train": str(SPLITS["train"]), "val": str(SPLITS["val"])},
             "trav_env_version": version("trav-env"),
+            "commit": source_commit(),
             "eval_freq": eval_freq,
             "eval_episodes": eval_episodes,
             "checkpoint_freq": checkpoint_freq,
