@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 
 from trav_env.compiled_terrain import LIPSCHITZ, terrain_value_and_gradient
 from trav_env.dynamics import dubins_arc, dubins_exact_step
-from trav_env.layout import Layout
+from trav_env.layout import Layout, record_view
 
 __all__ = [
     "EVENTS",
@@ -54,6 +54,8 @@ __all__ = [
     "PHYSICS",
     "TRACE_COLUMNS",
     "advance",
+    "period_view",
+    "physics_view",
     "speed_limit",
 ]
 
@@ -109,12 +111,24 @@ PERIOD = Layout(
     ],
 )
 
-_P = PHYSICS.at  # the offsets, as numba constants
-_O = PERIOD.at
+_PHYSICS_DTYPE, _PERIOD_DTYPE = PHYSICS.dtype, PERIOD.dtype  # numba constants
 
 #: Columns of a trace row: time in the period (s), x, y (m), theta (rad), speed (m/s).
 TRACE_COLUMNS = ("t", "x", "y", "theta", "speed")
 _STACK = 96
+
+
+@numba.njit(cache=True)
+def physics_view(settings: NDArray[np.float64]) -> np.void:
+    """The :data:`PHYSICS` fields of ``settings`` by name
+    (:func:`~trav_env.layout.record_view`: in numba code, a record on the array's memory)."""
+    return record_view(settings, _PHYSICS_DTYPE)
+
+
+@numba.njit(cache=True)
+def period_view(out: NDArray[np.float64]) -> np.void:
+    """The :data:`PERIOD` fields of ``out`` by name (as :func:`physics_view`)."""
+    return record_view(out, _PERIOD_DTYPE)
 
 
 @numba.njit(cache=True)
@@ -133,17 +147,13 @@ def _limit_and_slope(t: float, max_speed: float, gain: float, tau0: float) -> tu
 
 
 @numba.njit(cache=True)
-def _event_value(
-    settings: NDArray[np.float64], lipschitz: float, x: float, y: float, t: float
-) -> tuple[float, int]:
-    """``(G, kind)`` of the module doc at a point with terrain value ``t``; ``kind`` is the
-    component that is largest among the positive ones (bounds, NTA, goal), else none."""
-    p = _P
-    outside = max(
-        settings[p.x_min] - x, x - settings[p.x_max], settings[p.y_min] - y, y - settings[p.y_max]
-    )
-    nta = (t - settings[p.tau1]) / lipschitz
-    goal = settings[p.goal_tolerance] - np.hypot(x - settings[p.goal_x], y - settings[p.goal_y])
+def _event_value(ph: np.void, lipschitz: float, x: float, y: float, t: float) -> tuple[float, int]:
+    """``(G, kind)`` of the module doc at a point with terrain value ``t`` (``ph``: the
+    :data:`PHYSICS` record); ``kind`` is the component that is largest among the positive
+    ones (bounds, NTA, goal), else none."""
+    outside = max(ph.x_min - x, x - ph.x_max, ph.y_min - y, y - ph.y_max)
+    nta = (t - ph.tau1) / lipschitz
+    goal = ph.goal_tolerance - np.hypot(x - ph.goal_x, y - ph.goal_y)
     value = max(outside, nta, goal)
     kind = EVENT_NONE
     if outside > 0.0:
@@ -177,7 +187,7 @@ def advance(
     Args:
         terrain_params, terrain_values, terrain_x, terrain_y: the fields of a
             :class:`~trav_env.compiled_terrain.CompiledTerrain`.
-        settings: :data:`PHYSICS` fields.
+        settings: :data:`PHYSICS` fields (1-d C-contiguous float64, as ``out``).
         out: :data:`PERIOD` fields, written.
         trace: ``(rows, 5)`` rows of :data:`TRACE_COLUMNS` at the start and each piece's
             end, written while there is room (``(0, 5)`` records nothing).
@@ -185,13 +195,13 @@ def advance(
     Returns:
         The number of trace rows the period has (written or not).
     """
-    p = _P
-    max_speed, gain, tau0 = settings[p.max_speed], settings[p.speed_gain], settings[p.tau0]
-    clip = settings[p.clip] != 0.0
-    node_limit = settings[p.node_limit] != 0.0
-    step_max = settings[p.integration_step]
-    tolerance = settings[p.speed_tolerance]
-    event_tolerance = settings[p.event_tolerance]
+    ph = physics_view(settings)
+    max_speed, gain, tau0 = ph.max_speed, ph.speed_gain, ph.tau0
+    clip = ph.clip != 0.0
+    node_limit = ph.node_limit != 0.0
+    step_max = ph.integration_step
+    tolerance = ph.speed_tolerance
+    event_tolerance = ph.event_tolerance
     piece_min = event_tolerance
     lipschitz = max(terrain_params[LIPSCHITZ], 1e-12)
     v_cmd = max(command_speed, 0.0)
@@ -204,7 +214,7 @@ def advance(
     lim_a, dlim_a = _limit_and_slope(t_a, max_speed, gain, tau0)
     held = min(v_cmd, lim_a) if clip else v_cmd  # the speed of the node_limit mode
     v_a = held if node_limit else (min(v_cmd, lim_a) if clip else v_cmd)
-    g_a, kind = _event_value(settings, lipschitz, x, y, t_a)
+    g_a, kind = _event_value(ph, lipschitz, x, y, t_a)
 
     rows = trace.shape[0]
     count = 0
@@ -268,7 +278,7 @@ def advance(
                 break
             tau *= 0.5
         length = v_mean * tau
-        g_c, kind_c = _event_value(settings, lipschitz, xc, yc, t_c)
+        g_c, kind_c = _event_value(ph, lipschitz, xc, yc, t_c)
         v_hi = max(v_a, v_c)
         end = tau
         if g_c > 0.0 or 0.5 * (g_a + g_c + v_hi * tau) > 0.0:
@@ -302,7 +312,7 @@ def advance(
                     terrain_params, terrain_values, terrain_x, terrain_y, xm, ym
                 )
                 evaluations += 1
-                g_m, kind_m = _event_value(settings, lipschitz, xm, ym, t_m)
+                g_m, kind_m = _event_value(ph, lipschitz, xm, ym, t_m)
                 stack[top, 0], stack[top, 1], stack[top, 2] = sm, g_m, sb
                 stack[top, 3], stack[top, 4] = gb, stack[top, 4]
                 stack[top + 1, 0], stack[top + 1, 1], stack[top + 1, 2] = sa, ga, sm
@@ -318,7 +328,7 @@ def advance(
                 )
                 evaluations += 1
                 lim_c, dlim_c = _limit_and_slope(t_c, max_speed, gain, tau0)
-                g_c, _ = _event_value(settings, lipschitz, xc, yc, t_c)
+                g_c, _ = _event_value(ph, lipschitz, xc, yc, t_c)
                 length = v_mean * end
                 event = found_kind
         # the piece's integrals (trapezoid) and extremes
@@ -343,20 +353,20 @@ def advance(
             tau *= min(2.0, max(0.5, 0.9 * np.sqrt(tolerance / error)))
         else:
             tau *= 2.0
-    o = _O
-    out[o.x], out[o.y], out[o.theta] = x, y, theta
-    out[o.duration] = now
-    out[o.event] = event
-    out[o.start_traversability] = start_t
-    out[o.traversability] = t_a
-    out[o.speed_limit] = speed_limit(t_a, max_speed, gain, tau0)
-    out[o.max_traversability] = max(max_t, t_a)
-    out[o.speed_excess] = excess
-    out[o.max_speed_excess] = max(max_excess, 0.0)
-    out[o.clipped_time] = clipped_time
-    out[o.clipped_distance] = clipped_distance
-    out[o.max_clip] = max(max_clip, 0.0)
-    out[o.distance] = distance
-    out[o.pieces] = pieces
-    out[o.evaluations] = evaluations
+    period = period_view(out)
+    period.x, period.y, period.theta = x, y, theta
+    period.duration = now
+    period.event = event
+    period.start_traversability = start_t
+    period.traversability = t_a
+    period.speed_limit = speed_limit(t_a, max_speed, gain, tau0)
+    period.max_traversability = max(max_t, t_a)
+    period.speed_excess = excess
+    period.max_speed_excess = max(max_excess, 0.0)
+    period.clipped_time = clipped_time
+    period.clipped_distance = clipped_distance
+    period.max_clip = max(max_clip, 0.0)
+    period.distance = distance
+    period.pieces = pieces
+    period.evaluations = evaluations
     return count

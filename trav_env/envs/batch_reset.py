@@ -27,15 +27,12 @@ from trav_env.envs import kernel
 from trav_env.envs.kernel import EPISODE
 from trav_env.maps import PerlinTerrain, _normalise, grid_axes
 from trav_env.perlin import pnoise2_gradient_bound, pnoise2_smooth_grid
-from trav_env.physics import PHYSICS
 from trav_env.scenarios import _draw_endpoints, random_scenario
 from trav_env.spline import _paper_coefficients
 
 __all__ = ["PerlinResets", "draw_maps", "draw_maps_parallel", "start_episodes", "supports"]
 
 _E = EPISODE.at
-_GOAL_X = _E.physics + PHYSICS.at.goal_x
-_GOAL_Y = _E.physics + PHYSICS.at.goal_y
 #: Terrains a random scenario draws before it gives up (as random_scenario's max_tries).
 MAX_TRIES = inspect.signature(random_scenario).parameters["max_tries"].default
 # the noise parameters random scenarios leave at PerlinTerrain's defaults
@@ -139,15 +136,17 @@ def start_episodes(
     config's arrays of ``template`` (an episode of the same config), the goal and terrain
     parameters of ``k``, the map's spline (the paper's fit), then :func:`kernel.start`
     from ``starts[k]`` into ``works[i]`` and ``obs[i]``."""
-    coef_at, map_at = int(template[_E.coef]), int(template[_E.map])
-    nx, ny = int(template[_E.map_nx]), int(template[_E.map_ny])
+    header = kernel.episode_view(template)
+    coef_at, map_at = int(header.coef), int(header.map)
+    nx, ny = int(header.map_nx), int(header.map_ny)
     tail = map_at + nx * ny
     for k in range(which.size):
         i = which[k]
         row = rows[i]
         row[:coef_at] = template[:coef_at]
         row[tail:] = template[tail:]
-        row[_GOAL_X], row[_GOAL_Y] = goals[k, 0], goals[k, 1]
+        ph = kernel.episode_view(row).physics
+        ph.goal_x, ph.goal_y = goals[k, 0], goals[k, 1]
         row[_E.terrain : _E.terrain + PARAMETERS] = terrain_params[k]
         coef = _paper_coefficients(row[map_at:tail].reshape((nx, ny)))
         row[coef_at:map_at] = coef.ravel()

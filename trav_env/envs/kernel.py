@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from trav_env.compiled_terrain import PARAMETERS as TERRAIN_PARAMETERS
 from trav_env.compiled_terrain import bilinear_value_and_gradient_at, terrain_value_and_gradient
-from trav_env.layout import Layout
+from trav_env.layout import Layout, record_view
 from trav_env.physics import (
     EVENT_GOAL,
     EVENT_NTA,
@@ -43,9 +43,12 @@ __all__ = [
     "TRACKING_HEAD",
     "VECTOR_HEAD",
     "action_to_control",
+    "episode_view",
     "goal_distance",
+    "info_view",
     "observe",
     "start",
+    "state_view",
     "step",
     "step_batch",
 ]
@@ -72,7 +75,7 @@ REWARD_TERMS = (
 EPISODE = Layout(
     "episode",
     [
-        ("physics", PHYSICS.size),
+        ("physics", PHYSICS),
         ("terrain", TERRAIN_PARAMETERS),
         ("terrain_x", 1),  # offset of a raster terrain's x axis (the values are apart)
         ("terrain_nx", 1),
@@ -137,7 +140,7 @@ STATE = Layout(
 INFO = Layout(
     "info",
     [
-        ("period", PERIOD.size),  # trav_env.physics.PERIOD fields
+        ("period", PERIOD),  # trav_env.physics.PERIOD fields
         ("speed_command", 1),  # u1 commanded, m/s
         ("speed", 1),  # mean applied speed over the period, m/s
         ("turn_rate", 1),  # u2, rad/s
@@ -205,13 +208,10 @@ GEODESIC_FIELDS = Layout(
 #: Entries per previewed reference state: ahead, left (m), heading difference (rad).
 PREVIEW_WIDTH = 3
 
-_E = EPISODE.at
-_STATE_SIZE = STATE.size
-_PH = PHYSICS.at
-_PO = PERIOD.at
-_PERIOD_SIZE = PERIOD.size
-_S = STATE.at
+_E = EPISODE.at  # offsets of the fields handed on as arrays
 _I = INFO.at
+_EPISODE_DTYPE, _STATE_DTYPE, _INFO_DTYPE = EPISODE.dtype, STATE.dtype, INFO.dtype
+_STATE_SIZE, _PHYSICS_SIZE, _PERIOD_SIZE = STATE.size, PHYSICS.size, PERIOD.size
 _V = VECTOR_HEAD.at
 _G = GOAL_HEAD.at
 _T = TRACKING_HEAD.at
@@ -224,6 +224,30 @@ _R_OOB, _R_TIMEOUT = _R["out_of_bounds_penalty"], _R["timeout_penalty"]
 _R_TRACKING, _R_HEADING = _R["tracking_cost"], _R["heading_cost"]
 _R_EARLY = _R["early_end_penalty"]
 _NUM_TERMS = len(REWARD_TERMS)
+
+
+@numba.njit(cache=True)
+def episode_view(episode: NDArray[np.float64]) -> np.void:
+    """The :data:`EPISODE` header of ``episode`` by name (as
+    :func:`~trav_env.physics.physics_view`): ``physics`` a
+    :data:`~trav_env.physics.PHYSICS` record, ``terrain`` and ``weights`` arrays, the
+    array fields the offsets (floats) of the arrays further on in ``episode``."""
+    return record_view(episode, _EPISODE_DTYPE)
+
+
+@numba.njit(cache=True)
+def state_view(state: NDArray[np.float64]) -> np.void:
+    """The :data:`STATE` fields of ``state`` (or of a ``work`` array) by name (as
+    :func:`episode_view`)."""
+    return record_view(state, _STATE_DTYPE)
+
+
+@numba.njit(cache=True)
+def info_view(info: NDArray[np.float64]) -> np.void:
+    """The :data:`INFO` fields of ``info`` (a ``work`` array after its state) by name (as
+    :func:`episode_view`): ``period`` a :data:`~trav_env.physics.PERIOD` record,
+    ``rewards`` an array."""
+    return record_view(info, _INFO_DTYPE)
 
 
 @numba.njit(cache=True)
@@ -243,12 +267,13 @@ def _wrap(angle: float) -> float:
 
 @numba.njit(cache=True)
 def _reference_at(
-    episode: NDArray[np.float64], time: float
+    episode: NDArray[np.float64], e: np.void, time: float
 ) -> tuple[float, float, float, float, float]:
-    """The reference at ``time`` s: states linear between nodes, controls first-order hold,
-    held outside ``[t_0, t_N]`` (as :meth:`trav_env.plans.PlanResult.at`)."""
-    n = int(episode[_E.reference_nodes])
-    o = int(episode[_E.reference])
+    """The reference at ``time`` s (``e``: the episode's header): states linear between
+    nodes, controls first-order hold, held outside ``[t_0, t_N]`` (as
+    :meth:`trav_env.plans.PlanResult.at`)."""
+    n = int(e.reference_nodes)
+    o = int(e.reference)
     t = episode[o : o + n]
     X = episode[o + n : o + 4 * n].reshape((n, 3))
     U = episode[o + 4 * n : o + 6 * n].reshape((n, 2))
@@ -273,31 +298,40 @@ def goal_distance(episode: NDArray[np.float64], x: float, y: float) -> float:
     interpolated bilinearly (``progress_metric="geodesic"``), else the straight line; from
     the position clipped into the bounds (as goal observations are), so that goal mode's
     ``compute_reward`` recomputes exactly this progress."""
-    if int(episode[_E.geodesic]) == 0:
-        p = _PH
-        cx = min(max(x, episode[_E.physics + p.x_min]), episode[_E.physics + p.x_max])
-        cy = min(max(y, episode[_E.physics + p.y_min]), episode[_E.physics + p.y_max])
-        return np.hypot(episode[_E.physics + p.goal_x] - cx, episode[_E.physics + p.goal_y] - cy)
-    return _geodesic_at(episode, x, y)[0]
+    return _goal_distance(episode, episode_view(episode), x, y)
 
 
 @numba.njit(cache=True)
-def _geodesic_at(episode: NDArray[np.float64], x: float, y: float) -> tuple[float, float, float]:
+def _goal_distance(episode: NDArray[np.float64], e: np.void, x: float, y: float) -> float:
+    """:func:`goal_distance`, given the episode's header ``e``."""
+    if int(e.geodesic) == 0:
+        ph = e.physics
+        cx = min(max(x, ph.x_min), ph.x_max)
+        cy = min(max(y, ph.y_min), ph.y_max)
+        return np.hypot(ph.goal_x - cx, ph.goal_y - cy)
+    return _geodesic_at(episode, e, x, y)[0]
+
+
+@numba.njit(cache=True)
+def _geodesic_at(
+    episode: NDArray[np.float64], e: np.void, x: float, y: float
+) -> tuple[float, float, float]:
     """The geodesic field (bilinear) and its gradient at ``(x, y)`` clipped into the bounds:
-    ``(distance m, d/dx, d/dy)``. The episode must have a field."""
-    p = _PH
-    cx = min(max(x, episode[_E.physics + p.x_min]), episode[_E.physics + p.x_max])
-    cy = min(max(y, episode[_E.physics + p.y_min]), episode[_E.physics + p.y_max])
-    at = int(episode[_E.geodesic])
-    nx, ny = int(episode[_E.map_nx]), int(episode[_E.map_ny])
+    ``(distance m, d/dx, d/dy)`` (``e``: the episode's header). The episode must have a
+    field."""
+    ph = e.physics
+    cx = min(max(x, ph.x_min), ph.x_max)
+    cy = min(max(y, ph.y_min), ph.y_max)
+    at = int(e.geodesic)
+    nx, ny = int(e.map_nx), int(e.map_ny)
     field = episode[at : at + nx * ny].reshape((nx, ny))
-    x0, y0, inv_h = episode[_E.map_x0], episode[_E.map_y0], episode[_E.map_inv_h]
-    return bilinear_value_and_gradient_at(field, x0, y0, inv_h, cx, cy)
+    return bilinear_value_and_gradient_at(field, e.map_x0, e.map_y0, e.map_inv_h, cx, cy)
 
 
 @numba.njit(cache=True)
 def _sample_patch(
     episode: NDArray[np.float64],
+    e: np.void,
     grid_at: int,
     offsets_at: int,
     count: int,
@@ -309,8 +343,8 @@ def _sample_patch(
     start: int,
 ) -> None:
     """Bilinear samples of a map-shaped grid on the rotated patch; outside the map: 1."""
-    nx, ny = int(episode[_E.map_nx]), int(episode[_E.map_ny])
-    x0, y0, inv_h = episode[_E.map_x0], episode[_E.map_y0], episode[_E.map_inv_h]
+    nx, ny = int(e.map_nx), int(e.map_ny)
+    x0, y0, inv_h = e.map_x0, e.map_y0, e.map_inv_h
     x1, y1 = x0 + (nx - 1) / inv_h, y0 + (ny - 1) / inv_h
     values = episode[grid_at : grid_at + nx * ny].reshape((nx, ny))
     offsets = episode[offsets_at : offsets_at + 2 * count].reshape((count, 2))
@@ -331,46 +365,52 @@ def observe(
     tracking error (m) and heading error (rad) to the reference (0 without one).
 
     Also stores ``S`` at the robot in ``state``."""
-    x, y, theta = state[_S.x], state[_S.y], state[_S.theta]
+    return _observe(episode, episode_view(episode), state_view(state), out)
+
+
+@numba.njit(cache=True)
+def _observe(
+    episode: NDArray[np.float64], e: np.void, state: np.void, out: NDArray[np.float32]
+) -> tuple[float, float]:
+    """:func:`observe`, given the episode's header ``e`` and the :data:`STATE` record."""
+    x, y, theta = state.x, state.y, state.theta
     c, s = np.cos(theta), np.sin(theta)
-    at, nx, ny = int(episode[_E.coef]), int(episode[_E.coef_nx]), int(episode[_E.coef_ny])
+    at, nx, ny = int(e.coef), int(e.coef_nx), int(e.coef_ny)
     value, d_x, d_y, _, _, _ = surface_point(
         episode[at : at + nx * ny].reshape((nx, ny)),
-        episode[_E.spline_x0],
-        episode[_E.spline_y0],
-        episode[_E.spline_inv_h],
+        e.spline_x0,
+        e.spline_y0,
+        e.spline_inv_h,
         x,
         y,
     )
-    state[_S.spline_value] = value
-    time_left = max(episode[_E.period_budget] * episode[_E.dt] - state[_S.time], 0.0)
-    if episode[_E.goal_mode] != 0.0:
+    state.spline_value = value
+    time_left = max(e.period_budget * e.dt - state.time, 0.0)
+    if e.goal_mode != 0.0:
         out[_G.heading_sin], out[_G.heading_cos] = s, c
-        out[_G.speed_limit], out[_G.spline_value] = state[_S.speed_limit], value
+        out[_G.speed_limit], out[_G.spline_value] = state.speed_limit, value
         out[_G.spline_dx], out[_G.spline_dy], out[_G.time_left] = d_x, d_y, time_left
         head = _G.size
     else:
-        p = _PH
-        dx = episode[_E.physics + p.goal_x] - x
-        dy = episode[_E.physics + p.goal_y] - y
+        dx = e.physics.goal_x - x
+        dy = e.physics.goal_y - y
         ahead, left = c * dx + s * dy, -s * dx + c * dy
         dist = np.hypot(ahead, left)
         out[_V.goal_ahead], out[_V.goal_left] = ahead, left
         out[_V.goal_bearing_sin] = left / dist if dist > 0.0 else 0.0
         out[_V.goal_bearing_cos] = ahead / dist if dist > 0.0 else 1.0
-        out[_V.speed_limit], out[_V.spline_value] = state[_S.speed_limit], value
+        out[_V.speed_limit], out[_V.spline_value] = state.speed_limit, value
         out[_V.spline_dx], out[_V.spline_dy], out[_V.time_left] = d_x, d_y, time_left
         head = _V.size
-    patch = int(episode[_E.patch_count])
-    _sample_patch(
-        episode, int(episode[_E.map]), int(episode[_E.patch]), patch, x, y, c, s, out, head
-    )
-    coarse = int(episode[_E.coarse_count])
+    patch = int(e.patch_count)
+    _sample_patch(episode, e, int(e.map), int(e.patch), patch, x, y, c, s, out, head)
+    coarse = int(e.coarse_count)
     if coarse > 0:
         _sample_patch(
             episode,
-            int(episode[_E.pooled]),
-            int(episode[_E.coarse]),
+            e,
+            int(e.pooled),
+            int(e.coarse),
             coarse,
             x,
             y,
@@ -380,8 +420,8 @@ def observe(
             head + patch,
         )
     o = head + patch + coarse
-    if episode[_E.geodesic_observed] != 0.0:
-        distance, d_x, d_y = _geodesic_at(episode, x, y)
+    if e.geodesic_observed != 0.0:
+        distance, d_x, d_y = _geodesic_at(episode, e, x, y)
         norm = np.hypot(d_x, d_y)
         if norm > 0.0:  # steepest descent, in the body frame
             out[o + _GF.geodesic_ahead] = -(c * d_x + s * d_y) / norm
@@ -391,9 +431,9 @@ def observe(
         out[o + _GF.geodesic_distance] = distance
         o += _GF.size
     tracking_error = heading_error = 0.0
-    if episode[_E.reference_nodes] > 0:
-        time = state[_S.time]
-        rx, ry, rth, ru1, ru2 = _reference_at(episode, time)
+    if e.reference_nodes > 0:
+        time = state.time
+        rx, ry, rth, ru1, ru2 = _reference_at(episode, e, time)
         dx, dy = rx - x, ry - y
         heading_error = _wrap(rth - theta)
         tracking_error = np.hypot(dx, dy)
@@ -402,16 +442,16 @@ def observe(
         out[o + _T.heading_error] = heading_error
         out[o + _T.reference_speed], out[o + _T.reference_turn_rate] = ru1, ru2
         o += _T.size
-        count = int(episode[_E.preview_count])
-        times = episode[int(episode[_E.preview]) : int(episode[_E.preview]) + count]
+        count, preview_at = int(e.preview_count), int(e.preview)
+        times = episode[preview_at : preview_at + count]
         for k in range(count):
-            px, py, pth, _, _ = _reference_at(episode, time + times[k])
+            px, py, pth, _, _ = _reference_at(episode, e, time + times[k])
             dx, dy = px - x, py - y
             out[o + PREVIEW_WIDTH * k] = c * dx + s * dy
             out[o + PREVIEW_WIDTH * k + 1] = -s * dx + c * dy
             out[o + PREVIEW_WIDTH * k + 2] = _wrap(pth - theta)
-    n = int(episode[_E.obs_size])
-    low_at, high_at = int(episode[_E.obs_low]), int(episode[_E.obs_high])
+    n = int(e.obs_size)
+    low_at, high_at = int(e.obs_low), int(e.obs_high)
     for k in range(n):
         out[k] = min(max(out[k], episode[low_at + k]), episode[high_at + k])
     return tracking_error, heading_error
@@ -434,87 +474,86 @@ def step(
         episode: the episode array (:func:`pack_episode`).
         terrain: a raster terrain's values (its axes are in ``episode``); ``(1, 1)`` for
             a Perlin terrain.
-        work: the :data:`STATE` fields, then the :data:`INFO` fields; both are written.
+        work: the :data:`STATE` fields, then the :data:`INFO` fields; both are written
+            (1-d C-contiguous float64, as ``episode``).
         obs: the observation, written.
     """
-    state = work[:_STATE_SIZE]
-    info = work[_STATE_SIZE:]
-    ph = _E.physics
-    p = _PH
-    omega_max = episode[_E.omega_max]
-    speed_command, turn_rate = action_to_control(
-        a_speed, a_turn, episode[ph + p.max_speed], omega_max
-    )
-    turn_rate = min(max(turn_rate + episode[_E.steering_bias], -omega_max), omega_max)
-    x0, y0 = state[_S.x], state[_S.y]
-    period = info[_I.period : _I.period + _PERIOD_SIZE]
-    tx, ty = int(episode[_E.terrain_x]), int(episode[_E.terrain_y])
+    e = episode_view(episode)
+    ph = e.physics
+    state = state_view(work)
+    info = info_view(work[_STATE_SIZE:])
+    period = info.period
+    omega_max = e.omega_max
+    speed_command, turn_rate = action_to_control(a_speed, a_turn, ph.max_speed, omega_max)
+    turn_rate = min(max(turn_rate + e.steering_bias, -omega_max), omega_max)
+    x0, y0 = state.x, state.y
+    tx, ty = int(e.terrain_x), int(e.terrain_y)
     advance(
         episode[_E.terrain : _E.terrain + TERRAIN_PARAMETERS],
         terrain,
-        episode[tx : tx + int(episode[_E.terrain_nx])],
-        episode[ty : ty + int(episode[_E.terrain_ny])],
-        episode[ph : ph + _PH.size],
+        episode[tx : tx + int(e.terrain_nx)],
+        episode[ty : ty + int(e.terrain_ny)],
+        episode[_E.physics : _E.physics + _PHYSICS_SIZE],
         x0,
         y0,
-        state[_S.theta],
+        state.theta,
         speed_command,
         turn_rate,
-        episode[_E.dt],
-        period,
+        e.dt,
+        work[_STATE_SIZE + _I.period : _STATE_SIZE + _I.period + _PERIOD_SIZE],
         np.empty((0, 5)),
     )
-    o = _PO
-    duration = period[o.duration]
-    event = int(period[o.event])
-    spline_node = state[_S.spline_value]
-    state[_S.x], state[_S.y], state[_S.theta] = period[o.x], period[o.y], period[o.theta]
-    state[_S.time] += duration
-    state[_S.periods] += 1.0
-    state[_S.traversability] = period[o.traversability]
-    state[_S.speed_limit] = period[o.speed_limit]
-    distance_before = state[_S.distance]
-    distance = goal_distance(episode, state[_S.x], state[_S.y])
-    state[_S.distance] = distance
+    duration = period.duration
+    event = int(period.event)
+    spline_node = state.spline_value
+    state.x, state.y, state.theta = period.x, period.y, period.theta
+    state.time += duration
+    state.periods += 1.0
+    state.traversability = period.traversability
+    state.speed_limit = period.speed_limit
+    distance_before = state.distance
+    distance = _goal_distance(episode, e, state.x, state.y)
+    state.distance = distance
     terminated = event != 0
-    truncated = (not terminated) and state[_S.periods] >= episode[_E.period_budget] - 1e-9
-    state[_S.done] = 1.0 if (terminated or truncated) else 0.0
-    tracking_error, heading_error = observe(episode, state, obs)
+    truncated = (not terminated) and state.periods >= e.period_budget - 1e-9
+    state.done = 1.0 if (terminated or truncated) else 0.0
+    tracking_error, heading_error = _observe(episode, e, state, obs)
 
-    speed = period[o.distance] / duration if duration > 0.0 else 0.0
+    speed = period.distance / duration if duration > 0.0 else 0.0
     cost_control = speed * speed + turn_rate * turn_rate
-    terms = info[_I.rewards : _I.rewards + _NUM_TERMS]
+    terms = info.rewards
     terms[_R_CONTROL] = -cost_control * duration
-    terms[_R_TRAVERSABILITY] = -period[o.start_traversability] * duration
-    terms[_R_EXCESS] = -period[o.speed_excess] if episode[ph + p.clip] == 0.0 else 0.0
+    terms[_R_TRAVERSABILITY] = -period.start_traversability * duration
+    terms[_R_EXCESS] = -period.speed_excess if ph.clip == 0.0 else 0.0
     terms[_R_PROGRESS] = distance_before - distance
     terms[_R_SUCCESS] = 1.0 if event == EVENT_GOAL else 0.0
     terms[_R_NTA] = -1.0 if event == EVENT_NTA else 0.0
     terms[_R_OOB] = -1.0 if event == EVENT_OUT_OF_BOUNDS else 0.0
     terms[_R_TIMEOUT] = -1.0 if truncated else 0.0
-    clip = episode[_E.tracking_clip]
+    clip = e.tracking_clip
     terms[_R_TRACKING] = -(min(tracking_error, clip) ** 2) * duration
     terms[_R_HEADING] = -(heading_error**2) * duration
     failed = event in (EVENT_NTA, EVENT_OUT_OF_BOUNDS)
-    time_left = max(episode[_E.period_budget] * episode[_E.dt] - state[_S.time], 0.0)
-    terms[_R_EARLY] = -time_left * episode[_E.worst_tracking_rate] if failed else 0.0
+    time_left = max(e.period_budget * e.dt - state.time, 0.0)
+    terms[_R_EARLY] = -time_left * e.worst_tracking_rate if failed else 0.0
+    weights = e.weights
     reward = 0.0
     for k in range(_NUM_TERMS):
-        terms[k] *= episode[_E.weights + k]
+        terms[k] *= weights[k]
         reward += terms[k]
-    info[_I.speed_command] = speed_command
-    info[_I.speed] = speed
-    info[_I.turn_rate] = turn_rate
-    info[_I.reward] = reward
-    info[_I.terminated] = 1.0 if terminated else 0.0
-    info[_I.truncated] = 1.0 if truncated else 0.0
-    info[_I.distance_to_goal] = distance
-    info[_I.previous_x], info[_I.previous_y] = x0, y0
-    info[_I.cost_control] = cost_control
-    info[_I.cost_traversability] = period[o.start_traversability]
-    info[_I.spline_traversability] = spline_node
-    info[_I.tracking_error] = tracking_error
-    info[_I.heading_error] = heading_error
+    info.speed_command = speed_command
+    info.speed = speed
+    info.turn_rate = turn_rate
+    info.reward = reward
+    info.terminated = 1.0 if terminated else 0.0
+    info.truncated = 1.0 if truncated else 0.0
+    info.distance_to_goal = distance
+    info.previous_x, info.previous_y = x0, y0
+    info.cost_control = cost_control
+    info.cost_traversability = period.start_traversability
+    info.spline_traversability = spline_node
+    info.tracking_error = tracking_error
+    info.heading_error = heading_error
 
 
 @numba.njit(cache=True)
@@ -530,43 +569,42 @@ def start(
     """Begin an episode at the start ``(x, y, theta)`` (m, m, rad): the :data:`STATE` and
     :data:`INFO` fields of ``work`` as a reset reports them (no period yet) and the
     observation ``obs``. ``episode`` and ``terrain`` as :func:`step`."""
-    state = work[:_STATE_SIZE]
-    info = work[_STATE_SIZE:]
-    ph = _E.physics
-    p = _PH
-    tx, ty = int(episode[_E.terrain_x]), int(episode[_E.terrain_y])
+    e = episode_view(episode)
+    ph = e.physics
+    state = state_view(work)
+    info = info_view(work[_STATE_SIZE:])
+    period = info.period
+    tx, ty = int(e.terrain_x), int(e.terrain_y)
     t = terrain_value_and_gradient(
         episode[_E.terrain : _E.terrain + TERRAIN_PARAMETERS],
         terrain,
-        episode[tx : tx + int(episode[_E.terrain_nx])],
-        episode[ty : ty + int(episode[_E.terrain_ny])],
+        episode[tx : tx + int(e.terrain_nx)],
+        episode[ty : ty + int(e.terrain_ny)],
         x,
         y,
     )[0]
-    limit = speed_limit(
-        t, episode[ph + p.max_speed], episode[ph + p.speed_gain], episode[ph + p.tau0]
-    )
-    state[:] = 0.0
-    state[_S.x], state[_S.y], state[_S.theta] = x, y, theta
-    state[_S.traversability] = t
-    state[_S.speed_limit] = limit
-    state[_S.distance] = goal_distance(episode, x, y)
-    tracking_error, heading_error = observe(episode, state, obs)
-    info[:] = 0.0
-    info[_I.distance_to_goal] = state[_S.distance]
-    info[_I.previous_x], info[_I.previous_y] = x, y
-    info[_I.period + _PO.x], info[_I.period + _PO.y] = x, y
-    info[_I.period + _PO.traversability] = t
-    info[_I.period + _PO.speed_limit] = limit
-    info[_I.period + _PO.max_traversability] = t
-    info[_I.tracking_error], info[_I.heading_error] = tracking_error, heading_error
+    limit = speed_limit(t, ph.max_speed, ph.speed_gain, ph.tau0)
+    work[:] = 0.0
+    state.x, state.y, state.theta = x, y, theta
+    state.traversability = t
+    state.speed_limit = limit
+    state.distance = _goal_distance(episode, e, x, y)
+    tracking_error, heading_error = _observe(episode, e, state, obs)
+    info.distance_to_goal = state.distance
+    info.previous_x, info.previous_y = x, y
+    period.x, period.y = x, y
+    period.traversability = t
+    period.speed_limit = limit
+    period.max_traversability = t
+    info.tracking_error, info.heading_error = tracking_error, heading_error
 
 
 @numba.njit(cache=True)
 def row_terrain(episode: NDArray[np.float64], terrain: NDArray[np.float64]) -> NDArray[np.float64]:
     """The values of ``episode``'s terrain in a batch's slot ``terrain`` (at least its
     shape): the first ``terrain_nx x terrain_ny`` of them."""
-    return terrain[: int(episode[_E.terrain_nx]), : int(episode[_E.terrain_ny])]
+    e = episode_view(episode)
+    return terrain[: int(e.terrain_nx), : int(e.terrain_ny)]
 
 
 @numba.njit(cache=True)
