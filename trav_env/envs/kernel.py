@@ -685,9 +685,9 @@ def pack_episode(
     reuse: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """The episode array of :func:`step`: the :data:`EPISODE` header and its arrays; written
-    into ``reuse`` (and returned) if that is a float64 array of at least the episode's size
-    (a vector env's row, sized for the largest episode of its batch; the rest is left as
-    it was, never read), else new.
+    into the first entries of ``reuse`` (and that view returned) if ``reuse`` is a float64
+    array of at least the episode's size (a vector env's row, sized for the largest
+    episode of its batch; the rest is left as it was, never read), else new.
 
     Shapes: ``physics (PHYSICS.size,)``, ``terrain_params (TERRAIN_PARAMETERS,)`` and a
     raster terrain's axes ``terrain_x (nx,)``, ``terrain_y (ny,)`` (Perlin: ``(1,)`` each),
@@ -757,7 +757,7 @@ def pack_episode(
         **offsets,
     )
     if reuse is not None and reuse.ndim == 1 and reuse.size >= at and reuse.dtype == np.float64:
-        episode = reuse
+        episode = reuse[:at]
     else:
         episode = np.empty(at)
     episode[: EPISODE.size] = header
