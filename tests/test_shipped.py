@@ -103,7 +103,12 @@ def test_a_shipped_policy_loads_and_acts_in_its_env(policy):
 def test_a_shipped_model_loads_with_sb3s_loader_in_its_slim_form(policy, tmp_path):
     model = algorithm_class(policy.kind).load(policy.path, device="cpu")
     record = json.loads((policy.path.parent / "run.json").read_text())
-    assert model.num_timesteps == record["num_timesteps"] >= record["n_timesteps"]
+    # the run's last model, or a checkpoint of it that was evaluated on val
+    assert model.num_timesteps == policy.steps <= record["num_timesteps"]
+    assert record["num_timesteps"] >= record["n_timesteps"]
+    if policy.steps < record["n_timesteps"]:
+        evaluations = np.load(policy.path.parent / "evaluations.npz")
+        assert policy.steps in evaluations["timesteps"]
     assert all(not o.state_dict()["state"] for o in _optimizers(model).values())
     # already slim: slimming it again writes the same bytes
     copy = tmp_path / "model.zip"
@@ -174,6 +179,16 @@ def test_the_cloned_policy_loads_with_sb3s_loader_as_the_clone_it_holds():
         expected, _ = model.predict(scaled.astype(np.float32), deterministic=True)
         action, _ = loaded.agent.predict(observation, deterministic=True)
         assert np.asarray(action).tobytes() == expected.tobytes()
+
+
+@pytest.mark.parametrize("policy", POLICIES, ids=_ids(POLICIES))
+def test_a_shipped_policy_names_the_commit_it_trained_with(policy):
+    assert re.fullmatch(r"[0-9a-f]{40}", policy.commit), policy.commit
+    if policy.kind == "bc":
+        return
+    record = json.loads((policy.path.parent / "run.json").read_text())
+    if "commit" in record:  # recorded by the run: the index says the same, clean or not
+        assert record["commit"].removesuffix("+dirty") == policy.commit
 
 
 def test_the_cloned_policys_record_is_its_index_command():

@@ -2,9 +2,10 @@
 
 Each is listed in the folder's ``index.json`` with its kind (``ppo``, ``sac``, ``bc``...),
 its path (a ``trav-env train`` run folder or a cloned-policy zip, relative to the folder),
-its env and env configuration, and the command that trained it; the folder's README
-gives the commands and their scores. ``trav-env evaluate --agents NAME`` scores one by its
-index name (``sac-travnav``), labelled by that name; ``trav-env demo`` scores them all.
+its env and env configuration, the command that trained it and the git commit of the
+source it trained with, and the steps of the shipped model; the folder's README gives the
+commands and their scores. ``trav-env evaluate --agents NAME`` scores one by its index
+name (``sac-travnav``), labelled by that name; ``trav-env demo`` scores them all.
 """
 
 from __future__ import annotations
@@ -30,6 +31,11 @@ class ShippedPolicy:
     env_id: str
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     command: str = ""
+    #: The git commit of the source the policy was trained with.
+    commit: str = ""
+    #: The environment steps the shipped model was trained for (the run's last, or its
+    #: checkpoint selected on ``val``); None for a cloned policy.
+    steps: int | None = None
 
 
 def shipped_policies(folder: Path = POLICIES_DIR) -> list[ShippedPolicy]:
@@ -51,6 +57,8 @@ def shipped_policies(folder: Path = POLICIES_DIR) -> list[ShippedPolicy]:
                 env_id=str(e["env_id"]),
                 env_kwargs=dict(e.get("env_kwargs", {})),
                 command=str(e.get("command", "")),
+                commit=str(e.get("commit", "")),
+                steps=None if e.get("steps") is None else int(e["steps"]),
             )
             for e in entries
         ]
