@@ -23,6 +23,7 @@ from trav_env.training.hyperparams import (
 )
 from trav_env.training.policies import load_policy
 from trav_env.training.scoring import agent_specs, evaluate_suite
+from trav_env.training.slim import ROLLOUT_STATE, slim_model
 from trav_env.training.train import resume, train
 
 pytest.importorskip("sbx")
@@ -130,6 +131,52 @@ def test_an_sbx_sac_run_has_the_zoo_layout_resumes_bitwise_and_is_scored(tmp_pat
     results = evaluate_suite([spec], "TravNav-v1", "val", 2, progress=False)
     assert [r.task.index for r in results] == [0, 1]
     assert all(r.record.steps > 0 for r in results)
+
+
+@pytest.mark.parametrize(("algo", "text"), [("sac", SAC), ("ppo", PPO)])
+def test_an_sbx_zip_slims_to_initial_optimizer_states_predicting_bitwise(tmp_path, algo, text):
+    import jax
+
+    run = train(
+        algo,
+        "TravNav-v1",
+        config=_config(tmp_path, text),
+        out=tmp_path / "runs",
+        eval_freq=0,
+        checkpoint_freq=0,
+        progress=False,
+        library="sbx",
+    )
+    model_zip, slim = run / "TravNav-v1.zip", tmp_path / "slim.zip"
+    before, after = slim_model(model_zip, slim)
+    assert after < before == model_zip.stat().st_size
+    original = algorithm_class(algo, "sbx").load(model_zip, device="cpu")
+    slimmed = algorithm_class(algo, "sbx").load(slim, device="cpu")
+    shape = original.observation_space.shape
+    observations = np.random.default_rng(0).normal(size=(64, *shape)).astype(np.float32)
+    np.testing.assert_array_equal(
+        original.predict(observations, deterministic=True)[0],
+        slimmed.predict(observations, deterministic=True)[0],
+    )
+    # every optimizer state is its optimizer's initial one (as a new model's), params kept
+    states = [
+        (name, value)
+        for owner in (slimmed, slimmed.policy)
+        for name, value in vars(owner).items()
+        if type(value).__name__ == "TrainState"
+    ]
+    assert states
+    for name, state in states:
+        fresh = jax.tree_util.tree_leaves(state.tx.init(state.params))
+        assert all(
+            np.array_equal(a, b)
+            for a, b in zip(jax.tree_util.tree_leaves(state.opt_state), fresh, strict=True)
+        ), name
+    assert all(getattr(slimmed, key, None) is None for key in ROLLOUT_STATE)
+    # slimming again leaves the bytes as they are
+    again = tmp_path / "again.zip"
+    slim_model(slim, again)
+    assert again.read_bytes() == slim.read_bytes()
 
 
 def test_an_sbx_ppo_run_resumes_bitwise_and_its_activation_is_flaxs(tmp_path):

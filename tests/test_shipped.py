@@ -90,7 +90,8 @@ def test_a_shipped_policy_loads_and_acts_in_its_env(policy):
         return  # its env plans a reference at reset: scored by the demo and the evaluation tests
     make = f"trav_env:{policy.env_id}"
     env = gym.make(make, terrain_seeds="val", **policy.env_kwargs)
-    trained = gym.make(make, terrain_seeds="val", **loaded.env_kwargs)
+    observed = {k: v for k, v in loaded.env_kwargs.items() if k not in TRAINING_ONLY}
+    trained = gym.make(make, terrain_seeds="val", **observed)
     assert env.unwrapped.config == trained.unwrapped.config  # what the index says it was trained on
     loaded.check_env(env)
     observation, info = env.reset(seed=0)
@@ -101,15 +102,17 @@ def test_a_shipped_policy_loads_and_acts_in_its_env(policy):
 
 @pytest.mark.parametrize("policy", SB3_POLICIES, ids=_ids(SB3_POLICIES))
 def test_a_shipped_model_loads_with_sb3s_loader_in_its_slim_form(policy, tmp_path):
-    model = algorithm_class(policy.kind).load(policy.path, device="cpu")
     record = json.loads((policy.path.parent / "run.json").read_text())
+    assert policy.library == record.get("library", "sb3")  # the index says how to load it
+    model = algorithm_class(policy.kind, policy.library).load(policy.path, device="cpu")
     # the run's last model, or a checkpoint of it that was evaluated on val
     assert model.num_timesteps == policy.steps <= record["num_timesteps"]
     assert record["num_timesteps"] >= record["n_timesteps"]
     if policy.steps < record["n_timesteps"]:
         evaluations = np.load(policy.path.parent / "evaluations.npz")
         assert policy.steps in evaluations["timesteps"]
-    assert all(not o.state_dict()["state"] for o in _optimizers(model).values())
+    if policy.library == "sb3":
+        assert all(not o.state_dict()["state"] for o in _optimizers(model).values())
     # already slim: slimming it again writes the same bytes
     copy = tmp_path / "model.zip"
     slim_model(policy.path, copy)

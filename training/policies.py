@@ -31,7 +31,14 @@ from trav_env.training.labels import expand_path
 if TYPE_CHECKING:
     from stable_baselines3.common.running_mean_std import RunningMeanStd
 
-__all__ = ["POLICY_KINDS", "TRAINING_ONLY", "LoadedPolicy", "NormalizedPolicyAgent", "load_policy"]
+__all__ = [
+    "POLICY_KINDS",
+    "TRAINING_ONLY",
+    "LoadedPolicy",
+    "NormalizedPolicyAgent",
+    "load_policy",
+    "saved_algorithm",
+]
 
 #: Agent name prefixes of trained policies (``ppo:PATH``, ...).
 POLICY_KINDS = ("ppo", "sac", "td3", "tqc", "crossq", "bc")
@@ -215,7 +222,7 @@ def load_policy(kind: str, path: str | Path | None = None, name: str | None = No
         model_path, stats_path, record, run_dir = _run_files(path)
     except (OSError, json.JSONDecodeError) as err:
         raise ValueError(f"{path}: unreadable run files ({err})") from None
-    saved = _saved_algorithm(model_path)
+    saved = saved_algorithm(model_path)
     if saved is not None and saved != kind:
         raise ValueError(
             f"{model_path}: a {saved.upper()} model, not a {kind.upper()} one; name it "
@@ -274,7 +281,7 @@ def _saved_library(model_path: Path, record: dict[str, Any]) -> str:
     return "sbx" if isinstance(module, str) and module.split(".")[0] == "sbx" else "sb3"
 
 
-def _saved_algorithm(model_path: Path) -> str | None:
+def saved_algorithm(model_path: Path) -> str | None:
     """The policy kind an SB3 zip was saved by, read from the module of the policy class in
     its ``data`` member; ``None`` when the zip does not say (a custom policy class, a
     foreign file: the loader then judges it)."""

@@ -33,6 +33,8 @@ class ShippedPolicy:
     command: str = ""
     #: The git commit of the source the policy was trained with.
     commit: str = ""
+    #: The library it was trained with and loads with: ``sb3``, or ``sbx`` (the ``jax`` extra).
+    library: str = "sb3"
     #: The environment steps the shipped model was trained for (the run's last, or its
     #: checkpoint selected on ``val``); None for a cloned policy.
     steps: int | None = None
@@ -58,6 +60,7 @@ def shipped_policies(folder: Path = POLICIES_DIR) -> list[ShippedPolicy]:
                 env_kwargs=dict(e.get("env_kwargs", {})),
                 command=str(e.get("command", "")),
                 commit=str(e.get("commit", "")),
+                library=str(e.get("library", "sb3")),
                 steps=None if e.get("steps") is None else int(e["steps"]),
             )
             for e in entries

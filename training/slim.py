@@ -20,6 +20,14 @@ optimizer. :func:`slim_model` rewrites a zip for shipping and inference:
 A SAC zip of the shipped policies goes from 4.0 MB to 1.8 MB, a PPO zip from 0.74 MB to
 0.25 MB. Only the standard library and torch (the ``train`` extra) are needed, not the
 algorithm: any SB3 or sb3-contrib algorithm's zip is handled the same way.
+
+An SBX zip (the ``jax`` extra) pickles its whole policy, flax train states with their optax
+optimizer states, into ``data``. It is loaded with its SBX algorithm, every train state's
+optimizer state is set to its initial value (``tx.init(params)``: zeros, which compress to
+nothing), the model's ``actor``/``qf`` entries become the policy's own modules, the rollout
+state is dropped as above, and the members are written deflated: an SBX SAC zip goes from
+11.3 MB to 3.8 MB, predicting bitwise the same actions. An SBX zip whose optimizer states
+are initial and which has no rollout state is left as it is.
 """
 
 from __future__ import annotations
@@ -74,6 +82,8 @@ def slim_model(path: str | Path, out: str | Path | None = None) -> tuple[int, in
         with zipfile.ZipFile(path) as archive:
             infos = archive.infolist()
             names = [info.filename for info in infos]
+            if "data" in names and "policy.pth" not in names and _is_sbx(archive.read("data")):
+                return _slim_sbx(path, target)
             if "data" not in names or "policy.pth" not in names:
                 raise ValueError(
                     f"{path}: not a Stable-Baselines3 model zip (members {names}; "
@@ -130,3 +140,83 @@ def _slim_data(raw: bytes, path: Path) -> bytes:
     if "tensorboard_log" in data:
         data["tensorboard_log"] = None
     return json.dumps(data, indent=4).encode()
+
+
+def _is_sbx(raw: bytes) -> bool:
+    """Whether SB3's JSON ``raw`` is an SBX model's (its policy class in a ``sbx`` module)."""
+    try:
+        module = json.loads(raw.decode())["policy_class"]["__module__"]
+    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError):
+        return False
+    return isinstance(module, str) and module.split(".")[0] == "sbx"
+
+
+def _train_states(model: object) -> list[tuple[object, str]]:
+    """``(owner, attribute)`` of every flax train state of an SBX model and its policy."""
+    from flax.training.train_state import TrainState
+
+    owners = (model, model.policy)  # type: ignore[attr-defined]
+    return [
+        (owner, name)
+        for owner in owners
+        for name, value in vars(owner).items()
+        if isinstance(value, TrainState)
+    ]
+
+
+def _slim_sbx(path: Path, target: Path) -> tuple[int, int]:
+    """The slim form of the SBX model zip ``path`` (module doc), written to ``target``."""
+    require("jax", f"slimming the SBX model {path}")
+    import jax
+    import numpy as np
+
+    from trav_env.training.hyperparams import LIBRARY_ALGORITHMS, algorithm_class
+    from trav_env.training.policies import saved_algorithm
+
+    kind = saved_algorithm(path)
+    if kind is None or kind not in LIBRARY_ALGORITHMS["sbx"]:
+        raise ValueError(f"{path}: an SBX zip of no algorithm SBX has (policy kind {kind!r})")
+    model = algorithm_class(kind, "sbx").load(path, device="cpu")
+    states = _train_states(model)
+    initial = {
+        (id(owner), name): getattr(owner, name).tx.init(getattr(owner, name).params)
+        for owner, name in states
+    }
+    fresh = all(
+        all(
+            np.array_equal(a, b)
+            for a, b in zip(
+                jax.tree_util.tree_leaves(getattr(owner, name).opt_state),
+                jax.tree_util.tree_leaves(initial[(id(owner), name)]),
+                strict=True,
+            )
+        )
+        for owner, name in states
+    )
+    rollout = any(getattr(model, key, None) is not None for key in ROLLOUT_STATE)
+    before = path.stat().st_size
+    if fresh and not rollout and model.tensorboard_log is None:
+        if target != path:
+            raw = path.read_bytes()
+            atomic_write(target, lambda handle: handle.write(raw))
+        return before, target.stat().st_size
+    for owner, name in states:
+        setattr(owner, name, getattr(owner, name).replace(opt_state=initial[(id(owner), name)]))
+    for module in ("actor", "qf", "vf"):
+        if hasattr(model, module) and hasattr(model.policy, module):
+            setattr(model, module, getattr(model.policy, module))
+    for key in ROLLOUT_STATE:
+        setattr(model, key, None)
+    model.tensorboard_log = None
+    buffer = io.BytesIO()
+    model.save(buffer)
+    with zipfile.ZipFile(io.BytesIO(buffer.getvalue())) as archive:
+        members = [(info.filename, archive.read(info)) for info in archive.infolist()]
+
+    def write(handle) -> None:
+        with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+            for name, raw in members:
+                archive.writestr(name, raw)
+
+    atomic_write(target, write)
+    return before, target.stat().st_size

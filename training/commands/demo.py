@@ -10,7 +10,8 @@ shipped policies and the classical agents.
    reference under the steering-bias perturbation it was trained with.
 
 Without the ``train`` extra (torch and SB3) the shipped policies are left out, with one
-line saying so; the planner and the classical agents are scored all the same.
+line saying so, and without the ``jax`` extra those trained with SBX; the planner and the
+classical agents are scored all the same.
 
 Everything goes to ``--out`` (default ``out/``, checked before any work, written
 atomically): ``plan/`` (figures and JSON), ``evaluation/`` and ``tracking/``
@@ -144,6 +145,12 @@ def run(args: argparse.Namespace) -> int:
     except MissingExtraError as err:
         print(f"{err.args[0]}; the demo scores the planner and the classical agents alone\n")
         models = []
+    if any(m.library == "sbx" for m in models):
+        try:
+            require("jax", "scoring the shipped SBX policies")
+        except MissingExtraError as err:
+            print(f"{err.args[0]}; the demo leaves them out\n")
+            models = [m for m in models if m.library != "sbx"]
 
     octaves = range(1, 7)
     maps = [TraversabilityMap.perlin(octaves=o, seed=PAPER.seed)[0] for o in octaves]

@@ -1,8 +1,10 @@
 algo: ppo
+library: sb3
 env: TravNav-v1
 seed: 1
 n_timesteps: 1000000
 conf_file: ppo.yml
 eval_freq: 20000
-eval_episodes: 20
+eval_episodes: 100
 init_from: bc:bc-travnav.zip
+critic_warmup_steps: 12288

@@ -1,0 +1,9 @@
+algo: sac
+library: sbx
+env: TravNav-v1
+seed: 1
+n_timesteps: 300000
+conf_file: terrain_study/sac-geodesic-control-1.5-dem-mix.yml
+eval_freq: 25000
+eval_episodes: 100
+init_from: null
