@@ -199,7 +199,11 @@ def transfer_gap(record: dict[str, Any]) -> Table:
                 f"{100 * gap:+.1f} points [{100 * (gap - half):+.1f}, {100 * (gap + half):+.1f}]",
             ]
         )
-    return header, rows, ["", "Success rates, 200 episodes each; no policy saw a DEM terrain."]
+    return header, rows, [
+        "",
+        "Success rates, 200 episodes each; only `sac-mix-travnav` trained on DEM terrain "
+        "(`dem-train`), the others on Perlin terrain alone.",
+    ]
 
 
 def travtrack_test200(record: dict[str, Any]) -> Table:
@@ -234,6 +238,99 @@ def headline(record: dict[str, Any]) -> Table:
                 _num(s.get("barn"), ".3f"),
             ]
         )
+    return header, rows, []
+
+
+def seed_study(record: dict[str, Any]) -> Table:
+    """``trav-env evaluate --seeds N``: each agent's success per training seed, the IQM and
+    mean over seeds with their stratified-bootstrap intervals, the pooled outcome rates and
+    the paired cost against the expert."""
+    header = [
+        "agent",
+        "success per seed",
+        "IQM over seeds",
+        "mean over seeds",
+        "NTA",
+        "out",
+        "timeout",
+        "cost / expert: ratio of means",
+        "median ratio",
+        "BARN",
+    ]
+    rows = []
+    for s in record["result"]["summary"]:
+        r, paired = s["rates"], s.get("vs_expert", {})
+        success = s.get("over_runs", {}).get("success")
+        rows.append(
+            [
+                agent_label(s["agent"]),
+                ", ".join(_pct(v) for v in success["runs"]) if success else _pct(r["success"]),
+                _pct_interval(success["iqm"]) if success else "- (one run)",
+                _pct_interval(success["mean"]) if success else "- (one run)",
+                _pct(r["nta"]),
+                _pct(r["out_of_bounds"]),
+                _pct(r["timeout"]),
+                _interval(paired.get("ratio_of_means")),
+                _interval(paired.get("median_ratio")),
+                _num(s.get("barn"), ".3f"),
+            ]
+        )
+    result = record["result"]
+    notes = [
+        "",
+        f"{result['env']}, suite `{result['suite']}`, {result['episodes']} episodes per run. "
+        "Success per seed: each training seed's policy (its best `val` checkpoint). IQM "
+        "and mean over seeds with 95 % stratified-bootstrap intervals over runs (rliable's "
+        "protocol). NTA, out, timeout: pooled over seeds' episodes. Cost / expert: paired "
+        "on the episodes both solve, pooled over seeds, with 95 % bootstrap intervals.",
+    ]
+    return header, rows, notes
+
+
+def _pct_interval(stat: list[float]) -> str:
+    value, low, high = stat
+    return f"{_pct(value)} [{_pct(low)}, {_pct(high)}]"
+
+
+#: The files of the multi-seed study, one per suite, in the order the README shows them.
+SEED_STUDY = ("seeds_val100", "seeds_test200", "seeds_holdout1000")
+
+
+def seed_headline() -> Table:
+    """The README's multi-seed table: per suite of :data:`SEED_STUDY`, the expert's success
+    and the multi-seed agent's per seed, IQM and paired cost."""
+    header = [
+        "suite",
+        "episodes",
+        "expert success",
+        "success per seed",
+        "IQM over seeds",
+        "NTA (expert)",
+        "cost / expert: ratio of means",
+        "median ratio",
+    ]
+    rows = []
+    for name in SEED_STUDY:
+        result = json.loads((ROOT / "docs" / "results" / f"{name}.json").read_text())["result"]
+        by_name = {s["agent"]: s for s in result["summary"]}
+        expert = by_name["scvx"]
+        for s in result["summary"]:
+            success = s.get("over_runs", {}).get("success")
+            if not success:
+                continue
+            paired = s.get("vs_expert", {})
+            rows.append(
+                [
+                    f"`{result['suite']}`",
+                    result["episodes"],
+                    _pct(expert["rates"]["success"]),
+                    ", ".join(_pct(v) for v in success["runs"]),
+                    _pct_interval(success["iqm"]),
+                    f"{_pct(s['rates']['nta'])} ({_pct(expert['rates']['nta'])})",
+                    _interval(paired.get("ratio_of_means")),
+                    _interval(paired.get("median_ratio")),
+                ]
+            )
     return header, rows, []
 
 
