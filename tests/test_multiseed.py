@@ -160,6 +160,10 @@ def test_the_command_prints_each_seed_and_its_runs_score_as_one_agent(tmp_path, 
     specs = agent_specs([f"ppo:{first}"], seeds=2)
     assert [Path(s.path) for s in specs] == [first, second]
     assert len({s.group for s in specs}) == 1  # one agent
+    # beside a shipped policy (one run) and a classical agent, each scored once
+    mixed = agent_specs([f"ppo:{first}", "ppo-travnav", "astar-pp"], seeds=2)
+    assert [s.group for s in mixed].count("ppo-travnav") == 1
+    assert [s.name for s in mixed][2:] == ["ppo-travnav", "astar-pp"]
     # a folder with other runs: the hint says what --seeds takes
     assert main([*argv, "--eval-freq", "0", "--seeds", "5"]) == 0
     assert "holds other runs too" in capsys.readouterr().out

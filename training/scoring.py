@@ -233,14 +233,21 @@ def _refuse_repeated(labels: Sequence[str], what: str) -> None:
         )
 
 
+def _is_shipped(spec: AgentSpec) -> bool:
+    """Whether ``spec`` is a shipped policy (in :data:`POLICIES_DIR`): one run."""
+    from trav_env.training.shipped import POLICIES_DIR
+
+    return expand_path(spec.path).resolve().is_relative_to(POLICIES_DIR.resolve())
+
+
 def seed_runs(spec: AgentSpec, seeds: int) -> list[AgentSpec]:
     """``seeds`` training seeds of a policy: its run folder's siblings of the same name with
     another run number (``TravNav-v1_1``, ``_2``, ...), in order, labelled by the policy's
     label without its run number plus each run's (``sac:TravNav-v1_2``); a classical agent
-    once."""
+    and a shipped policy (one run) once."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ValueError(f"seeds must be a positive integer, got {seeds!r}")
-    if seeds == 1 or not spec.is_policy:
+    if seeds == 1 or not spec.is_policy or _is_shipped(spec):
         return [spec]
     path = expand_path(spec.path)
     match = re.fullmatch(r"(.*)_(\d+)", path.name)

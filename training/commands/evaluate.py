@@ -19,8 +19,9 @@ in the observation settings they were trained with). ``NAME=AGENT`` labels an ag
 ``NAME`` in every table, file and plot; without it an agent is labelled by its name, a
 policy by its kind and run folder or zip (``sac:TravNav-v1_2``); labels are unique (the
 same agent twice needs two labels). ``--seeds K`` scores K training
-seeds of each policy (the run folders ``<env>_1 .. <env>_K`` beside the one named) and
-adds the mean and spread over seeds and the IQM with a 95 % bootstrap interval.
+seeds of each policy (the run folders ``<env>_1 .. <env>_K`` beside the one named; a
+shipped policy, one run, once) and adds the IQM, mean and median over seeds with 95 %
+stratified-bootstrap intervals.
 ``--env-kwargs`` configures the env of every agent, except what the suite sets for each
 episode (``scenario``, ``terrain_seeds``, ...: choose those with ``--suite``).
 
