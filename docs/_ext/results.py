@@ -278,7 +278,8 @@ def seed_study(record: dict[str, Any]) -> Table:
     result = record["result"]
     notes = [
         "",
-        f"{result['env']}, suite `{result['suite']}`, {result['episodes']} episodes per run. "
+        f"{result['env']}, suite `{result['suite']}`, {result['summary'][0]['episodes']} "
+        "episodes per run. "
         "Success per seed: each training seed's policy (its best `val` checkpoint). IQM "
         "and mean over seeds with 95 % stratified-bootstrap intervals over runs (rliable's "
         "protocol). NTA, out, timeout: pooled over seeds' episodes. Cost / expert: paired "
@@ -322,7 +323,7 @@ def seed_headline() -> Table:
             rows.append(
                 [
                     f"`{result['suite']}`",
-                    result["episodes"],
+                    expert["episodes"],
                     _pct(expert["rates"]["success"]),
                     ", ".join(_pct(v) for v in success["runs"]),
                     _pct_interval(success["iqm"]),

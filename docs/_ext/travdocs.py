@@ -497,29 +497,44 @@ def _patch_napoleon() -> None:
 
 
 #: The README's results table is this file's ``headline`` table, between these markers.
-README_TABLE = ("<!-- headline table: docs/results/travnav_test200.json -->", "<!-- end -->")
+#: The README's generated tables: start marker -> the function that makes the table's lines.
+README_TABLES = {
+    "<!-- headline table: docs/results/travnav_test200.json -->": lambda: results.headline(
+        json.loads((DOCS / "results" / "travnav_test200.json").read_text())
+    ),
+    "<!-- seeds table: docs/results/seeds_*.json -->": results.seed_headline,
+}
+#: The end marker of every README table.
+README_END = "<!-- end -->"
 
 
-def readme_table() -> list[str]:
-    """The README's headline table, from its results file."""
-    record = json.loads((DOCS / "results" / "travnav_test200.json").read_text())
-    return results.markdown_table(results.headline(record))
+def readme_tables(text: str) -> str:
+    """The README ``text`` with each table of :data:`README_TABLES` made anew from its JSON
+    files; ValueError naming a missing marker."""
+    for start, make in README_TABLES.items():
+        if start not in text or README_END not in text.split(start, 1)[1]:
+            raise ValueError(f"README.md has no table markers {start} ... {README_END}")
+        head, rest = text.split(start, 1)
+        tail = rest.split(README_END, 1)[1]
+        table = results.markdown_table(make())
+        text = "\n".join([head + start, *table, README_END]) + tail
+    return text
 
 
 def check_readme(app: Sphinx) -> None:
-    """A warning (an error under ``-W``) when the README's table is not its JSON's."""
+    """A warning (an error under ``-W``) when a README table is not its JSON's."""
     from sphinx.util import logging
 
     text = (DOCS.parent / "README.md").read_text()
-    start, end = README_TABLE
-    if start not in text or end not in text.split(start, 1)[1]:
-        logging.getLogger(__name__).warning("README.md: no headline table markers %s", start)
+    try:
+        fresh = readme_tables(text)
+    except ValueError as err:
+        logging.getLogger(__name__).warning("%s", err)
         return
-    block = text.split(start, 1)[1].split(end, 1)[0].strip().splitlines()
-    if block != readme_table():
+    if fresh != text:
         logging.getLogger(__name__).warning(
-            "README.md: the headline table differs from docs/results/travnav_test200.json; "
-            "remake it: python docs/scripts/readme_table.py"
+            "README.md: a generated table differs from its docs/results JSON; "
+            "remake them: python docs/scripts/readme_table.py"
         )
 
 

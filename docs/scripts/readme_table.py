@@ -1,7 +1,7 @@
-"""Write the README's headline results table from ``docs/results/travnav_test200.json``.
+"""Write the README's generated results tables from their ``docs/results`` JSON files.
 
-Usage: ``python docs/scripts/readme_table.py``. The table sits between the markers of
-``travdocs.README_TABLE``; ``make docs`` fails when it differs from its JSON file.
+Usage: ``python docs/scripts/readme_table.py``. Each table sits between the markers of
+``travdocs.README_TABLES``; ``make docs`` fails when one differs from its JSON files.
 """
 
 from __future__ import annotations
@@ -19,14 +19,11 @@ from trav_env.fileio import atomic_write  # noqa: E402
 
 def main() -> int:
     readme = DOCS.parent / "README.md"
-    text = readme.read_text()
-    start, end = travdocs.README_TABLE
-    if start not in text or end not in text.split(start, 1)[1]:
-        print(f"readme_table.py: README.md has no markers {start} ... {end}", file=sys.stderr)
+    try:
+        new = travdocs.readme_tables(readme.read_text())
+    except ValueError as err:
+        print(f"readme_table.py: {err}", file=sys.stderr)
         return 2
-    head, rest = text.split(start, 1)
-    tail = rest.split(end, 1)[1]
-    new = "\n".join([head + start, *travdocs.readme_table(), end]) + tail
     atomic_write(readme, lambda handle: handle.write(new.encode()))
     return 0
 
