@@ -103,6 +103,11 @@ def _interval(stat: list[float] | None, fmt: str = ".3f") -> str:
     return f"{value:{fmt}} [{low:{fmt}}, {high:{fmt}}]"
 
 
+def _failures(rates: dict[str, float]) -> list[str]:
+    """The NTA, out-of-bounds and timeout rates of an agent's ``rates``, as cells."""
+    return [_pct(rates["nta"]), _pct(rates["out_of_bounds"]), _pct(rates["timeout"])]
+
+
 def _ms(x: float | None) -> str:
     return "-" if x is None else f"{1e3 * x:.3g}"
 
@@ -132,9 +137,7 @@ def _evaluation(record: dict[str, Any], relative: bool) -> Table:
             [
                 agent_label(s["agent"]),
                 _pct(r["success"]),
-                _pct(r["nta"]),
-                _pct(r["out_of_bounds"]),
-                _pct(r["timeout"]),
+                *_failures(r),
                 _num(s.get("cost")),
                 _num(s.get("cost_integral")),
                 _interval(paired.get("ratio_of_means")),
@@ -199,11 +202,15 @@ def transfer_gap(record: dict[str, Any]) -> Table:
                 f"{100 * gap:+.1f} points [{100 * (gap - half):+.1f}, {100 * (gap + half):+.1f}]",
             ]
         )
-    return header, rows, [
-        "",
-        "Success rates, 200 episodes each; only `sac-mix-travnav` trained on DEM terrain "
-        "(`dem-train`), the others on Perlin terrain alone.",
-    ]
+    return (
+        header,
+        rows,
+        [
+            "",
+            "Success rates, 200 episodes each; only `sac-mix-travnav` trained on DEM terrain "
+            "(`dem-train`), the others on Perlin terrain alone.",
+        ],
+    )
 
 
 def travtrack_test200(record: dict[str, Any]) -> Table:
@@ -230,9 +237,7 @@ def headline(record: dict[str, Any]) -> Table:
             [
                 agent_label(s["agent"]),
                 _pct(r["success"]),
-                _pct(r["nta"]),
-                _pct(r["out_of_bounds"]),
-                _pct(r["timeout"]),
+                *_failures(r),
                 _interval(paired.get("ratio_of_means")),
                 _interval(paired.get("median_ratio")),
                 _num(s.get("barn"), ".3f"),
@@ -267,9 +272,7 @@ def seed_study(record: dict[str, Any]) -> Table:
                 ", ".join(_pct(v) for v in success["runs"]) if success else _pct(r["success"]),
                 _pct_interval(success["iqm"]) if success else "- (one run)",
                 _pct_interval(success["mean"]) if success else "- (one run)",
-                _pct(r["nta"]),
-                _pct(r["out_of_bounds"]),
-                _pct(r["timeout"]),
+                *_failures(r),
                 _interval(paired.get("ratio_of_means")),
                 _interval(paired.get("median_ratio")),
                 _num(s.get("barn"), ".3f"),
