@@ -136,6 +136,18 @@ def test_every_package_folder_is_listed_for_the_wheel():
         for prefix, folder in FOLDERS.items()
         for init in (ROOT / folder).rglob("__init__.py")
     ]
+    # data folders that setuptools would take for packages (every part an identifier) are
+    # listed too, or it warns at every install that they are missing
+    for prefix, folder in FOLDERS.items():
+        for path in (ROOT / folder).rglob("*"):
+            parts = path.relative_to(ROOT / folder).parts
+            if (
+                path.is_dir()
+                and path.name != "__pycache__"
+                and not (path / "__init__.py").exists()
+                and all(part.isidentifier() for part in parts)
+            ):
+                found.append(".".join((prefix, *parts)))
     assert sorted(config["packages"]) == sorted(found)
 
 
