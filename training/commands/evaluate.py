@@ -9,8 +9,9 @@ Examples::
     trav-env evaluate --agents scvx mppi --suite paper --episodes 4 --json scores.json
 
 Every agent runs the same episodes (episode ``i`` of a suite has one scenario for all):
-the terrain splits ``train``, ``val``, ``test`` (disjoint seed ranges) or ``paper`` (the
-paper's scenario at tf = 8, 9, 10, 11 s). Agents are the classical ones (``scvx``,
+the terrain splits ``train``, ``val``, ``test``, ``holdout`` (disjoint seed ranges), the
+real-terrain splits ``dem-train``, ``dem-val``, ``dem-test``, or ``paper`` (the paper's
+scenario at tf = 8, 9, 10, 11 s). Agents are the classical ones (``scvx``,
 ``scvx-mpc``, ``scvx-openloop``, ``astar-pp``, ``mppi``, ``straight``, ``random``), the shipped
 policies by their index names (``sac-travnav``, ...: ``training/reference_policies``) and
 trained policies ``ppo:PATH``, ``sac:PATH``, ``tqc:PATH``, ``td3:PATH``, ``bc:PATH`` (a
