@@ -2,10 +2,11 @@
 
 Each is listed in the folder's ``index.json`` with its kind (``ppo``, ``sac``, ``bc``...),
 its path (a ``trav-env train`` run folder or a cloned-policy zip, relative to the folder),
-its env and env configuration, the command that trained it and the git commit of the
-source it trained with, and the steps of the shipped model; the folder's README gives the
-commands and their scores. ``trav-env evaluate --agents NAME`` scores one by its index
-name (``sac-travnav``), labelled by that name; ``trav-env demo`` scores them all.
+its env and env configuration, the command that trained it, the git commit of the source
+it trained with and the steps of the shipped model (its library is its run record's); the
+folder's README gives the commands and their scores. ``trav-env evaluate --agents NAME``
+scores one by its index name (``sac-travnav``), labelled by that name; ``trav-env demo``
+scores them all.
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ class ShippedPolicy:
     command: str = ""
     #: The git commit of the source the policy was trained with.
     commit: str = ""
-    #: The library it was trained with and loads with: ``sb3``, or ``sbx`` (the ``jax`` extra).
+    #: The library it was trained with and loads with: ``sb3``, or ``sbx`` (the ``jax``
+    #: extra), as the ``run.json`` beside the model records it.
     library: str = "sb3"
     #: The environment steps the shipped model was trained for (the run's last, or its
     #: checkpoint selected on ``val``); None for a cloned policy.
@@ -60,7 +62,7 @@ def shipped_policies(folder: Path = POLICIES_DIR) -> list[ShippedPolicy]:
                 env_kwargs=dict(e.get("env_kwargs", {})),
                 command=str(e.get("command", "")),
                 commit=str(e.get("commit", "")),
-                library=str(e.get("library", "sb3")),
+                library=_library(folder / e["path"]),
                 steps=None if e.get("steps") is None else int(e["steps"]),
             )
             for e in entries
@@ -71,3 +73,12 @@ def shipped_policies(folder: Path = POLICIES_DIR) -> list[ShippedPolicy]:
     if missing:
         raise ValueError(f"{index}: names missing files {missing}")
     return policies
+
+
+def _library(model: Path) -> str:
+    """The library of the run record beside ``model`` (``sb3`` for a record that names
+    none, as runs before SBX, and for a cloned policy, which has no record)."""
+    record = model.parent / "run.json"
+    if not record.is_file():
+        return "sb3"
+    return str(json.loads(record.read_text()).get("library", "sb3"))
