@@ -31,6 +31,8 @@ __all__ = [
     "CompiledTerrain",
     "axis_coordinate",
     "bilinear_value_and_gradient_at",
+    "bilinear_value_at",
+    "perlin_parameters",
     "raster_lipschitz",
     "terrain_value_and_gradient",
     "terrain_values",
@@ -45,6 +47,37 @@ _P_INV_SCALE, _P_OX, _P_OY, _P_LOW, _P_INV_SPAN = 6, 7, 8, 9, 10
 #: slot of the Lipschitz constant, the same for every kind
 LIPSCHITZ = 11
 PARAMETERS = 12
+
+
+@numba.njit(cache=True)
+def perlin_parameters(
+    params: NDArray[np.float64],
+    octaves: int,
+    persistence: float,
+    lacunarity: float,
+    repeat: float,
+    base: int,
+    scale: float,
+    offset_x: float,
+    offset_y: float,
+    low: float,
+    inv_span: float,
+    gradient_bound: float,
+) -> None:
+    """Write a Perlin terrain's parameters into ``params`` ``(PARAMETERS,)`` (numba code and
+    Python; :meth:`CompiledTerrain.perlin` has the arguments' meaning)."""
+    params[:] = 0.0
+    params[0] = KIND_PERLIN
+    params[_P_OCTAVES] = octaves
+    params[_P_PERSISTENCE] = persistence
+    params[_P_LACUNARITY] = lacunarity
+    params[_P_REPEAT] = repeat
+    params[_P_BASE] = base
+    params[_P_INV_SCALE] = 1.0 / scale
+    params[_P_OX], params[_P_OY] = offset_x, offset_y
+    params[_P_LOW] = low
+    params[_P_INV_SPAN] = inv_span
+    params[LIPSCHITZ] = gradient_bound * inv_span / scale
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,17 +118,20 @@ class CompiledTerrain:
     ) -> CompiledTerrain:
         """A Perlin terrain; ``gradient_bound`` bounds ``|grad P|`` per noise unit."""
         params = np.zeros(PARAMETERS)
-        params[0] = KIND_PERLIN
-        params[_P_OCTAVES] = octaves
-        params[_P_PERSISTENCE] = persistence
-        params[_P_LACUNARITY] = lacunarity
-        params[_P_REPEAT] = repeat
-        params[_P_BASE] = base
-        params[_P_INV_SCALE] = 1.0 / scale
-        params[_P_OX], params[_P_OY] = offset
-        params[_P_LOW] = low
-        params[_P_INV_SPAN] = inv_span
-        params[LIPSCHITZ] = gradient_bound * inv_span / scale
+        perlin_parameters(
+            params,
+            octaves,
+            persistence,
+            lacunarity,
+            repeat,
+            base,
+            scale,
+            offset[0],
+            offset[1],
+            low,
+            inv_span,
+            gradient_bound,
+        )
         empty = np.zeros(1)
         return cls(params, np.zeros((1, 1)), empty, empty.copy())
 
@@ -142,8 +178,34 @@ def bilinear_value_and_gradient_at(
     with ``h = 1 / inv_h`` metres; a point outside the grid takes the value of the nearest
     border point (gradient 0 across the border). The single implementation of bilinear
     interpolation in the package: map patches, raster terrains and
-    :func:`trav_env.maps.bilinear` all come here.
+    :func:`trav_env.maps.bilinear` all come here (or to :func:`bilinear_value_at`, its
+    value alone).
     """
+    i, j, tu, tv, inside_x, inside_y = _bilinear_cell(values, x0, y0, inv_h, px, py)
+    v00, v10, v01, v11 = values[i, j], values[i + 1, j], values[i, j + 1], values[i + 1, j + 1]
+    value = _bilinear_mix(tu, tv, v00, v10, v01, v11)
+    d_x = ((1.0 - tv) * (v10 - v00) + tv * (v11 - v01)) * inv_h if inside_x else 0.0
+    d_y = ((1.0 - tu) * (v01 - v00) + tu * (v11 - v10)) * inv_h if inside_y else 0.0
+    return value, d_x, d_y
+
+
+@numba.njit(cache=True)
+def bilinear_value_at(
+    values: NDArray[np.float64], x0: float, y0: float, inv_h: float, px: float, py: float
+) -> float:
+    """The value of :func:`bilinear_value_and_gradient_at` alone (bitwise), without the
+    gradient's arithmetic: what an observation patch samples."""
+    i, j, tu, tv, _, _ = _bilinear_cell(values, x0, y0, inv_h, px, py)
+    v00, v10, v01, v11 = values[i, j], values[i + 1, j], values[i, j + 1], values[i + 1, j + 1]
+    return _bilinear_mix(tu, tv, v00, v10, v01, v11)
+
+
+@numba.njit(cache=True, inline="always")
+def _bilinear_cell(
+    values: NDArray[np.float64], x0: float, y0: float, inv_h: float, px: float, py: float
+) -> tuple[int, int, float, float, bool, bool]:
+    """The grid cell ``(i, j)`` of a point (the nearest border cell outside), its local
+    coordinates ``(tu, tv)`` in ``[0, 1]`` and whether the point lies inside along x, y."""
     nx, ny = values.shape
     u = (px - x0) * inv_h
     v = (py - y0) * inv_h
@@ -153,13 +215,13 @@ def bilinear_value_and_gradient_at(
     v = min(max(v, 0.0), ny - 1.0)
     i = min(int(u), nx - 2)
     j = min(int(v), ny - 2)
-    tu = u - i
-    tv = v - j
-    v00, v10, v01, v11 = values[i, j], values[i + 1, j], values[i, j + 1], values[i + 1, j + 1]
-    value = (1.0 - tu) * ((1.0 - tv) * v00 + tv * v01) + tu * ((1.0 - tv) * v10 + tv * v11)
-    d_x = ((1.0 - tv) * (v10 - v00) + tv * (v11 - v01)) * inv_h if inside_x else 0.0
-    d_y = ((1.0 - tu) * (v01 - v00) + tu * (v11 - v10)) * inv_h if inside_y else 0.0
-    return value, d_x, d_y
+    return i, j, u - i, v - j, inside_x, inside_y
+
+
+@numba.njit(cache=True, inline="always")
+def _bilinear_mix(tu: float, tv: float, v00: float, v10: float, v01: float, v11: float) -> float:
+    """The bilinear blend of a cell's corner values at local coordinates ``(tu, tv)``."""
+    return (1.0 - tu) * ((1.0 - tv) * v00 + tv * v01) + tu * ((1.0 - tv) * v10 + tv * v11)
 
 
 @numba.njit(cache=True)

@@ -34,12 +34,13 @@ from scipy import ndimage
 from trav_env.compiled_terrain import (
     CompiledTerrain,
     axis_coordinate,
-    bilinear_value_and_gradient_at,
+    bilinear_value_at,
     terrain_value_and_gradient,
     terrain_values,
 )
 from trav_env.fileio import atomic_write, read_npz
 from trav_env.paper import PAPER
+from trav_env.pcg64 import uniforms
 from trav_env.perlin import pnoise2_gradient_bound, pnoise2_smooth_grid
 
 __all__ = [
@@ -237,7 +238,7 @@ def _bilinear(
     for k in range(px.shape[0]):
         u, _ = axis_coordinate(x, px[k])
         v, _ = axis_coordinate(y, py[k])
-        out[k] = bilinear_value_and_gradient_at(values, 0.0, 0.0, 1.0, u, v)[0]
+        out[k] = bilinear_value_at(values, 0.0, 0.0, 1.0, u, v)
 
 
 def bilinear(
@@ -419,7 +420,8 @@ class PerlinTerrain:
         check_perlin_range(self.bounds, octaves, self.scale, self.lacunarity)
         # offsets within one noise lattice cell: noise works in float32, so larger
         # coordinates would quantise the terrain (at ~250, into 0.1 mm steps)
-        offset = np.random.default_rng(self.seed).uniform(0.0, 1.0, size=2)
+        offset = np.empty(2)
+        uniforms(self.seed, offset)  # numpy.random.default_rng(seed).uniform(0, 1, 2)
         self._ox, self._oy = float(offset[0]), float(offset[1])
         self._base = self.seed % 256
         self.x, self.y = grid_axes(self.bounds, self.h)

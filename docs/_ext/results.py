@@ -507,6 +507,7 @@ def bench_vec(record: dict[str, Any]) -> Table:
     for n in r["threads"]:
         suffix = f"_{n}_thread" + ("s" if n > 1 else "")
         ratio = r["ratio_with_resets" + suffix]
+        target = r["target_ratio" + suffix]
         rows.append(
             [
                 n,
@@ -514,7 +515,7 @@ def bench_vec(record: dict[str, Any]) -> Table:
                 f"{r['vector_steps_per_s_with_resets' + suffix]:,.0f}",
                 _pct(r["reset_time_share" + suffix], 0),
                 f"**{ratio:.2f}**",
-                f">= {r['target_ratio']:g} ({_met(ratio >= r['target_ratio'])})",
+                f">= {target:g} ({_met(ratio >= target)})",
             ]
         )
     notes = [

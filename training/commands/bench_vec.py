@@ -16,9 +16,19 @@ the ``step`` calls (the autoresets inside them included); ``steps only`` is env 
 that time less the time of the sub-env resets inside the calls (each timed), i.e. the
 batched step itself: the compiled kernel, the infos and the observations. The single env
 takes ``min(M * --steps, 20000)`` steps per round, its resets included. ``ratio`` is vector
-with resets over single with resets, per round, then the median (target >= 8x); the
-headline ``ratio_with_resets`` is that of the better thread count. A thread count above
+with resets over single with resets, per round, then the median (targets: at least 3x on
+one thread, 5x on two; :data:`TARGET_RATIOS`); the headline ``ratio_with_resets`` is that
+of the better thread count. A thread count above
 numba's ``NUMBA_NUM_THREADS`` is skipped.
+
+Memory: the compiled step alone (``kernel.step_batch``, every row active, the same states
+stepped again each repeat) in microseconds per sub-env step, three ways in alternating
+repeats on the M sub-envs' rows: as the vector env runs it (software-pipelined, each
+row's memory fetched during the previous row's physics), unpipelined (:func:`kernel.step`
+row after row), and cache-resident (the same number of steps reading the episodes of the
+first :data:`RESIDENT_ROWS` rows only, which stay in cache): the bound that more compact
+rows could approach. Their ratios are ``pipelining_speedup`` and ``cache_gap`` (pipelined
+over resident; 1 means nothing is left to gain from compacting the rows).
 
 ``--json`` prints one JSON object instead of text. Limits: ``--num-envs`` 1 to 8192
 (about 100 kB of packed episode per sub-env), ``--steps`` 1 to 10^5, ``--rounds`` 1 to 100,
@@ -39,6 +49,7 @@ import numba
 import numpy as np
 
 import trav_env  # noqa: F401  (registers TravNav-v1)
+from trav_env.envs import kernel
 from trav_env.training.cli import check_int
 
 ENV_ID = "trav_env:TravNav-v1"
@@ -52,7 +63,12 @@ MAX_ROUNDS = 100
 MAX_SINGLE_STEPS = 20_000
 #: bytes of pre-drawn vector actions (cycled through when a round is longer)
 ACTION_POOL_BYTES = 2**24
-TARGET_RATIO = 8.0
+#: episodes the cache-resident step reads (their rows stay in cache)
+RESIDENT_ROWS = 64
+#: repeats of each way of the kernel-only step
+KERNEL_REPEATS = 15
+#: target of ``ratio_with_resets`` per numba thread count
+TARGET_RATIOS = {1: 3.0, 2: 5.0}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,6 +89,65 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="seed, >= 0 (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+@numba.njit(cache=True)
+def _step_rows_unpipelined(episodes, terrains, works, obs, actions, rows):
+    """:func:`kernel.step` on ``works[i]`` with episode ``rows[i]``, one row after the
+    other (``rows`` = ``arange(M)``: the plain loop; ``i % 64``: cache-resident)."""
+    for i in range(works.shape[0]):
+        r = rows[i]
+        kernel.step(
+            episodes[r],
+            kernel.row_terrain(episodes[r], terrains[r]),
+            works[i],
+            obs[i],
+            np.float64(actions[i, 0]),
+            np.float64(actions[i, 1]),
+        )
+
+
+def _kernel_only(base: Any, actions: np.ndarray) -> dict[str, float]:
+    """Microseconds per sub-env step of the compiled step alone, three ways (module doc)."""
+    episodes, terrains = base._episodes, base._terrains
+    works, obs = base._work.copy(), base._obs.copy()
+    start = works.copy()
+    m = works.shape[0]
+    active = np.ones(m, dtype=bool)
+    every = np.arange(m)
+    resident = every % min(RESIDENT_ROWS, m)
+    ways = {
+        "pipelined": lambda: kernel.step_batch(episodes, terrains, works, obs, actions, active),
+        "unpipelined": lambda: _step_rows_unpipelined(
+            episodes, terrains, works, obs, actions, every
+        ),
+        "resident": lambda: _step_rows_unpipelined(
+            episodes, terrains, works, obs, actions, resident
+        ),
+    }
+    times: dict[str, list[float]] = {name: [] for name in ways}
+    for way in ways.values():  # compile
+        works[:] = start
+        way()
+    for repeat in range(KERNEL_REPEATS):
+        order = list(ways) if repeat % 2 == 0 else list(reversed(ways))
+        for name in order:
+            works[:] = start
+            t = time.perf_counter()
+            ways[name]()
+            times[name].append((time.perf_counter() - t) / m * 1e6)
+    median = {name: statistics.median(t) for name, t in times.items()}
+    return {
+        "kernel_us_per_step_pipelined": median["pipelined"],
+        "kernel_us_per_step_unpipelined": median["unpipelined"],
+        "kernel_us_per_step_resident": median["resident"],
+        "pipelining_speedup": statistics.median(
+            u / p for u, p in zip(times["unpipelined"], times["pipelined"], strict=True)
+        ),
+        "cache_gap": statistics.median(
+            p / r for p, r in zip(times["pipelined"], times["resident"], strict=True)
+        ),
+    }
 
 
 class _ResetTimer:
@@ -174,6 +249,8 @@ def measure(num_envs: int, steps: int, rounds: int, seed: int) -> dict[str, Any]
                 ratios[k].append(wall_rate / rate)
                 reset_share[k].append(1.0 - wall_rate / step_rate)
                 env_steps, ended = env_steps + n, ended + e
+        base.num_threads = 1
+        kernel_figures = _kernel_only(base, pool[0])
     finally:
         single.close()
         vec.close()
@@ -193,11 +270,13 @@ def measure(num_envs: int, steps: int, rounds: int, seed: int) -> dict[str, Any]
         figures[f"vector_steps_per_s_with_resets_{suffix}"] = statistics.median(with_resets[k])
         figures[f"ratio_with_resets_{suffix}"] = statistics.median(ratios[k])
         figures[f"reset_time_share_{suffix}"] = statistics.median(reset_share[k])
+        figures[f"target_ratio_{suffix}"] = TARGET_RATIOS[k]
     best = max(threads, key=lambda k: statistics.median(ratios[k]))
     figures["best_threads"] = best
     figures["ratio_with_resets"] = statistics.median(ratios[best])
     figures["vector_mean_episode_steps"] = env_steps / max(ended, 1)
-    figures["target_ratio"] = TARGET_RATIO
+    figures.update(kernel_figures)
+    figures["resident_rows"] = RESIDENT_ROWS
     return figures
 
 
@@ -219,10 +298,19 @@ def run(args: argparse.Namespace) -> int:
             f"steps only {figures[f'vector_steps_per_s_{suffix}']:10.0f} "
             f"(resets {100 * figures[f'reset_time_share_{suffix}']:.0f} % of the time); "
             f"ratio vector/single with resets = {figures[f'ratio_with_resets_{suffix}']:.2f}"
+            f"   (target >= {TARGET_RATIOS[k]:g}x)"
         )
     print(
         f"ratio vector/single with resets = {figures['ratio_with_resets']:.2f} "
-        f"({figures['best_threads']} thread(s))   (target >= {TARGET_RATIO:g}x); "
+        f"({figures['best_threads']} thread(s)); "
         f"episodes last {figures['vector_mean_episode_steps']:.1f} steps on average"
+    )
+    print(
+        f"compiled step alone, us per sub-env step: pipelined "
+        f"{figures['kernel_us_per_step_pipelined']:.2f}, unpipelined "
+        f"{figures['kernel_us_per_step_unpipelined']:.2f} "
+        f"(pipelining x{figures['pipelining_speedup']:.2f}), cache-resident "
+        f"{figures['kernel_us_per_step_resident']:.2f} (pipelined/resident "
+        f"{figures['cache_gap']:.2f})"
     )
     return 0

@@ -22,10 +22,11 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from trav_env.compiled_terrain import PARAMETERS, CompiledTerrain
+from trav_env.compiled_terrain import PARAMETERS, perlin_parameters
 from trav_env.envs import kernel
 from trav_env.envs.kernel import EPISODE
 from trav_env.maps import PerlinTerrain, _normalise, grid_axes
+from trav_env.pcg64 import uniforms
 from trav_env.perlin import pnoise2_gradient_bound, pnoise2_smooth_grid
 from trav_env.scenarios import _draw_endpoints, random_scenario
 from trav_env.spline import _paper_coefficients
@@ -64,35 +65,53 @@ def _draw_map(
     map_at: int,
     gx: NDArray[np.float64],
     gy: NDArray[np.float64],
-    inv_scale: float,
-    offsets: NDArray[np.float64],
-    bases: NDArray[np.int64],
+    scale: float,
+    seeds: NDArray[np.int64],
     octaves: int,
     persistence: float,
     lacunarity: float,
     repeat: float,
+    gradient_bound: float,
     tau0: float,
     free_below: float,
     inner: NDArray[np.float64],
     min_distance: float,
     draws: NDArray[np.float64],
-    normalised: NDArray[np.float64],
+    params: NDArray[np.float64],
     ends: NDArray[np.int64],
 ) -> None:
     nx, ny = gx.size, gy.size
     row = rows[which[k]]
     values = row[map_at : map_at + nx * ny].reshape((nx, ny))
+    offset = np.empty(2)
+    uniforms(seeds[k], offset)  # PerlinTerrain's offset of its seed
+    inv_scale = 1.0 / scale
+    base = seeds[k] % 256
     pnoise2_smooth_grid(
-        gx * inv_scale + offsets[k, 0],
-        gy * inv_scale + offsets[k, 1],
+        gx * inv_scale + offset[0],
+        gy * inv_scale + offset[1],
         octaves,
         persistence,
         lacunarity,
         repeat,
-        bases[k],
+        base,
         values,
     )
-    normalised[k, 0], normalised[k, 1] = _normalise(values)
+    low, inv_span = _normalise(values)
+    perlin_parameters(
+        params[k],
+        octaves,
+        persistence,
+        lacunarity,
+        repeat,
+        base,
+        scale,
+        offset[0],
+        offset[1],
+        low,
+        inv_span,
+        gradient_bound,
+    )
     si, sj, gi, gj = _draw_endpoints(
         values, gx, gy, tau0, free_below, inner, min_distance, draws[k, 0], draws[k, 1]
     )
@@ -101,14 +120,15 @@ def _draw_map(
 
 @numba.njit(cache=True)
 def draw_maps(rows, which, *args):
-    """For each ``k``: the Perlin map of offsets ``offsets[k]`` and base ``bases[k]`` on the
-    grid ``(gx, gy)``, normalised to ``[0, 1]`` (its ``(low, inv_span)`` in
-    ``normalised[k]``), written into row ``which[k]`` at ``map_at``, and the grid indices
-    ``(si, sj, gi, gj)`` of its start and goal for the draws ``draws[k]`` in ``ends[k]``
-    (``-1`` if there is no pair): the arithmetic of :class:`~trav_env.maps.PerlinTerrain`
-    and :func:`~trav_env.scenarios.random_scenario`. Arguments: ``rows, which, map_at, gx,
-    gy, inv_scale, offsets, bases, octaves, persistence, lacunarity, repeat, tau0,
-    free_below, inner, min_distance, draws, normalised, ends``."""
+    """For each ``k``: the Perlin map of the terrain seed ``seeds[k]`` on the grid ``(gx,
+    gy)``, normalised to ``[0, 1]``, written into row ``which[k]`` at ``map_at``, its
+    :class:`~trav_env.compiled_terrain.CompiledTerrain` parameters in ``params[k]``, and
+    the grid indices ``(si, sj, gi, gj)`` of its start and goal for the draws ``draws[k]``
+    in ``ends[k]`` (``-1`` if there is no pair): the arithmetic of
+    :class:`~trav_env.maps.PerlinTerrain` and :func:`~trav_env.scenarios.random_scenario`.
+    Arguments: ``rows, which, map_at, gx, gy, scale, seeds, octaves, persistence,
+    lacunarity, repeat, gradient_bound, tau0, free_below, inner, min_distance, draws,
+    params, ends``."""
     for k in range(which.size):
         _draw_map(rows, which, k, *args)
 
@@ -169,7 +189,6 @@ class PerlinResets:
         b = (float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1]))
         m = c["border_margin"]
         self.inner = np.array([b[0] + m, b[1] - m, b[2] + m, b[3] - m])
-        self.inv_scale = 1.0 / c["terrain_scale"]
         self.gradient_bound = pnoise2_gradient_bound(c["octaves"], _PERSISTENCE, _LACUNARITY)
 
     def reset(
@@ -195,54 +214,40 @@ class PerlinResets:
         count = which.size
         terrain_seeds = np.zeros(count, np.int64)
         params = np.zeros((count, PARAMETERS))
+        tried = np.zeros((count, PARAMETERS))  # the parameters of each try's terrains
         ends = np.zeros((count, 4), np.int64)
         found = np.zeros((count, 4), np.int64)
         pending = np.arange(count)
         for _ in range(MAX_TRIES):
             n = pending.size
-            draws, offsets = np.empty((n, 2)), np.empty((n, 2))
+            draws = np.empty((n, 2))
             for j, k in enumerate(pending):
                 rng = rngs[k]
-                seed = int(self.seeds[int(rng.integers(len(self.seeds)))])
-                terrain_seeds[k] = seed
+                terrain_seeds[k] = self.seeds[int(rng.integers(len(self.seeds)))]
                 draws[j] = rng.random(2)
-                offsets[j] = np.random.default_rng(seed).uniform(0.0, 1.0, size=2)
-            normalised = np.empty((n, 2))
             (draw_maps_parallel if parallel else draw_maps)(
                 rows,
                 which[pending],
                 int(template[_E.map]),
                 self.x,
                 self.y,
-                self.inv_scale,
-                offsets,
-                terrain_seeds[pending] % 256,
+                c["terrain_scale"],
+                terrain_seeds[pending],
                 c["octaves"],
                 _PERSISTENCE,
                 _LACUNARITY,
                 PerlinTerrain.REPEAT,
+                self.gradient_bound,
                 c["tau0"],
                 c["tau1"] - c["epsilon"],
                 self.inner,
                 c["min_distance"],
                 draws,
-                normalised,
+                tried,
                 ends,
             )
-            for j, k in enumerate(pending):
-                params[k] = CompiledTerrain.perlin(
-                    octaves=c["octaves"],
-                    persistence=_PERSISTENCE,
-                    lacunarity=_LACUNARITY,
-                    repeat=PerlinTerrain.REPEAT,
-                    base=int(terrain_seeds[k] % 256),
-                    scale=c["terrain_scale"],
-                    offset=(float(offsets[j, 0]), float(offsets[j, 1])),
-                    low=float(normalised[j, 0]),
-                    inv_span=float(normalised[j, 1]),
-                    gradient_bound=self.gradient_bound,
-                ).params
-                found[k] = ends[j]
+            params[pending] = tried[:n]
+            found[pending] = ends[:n]
             failed = ends[:n, 0] < 0
             pending = pending[failed]
             if pending.size == 0:
@@ -253,12 +258,9 @@ class PerlinResets:
                 f"ground (T < tau1 - epsilon = {c['tau1'] - c['epsilon']:.6g}) after "
                 f"{MAX_TRIES} terrains; relax min_distance, tau0, epsilon or border_margin"
             )
-        starts, goals = np.empty((count, 3)), np.empty((count, 3))
+        headings = np.array([rng.uniform(-math.pi, math.pi, size=2) for rng in rngs])
         x, y = self.x, self.y
-        for k in range(count):
-            si, sj, gi, gj = found[k]
-            headings = rngs[k].uniform(-math.pi, math.pi, size=2)
-            starts[k] = (x[si], y[sj], headings[0])
-            goals[k] = (x[gi], y[gj], headings[1])
+        starts = np.column_stack((x[found[:, 0]], y[found[:, 1]], headings[:, 0]))
+        goals = np.column_stack((x[found[:, 2]], y[found[:, 3]], headings[:, 1]))
         start_episodes(rows, terrains, works, obs, which, template, params, starts, goals)
         return [(int(terrain_seeds[k]), starts[k], goals[k]) for k in range(count)]

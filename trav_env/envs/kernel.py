@@ -20,7 +20,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from trav_env.compiled_terrain import PARAMETERS as TERRAIN_PARAMETERS
-from trav_env.compiled_terrain import bilinear_value_and_gradient_at, terrain_value_and_gradient
+from trav_env.compiled_terrain import (
+    bilinear_value_and_gradient_at,
+    bilinear_value_at,
+    terrain_value_and_gradient,
+)
 from trav_env.layout import Layout, record_view
 from trav_env.physics import (
     EVENT_GOAL,
@@ -31,6 +35,7 @@ from trav_env.physics import (
     advance,
     speed_limit,
 )
+from trav_env.prefetch import prefetch, prefetch_range
 from trav_env.spline import surface_point
 
 __all__ = [
@@ -352,7 +357,7 @@ def _sample_patch(
         px = x + c * offsets[k, 0] - s * offsets[k, 1]
         py = y + s * offsets[k, 0] + c * offsets[k, 1]
         if x0 <= px <= x1 and y0 <= py <= y1:
-            out[start + k] = bilinear_value_and_gradient_at(values, x0, y0, inv_h, px, py)[0]
+            out[start + k] = bilinear_value_at(values, x0, y0, inv_h, px, py)
         else:
             out[start + k] = 1.0
 
@@ -479,6 +484,21 @@ def step(
         obs: the observation, written.
     """
     e = episode_view(episode)
+    _move(episode, e, terrain, work, a_speed, a_turn)
+    _conclude(episode, e, work, obs)
+
+
+@numba.njit(cache=True)
+def _move(
+    episode: NDArray[np.float64],
+    e: np.void,
+    terrain: NDArray[np.float64],
+    work: NDArray[np.float64],
+    a_speed: float,
+    a_turn: float,
+) -> None:
+    """The first half of :func:`step`: the period's physics and the new state, with the
+    info fields the second half (:func:`_conclude`) reads (``e``: the episode's header)."""
     ph = e.physics
     state = state_view(work)
     info = info_view(work[_STATE_SIZE:])
@@ -486,7 +506,9 @@ def step(
     omega_max = e.omega_max
     speed_command, turn_rate = action_to_control(a_speed, a_turn, ph.max_speed, omega_max)
     turn_rate = min(max(turn_rate + e.steering_bias, -omega_max), omega_max)
-    x0, y0 = state.x, state.y
+    info.speed_command, info.turn_rate = speed_command, turn_rate
+    info.previous_x, info.previous_y = state.x, state.y
+    info.spline_traversability = state.spline_value  # S at the node, before it moves
     tx, ty = int(e.terrain_x), int(e.terrain_y)
     advance(
         episode[_E.terrain : _E.terrain + TERRAIN_PARAMETERS],
@@ -494,8 +516,8 @@ def step(
         episode[tx : tx + int(e.terrain_nx)],
         episode[ty : ty + int(e.terrain_ny)],
         episode[_E.physics : _E.physics + _PHYSICS_SIZE],
-        x0,
-        y0,
+        state.x,
+        state.y,
         state.theta,
         speed_command,
         turn_rate,
@@ -503,33 +525,44 @@ def step(
         work[_STATE_SIZE + _I.period : _STATE_SIZE + _I.period + _PERIOD_SIZE],
         np.empty((0, 5)),
     )
-    duration = period.duration
-    event = int(period.event)
-    spline_node = state.spline_value
     state.x, state.y, state.theta = period.x, period.y, period.theta
-    state.time += duration
+    state.time += period.duration
     state.periods += 1.0
     state.traversability = period.traversability
     state.speed_limit = period.speed_limit
-    distance_before = state.distance
     distance = _goal_distance(episode, e, state.x, state.y)
-    state.distance = distance
-    terminated = event != 0
+    info.rewards[_R_PROGRESS] = state.distance - distance  # unweighted until _conclude
+    state.distance = info.distance_to_goal = distance
+    terminated = period.event != 0.0
     truncated = (not terminated) and state.periods >= e.period_budget - 1e-9
     state.done = 1.0 if (terminated or truncated) else 0.0
-    tracking_error, heading_error = _observe(episode, e, state, obs)
+    info.terminated = 1.0 if terminated else 0.0
+    info.truncated = 1.0 if truncated else 0.0
 
+
+@numba.njit(cache=True)
+def _conclude(
+    episode: NDArray[np.float64], e: np.void, work: NDArray[np.float64], obs: NDArray[np.float32]
+) -> None:
+    """The second half of :func:`step`, after :func:`_move`: the observation, the reward
+    terms and the rest of the info."""
+    state = state_view(work)
+    info = info_view(work[_STATE_SIZE:])
+    period = info.period
+    tracking_error, heading_error = _observe(episode, e, state, obs)
+    duration = period.duration
+    event = int(period.event)
     speed = period.distance / duration if duration > 0.0 else 0.0
+    turn_rate = info.turn_rate
     cost_control = speed * speed + turn_rate * turn_rate
     terms = info.rewards
     terms[_R_CONTROL] = -cost_control * duration
     terms[_R_TRAVERSABILITY] = -period.start_traversability * duration
-    terms[_R_EXCESS] = -period.speed_excess if ph.clip == 0.0 else 0.0
-    terms[_R_PROGRESS] = distance_before - distance
+    terms[_R_EXCESS] = -period.speed_excess if e.physics.clip == 0.0 else 0.0
     terms[_R_SUCCESS] = 1.0 if event == EVENT_GOAL else 0.0
     terms[_R_NTA] = -1.0 if event == EVENT_NTA else 0.0
     terms[_R_OOB] = -1.0 if event == EVENT_OUT_OF_BOUNDS else 0.0
-    terms[_R_TIMEOUT] = -1.0 if truncated else 0.0
+    terms[_R_TIMEOUT] = -1.0 if info.truncated != 0.0 else 0.0
     clip = e.tracking_clip
     terms[_R_TRACKING] = -(min(tracking_error, clip) ** 2) * duration
     terms[_R_HEADING] = -(heading_error**2) * duration
@@ -541,17 +574,10 @@ def step(
     for k in range(_NUM_TERMS):
         terms[k] *= weights[k]
         reward += terms[k]
-    info.speed_command = speed_command
     info.speed = speed
-    info.turn_rate = turn_rate
     info.reward = reward
-    info.terminated = 1.0 if terminated else 0.0
-    info.truncated = 1.0 if truncated else 0.0
-    info.distance_to_goal = distance
-    info.previous_x, info.previous_y = x0, y0
     info.cost_control = cost_control
     info.cost_traversability = period.start_traversability
-    info.spline_traversability = spline_node
     info.tracking_error = tracking_error
     info.heading_error = heading_error
 
@@ -608,6 +634,81 @@ def row_terrain(episode: NDArray[np.float64], terrain: NDArray[np.float64]) -> N
 
 
 @numba.njit(cache=True)
+def _prefetch_header(episode: NDArray[np.float64], e: np.void) -> None:
+    """Prefetch the entries of ``episode`` before its spline (header, observation bounds,
+    patch offsets), at the offsets of ``e`` (the header of a row of the same layout)."""
+    prefetch_range(episode, 0, int(e.coef))
+
+
+@numba.njit(cache=True)
+def _prefetch_observation(episode: NDArray[np.float64], e: np.void, state: np.void) -> None:
+    """Prefetch what :func:`_observe` reads of ``episode`` at ``state``'s pose: the spline's
+    cell and the map cells under the patch (``e``: the episode's header)."""
+    x, y = state.x, state.y
+    at, ny = int(e.coef), int(e.coef_ny)
+    i = int(max((x - e.spline_x0) * e.spline_inv_h, 0.0))
+    j = int(max((y - e.spline_y0) * e.spline_inv_h, 0.0))
+    for a in range(4):
+        prefetch(episode, at + (i + a) * ny + j)
+    c, s = np.cos(state.theta), np.sin(state.theta)
+    map_at, map_ny = int(e.map), int(e.map_ny)
+    x0, y0, inv_h = e.map_x0, e.map_y0, e.map_inv_h
+    count, offsets_at = int(e.patch_count), int(e.patch)
+    for k in range(count):
+        ahead, left = episode[offsets_at + 2 * k], episode[offsets_at + 2 * k + 1]
+        u = (x + c * ahead - s * left - x0) * inv_h
+        v = (y + s * ahead + c * left - y0) * inv_h
+        if u >= 0.0 and v >= 0.0:
+            cell = map_at + int(u) * map_ny + int(v)
+            prefetch(episode, cell)
+            prefetch(episode, cell + map_ny)
+
+
+@numba.njit(cache=True)
+def _step_rows(
+    episodes: NDArray[np.float64],
+    terrains: NDArray[np.float64],
+    works: NDArray[np.float64],
+    obs: NDArray[np.float32],
+    actions: NDArray[np.float32],
+    active: NDArray[np.bool_],
+    first: int,
+    stop: int,
+) -> None:
+    """:func:`step` for the active rows ``first <= i < stop``, software-pipelined: row
+    ``i``'s physics runs while the memory that row ``i - 1``'s observation reads (asked
+    for with :func:`prefetch` after that row's physics) comes into cache. Each row's
+    arithmetic is :func:`step`'s, so the results are bitwise its."""
+    pending = -1  # the row whose physics is done and observation is not
+    for i in range(first, stop):
+        if active[i]:
+            e = episode_view(episodes[i])
+            if i + 1 < stop:
+                _prefetch_header(episodes[i + 1], e)
+            state = state_view(works[i])
+            _move(
+                episodes[i],
+                e,
+                row_terrain(episodes[i], terrains[i]),
+                works[i],
+                np.float64(actions[i, 0]),
+                np.float64(actions[i, 1]),
+            )
+            _prefetch_observation(episodes[i], e, state)
+        if pending >= 0:
+            _conclude(
+                episodes[pending], episode_view(episodes[pending]), works[pending], obs[pending]
+            )
+        pending = i if active[i] else -1
+    if pending >= 0:
+        _conclude(episodes[pending], episode_view(episodes[pending]), works[pending], obs[pending])
+
+
+#: Rows a thread of :func:`step_batch_parallel` steps in one pipelined run.
+_PARALLEL_CHUNK = 64
+
+
+@numba.njit(cache=True)
 def step_batch(
     episodes: NDArray[np.float64],
     terrains: NDArray[np.float64],
@@ -618,17 +719,9 @@ def step_batch(
 ) -> None:
     """:func:`step` for every row ``i`` with ``active[i]`` (rows: sub-envs; ``terrains`` is
     ``(M, nx, ny)``, each row's terrain its first ``terrain_nx x terrain_ny`` values, so that
-    Perlin and raster terrains share a batch), in the calling thread."""
-    for i in range(episodes.shape[0]):
-        if active[i]:
-            step(
-                episodes[i],
-                row_terrain(episodes[i], terrains[i]),
-                works[i],
-                obs[i],
-                np.float64(actions[i, 0]),
-                np.float64(actions[i, 1]),
-            )
+    Perlin and raster terrains share a batch), in the calling thread, with each row's
+    memory fetched while the previous row computes (:func:`_step_rows`)."""
+    _step_rows(episodes, terrains, works, obs, actions, active, 0, episodes.shape[0])
 
 
 @numba.njit(cache=True, parallel=True)
@@ -640,17 +733,14 @@ def step_batch_parallel(
     actions: NDArray[np.float32],
     active: NDArray[np.bool_],
 ) -> None:
-    """:func:`step_batch` over numba's threads (their pool starts at the first call)."""
-    for i in numba.prange(episodes.shape[0]):
-        if active[i]:
-            step(
-                episodes[i],
-                row_terrain(episodes[i], terrains[i]),
-                works[i],
-                obs[i],
-                np.float64(actions[i, 0]),
-                np.float64(actions[i, 1]),
-            )
+    """:func:`step_batch` over numba's threads (their pool starts at the first call), in
+    chunks of :data:`_PARALLEL_CHUNK` rows."""
+    m = episodes.shape[0]
+    for chunk in numba.prange((m + _PARALLEL_CHUNK - 1) // _PARALLEL_CHUNK):
+        first = chunk * _PARALLEL_CHUNK
+        _step_rows(
+            episodes, terrains, works, obs, actions, active, first, min(first + _PARALLEL_CHUNK, m)
+        )
 
 
 def pack_episode(
