@@ -803,3 +803,37 @@ def test_a_reset_rewrites_the_episode_array_as_a_new_env_packs_it():
         for action in ((1.0, 0.3), (0.2, -1.0)):
             a, b = reused.step(np.array(action)), fresh.step(np.array(action))
             assert a[0].tobytes() == b[0].tobytes() and a[1] == b[1] and a[4] == b[4]
+
+
+@pytest.mark.parametrize("config", [{}, {"obs_mode": "goal"}, {"episode_pool": 5}])
+def test_compiled_resets_give_the_episodes_of_random_scenario_bitwise(config):
+    """After its first episode a random Perlin env resets in compiled code (its scenario
+    made only when asked for); a rendering env resets through ``random_scenario`` and
+    ``pack_episode``. Seeded and unseeded resets give both the same episodes, steps and
+    scenarios."""
+    compiled = gym.make("trav_env:TravNav-v1", **config).unwrapped
+    reference = gym.make("trav_env:TravNav-v1", render_mode="rgb_array", **config).unwrapped
+    assert compiled._compiled_resets is not None  # the path under test is taken
+
+    def flat(observation):
+        parts = observation.values() if isinstance(observation, dict) else [observation]
+        return np.concatenate([np.ravel(part) for part in parts])
+
+    rng = np.random.default_rng(0)
+    for seed in [7, None, None, 123456789, None, 2**40, None]:
+        (obs_c, info_c), (obs_r, info_r) = compiled.reset(seed=seed), reference.reset(seed=seed)
+        assert np.array_equal(compiled._episode, reference._episode)
+        assert np.array_equal(flat(obs_c), flat(obs_r)) and info_c == info_r
+        for _ in range(5):
+            action = rng.uniform(-1.0, 1.0, 2).astype(np.float32)
+            step_c, step_r = compiled.step(action), reference.step(action)
+            assert np.array_equal(flat(step_c[0]), flat(step_r[0]))
+            assert step_c[1:] == step_r[1:]
+            if step_c[2] or step_c[3]:
+                break
+        made, expected = compiled.scenario, reference.scenario
+        assert made.name == expected.name
+        assert np.array_equal(made.start, expected.start)
+        assert np.array_equal(made.goal, expected.goal)
+        assert np.array_equal(made.map.values, expected.map.values)
+        assert np.array_equal(compiled.spline.coefficients, reference.spline.coefficients)

@@ -20,7 +20,8 @@ def test_edge_seeds_give_numpys_draws_bitwise(seed):
 
 def test_random_seeds_of_every_magnitude_give_numpys_draws_bitwise():
     rng = np.random.default_rng(2026)
-    seeds = [int(s) >> int(b) for s, b in zip(rng.integers(0, 2**63, 500), rng.integers(0, 63, 500))]
+    values, shifts = rng.integers(0, 2**63, 500), rng.integers(0, 63, 500)
+    seeds = [int(v) >> int(b) for v, b in zip(values, shifts, strict=True)]
     out = np.empty(2)
     for seed in seeds:
         uniforms(seed, out)

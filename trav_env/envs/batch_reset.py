@@ -258,9 +258,10 @@ class PerlinResets:
                 f"ground (T < tau1 - epsilon = {c['tau1'] - c['epsilon']:.6g}) after "
                 f"{MAX_TRIES} terrains; relax min_distance, tau0, epsilon or border_margin"
             )
-        headings = np.array([rng.uniform(-math.pi, math.pi, size=2) for rng in rngs])
-        x, y = self.x, self.y
-        starts = np.column_stack((x[found[:, 0]], y[found[:, 1]], headings[:, 0]))
-        goals = np.column_stack((x[found[:, 2]], y[found[:, 3]], headings[:, 1]))
+        starts, goals = np.empty((count, 3)), np.empty((count, 3))
+        starts[:, 0], starts[:, 1] = self.x[found[:, 0]], self.y[found[:, 1]]
+        goals[:, 0], goals[:, 1] = self.x[found[:, 2]], self.y[found[:, 3]]
+        for k, rng in enumerate(rngs):
+            starts[k, 2], goals[k, 2] = rng.uniform(-math.pi, math.pi, size=2)
         start_episodes(rows, terrains, works, obs, which, template, params, starts, goals)
         return [(int(terrain_seeds[k]), starts[k], goals[k]) for k in range(count)]

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
 from trav_env.dem import draw_scenario
-from trav_env.envs import infos, kernel
+from trav_env.envs import batch_reset, infos, kernel
 from trav_env.envs.config import TRAVNAV_SCHEMA, ConfigSchema, check_seed
 from trav_env.envs.kernel import (
     GEODESIC_FIELDS,
@@ -71,6 +71,9 @@ _W = STATE.size  # the info's offset in a work row
 #: Attributes a pickle leaves out: views of ``_work`` (relinked on unpickling) and the
 #: renderer and window (remade by the next ``render``).
 _UNPICKLED = ("_state", "_info", "_renderer", "_window")
+#: the kernel's terrain values for a Perlin terrain (it reads a raster's only)
+_PERLIN_RASTER = np.zeros((1, 1))
+_FIRST_ROW = np.zeros(1, np.int64)
 
 
 class _RenderModes(list):
@@ -303,9 +306,17 @@ class TravNavEnv(gym.Env):
         self._window = None
         self._scenario: Scenario | None = None
         self._spline: BSplineSurface | None = None
-        # (terrain seed, start, goal) of an episode a vector env's batched reset began, whose
-        # scenario, spline and compiled terrain are made when first asked for
+        # (terrain seed, start, goal) of an episode a compiled reset began, whose scenario,
+        # spline and compiled terrain are made when first asked for
         self._recipe: tuple[int, NDArray[np.float64], NDArray[np.float64]] | None = None
+        # random Perlin resets after the first: compiled, as a native vector env's
+        self._compiled_resets = (
+            batch_reset.PerlinResets(c)
+            if type(self) is TravNavEnv and batch_reset.supports(c) and not c["terrain_bank"]
+            else None
+        )
+        self._raster = _PERLIN_RASTER  # the kernel's terrain values (a raster's, else (1, 1))
+        self._random_layout = False  # whether _episode is laid out as a random episode
 
     def _link_arrays(
         self,
@@ -508,15 +519,22 @@ class TravNavEnv(gym.Env):
         """:meth:`reset` without building its observation and info dict, or rendering: the
         new episode's scenario, arrays, state, info array and observation array (what a
         vector env's autoreset needs)."""
-        super().reset(seed=check_seed(seed))
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"reset options must be a mapping, got {type(options).__name__}")
+        random = not options
+        if self._compiled_resets is not None and random and self._random_layout:
+            self._compiled_reset(seed)
+            return
+        super().reset(seed=check_seed(seed))
         self.scenario = self._make_scenario(options or {})
         self.spline, _ = self._spline_and_pooled(self.scenario.map)
         self._terrain = compiled_terrain(self.scenario.terrain)
+        self._raster = self._terrain.values
         start, goal = self.scenario.start, self.scenario.goal
         self._episode = self._pack_episode(goal)
-        kernel.start(self._episode, self._terrain.values, self._work, self._obs, *start)
+        kernel.start(self._episode, self._raster, self._work, self._obs, *start)
+        # the episode array holds a random episode's layout: the next one can be compiled
+        self._random_layout = random and self.render_mode is None
         self._desired_goal = np.minimum(
             np.maximum(goal[:2], self._position_low), self._position_high
         )
@@ -524,15 +542,30 @@ class TravNavEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.start_episode(self.scenario)
 
+    def _compiled_reset(self, seed: int | None) -> None:
+        """A random Perlin episode packed into this env's arrays by compiled code
+        (:class:`~trav_env.envs.batch_reset.PerlinResets`, one row), bitwise the episode the
+        reset through :func:`~trav_env.scenarios.random_scenario` packs; its scenario and
+        spline are made when first asked for."""
+        rng = self.begin_batched_reset(seed)
+        ((terrain_seed, start, goal),) = self._compiled_resets.reset(
+            self._episode[None],
+            _PERLIN_RASTER[None],
+            self._work[None],
+            self._obs[None],
+            _FIRST_ROW,
+            [rng],
+            self._episode,
+        )
+        self.end_batched_reset(terrain_seed, start, goal)
+
     def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        if self._scenario is None:
-            if self._recipe is None:
-                raise RuntimeError("call reset() before step()")
-            self._make_recipe_scenario()
+        if self._scenario is None and self._recipe is None:
+            raise RuntimeError("call reset() before step()")
         if self._state[_S.done]:
             raise RuntimeError("the episode has ended (terminated or truncated); call reset()")
         a_speed, a_turn = _check_action(action)
-        kernel.step(self._episode, self._terrain.values, self._work, self._obs, a_speed, a_turn)
+        kernel.step(self._episode, self._raster, self._work, self._obs, a_speed, a_turn)
         values = self._work.tolist()  # Python floats, in one pass
         info = self._info_dict(values)
         observation = self._observation()
@@ -631,6 +664,7 @@ class TravNavEnv(gym.Env):
         Returns the desired goal (the goal's position clipped into the bounds)."""
         self._scenario = self._spline = None
         self._recipe = (int(terrain_seed), start, goal)
+        self._raster = _PERLIN_RASTER
         self._desired_goal = np.minimum(
             np.maximum(goal[:2], self._position_low), self._position_high
         )
