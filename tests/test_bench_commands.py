@@ -31,11 +31,15 @@ def test_bench_vec_json(capsys):
         assert 0 < with_resets <= figures[f"vector_steps_per_s_{suffix}"]
         assert figures[f"ratio_with_resets_{suffix}"] > 0
         assert 0 <= figures[f"reset_time_share_{suffix}"] < 1
+        assert figures[f"target_ratio_{suffix}"] == {1: 3.0, 2: 5.0}[k]
     best = figures["best_threads"]
     suffix = f"{best}_thread" if best == 1 else f"{best}_threads"
     assert figures["ratio_with_resets"] == figures[f"ratio_with_resets_{suffix}"]
     assert figures["vector_mean_episode_steps"] > 0
-    assert figures["target_ratio"] == 8.0
+    ways = ("pipelined", "unpipelined", "resident")
+    assert all(figures[f"kernel_us_per_step_{way}"] > 0 for way in ways)
+    assert figures["pipelining_speedup"] > 0 and figures["cache_gap"] > 0
+    assert figures["resident_rows"] == 64
 
 
 def test_bench_train_json(capsys):

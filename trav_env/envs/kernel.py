@@ -9,6 +9,13 @@ episode by one control period and writes the observation and an :data:`INFO` arr
 :func:`step_batch` does it for many episodes (the native vector env). Both envs, single
 and batched, run these two functions: there is one copy of the physics
 (:func:`trav_env.physics.advance`), of the rewards and of the observation.
+
+A step is two halves, the period's physics (:func:`_move`) and what follows from it
+(:func:`_conclude`: observation, rewards, info). :func:`step_batch` interleaves them
+across rows so that one row's physics runs while the cache lines the previous row's
+observation will read (found from its new pose and requested by
+:func:`~trav_env.prefetch.prefetch`) arrive: with a thousand sub-envs the rows do not
+fit in cache, and each step would otherwise wait for them.
 """
 
 from __future__ import annotations
