@@ -11,6 +11,7 @@ from numba.core import errors
 import trav_env  # noqa: F401  (registers the envs)
 from trav_env.envs import kernel
 from trav_env.prefetch import prefetch, prefetch_range
+from trav_env.training.commands.bench_vec import _step_rows_unpipelined
 
 
 @numba.njit
@@ -38,20 +39,6 @@ def test_a_strided_array_is_refused_at_compile_time():
         strided(np.zeros(8))
 
 
-@numba.njit
-def _rows_one_by_one(episodes, terrains, works, obs, actions, active):
-    for i in range(episodes.shape[0]):
-        if active[i]:
-            kernel.step(
-                episodes[i],
-                kernel.row_terrain(episodes[i], terrains[i]),
-                works[i],
-                obs[i],
-                np.float64(actions[i, 0]),
-                np.float64(actions[i, 1]),
-            )
-
-
 @pytest.mark.parametrize("parallel", [False, True])
 def test_the_pipelined_batch_step_is_step_row_by_row_bitwise(parallel):
     """Rows with holes in ``active`` (resetting sub-envs) and a batch longer than a thread's
@@ -66,7 +53,10 @@ def test_the_pipelined_batch_step_is_step_row_by_row_bitwise(parallel):
         actions = rng.uniform(-1.0, 1.0, (m, 2)).astype(np.float32)
         active = rng.random(m) < 0.8
         works, obs = env._work.copy(), env._obs.copy()
-        _rows_one_by_one(env._episodes, env._terrains, works, obs, actions, active)
+        rows = np.flatnonzero(active)  # the active rows, one after the other
+        stepped, observed = works[rows], obs[rows]
+        _step_rows_unpipelined(env._episodes, env._terrains, stepped, observed, actions[rows], rows)
+        works[rows], obs[rows] = stepped, observed
         batch_step(env._episodes, env._terrains, env._work, env._obs, actions, active)
         assert np.array_equal(env._work, works)
         assert np.array_equal(env._obs, obs)

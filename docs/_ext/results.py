@@ -467,7 +467,17 @@ def bench_env(record: dict[str, Any]) -> Table:
         )
     rows.append(
         [
-            "reset with a new random terrain, median (max)",
+            f"reset with a new random terrain inside episodes, median (mean), "
+            f"{r['resets_in_episodes']:,} resets",
+            f"{r['reset_in_episodes_median_ms']:.2f} ms ({r['reset_in_episodes_mean_ms']:.2f} ms)",
+            "",
+            "",
+            "",
+        ]
+    )
+    rows.append(
+        [
+            "reset with a new random terrain, back to back, median (max)",
             f"{r['reset_median_ms']:.2f} ms ({r['reset_max_ms']:.2f} ms)",
             f"from the bank: {r['reset_bank_median_ms']:.2f} ms" if r.get("terrain_bank") else "",
             "",
