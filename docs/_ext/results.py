@@ -535,6 +535,15 @@ def bench_vec(record: dict[str, Any]) -> Table:
         f"per round, then the median of {r['rounds']} rounds); random-action episodes of "
         f"{r['vector_mean_episode_steps']:.1f} steps on average.",
     ]
+    if "kernel_us_per_step_pipelined" in r:
+        notes.append(
+            f"The compiled step alone, per sub-env step on one thread: "
+            f"{r['kernel_us_per_step_pipelined']:.2f} us pipelined, "
+            f"{r['kernel_us_per_step_unpipelined']:.2f} us unpipelined (the pipeline "
+            f"{r['pipelining_speedup']:.2f}x faster), {r['kernel_us_per_step_resident']:.2f} us "
+            f"with the episodes of {r['resident_rows']} rows only, which stay in cache (the "
+            f"pipelined step {r['cache_gap']:.2f}x that)."
+        )
     return header, rows, notes
 
 
