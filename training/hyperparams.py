@@ -142,10 +142,11 @@ LIBRARY_ALGORITHMS = {
     "sbx": ("crossq", "ppo", "sac", "td3", "tqc"),
 }
 #: The library of each algorithm when none is named: the faster one as ``trav-env bench
-#: train`` measures it on the package's config, torch and JAX on one thread each (SAC: SBX
-#: at a median 2.05x SB3's steps/s, the gradient updates being 94 % of an SB3 SAC run; PPO
-#: with ``ppo.yml``'s minibatches of 256: SBX at 1.54x; TD3 and TQC, not measured faster
-#: on SBX, stay on SB3; CrossQ is SBX's only).
+#: train`` measures it on the package's config, torch and JAX on one thread each
+#: (``docs/results/bench_learners.json``; SAC: SBX at a median 1.94x SB3's steps/s, the
+#: gradient updates being 94 % of an SB3 SAC run; PPO with ``ppo.yml``'s minibatches of
+#: 256: SBX at 1.36x; TD3 and TQC, not measured faster on SBX, stay on SB3; CrossQ is
+#: SBX's only).
 DEFAULT_LIBRARY = {"ppo": "sbx", "sac": "sbx", "td3": "sb3", "tqc": "sb3", "crossq": "sbx"}
 #: XLA's flags for one CPU thread: set (unless the user set ``XLA_FLAGS``) before JAX is
 #: first imported, which is when XLA reads them. A policy acts on one observation at a time

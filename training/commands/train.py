@@ -35,21 +35,22 @@ Libraries (``--library``): ``sb3`` is Stable-Baselines3 on torch (TQC from sb3-c
 algorithms and zoo settings on JAX, whose compiled updates are faster where the gradient
 updates dominate. The default is the faster library for the algorithm as ``trav-env bench
 train`` measures it on the package's config, torch and JAX each on one thread, SBX's
-steps/s over SB3's in rounds alternated in one process (a shared 2-core machine):
+steps/s over SB3's in rounds alternated in one process (a shared 2-core machine; the
+record is ``docs/results/bench_learners.json``):
 
-* ``sac``: SBX, a median 2.05x (rounds 1.88-2.45; 1.58x beside other jobs), the gradient
-  updates being 94 % of an SB3 SAC run;
-* ``ppo``: SBX, a median 1.54x (rounds 1.40-1.71; 1.74x beside other jobs) with
-  ``ppo.yml``'s minibatches of 256 (with minibatches of 64, SBX's per-call overhead can
-  make it slower than SB3);
+* ``sac``: SBX, a median 1.94x (rounds 1.62-2.02), the gradient updates being 94 % of an
+  SB3 SAC run;
+* ``ppo``: SBX, a median 1.36x (rounds 1.25-1.69) with ``ppo.yml``'s minibatches of 256
+  (with minibatches of 64, SBX's per-call overhead can make it slower than SB3);
 * ``tqc``, ``td3``: SB3 (not measured faster on SBX); ``crossq``: SBX, its only library;
 * with ``--init-from`` (a torch policy): SB3.
 
-SBX compiles its updates first (JIT: SAC's first 1,000 updating steps took 2.6 s alone on
-the machine, 20 s beside other jobs; PPO's first rollout 5-54 s), which only runs of a few
-thousand steps notice. JAX runs on one CPU thread (``XLA_FLAGS``, unless set before the
-command), torch too. The zoo's ``nn.ReLU``/``nn.Tanh`` in ``policy_kwargs`` become SBX's
-flax functions; keys SBX's algorithms or policies do not take are refused, naming the
+SBX compiles its updates first (JIT; in the same record SAC's first 1,008 updating steps,
+the compilation included, took 2.7 s, SB3's 5.7 s; PPO's first rollout and update 5.2 s,
+SB3's 1.3 s), which only runs of a few thousand steps notice. JAX runs on one CPU thread
+(``XLA_FLAGS``, unless set before the command), torch too. The zoo's
+``nn.ReLU``/``nn.Tanh`` in ``policy_kwargs`` become SBX's flax functions; keys SBX's
+algorithms or policies do not take are refused, naming the
 file, key and value.
 
 Several seeds (``--seeds 1-5``, ``--seeds 1,3,5``) train as parallel jobs, on ``--workers``
