@@ -813,7 +813,6 @@ def test_compiled_resets_give_the_episodes_of_random_scenario_bitwise(config):
     scenarios."""
     compiled = gym.make("trav_env:TravNav-v1", **config).unwrapped
     reference = gym.make("trav_env:TravNav-v1", render_mode="rgb_array", **config).unwrapped
-    assert compiled._compiled_resets is not None  # the path under test is taken
 
     def flat(observation):
         parts = observation.values() if isinstance(observation, dict) else [observation]
@@ -837,3 +836,4 @@ def test_compiled_resets_give_the_episodes_of_random_scenario_bitwise(config):
         assert np.array_equal(made.goal, expected.goal)
         assert np.array_equal(made.map.values, expected.map.values)
         assert np.array_equal(compiled.spline.coefficients, reference.spline.coefficients)
+    assert compiled._compiled_resets is not None  # the path under test was taken

@@ -57,3 +57,5 @@ def prefetch_range(array: NDArray[Any], start: int, stop: int) -> None:
     """Prefetch the cache lines of ``array.ravel()[start:stop]`` (numba code only)."""
     for k in range(start, stop, max(_LINE_BYTES // array.itemsize, 1)):
         prefetch(array, k)
+    if stop > start:  # the last line, when the range does not start on a line's boundary
+        prefetch(array, stop - 1)

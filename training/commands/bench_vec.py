@@ -116,25 +116,33 @@ def _kernel_only(base: Any, actions: np.ndarray) -> dict[str, float]:
     active = np.ones(m, dtype=bool)
     every = np.arange(m)
     resident = every % min(RESIDENT_ROWS, m)
+    # each way: the step, and the states it starts from (the resident one steps row i's
+    # episode i % 64 from that episode's own state)
     ways = {
-        "pipelined": lambda: kernel.step_batch(episodes, terrains, works, obs, actions, active),
-        "unpipelined": lambda: _step_rows_unpipelined(
-            episodes, terrains, works, obs, actions, every
+        "pipelined": (
+            lambda: kernel.step_batch(episodes, terrains, works, obs, actions, active),
+            start,
         ),
-        "resident": lambda: _step_rows_unpipelined(
-            episodes, terrains, works, obs, actions, resident
+        "unpipelined": (
+            lambda: _step_rows_unpipelined(episodes, terrains, works, obs, actions, every),
+            start,
+        ),
+        "resident": (
+            lambda: _step_rows_unpipelined(episodes, terrains, works, obs, actions, resident),
+            start[resident],
         ),
     }
     times: dict[str, list[float]] = {name: [] for name in ways}
-    for way in ways.values():  # compile
-        works[:] = start
+    for way, states in ways.values():  # compile
+        works[:] = states
         way()
     for repeat in range(KERNEL_REPEATS):
         order = list(ways) if repeat % 2 == 0 else list(reversed(ways))
         for name in order:
-            works[:] = start
+            way, states = ways[name]
+            works[:] = states
             t = time.perf_counter()
-            ways[name]()
+            way()
             times[name].append((time.perf_counter() - t) / m * 1e6)
     median = {name: statistics.median(t) for name, t in times.items()}
     return {

@@ -655,8 +655,9 @@ def _prefetch_observation(episode: NDArray[np.float64], e: np.void, state: np.vo
     at, ny = int(e.coef), int(e.coef_ny)
     i = int(max((x - e.spline_x0) * e.spline_inv_h, 0.0))
     j = int(max((y - e.spline_y0) * e.spline_inv_h, 0.0))
-    for a in range(4):
+    for a in range(4):  # the cell's 4 x 4 control points, row by row
         prefetch(episode, at + (i + a) * ny + j)
+        prefetch(episode, at + (i + a) * ny + j + 3)
     c, s = np.cos(state.theta), np.sin(state.theta)
     map_at, map_ny = int(e.map), int(e.map_ny)
     x0, y0, inv_h = e.map_x0, e.map_y0, e.map_inv_h

@@ -309,12 +309,13 @@ class TravNavEnv(gym.Env):
         # (terrain seed, start, goal) of an episode a compiled reset began, whose scenario,
         # spline and compiled terrain are made when first asked for
         self._recipe: tuple[int, NDArray[np.float64], NDArray[np.float64]] | None = None
-        # random Perlin resets after the first: compiled, as a native vector env's
-        self._compiled_resets = (
-            batch_reset.PerlinResets(c)
-            if type(self) is TravNavEnv and batch_reset.supports(c) and not c["terrain_bank"]
-            else None
+        # random Perlin resets after the first: compiled, as a native vector env's (made at
+        # the first such reset). A terrain bank keeps its maps in Python, so its resets are
+        # not compiled; a vector env's batched resets make every map anew, bank or not.
+        self._compiles_resets = (
+            type(self) is TravNavEnv and batch_reset.supports(c) and not c["terrain_bank"]
         )
+        self._compiled_resets: batch_reset.PerlinResets | None = None
         self._raster = _PERLIN_RASTER  # the kernel's terrain values (a raster's, else (1, 1))
         self._random_layout = False  # whether _episode is laid out as a random episode
 
@@ -522,7 +523,7 @@ class TravNavEnv(gym.Env):
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"reset options must be a mapping, got {type(options).__name__}")
         random = not options
-        if self._compiled_resets is not None and random and self._random_layout:
+        if self._compiles_resets and random and self._random_layout:
             self._compiled_reset(seed)
             return
         super().reset(seed=check_seed(seed))
@@ -547,16 +548,23 @@ class TravNavEnv(gym.Env):
         (:class:`~trav_env.envs.batch_reset.PerlinResets`, one row), bitwise the episode the
         reset through :func:`~trav_env.scenarios.random_scenario` packs; its scenario and
         spline are made when first asked for."""
+        if self._compiled_resets is None:
+            self._compiled_resets = batch_reset.PerlinResets(self.config)
         rng = self.begin_batched_reset(seed)
-        ((terrain_seed, start, goal),) = self._compiled_resets.reset(
-            self._episode[None],
-            _PERLIN_RASTER[None],
-            self._work[None],
-            self._obs[None],
-            _FIRST_ROW,
-            [rng],
-            self._episode,
-        )
+        try:
+            ((terrain_seed, start, goal),) = self._compiled_resets.reset(
+                self._episode[None],
+                _PERLIN_RASTER[None],
+                self._work[None],
+                self._obs[None],
+                _FIRST_ROW,
+                [rng],
+                self._episode,
+            )
+        except RuntimeError:  # no scenario: the episode array is half rewritten
+            self._random_layout = False
+            self._state[_S.done] = 1.0
+            raise
         self.end_batched_reset(terrain_seed, start, goal)
 
     def step(self, action: ArrayLike) -> tuple[Any, float, bool, bool, dict[str, Any]]:

@@ -360,7 +360,7 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
         env._start_episode(seed, None)
         self._desired[i] = env._desired_goal
         episode = env._episode
-        terrain = env._terrain.values
+        terrain = env._raster  # the kernel's terrain values of its episode
         self._fit_rows(episode.size, terrain.shape)
         row = self._episodes[i]
         if not np.may_share_memory(episode, row):  # its first episode, or a larger one
