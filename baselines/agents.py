@@ -16,6 +16,7 @@ attributes:
 - ``limits`` (:class:`~trav_env.robot.RobotLimits`), ``config`` (merged config dict),
 - ``dt`` (control period, s), ``final_time`` (tf, s), ``time`` (elapsed, s),
 - ``state`` (a copy of ``(x, y, theta)``),
+- ``physics_settings()`` (the episode's record of :func:`trav_env.physics.advance`),
 - ``control_from_action(action)`` and ``action_from_control(control)`` (the env's rescaling
   between the normalised action in ``[-1, 1]^2`` and ``(u1, u2)`` in m/s and rad/s).
 

@@ -6,7 +6,9 @@ worker or the backend (:mod:`trav_env.training.backends`), so results are paired
 An agent is named as on the command line (:func:`parse_agent`): a classical agent of
 :mod:`trav_env.baselines.registry` (``scvx``, ``astar-pp``, ``mppi``, ``straight``, ``random``, ...)
 or a trained policy ``kind:PATH`` (:mod:`trav_env.training.policies`), scored in the env
-configuration it was trained with (its observation settings) under the suite's scenarios.
+configuration it was trained with (its observation settings) under the suite's scenarios;
+``safe:AGENT`` (``safe@MARGIN:AGENT``) is any of them behind a
+:class:`~trav_env.baselines.safety.SafetyFilter` (labelled ``...+safe``).
 
 :func:`summarise` gives, per agent (a group of training seeds counts as one agent):
 success, NTA, out-of-bounds and timeout rates; over successes the cost (the planner's
@@ -45,6 +47,7 @@ from numpy.typing import NDArray
 from trav_env.baselines import gym_id
 from trav_env.baselines.agents import Agent
 from trav_env.baselines.registry import AGENTS, make_agent
+from trav_env.baselines.safety import DEFAULT_MARGIN, SafetyFilter
 from trav_env.geodesic import geodesic_length
 from trav_env.suites import SUITES, suite_episode
 from trav_env.training.backends import map_tasks
@@ -96,7 +99,10 @@ class AgentSpec:
         path: the policy's path (``None`` for a classical agent).
         group: the label that several training seeds of one policy share, for the aggregate
             over seeds (``name`` itself for one run).
-        spec: the agent itself: ``scvx``, or ``kind:PATH`` (a shipped policy's full path).
+        spec: the agent itself: ``scvx``, or ``kind:PATH`` (a shipped policy's full path),
+            after ``safe@MARGIN:`` when filtered.
+        filter_margin: the :class:`~trav_env.baselines.safety.SafetyFilter`'s margin the
+            agent acts behind (None: no filter).
     """
 
     name: str
@@ -104,6 +110,7 @@ class AgentSpec:
     path: str | None = None
     group: str = ""
     spec: str = ""
+    filter_margin: float | None = None
 
     @property
     def is_policy(self) -> bool:
@@ -132,8 +139,16 @@ def _shipped_names() -> list[str]:
     return [policy.name for policy in shipped_policies()]
 
 
+#: the prefix of a filtered agent, ``safe:AGENT`` or ``safe@MARGIN:AGENT``
+SAFE_PREFIX = "safe"
+#: the label suffix of a filtered agent
+SAFE_SUFFIX = "+safe"
+
+
 def _unlabelled_agent(text: str) -> AgentSpec:
     kind, sep, path = text.partition(":")
+    if sep and kind.partition("@")[0] == SAFE_PREFIX:
+        return _filtered(_unlabelled_agent(path), _filter_margin(kind, text))
     if sep:
         if kind not in POLICY_KINDS:
             raise ValueError(
@@ -158,6 +173,50 @@ def _unlabelled_agent(text: str) -> AgentSpec:
     return AgentSpec(text, shipped.kind, path, text, f"{shipped.kind}:{path}")
 
 
+def _filter_margin(prefix: str, text: str) -> float:
+    """The margin of ``safe`` (:data:`~trav_env.baselines.safety.DEFAULT_MARGIN`) or
+    ``safe@MARGIN``; ValueError naming ``text`` for a margin that is not a number in
+    ``[0, 1)``."""
+    _, at, margin = prefix.partition("@")
+    if not at:
+        return DEFAULT_MARGIN
+    try:
+        value = float(margin)
+    except ValueError:
+        value = math.nan
+    if not 0.0 <= value < 1.0:
+        raise ValueError(f"{text!r}: safe@MARGIN takes a margin in [0, 1), got {margin!r}")
+    return value
+
+
+def _filtered(spec: AgentSpec, margin: float, suffix: bool = True) -> AgentSpec:
+    """``spec`` behind a safety filter of ``margin``, its labels ending in
+    :data:`SAFE_SUFFIX` if ``suffix``."""
+    if spec.filter_margin is not None:
+        raise ValueError(f"{spec.spec!r} is filtered already: give safe: once")
+    end = SAFE_SUFFIX if suffix else ""
+    return replace(
+        spec,
+        name=spec.name + end,
+        group=spec.group + end,
+        spec=f"{SAFE_PREFIX}@{margin:g}:{spec.spec}",
+        filter_margin=margin,
+    )
+
+
+def _unfiltered(spec: AgentSpec) -> AgentSpec:
+    """The agent behind ``spec``'s filter (``spec`` itself when it has none)."""
+    if spec.filter_margin is None:
+        return spec
+    return replace(
+        spec,
+        name=spec.name.removesuffix(SAFE_SUFFIX),
+        group=spec.group.removesuffix(SAFE_SUFFIX),
+        spec=spec.spec.partition(":")[2],
+        filter_margin=None,
+    )
+
+
 def _policy_label(kind: str, path: str, parts: int = 1) -> str:
     """A shipped policy's index name, else :func:`~trav_env.training.labels.path_label`."""
     where = expand_path(path)
@@ -177,9 +236,10 @@ def _places(policy: ShippedPolicy) -> list[Path]:
 
 def _target(spec: AgentSpec) -> str:
     """What ``spec`` scores, whatever it is called: the agent, or the policy's file."""
+    prefix = "" if spec.filter_margin is None else f"{SAFE_PREFIX}@{spec.filter_margin!r}:"
     if not spec.is_policy:
-        return spec.kind
-    return f"{spec.kind}:{os.path.abspath(expand_path(spec.path))}"
+        return prefix + spec.kind
+    return f"{prefix}{spec.kind}:{os.path.abspath(expand_path(spec.path))}"
 
 
 def agent_specs(texts: Sequence[str], seeds: int = 1) -> list[AgentSpec]:
@@ -219,6 +279,7 @@ def _distinct_labels(parsed: list[tuple[bool, AgentSpec]]) -> list[AgentSpec]:
         for k, (labelled, spec) in enumerate(parsed):
             if not labelled and spec.is_policy and counts[specs[k].name] > 1:
                 label = _policy_label(spec.kind, spec.path, parts)
+                label += SAFE_SUFFIX if spec.filter_margin is not None else ""
                 changed = changed or label != specs[k].name
                 specs[k] = replace(specs[k], name=label, group=label)
     return specs
@@ -247,6 +308,10 @@ def seed_runs(spec: AgentSpec, seeds: int) -> list[AgentSpec]:
     and a shipped policy (one run) once."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ValueError(f"seeds must be a positive integer, got {seeds!r}")
+    if spec.filter_margin is not None:
+        suffix = spec.group.endswith(SAFE_SUFFIX)  # (not a label of the user's)
+        runs = seed_runs(_unfiltered(spec), seeds)
+        return [_filtered(run, spec.filter_margin, suffix) for run in runs]
     if seeds == 1 or not spec.is_policy or _is_shipped(spec):
         return [spec]
     path = expand_path(spec.path)
@@ -318,7 +383,10 @@ class Workspace:
 
     def agent(self, spec: AgentSpec) -> tuple[Agent, LoadedPolicy | None]:
         if spec not in self.agents:
-            if spec.is_policy:
+            if spec.filter_margin is not None:
+                agent, loaded = self.agent(_unfiltered(spec))
+                self.agents[spec] = (SafetyFilter(agent, margin=spec.filter_margin), loaded)
+            elif spec.is_policy:
                 loaded = load_policy(spec.kind, spec.path, name=spec.name)
                 self.agents[spec] = (loaded.agent, loaded)
             else:
@@ -589,11 +657,19 @@ def _over_runs(scores: Mapping[str, NDArray[np.float64]]) -> dict[str, Any]:
 
 def summarise(results: Sequence[EpisodeResult], reference: str = "scvx") -> list[AgentSummary]:
     """Per agent group (module doc), in the order the agents first appear; costs against
-    the first group of the agent kind ``reference`` (whatever its label)."""
+    the first group of the agent kind ``reference`` (whatever its label) with no safety
+    filter."""
     groups: dict[str, list[EpisodeResult]] = {}
     for result in results:
         groups.setdefault(result.task.agent.group, []).append(result)
-    expert_group = next((g for g, ms in groups.items() if ms[0].task.agent.kind == reference), "")
+    expert_group = next(
+        (
+            g
+            for g, ms in groups.items()
+            if ms[0].task.agent.kind == reference and ms[0].task.agent.filter_margin is None
+        ),
+        "",
+    )
     expert = {r.task.index: r.record for r in groups.get(expert_group, []) if r.record.success}
     summaries = []
     for group, members in groups.items():

@@ -7,6 +7,7 @@ Examples::
     trav-env evaluate --agents scvx best=sac:runs/sac/TravNav-v1_2 --suite val --episodes 50
     trav-env evaluate --agents scvx ppo:runs/ppo/TravNav-v1_1 --seeds 3 --suite val --episodes 50
     trav-env evaluate --agents scvx mppi --suite paper --episodes 4 --json scores.json
+    trav-env evaluate --agents scvx sac-geo-control1.5-travnav safe:sac-geo-control1.5-travnav
 
 Every agent runs the same episodes (episode ``i`` of a suite has one scenario for all):
 the terrain splits ``train``, ``val``, ``test``, ``holdout`` (disjoint seed ranges), the
@@ -16,7 +17,12 @@ scenario at tf = 8, 9, 10, 11 s). Agents are the classical ones (``scvx``,
 policies by their index names (``sac-travnav``, ...: ``training/reference_policies``) and
 trained policies ``ppo:PATH``, ``sac:PATH``, ``tqc:PATH``, ``td3:PATH``, ``bc:PATH`` (a
 model zip or a ``trav-env train`` run folder; scored with their normalisation statistics,
-in the observation settings they were trained with). ``NAME=AGENT`` labels an agent
+in the observation settings they were trained with). ``safe:AGENT`` is any of these
+behind a safety filter (:class:`~trav_env.baselines.safety.SafetyFilter`: each action
+driven one period ahead on the map and replaced when it would enter ``T > tau1 -
+margin``), ``safe@MARGIN:AGENT`` with a margin of its own; it is labelled
+``AGENT+safe``, and the costs stay paired with the unfiltered ``scvx``.
+``NAME=AGENT`` labels an agent
 ``NAME`` in every table, file and plot; without it an agent is labelled by its name, a
 policy by its kind and run folder or zip (``sac:TravNav-v1_2``); labels are unique (the
 same agent twice needs two labels). ``--seeds K`` scores K training
@@ -65,7 +71,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         default=list(DEFAULT_AGENTS),
         metavar="AGENT",
-        help="agents, shipped policies and policies kind:PATH, each as AGENT or NAME=AGENT "
+        help="agents, shipped policies and policies kind:PATH, each as AGENT, safe:AGENT "
+        "(behind the safety filter) or NAME=AGENT "
         f"(default: {' '.join(DEFAULT_AGENTS)})",
     )
     parser.add_argument(

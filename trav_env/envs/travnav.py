@@ -490,6 +490,14 @@ class TravNavEnv(gym.Env):
         )
         return trace[: min(rows, max_rows)].copy(), PERIOD.read(out)
 
+    def physics_settings(self) -> NDArray[np.float64]:
+        """A copy of the current episode's :data:`~trav_env.physics.PHYSICS` record: what
+        :func:`~trav_env.physics.advance` reads to drive a period of this episode (the robot's
+        limits, the integration scheme, the goal and the bounds)."""
+        if self.scenario is None:  # (also makes a batched reset's terrain)
+            raise RuntimeError("call reset() before physics_settings()")
+        return self._episode[kernel.EPISODE.slice("physics")].copy()
+
     def control_from_action(self, action: ArrayLike) -> tuple[float, float]:
         """``(u1, u2)`` in (m/s, rad/s) of an action (clipped into ``[-1, 1]^2``)."""
         a_speed, a_turn = _check_action(action)
