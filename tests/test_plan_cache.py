@@ -18,7 +18,13 @@ import pytest
 
 from trav_env.fileio import umask
 from trav_env.maps import TraversabilityMap
-from trav_env.plan_store import CachedPlanner, PlanStore, default_cache_dir, plan_key
+from trav_env.plan_store import (
+    LOCK_STRIPES,
+    CachedPlanner,
+    PlanStore,
+    default_cache_dir,
+    plan_key,
+)
 from trav_env.plans import IterationRecord, PlanRequest, PlanResult, PlanStatus, plan_defect
 from trav_env.robot import RobotLimits
 from trav_env.scenarios import Scenario
@@ -222,6 +228,21 @@ def test_memory_then_disk_round_trip_is_bitwise(tmp_path):
     other = CachedPlanner(CountingPlanner(tag="b"), PlanStore(tmp_path))
     other.plan(request)  # other settings, another key: planned
     assert other.stats.misses == 1
+
+
+def test_the_lock_files_of_a_store_are_bounded_whatever_it_plans(tmp_path):
+    """Forty plans leave forty entries and at most LOCK_STRIPES lock files, one per first
+    hex digit of the keys."""
+    cache = CachedPlanner(CountingPlanner(), PlanStore(tmp_path))
+    keys = set()
+    for k in range(40):
+        request = make_request(final_time=8.0 + 0.1 * k)
+        cache.plan(request)
+        keys.add(plan_key(request, cache.settings))
+    locks = sorted(p.name for p in tmp_path.glob(".*.lock"))
+    assert len(PlanStore(tmp_path)) == 40
+    assert locks == sorted({f".{key[0]}.lock" for key in keys})
+    assert 1 < len(locks) <= LOCK_STRIPES
 
 
 def test_lru_drops_the_least_recently_used():

@@ -10,7 +10,9 @@ each file records the request it serves and the plan's dynamics defect, and a re
 checks both (:meth:`~trav_env.plans.PlanRequest.check_serves`), so a stale, corrupt or
 poisoned entry is a miss (and is replaced), never a wrong reference. The store holds at
 most ``max_bytes`` (oldest files evicted first); temporary files left by a killed writer
-are removed when a store is opened.
+are removed when a store is opened. Processes planning the same key wait for the first
+(a lock per key's first hexadecimal digit: at most :data:`LOCK_STRIPES` lock files in the
+folder, which stay, as locks on a shared folder must).
 
 :class:`CachedPlanner` wraps any :class:`~trav_env.plans.ReferencePlanner`: memory (LRU),
 then the store, then the planner, whose plan is stored. If the store's folder cannot be
@@ -42,6 +44,7 @@ from trav_env.plans import PlanRequest, PlanResult, ReferencePlanner, plan_defec
 
 __all__ = [
     "DEFAULT_MAX_BYTES",
+    "LOCK_STRIPES",
     "CacheStats",
     "CachedPlanner",
     "PlanStore",
@@ -54,6 +57,8 @@ DEFAULT_MAX_BYTES = 256 * 2**20
 #: A temporary file that names no writer and is older than this (seconds) was left by a
 #: killed writer.
 ORPHAN_AGE_S = STALE_TEMPORARY_AGE_S
+#: Lock files a store's folder can hold: keys share the lock of their first hex digit.
+LOCK_STRIPES = 16
 
 
 def default_cache_dir() -> Path:
@@ -316,7 +321,7 @@ class CachedPlanner:
             self.stats.disk_hits += 1
             return plan
         self.store.directory.mkdir(parents=True, exist_ok=True)
-        lock = self.store.directory / f".{key}.lock"
+        lock = self.store.directory / f".{key[0]}.lock"  # one of LOCK_STRIPES
         with FileLock(str(lock), timeout=self.lock_timeout):
             plan = self.store.get(key, request)  # another process may have planned it
             if plan is not None:
