@@ -169,6 +169,11 @@ def travnav_test200(record: dict[str, Any]) -> Table:
     return _evaluation(record, relative=True)
 
 
+def imitation_val200(record: dict[str, Any]) -> Table:
+    """The planner's clone and PPO started from it on 200 ``val`` episodes."""
+    return _evaluation(record, relative=True)
+
+
 def dem_test_classical(record: dict[str, Any]) -> Table:
     """The classical agents zero-shot on 200 ``dem-test`` episodes."""
     return _evaluation(record, relative=True)
@@ -301,10 +306,11 @@ SEED_STUDY = ("seeds_val100", "seeds_test200", "seeds_holdout1000")
 
 
 def seed_headline() -> Table:
-    """The README's multi-seed table: per suite of :data:`SEED_STUDY`, the expert's success
-    and the multi-seed agent's per seed, IQM and paired cost."""
+    """The README's multi-seed table: per suite of :data:`SEED_STUDY` and multi-seed agent,
+    the expert's success and the agent's per seed, IQM and paired cost."""
     header = [
         "suite",
+        "agent",
         "episodes",
         "expert success",
         "success per seed",
@@ -326,6 +332,7 @@ def seed_headline() -> Table:
             rows.append(
                 [
                     f"`{result['suite']}`",
+                    agent_label(s["agent"]),
                     expert["episodes"],
                     _pct(expert["rates"]["success"]),
                     ", ".join(_pct(v) for v in success["runs"]),
