@@ -3,6 +3,8 @@ NTA, a filtered agent never enters it, and ``safe:AGENT`` in evaluations."""
 
 from __future__ import annotations
 
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -10,7 +12,8 @@ import pytest
 import trav_env  # noqa: F401 (registers the envs)
 from trav_env.baselines.agents import Agent
 from trav_env.baselines.safety import DEFAULT_MARGIN, SafetyFilter
-from trav_env.maps import TraversabilityMap
+from trav_env.maps import RasterTerrain, TraversabilityMap
+from trav_env.scenarios import Scenario
 from trav_env.training.evaluation import run_episode
 from trav_env.training.scoring import agent_specs, evaluate_suite, parse_agent, summarise
 
@@ -142,10 +145,11 @@ def test_in_the_margin_band_actions_leading_out_are_kept():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"margin": -0.1}, "margin must be a number >= 0, got -0.1"),
-        ({"margin": float("nan")}, "margin must be a number >= 0, got nan"),
-        ({"margin": float("inf")}, "margin must be finite, got inf"),
-        ({"margin": True}, "margin must be a number >= 0, got True"),
+        ({"margin": -0.1}, "margin must be a finite number >= 0, got -0.1"),
+        ({"margin": float("nan")}, "margin must be a finite number >= 0, got nan"),
+        ({"margin": float("inf")}, "margin must be a finite number >= 0, got inf"),
+        ({"margin": True}, "margin must be a finite number >= 0, got True"),
+        ({"bounds_margin": -1.0}, "bounds_margin must be a finite number >= 0, got -1.0"),
         ({"turn_rates": 1}, "turn_rates must be an integer >= 2, got 1"),
         ({"turn_rates": 3.0}, "turn_rates must be an integer >= 2, got 3.0"),
         ({"speed_fractions": ()}, r"speed_fractions must be numbers in \(0, 1\], got \(\)"),
@@ -181,9 +185,10 @@ def test_safe_prefixes_parse_to_a_filtered_agent_with_its_margin():
         "scvx",
         DEFAULT_MARGIN,
     )
-    assert default.spec == f"safe@{DEFAULT_MARGIN:g}:scvx"
+    assert default.spec == f"safe@{DEFAULT_MARGIN!r}:scvx"
     assert (set_margin.name, set_margin.filter_margin) == ("astar-pp+safe", 0.03)
-    assert (labelled.name, labelled.group, labelled.filter_margin) == ("mine", "mine", 0.01)
+    assert (labelled.name, labelled.group) == ("mine", "mine")
+    assert labelled.filter_margin == DEFAULT_MARGIN
     # the filtered and the bare agent are two agents of one evaluation
     assert [s.name for s in agent_specs(["scvx", "safe:scvx"])] == ["scvx", "scvx+safe"]
 
@@ -194,7 +199,9 @@ def test_safe_prefixes_parse_to_a_filtered_agent_with_its_margin():
         ("safe@x:scvx", r"'safe@x:scvx': safe@MARGIN takes a margin in \[0, 1\), got 'x'"),
         ("safe@1.5:scvx", r"takes a margin in \[0, 1\), got '1.5'"),
         ("safe@nan:scvx", r"got 'nan'"),
-        ("safe:safe:scvx", "is filtered already: give safe: once"),
+        ("safe@0.02:safe:scvx", "'safe@0.02:safe:scvx' is filtered twice: give safe: once"),
+        ("safe:", "'safe:': give the agent after safe:, safe:AGENT"),
+        ("x=safe@0.1:", "'safe@0.1:': give the agent after safe@0.1:"),
         ("safe:nope", "unknown agent 'nope'"),
     ],
 )
@@ -210,7 +217,7 @@ def test_seed_runs_of_a_filtered_policy_are_filtered_runs(tmp_path):
     assert [r.name for r in runs] == ["sac:TravNav-v1_1+safe", "sac:TravNav-v1_2+safe"]
     assert {r.group for r in runs} == {"sac:TravNav-v1+safe"}
     assert [r.spec for r in runs] == [
-        f"safe@0.01:sac:{tmp_path / f'TravNav-v1_{n}'}" for n in (1, 2)
+        f"safe@{DEFAULT_MARGIN!r}:sac:{tmp_path / f'TravNav-v1_{n}'}" for n in (1, 2)
     ]
     assert all(r.filter_margin == DEFAULT_MARGIN for r in runs)
 
@@ -228,3 +235,125 @@ def test_the_unfiltered_agent_is_the_reference_of_the_costs():
     assert len(both) < len(solved)  # the filter changed outcomes: the reference tells
     assert summaries["astar-pp"].vs_expert["episodes"] == len(solved)
     assert summaries["astar-pp+safe"].vs_expert["episodes"] == len(both)
+
+
+def test_labelled_filtered_seed_runs_and_colliding_policies_keep_their_labels_apart(tmp_path):
+    for folder in ("a", "b"):
+        for n in (1, 2):
+            (tmp_path / folder / f"TravNav-v1_{n}").mkdir(parents=True)
+    labelled = agent_specs([f"mine=safe:sac:{tmp_path / 'a' / 'TravNav-v1_1'}"], seeds=2)
+    assert [(r.name, r.group) for r in labelled] == [("mine_1", "mine"), ("mine_2", "mine")]
+    assert all(r.filter_margin == DEFAULT_MARGIN for r in labelled)
+    # two policies of the same run name: the labels take their folders, the filter its suffix
+    a, b = (tmp_path / folder / "TravNav-v1_1" for folder in ("a", "b"))
+    names = [s.name for s in agent_specs([f"sac:{a}", f"safe:sac:{b}"])]
+    assert names == ["sac:a/TravNav-v1_1", "sac:b/TravNav-v1_1+safe"]
+
+
+def test_a_margin_not_below_tau1_is_refused_before_any_episode():
+    with pytest.raises(ValueError, match=r"'safe@0.95:straight': the safety margin 0.95 is not"):
+        evaluate_suite([parse_agent("safe@0.95:straight")], "TravNav-v1", "val", 2, progress=False)
+
+
+def test_a_replacement_is_the_nearest_safe_candidate():
+    """Every candidate nearer than the replacement enters the NTA in the env's own period
+    (margin 0, terrain = map), and the candidates come nearest first."""
+    rng = np.random.default_rng(5)
+    env = gym.make("TravNav-v1")
+    m = blobs_map()
+    checked = 0
+    while checked < 15:
+        state = (*rng.uniform(-4.5, 4.5, 2), rng.uniform(-np.pi, np.pi))
+        if not 0.75 < m.terrain().value_at(*state[:2]) < env.unwrapped.limits.tau1 - 0.01:
+            continue
+        action = rng.uniform(-1.0, 1.0, 2).astype(np.float32)
+        obs, info = start(env, m, state)
+        if not enters(env, state, action):
+            continue
+        agent = SafetyFilter(Constant(action), margin=0.0, bounds_margin=0.0)
+        agent.reset(env, info)
+        out, _ = agent.predict(obs)
+        candidates = agent.candidates(action)
+        distances = [float(np.hypot(*(c - action))) for c in candidates]
+        assert distances == sorted(distances)
+        nearer = [c for c in candidates if np.hypot(*(c - action)) < np.hypot(*(out - action))]
+        assert all(enters(env, state, c) for c in nearer)
+        assert not enters(env, state, out)
+        checked += 1
+
+
+def test_one_filter_on_two_maps_decides_as_a_new_one():
+    env = gym.make("TravNav-v1")
+    action = np.float32([1.0, 0.0])
+    reused = SafetyFilter(Constant(action), margin=0.0)
+    obs, info = start(env, blobs_map(), (0.0, 0.0, 0.0))
+    reused.reset(env, info)
+    reused.predict(obs)
+    decisions = []
+    for agent in (reused, SafetyFilter(Constant(action), margin=0.0)):
+        obs, info = start(env, ramp_map(), (1.6, 0.0, 0.0))  # full speed up the ramp: unsafe
+        agent.reset(env, info)
+        decisions.append(agent.predict(obs)[0])
+    assert np.array_equal(decisions[0], decisions[1]) and not np.array_equal(decisions[0], action)
+
+
+def flat_scenario(start_state, spikes=()) -> Scenario:
+    """Flat free terrain; its map flat too but for ``spikes``: nodes ``(i, j)`` at 0.95."""
+    terrain = RasterTerrain(np.zeros((AXIS.size, AXIS.size)), AXIS, AXIS.copy())
+    values = np.zeros((AXIS.size, AXIS.size))
+    for i, j in spikes:
+        values[i, j] = 0.95
+    return Scenario(
+        terrain,
+        TraversabilityMap(values, AXIS, AXIS.copy()),
+        np.array(start_state, dtype=float),
+        np.array([-4.0, 4.0, 0.0]),
+    )
+
+
+def test_a_robot_above_tau1_on_the_map_may_still_drive_downhill():
+    """A map spike above tau1 under the robot (the terrain is free): actions that do not
+    climb stay allowed, so the filtered agent drives off it."""
+    env = gym.make("TravNav-v1")
+    i0 = int(np.argmin(np.abs(AXIS)))  # the node at x = 0
+    scenario = flat_scenario((0.0, 0.0, np.pi), spikes=[(i0, i0)])  # on the spike, heading -x
+    away = SafetyFilter(Constant([0.0, 0.0]))
+    obs, info = env.reset(seed=0, options={"map": scenario})
+    away.reset(env, info)
+    assert np.array_equal(away.predict(obs)[0], np.float32([0.0, 0.0]))
+    assert away.interventions == 0
+
+
+def test_the_filter_keeps_its_distance_from_the_bounds():
+    """Full speed at the map's edge: unfiltered it leaves the bounds; filtered it stops at
+    least bounds_margin inside them and never leaves."""
+    env = gym.make("TravNav-v1")
+    scenario = flat_scenario((3.5, 0.0, 0.0))
+    at_edge = Constant([1.0, 0.0])
+    options = {"map": scenario}
+    env.reset(seed=0, options=options)
+    assert run_episode(at_edge, _Fixed(env, options), seed=0).outcome == "out_of_bounds"
+    filtered = SafetyFilter(at_edge, bounds_margin=0.3)
+    record = run_episode(filtered, _Fixed(env, options), seed=0)
+    assert record.outcome == "timeout" and filtered.interventions > 0
+    x_max = scenario.map.bounds[1]
+    assert x_max - 0.6 < record.path[:, 0].max()  # it drove to within a slow step of it
+    assert record.path[:, 0].max() <= x_max - 0.3 + 1e-9
+    # standing inside the margin, a move inward is kept
+    inside = SafetyFilter(Constant([0.0, 0.0]), bounds_margin=0.3)
+    obs, info = env.reset(seed=0, options={"map": flat_scenario((x_max - 0.1, 0.0, np.pi))})
+    inside.reset(env, info)
+    assert np.array_equal(inside.predict(obs)[0], np.float32([0.0, 0.0]))
+
+
+def test_a_pickled_filter_keeps_its_settings_not_its_episode():
+    env = gym.make("TravNav-v1")
+    filtered = SafetyFilter(Constant([0.5, 0.0]), margin=0.02, bounds_margin=0.1)
+    obs, info = env.reset(seed=0)
+    filtered.reset(env, info)
+    copy = pickle.loads(pickle.dumps(filtered))
+    assert (copy.margin, copy.bounds_margin) == (0.02, 0.1)
+    with pytest.raises(RuntimeError, match="must be called first"):
+        copy.predict(obs)
+    copy.reset(env, info)
+    assert np.array_equal(copy.predict(obs)[0], filtered.predict(obs)[0])

@@ -148,7 +148,13 @@ SAFE_SUFFIX = "+safe"
 def _unlabelled_agent(text: str) -> AgentSpec:
     kind, sep, path = text.partition(":")
     if sep and kind.partition("@")[0] == SAFE_PREFIX:
-        return _filtered(_unlabelled_agent(path), _filter_margin(kind, text))
+        margin = _filter_margin(kind, text)
+        if not path:
+            raise ValueError(f"{text!r}: give the agent after {kind}:, {kind}:AGENT")
+        inner = _unlabelled_agent(path)
+        if inner.filter_margin is not None:
+            raise ValueError(f"{text!r} is filtered twice: give {SAFE_PREFIX}: once")
+        return _filtered(inner, margin)
     if sep:
         if kind not in POLICY_KINDS:
             raise ValueError(
@@ -186,20 +192,18 @@ def _filter_margin(prefix: str, text: str) -> float:
         value = math.nan
     if not 0.0 <= value < 1.0:
         raise ValueError(f"{text!r}: safe@MARGIN takes a margin in [0, 1), got {margin!r}")
-    return value
+    return value + 0.0  # (-0.0 is 0.0)
 
 
 def _filtered(spec: AgentSpec, margin: float, suffix: bool = True) -> AgentSpec:
     """``spec`` behind a safety filter of ``margin``, its labels ending in
     :data:`SAFE_SUFFIX` if ``suffix``."""
-    if spec.filter_margin is not None:
-        raise ValueError(f"{spec.spec!r} is filtered already: give safe: once")
     end = SAFE_SUFFIX if suffix else ""
     return replace(
         spec,
         name=spec.name + end,
         group=spec.group + end,
-        spec=f"{SAFE_PREFIX}@{margin:g}:{spec.spec}",
+        spec=f"{SAFE_PREFIX}@{margin!r}:{spec.spec}",
         filter_margin=margin,
     )
 
@@ -275,14 +279,19 @@ def _distinct_labels(parsed: list[tuple[bool, AgentSpec]]) -> list[AgentSpec]:
     changed, parts = True, 1
     while changed:
         changed, parts = False, parts + 1
-        counts = Counter(s.name for s in specs)
+        counts = Counter(s.name.removesuffix(SAFE_SUFFIX) for s in specs)
         for k, (labelled, spec) in enumerate(parsed):
-            if not labelled and spec.is_policy and counts[specs[k].name] > 1:
+            if not labelled and spec.is_policy and counts[_bare_name(specs[k])] > 1:
                 label = _policy_label(spec.kind, spec.path, parts)
                 label += SAFE_SUFFIX if spec.filter_margin is not None else ""
                 changed = changed or label != specs[k].name
                 specs[k] = replace(specs[k], name=label, group=label)
     return specs
+
+
+def _bare_name(spec: AgentSpec) -> str:
+    """The label of the agent behind ``spec``'s safety filter."""
+    return spec.name.removesuffix(SAFE_SUFFIX) if spec.filter_margin is not None else spec.name
 
 
 def _refuse_repeated(labels: Sequence[str], what: str) -> None:
@@ -516,6 +525,12 @@ def evaluate_suite(
         _, loaded = probe.agent(spec)
         config, _ = episode_config(EpisodeTask(spec, env_id, suite, 0, kwargs), loaded)
         env = probe.env(env_id, config)
+        tau1 = float(env.unwrapped.limits.tau1)
+        if spec.filter_margin is not None and not spec.filter_margin < tau1:
+            raise ValueError(
+                f"{spec.spec!r}: the safety margin {spec.filter_margin!r} is not below "
+                f"tau1 = {tau1} of {env_id}"
+            )
         if loaded is not None:
             if loaded.env_id is not None and loaded.env_id != env_id:
                 raise ValueError(f"{spec.path}: a policy of {loaded.env_id}, evaluated on {env_id}")
