@@ -100,6 +100,8 @@ def test_a_filtered_agent_driving_at_a_wall_stops_short_of_it():
     filtered = SafetyFilter(at_wall, margin=margin)
     record = run_episode_from(env, filtered, (-2.0, 0.0, 0.0))
     assert record.outcome == "timeout" and filtered.interventions > 0
+    assert record.replaced_steps == filtered.interventions / record.steps
+    assert raw.replaced_steps == 0.0
     tau1 = env.unwrapped.limits.tau1
     # the terrain is the map's interpolation: the margin held along the whole path
     assert record.max_traversability <= tau1 - margin + 1e-9

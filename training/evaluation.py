@@ -89,6 +89,8 @@ class EpisodeRecord:
             the command.
         max_speed_clip: largest command minus applied speed, m/s.
         mean_speed_clip: mean over the clipped steps of the period's largest clip, m/s.
+        replaced_steps: fraction of the steps whose action a safety filter replaced (the
+            agent's ``interventions``; 0 for an agent without a filter).
         reference_path: the agent's plan or waypoints ``(K, 2)`` if it has one.
     """
 
@@ -125,6 +127,7 @@ class EpisodeRecord:
     clipped_steps: float = 0.0
     max_speed_clip: float = 0.0
     mean_speed_clip: float = 0.0
+    replaced_steps: float = 0.0
     path: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
     times: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
     reference_path: NDArray[np.float64] | None = field(default=None, repr=False)
@@ -247,6 +250,7 @@ def run_episode(
         clipped_steps=len(clips) / max(steps, 1),
         max_speed_clip=max(clips, default=0.0),
         mean_speed_clip=float(np.mean(clips)) if clips else 0.0,
+        replaced_steps=getattr(agent, "interventions", 0) / max(steps, 1),
         path=driven,
         times=stamps,
         reference_path=None if reference is None else np.array(reference, dtype=float),

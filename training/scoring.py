@@ -575,6 +575,7 @@ class AgentSummary:
         compute_s: ``[median, p95, max]`` of the compute per episode, seconds.
         decision_time_s: median wall time of one decision, seconds.
         clipped_steps, max_speed_clip, max_speed_excess: the speed limit's clipping.
+        replaced_steps: the share of steps whose action a safety filter replaced.
         over_runs: rliable's protocol over runs: for ``success`` and ``barn``, the score of
             each run, and ``iqm``, ``mean`` and ``median`` as ``[value, low, high]``;
             ``success_profile``: the fraction of runs above each of ``profile_taus`` with
@@ -596,6 +597,7 @@ class AgentSummary:
     clipped_steps: float
     max_speed_clip: float
     max_speed_excess: float
+    replaced_steps: float = 0.0
     over_runs: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
@@ -713,6 +715,7 @@ def summarise(results: Sequence[EpisodeResult], reference: str = "scvx") -> list
                 clipped_steps=float(np.mean([r.clipped_steps for r in records])),
                 max_speed_clip=max((r.max_speed_clip for r in records), default=0.0),
                 max_speed_excess=max(r.max_speed_excess for r in records),
+                replaced_steps=float(np.mean([r.replaced_steps for r in records])),
                 over_runs=_over_runs(scores),
             )
         )
