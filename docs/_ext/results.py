@@ -251,10 +251,11 @@ def headline(record: dict[str, Any]) -> Table:
     return header, rows, []
 
 
-def seed_study(record: dict[str, Any]) -> Table:
+def seed_study(record: dict[str, Any], replaced: bool = False) -> Table:
     """``trav-env evaluate --seeds N``: each agent's success per training seed, the IQM and
     mean over seeds with their stratified-bootstrap intervals, the pooled outcome rates and
-    the paired cost against the expert."""
+    the paired cost against the expert (and, if ``replaced``, the share of steps a safety
+    filter replaced)."""
     header = [
         "agent",
         "success per seed",
@@ -266,6 +267,7 @@ def seed_study(record: dict[str, Any]) -> Table:
         "cost / expert: ratio of means",
         "median ratio",
         "BARN",
+        *(["replaced steps"] if replaced else []),
     ]
     rows = []
     for s in record["result"]["summary"]:
@@ -281,6 +283,7 @@ def seed_study(record: dict[str, Any]) -> Table:
                 _interval(paired.get("ratio_of_means")),
                 _interval(paired.get("median_ratio")),
                 _num(s.get("barn"), ".3f"),
+                *([_pct(s.get("replaced_steps", 0.0))] if replaced else []),
             ]
         )
     result = record["result"]
@@ -292,8 +295,19 @@ def seed_study(record: dict[str, Any]) -> Table:
         "and mean over seeds with 95 % stratified-bootstrap intervals over runs (rliable's "
         "protocol). NTA, out, timeout: pooled over seeds' episodes. Cost / expert: paired "
         "on the episodes both solve, pooled over seeds, with 95 % bootstrap intervals.",
+        *(
+            ["Replaced steps: the share of steps whose action the safety filter replaced."]
+            if replaced
+            else []
+        ),
     ]
     return header, rows, notes
+
+
+def safety_study(record: dict[str, Any]) -> Table:
+    """:func:`seed_study` of agents behind the safety filter, with the share of steps it
+    replaced."""
+    return seed_study(record, replaced=True)
 
 
 def _pct_interval(stat: list[float]) -> str:
