@@ -258,12 +258,18 @@ def test_the_memory_check_uses_the_machines_memory():
 
 @pytest.mark.parametrize(
     "config",
-    [{}, {"coarse_patch_size": 5, "progress_metric": "geodesic", "h": 0.25}, {"obs_mode": "goal"}],
+    [
+        {},
+        {"coarse_patch_size": 5, "progress_metric": "geodesic", "h": 0.25},
+        {"obs_mode": "goal"},
+        {"terrain_seeds": "dem-test"},
+    ],
 )
 def test_the_memory_estimate_covers_what_a_sub_env_holds(config):
     vector = TravNavVectorEnv(2, **config)
     vector.reset(seed=0)
     env = vector.envs[1]
+    raster = env._raster.nbytes if env._raster.size > 1 else 0  # a real terrain's truth
     assert env.spline is not None  # a batched reset makes its map and spline when asked
     spline_map, spline, pooled = env._map_cache
     held = (
@@ -273,6 +279,8 @@ def test_the_memory_estimate_covers_what_a_sub_env_holds(config):
         + (0 if pooled is None else pooled.nbytes)
         + vector._work[1].nbytes
         + vector._obs[1].nbytes
+        + vector._terrains[1].nbytes  # the batch's copy of its terrain
+        + raster
     )
     estimate = sub_env_bytes(env)
     assert held <= estimate <= held + 40_000  # the arrays, and the Python objects around them

@@ -86,6 +86,7 @@ __all__ = [
     "dem_window",
     "draw_scenario",
     "metres_per_degree",
+    "raster_nodes",
     "read_dem",
     "split_windows",
     "terrain_family",
@@ -937,6 +938,20 @@ def _endpoints(
 
 
 MAX_TRIES = 20
+
+
+def raster_nodes(config: Mapping[str, Any]) -> int:
+    """Nodes of the largest true-terrain raster a reset of an env with ``config`` (its
+    checked config) makes: a DEM window's raster, ``fine`` times finer than the map's grid
+    (:func:`window_terrain`), when its terrains include real ones (``dem_path``, a DEM split
+    or a mix with one); 1 for Perlin terrains only, which are evaluated, not stored."""
+    seeds = config["terrain_seeds"]
+    parts = seeds.parts if isinstance(seeds, TerrainMix) else (seeds,)
+    if config.get("dem_path") is None and not any(isinstance(p, DemSplit) for p in parts):
+        return 1
+    x, y = grid_axes(check_bounds(config["bounds"]), config["h"])
+    fine = FAMILY_LIMITS.fine
+    return ((x.size - 1) * fine + 1) * ((y.size - 1) * fine + 1)
 
 
 def draw_scenario(rng: np.random.Generator, config: Mapping[str, Any]) -> Scenario:

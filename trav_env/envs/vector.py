@@ -31,6 +31,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
+from trav_env.dem import raster_nodes
 from trav_env.envs import batch_reset, infos, kernel
 from trav_env.envs.config import check_seed
 from trav_env.envs.kernel import INFO, STATE
@@ -58,10 +59,14 @@ _OBJECT_BYTES = 32 * 2**10
 def sub_env_bytes(env: TravNavEnv) -> int:
     """Memory a sub-env of ``env``'s config takes once reset, bytes (an estimate): its float64
     episode array, map and spline (8 bytes per map node, about 4 to 6 times), its rows of the
-    batch's state, info and observation arrays, and its Python objects. At the default
-    config (a 76 x 76 map) about 0.23 MB."""
-    rows = 8 * (STATE.size + INFO.size + 2 + 1) + env._obs.nbytes  # work, desired, terrain
-    return env._episode_bytes() + rows + _OBJECT_BYTES
+    batch's state, info and observation arrays, its true terrain's raster and the batch's
+    copy of it where its terrains include real ones (:func:`~trav_env.dem.raster_nodes`),
+    and its Python objects. At the default config (a 76 x 76 map) about 0.23 MB on Perlin
+    terrains, 1.6 MB with real ones."""
+    rows = 8 * (STATE.size + INFO.size + 2) + env._obs.nbytes  # work, desired
+    nodes = raster_nodes(env.config)
+    terrain = 8 * nodes * (2 if nodes > 1 else 1)  # a Perlin terrain has no raster, its slot 1
+    return env._episode_bytes() + rows + terrain + _OBJECT_BYTES
 
 
 def available_memory() -> int | None:
@@ -128,9 +133,10 @@ class TravNavVectorEnv(gym.vector.VectorEnv):
     four float64 arrays of the map's size, the map and its spline's control points in
     its episode array and again in the scenario it keeps, one or two more with a coarse
     patch or the geodesic metric, and about 32 kB of Python objects), so 65,536 of them
-    about 15 GB; ``num_envs`` sub-envs that need more than the memory available
-    (:func:`available_memory`) are refused before any is made (ValueError naming the
-    bytes).
+    about 15 GB; about 1.6 MB where the terrains include real ones (their true terrain's
+    raster, 16 times the map's nodes, twice); ``num_envs`` sub-envs that need more than
+    the memory available (:func:`available_memory`) are refused before any is made
+    (ValueError naming the bytes).
 
     The observation and action spaces are the single env's, batched (goal mode: a dict of
     arrays, and :meth:`compute_reward` for HER); scenarios come from the config (random
