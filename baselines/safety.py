@@ -41,7 +41,7 @@ from trav_env.maps import TraversabilityMap
 from trav_env.physics import EVENT_NTA, EVENT_OUT_OF_BOUNDS, PERIOD, PHYSICS, advance
 from trav_env.plans import PlanResult
 
-__all__ = ["DEFAULT_BOUNDS_MARGIN", "DEFAULT_MARGIN", "SafetyFilter"]
+__all__ = ["DEFAULT_BOUNDS_MARGIN", "DEFAULT_MARGIN", "SafetyFilter", "safe_suffix"]
 
 #: the default ``margin`` of :class:`SafetyFilter`
 DEFAULT_MARGIN = 0.01
@@ -51,6 +51,12 @@ DEFAULT_BOUNDS_MARGIN = 0.05
 _NO_TRACE = np.zeros((0, 5))
 _EVENT, _TAU1 = PERIOD.at.event, PHYSICS.at.tau1
 _BOUNDS = (PHYSICS.at.x_min, PHYSICS.at.x_max, PHYSICS.at.y_min, PHYSICS.at.y_max)
+
+
+def safe_suffix(margin: float) -> str:
+    """What a filter of ``margin`` adds to its agent's name: ``+safe`` at the default
+    margin, else ``+safe@MARGIN`` (``scvx+safe@0.02``)."""
+    return "+safe" if margin == DEFAULT_MARGIN else f"+safe@{margin!r}"
 
 
 def _number(value: Any) -> bool:
@@ -96,9 +102,9 @@ class SafetyFilter(Agent):
         if not fractions or not all(_number(f) and 0 < f <= 1 for f in fractions):
             raise ValueError(f"speed_fractions must be numbers in (0, 1], got {speed_fractions!r}")
         self.agent = agent
-        self.name = f"{agent.name}+safe"
-        self.reference_label = agent.reference_label
         self.margin = float(margin)
+        self.name = agent.name + safe_suffix(self.margin)
+        self.reference_label = agent.reference_label
         self.bounds_margin = float(bounds_margin)
         self._turns = np.linspace(-1.0, 1.0, int(turn_rates))
         self._fractions = tuple(float(f) for f in fractions)
@@ -189,7 +195,8 @@ class SafetyFilter(Agent):
         rates and its own, ``action`` itself left out."""
         clipped = np.clip(action, -1.0, 1.0)
         speed = (float(clipped[0]) + 1.0) / 2.0  # in [0, 1]
-        turns = np.append(self._turns, clipped[1])
+        own = clipped[1:]  # its own turn rate, unless one of the grid's
+        turns = self._turns if np.isin(own, self._turns).all() else np.append(self._turns, own)
         candidates = np.array(
             [(2.0 * f * speed - 1.0, turn) for f in self._fractions for turn in turns],
             dtype=np.float32,

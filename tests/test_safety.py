@@ -188,18 +188,24 @@ def test_safe_prefixes_parse_to_a_filtered_agent_with_its_margin():
         DEFAULT_MARGIN,
     )
     assert default.spec == f"safe@{DEFAULT_MARGIN!r}:scvx"
-    assert (set_margin.name, set_margin.filter_margin) == ("astar-pp+safe", 0.03)
+    assert (set_margin.name, set_margin.filter_margin) == ("astar-pp+safe@0.03", 0.03)
     assert (labelled.name, labelled.group) == ("mine", "mine")
     assert labelled.filter_margin == DEFAULT_MARGIN
     # the filtered and the bare agent are two agents of one evaluation
     assert [s.name for s in agent_specs(["scvx", "safe:scvx"])] == ["scvx", "scvx+safe"]
+    # two margins of one agent are two agents, each label naming its margin
+    names = [s.name for s in agent_specs(["safe:scvx", "safe@0.02:scvx", "safe@0:scvx"])]
+    assert names == ["scvx+safe", "scvx+safe@0.02", "scvx+safe@0.0"]
+    # the default margin spelled out is the same agent as safe:
+    with pytest.raises(ValueError, match="names the same agent as 'safe:scvx'"):
+        agent_specs(["safe:scvx", f"safe@{DEFAULT_MARGIN}:scvx"])
 
 
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("safe@x:scvx", r"'safe@x:scvx': safe@MARGIN takes a margin in \[0, 1\), got 'x'"),
-        ("safe@1.5:scvx", r"takes a margin in \[0, 1\), got '1.5'"),
+        ("safe@x:scvx", r"'safe@x:scvx': safe@MARGIN takes a traversability margin in \[0, 1\)"),
+        ("safe@1.5:scvx", r"margin in \[0, 1\) \(and below the env's tau1\), got '1.5'"),
         ("safe@nan:scvx", r"got 'nan'"),
         ("safe@0.02:safe:scvx", "'safe@0.02:safe:scvx' is filtered twice: give safe: once"),
         ("safe:", "'safe:': give the agent after safe:, safe:AGENT"),
@@ -222,6 +228,9 @@ def test_seed_runs_of_a_filtered_policy_are_filtered_runs(tmp_path):
         f"safe@{DEFAULT_MARGIN!r}:sac:{tmp_path / f'TravNav-v1_{n}'}" for n in (1, 2)
     ]
     assert all(r.filter_margin == DEFAULT_MARGIN for r in runs)
+    wider = agent_specs([f"safe@0.02:sac:{tmp_path / 'TravNav-v1_1'}"], seeds=2)
+    assert [r.name for r in wider] == ["sac:TravNav-v1_1+safe@0.02", "sac:TravNav-v1_2+safe@0.02"]
+    assert {r.group for r in wider} == {"sac:TravNav-v1+safe@0.02"}
 
 
 def test_the_unfiltered_agent_is_the_reference_of_the_costs():
@@ -231,12 +240,12 @@ def test_the_unfiltered_agent_is_the_reference_of_the_costs():
     results = evaluate_suite(specs, "TravNav-v1", "val", 4, progress=False)
     summaries = {s.agent: s for s in summarise(results, reference="astar-pp")}
     bare = {r.task.index: r.record for r in results if r.task.agent.name == "astar-pp"}
-    filtered = {r.task.index: r.record for r in results if r.task.agent.name == "astar-pp+safe"}
+    filtered = {r.task.index: r.record for r in results if r.task.agent.name == "astar-pp+safe@0.15"}
     solved = [i for i in bare if bare[i].success]
     both = [i for i in solved if filtered[i].success]
     assert len(both) < len(solved)  # the filter changed outcomes: the reference tells
     assert summaries["astar-pp"].vs_expert["episodes"] == len(solved)
-    assert summaries["astar-pp+safe"].vs_expert["episodes"] == len(both)
+    assert summaries["astar-pp+safe@0.15"].vs_expert["episodes"] == len(both)
 
 
 def test_labelled_filtered_seed_runs_and_colliding_policies_keep_their_labels_apart(tmp_path):
@@ -282,6 +291,27 @@ def test_a_replacement_is_the_nearest_safe_candidate():
         assert all(enters(env, state, c) for c in nearer)
         assert not enters(env, state, out)
         checked += 1
+
+
+@pytest.mark.parametrize("action", [[0.5, 0.0], [0.5, 1.0], [0.2, 0.3], [1.7, -2.0]])
+def test_the_candidates_are_each_speed_fraction_with_each_turn_rate_once(action):
+    agent = SafetyFilter(Constant(action), turn_rates=5, speed_fractions=(1.0, 0.5))
+    clipped = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
+    speed = (float(clipped[0]) + 1.0) / 2.0
+    turns = {-1.0, -0.5, 0.0, 0.5, 1.0, float(clipped[1])}
+    expected = {
+        (float(np.float32(2.0 * f * speed - 1.0)), float(np.float32(t)))
+        for f in (1.0, 0.5)
+        for t in turns
+    } - {(float(clipped[0]), float(clipped[1]))}
+    got = [tuple(float(v) for v in c) for c in agent.candidates(np.asarray(action, np.float32))]
+    assert len(got) == len(set(got))  # no candidate twice (the own turn rate of the grid's)
+    assert set(got) == expected
+
+
+def test_a_filters_name_says_its_margin_unless_the_default():
+    assert SafetyFilter(Constant([0, 0])).name == "constant+safe"
+    assert SafetyFilter(Constant([0, 0]), margin=0.05).name == "constant+safe@0.05"
 
 
 def test_one_filter_on_two_maps_decides_as_a_new_one():

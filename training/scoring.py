@@ -8,7 +8,8 @@ An agent is named as on the command line (:func:`parse_agent`): a classical agen
 or a trained policy ``kind:PATH`` (:mod:`trav_env.training.policies`), scored in the env
 configuration it was trained with (its observation settings) under the suite's scenarios;
 ``safe:AGENT`` (``safe@MARGIN:AGENT``) is any of them behind a
-:class:`~trav_env.baselines.safety.SafetyFilter` (labelled ``...+safe``).
+:class:`~trav_env.baselines.safety.SafetyFilter` (labelled ``...+safe``, ``...+safe@MARGIN``
+at another margin than the default).
 
 :func:`summarise` gives, per agent (a group of training seeds counts as one agent):
 success, NTA, out-of-bounds and timeout rates; over successes the cost (the planner's
@@ -47,7 +48,7 @@ from numpy.typing import NDArray
 from trav_env.baselines import gym_id
 from trav_env.baselines.agents import Agent
 from trav_env.baselines.registry import AGENTS, make_agent
-from trav_env.baselines.safety import DEFAULT_MARGIN, SafetyFilter
+from trav_env.baselines.safety import DEFAULT_MARGIN, SafetyFilter, safe_suffix
 from trav_env.geodesic import geodesic_length
 from trav_env.suites import SUITES, suite_episode
 from trav_env.training.backends import map_tasks
@@ -141,8 +142,6 @@ def _shipped_names() -> list[str]:
 
 #: the prefix of a filtered agent, ``safe:AGENT`` or ``safe@MARGIN:AGENT``
 SAFE_PREFIX = "safe"
-#: the label suffix of a filtered agent
-SAFE_SUFFIX = "+safe"
 
 
 def _unlabelled_agent(text: str) -> AgentSpec:
@@ -191,14 +190,17 @@ def _filter_margin(prefix: str, text: str) -> float:
     except ValueError:
         value = math.nan
     if not 0.0 <= value < 1.0:
-        raise ValueError(f"{text!r}: safe@MARGIN takes a margin in [0, 1), got {margin!r}")
+        raise ValueError(
+            f"{text!r}: safe@MARGIN takes a traversability margin in [0, 1) (and below the "
+            f"env's tau1), got {margin!r}"
+        )
     return value + 0.0  # (-0.0 is 0.0)
 
 
 def _filtered(spec: AgentSpec, margin: float, suffix: bool = True) -> AgentSpec:
     """``spec`` behind a safety filter of ``margin``, its labels ending in
-    :data:`SAFE_SUFFIX` if ``suffix``."""
-    end = SAFE_SUFFIX if suffix else ""
+    :func:`safe_suffix` if ``suffix``."""
+    end = safe_suffix(margin) if suffix else ""
     return replace(
         spec,
         name=spec.name + end,
@@ -212,10 +214,11 @@ def _unfiltered(spec: AgentSpec) -> AgentSpec:
     """The agent behind ``spec``'s filter (``spec`` itself when it has none)."""
     if spec.filter_margin is None:
         return spec
+    end = safe_suffix(spec.filter_margin)
     return replace(
         spec,
-        name=spec.name.removesuffix(SAFE_SUFFIX),
-        group=spec.group.removesuffix(SAFE_SUFFIX),
+        name=spec.name.removesuffix(end),
+        group=spec.group.removesuffix(end),
         spec=spec.spec.partition(":")[2],
         filter_margin=None,
     )
@@ -279,11 +282,11 @@ def _distinct_labels(parsed: list[tuple[bool, AgentSpec]]) -> list[AgentSpec]:
     changed, parts = True, 1
     while changed:
         changed, parts = False, parts + 1
-        counts = Counter(s.name.removesuffix(SAFE_SUFFIX) for s in specs)
+        counts = Counter(_bare_name(s) for s in specs)
         for k, (labelled, spec) in enumerate(parsed):
             if not labelled and spec.is_policy and counts[_bare_name(specs[k])] > 1:
                 label = _policy_label(spec.kind, spec.path, parts)
-                label += SAFE_SUFFIX if spec.filter_margin is not None else ""
+                label += "" if spec.filter_margin is None else safe_suffix(spec.filter_margin)
                 changed = changed or label != specs[k].name
                 specs[k] = replace(specs[k], name=label, group=label)
     return specs
@@ -291,7 +294,9 @@ def _distinct_labels(parsed: list[tuple[bool, AgentSpec]]) -> list[AgentSpec]:
 
 def _bare_name(spec: AgentSpec) -> str:
     """The label of the agent behind ``spec``'s safety filter."""
-    return spec.name.removesuffix(SAFE_SUFFIX) if spec.filter_margin is not None else spec.name
+    if spec.filter_margin is None:
+        return spec.name
+    return spec.name.removesuffix(safe_suffix(spec.filter_margin))
 
 
 def _refuse_repeated(labels: Sequence[str], what: str) -> None:
@@ -318,7 +323,7 @@ def seed_runs(spec: AgentSpec, seeds: int) -> list[AgentSpec]:
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ValueError(f"seeds must be a positive integer, got {seeds!r}")
     if spec.filter_margin is not None:
-        suffix = spec.group.endswith(SAFE_SUFFIX)  # (not a label of the user's)
+        suffix = spec.group.endswith(safe_suffix(spec.filter_margin))  # (not a user's label)
         runs = seed_runs(_unfiltered(spec), seeds)
         return [_filtered(run, spec.filter_margin, suffix) for run in runs]
     if seeds == 1 or not spec.is_policy or _is_shipped(spec):
