@@ -8,12 +8,13 @@ is *unsafe* when that period enters ``T > tau1 - margin`` on the map or comes wi
 ``bounds_margin`` metres of the bounds. An unsafe action is replaced by the nearest safe
 one (in the normalised action space) among slower speeds and other turn rates; when none
 is safe the robot turns in place (``u1 = 0``, the agent's turn rate), which never moves
-it. Because the car can always stop, checking one period ahead keeps it off the map's
-``T > tau1 - margin`` as the filter's model drives: the speed limit read on the map, the
-commanded turn rate. Where the true terrain rises above the map's interpolation by more
-than ``margin``, where the speed limit on the true terrain differs from the map's by more
-than ``bounds_margin`` allows for, or under a steering bias the filter does not know of,
-the env's period can differ from the filter's.
+it. Because the car can always stop, checking one period ahead keeps it from climbing into
+the map's ``T > tau1 - margin`` as the filter's model drives: the speed limit read on the
+map, the commanded turn rate. The env scores NTA on the true terrain (``T > tau1``), and its
+period can differ from the filter's: where the true terrain rises above the map's
+interpolation by more than ``margin``, where the speed limit on the true terrain differs
+from the map's (the positions by millimetres, which ``bounds_margin`` covers at the
+bounds), or under a steering bias the filter does not know of.
 
 Where the robot already stands above ``tau1 - margin`` on the map, the threshold of the
 check is raised to the traversability there, and where it stands within ``bounds_margin``

@@ -240,12 +240,13 @@ def test_the_unfiltered_agent_is_the_reference_of_the_costs():
     results = evaluate_suite(specs, "TravNav-v1", "val", 4, progress=False)
     summaries = {s.agent: s for s in summarise(results, reference="astar-pp")}
     bare = {r.task.index: r.record for r in results if r.task.agent.name == "astar-pp"}
-    filtered = {r.task.index: r.record for r in results if r.task.agent.name == "astar-pp+safe@0.15"}
+    label = "astar-pp+safe@0.15"
+    filtered = {r.task.index: r.record for r in results if r.task.agent.name == label}
     solved = [i for i in bare if bare[i].success]
     both = [i for i in solved if filtered[i].success]
     assert len(both) < len(solved)  # the filter changed outcomes: the reference tells
     assert summaries["astar-pp"].vs_expert["episodes"] == len(solved)
-    assert summaries["astar-pp+safe@0.15"].vs_expert["episodes"] == len(both)
+    assert summaries[label].vs_expert["episodes"] == len(both)
 
 
 def test_labelled_filtered_seed_runs_and_colliding_policies_keep_their_labels_apart(tmp_path):

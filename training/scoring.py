@@ -580,7 +580,8 @@ class AgentSummary:
         compute_s: ``[median, p95, max]`` of the compute per episode, seconds.
         decision_time_s: median wall time of one decision, seconds.
         clipped_steps, max_speed_clip, max_speed_excess: the speed limit's clipping.
-        replaced_steps: the share of steps whose action a safety filter replaced.
+        replaced_steps: the mean over episodes of the share of steps whose action a safety
+            filter replaced.
         over_runs: rliable's protocol over runs: for ``success`` and ``barn``, the score of
             each run, and ``iqm``, ``mean`` and ``median`` as ``[value, low, high]``;
             ``success_profile``: the fraction of runs above each of ``profile_taus`` with

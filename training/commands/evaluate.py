@@ -20,8 +20,9 @@ model zip or a ``trav-env train`` run folder; scored with their normalisation st
 in the observation settings they were trained with). ``safe:AGENT`` is any of these
 behind a safety filter (:class:`~trav_env.baselines.safety.SafetyFilter`: each action
 driven one period ahead on the map and replaced when it would enter ``T > tau1 -
-margin``), ``safe@MARGIN:AGENT`` with a margin of its own; it is labelled
-``AGENT+safe``, and the costs stay paired with the unfiltered ``scvx``.
+margin`` or come within 0.05 m of the bounds; margin 0.01), ``safe@MARGIN:AGENT`` with a
+margin of its own; it is labelled ``AGENT+safe`` (``AGENT+safe@MARGIN``), and the costs
+stay paired with the unfiltered ``scvx``.
 ``NAME=AGENT`` labels an agent
 ``NAME`` in every table, file and plot; without it an agent is labelled by its name, a
 policy by its kind and run folder or zip (``sac:TravNav-v1_2``); labels are unique (the
@@ -72,7 +73,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=list(DEFAULT_AGENTS),
         metavar="AGENT",
         help="agents, shipped policies and policies kind:PATH, each as AGENT, safe:AGENT "
-        "(behind the safety filter) or NAME=AGENT "
+        "or safe@MARGIN:AGENT (behind the safety filter) or NAME=AGENT "
         f"(default: {' '.join(DEFAULT_AGENTS)})",
     )
     parser.add_argument(
