@@ -25,6 +25,8 @@ def test_split_label():
     assert split_label("scvx") == (None, "scvx")
     assert split_label("ppo:runs/a=b/x.zip") == (None, "ppo:runs/a=b/x.zip")  # '=' in a path
     assert split_label("a.b+c-1_2=straight") == ("a.b+c-1_2", "straight")
+    # a filtered agent's label as the scorer spells it
+    assert split_label("x+safe@0.02=safe@0.02:scvx") == ("x+safe@0.02", "safe@0.02:scvx")
     for bad, match in (
         ("=scvx", "label NAME"),
         ("-x=scvx", "label NAME"),

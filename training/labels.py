@@ -19,8 +19,8 @@ from pathlib import Path
 __all__ = ["LABEL_PATTERN", "MAX_LABEL", "expand_path", "path_label", "split_label"]
 
 #: What a ``NAME`` of ``NAME=AGENT`` may be: a letter or digit, then letters, digits and
-#: ``_ . + -``.
-LABEL_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+#: ``_ . + - @`` (``sac+safe@0.02``).
+LABEL_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+@-]*")
 #: Labels are at most this many characters (tables and plots stay readable).
 MAX_LABEL = 40
 #: The stem of a model zip named after its env (``TravNav-v1.zip``).
@@ -41,7 +41,7 @@ def split_label(text: str) -> tuple[str | None, str]:
     if not LABEL_PATTERN.fullmatch(name) or len(name) > MAX_LABEL:
         raise ValueError(
             f"{text!r}: a label NAME of NAME=AGENT is 1 to {MAX_LABEL} letters, digits and "
-            f"'_.+-', starting with a letter or digit, got {name!r}"
+            f"'_.+-@', starting with a letter or digit, got {name!r}"
         )
     if not agent:
         raise ValueError(f"{text!r}: give the agent after the label, NAME=AGENT")
