@@ -212,6 +212,7 @@ def test_an_unusable_cache_folder_of_the_env_warns_once_and_plans(unprivileged, 
     assert left == (["keep"] if name == "foreign" else [])  # nothing written, nothing lost
 
 
+@pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning")  # (see above)
 def test_an_unwritable_output_folder_for_real(unprivileged):
     """ "CLI output paths: ... `--json` or `--plot` under ... an unwritable
     folder: check output paths before the work; any OSError on output is a clear message
