@@ -103,9 +103,9 @@ def _interval(stat: list[float] | None, fmt: str = ".3f") -> str:
     return f"{value:{fmt}} [{low:{fmt}}, {high:{fmt}}]"
 
 
-def _failures(rates: dict[str, float]) -> list[str]:
+def _failures(rates: dict[str, float], digits: int = 1) -> list[str]:
     """The NTA, out-of-bounds and timeout rates of an agent's ``rates``, as cells."""
-    return [_pct(rates["nta"]), _pct(rates["out_of_bounds"]), _pct(rates["timeout"])]
+    return [_pct(rates[k], digits) for k in ("nta", "out_of_bounds", "timeout")]
 
 
 def _ms(x: float | None) -> str:
@@ -279,11 +279,11 @@ def seed_study(record: dict[str, Any], replaced: bool = False) -> Table:
                 ", ".join(_pct(v) for v in success["runs"]) if success else _pct(r["success"]),
                 _pct_interval(success["iqm"]) if success else "- (one run)",
                 _pct_interval(success["mean"]) if success else "- (one run)",
-                *_failures(r),
+                *_failures(r, 2),  # pooled over seeds: 1,000 or more episodes
                 _interval(paired.get("ratio_of_means")),
                 _interval(paired.get("median_ratio")),
                 _num(s.get("barn"), ".3f"),
-                *([_pct(s.get("replaced_steps", 0.0))] if replaced else []),
+                *([_pct(s.get("replaced_steps", 0.0), 2)] if replaced else []),
             ]
         )
     result = record["result"]
@@ -351,7 +351,7 @@ def seed_headline() -> Table:
                     _pct(expert["rates"]["success"]),
                     ", ".join(_pct(v) for v in success["runs"]),
                     _pct_interval(success["iqm"]),
-                    f"{_pct(s['rates']['nta'])} ({_pct(expert['rates']['nta'])})",
+                    f"{_pct(s['rates']['nta'], 2)} ({_pct(expert['rates']['nta'], 2)})",
                     _interval(paired.get("ratio_of_means")),
                     _interval(paired.get("median_ratio")),
                 ]
