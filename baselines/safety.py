@@ -51,7 +51,7 @@ DEFAULT_BOUNDS_MARGIN = 0.05
 
 _NO_TRACE = np.zeros((0, 5))
 _EVENT, _TAU1 = PERIOD.at.event, PHYSICS.at.tau1
-_BOUNDS = (PHYSICS.at.x_min, PHYSICS.at.x_max, PHYSICS.at.y_min, PHYSICS.at.y_max)
+_BOUNDS = [PHYSICS.at.x_min, PHYSICS.at.x_max, PHYSICS.at.y_min, PHYSICS.at.y_max]  # (an index)
 
 
 def safe_suffix(margin: float) -> str:
@@ -133,7 +133,7 @@ class SafetyFilter(Agent):
         if not self.margin < tau1:
             raise ValueError(f"margin must be below tau1 = {tau1}, got {self.margin!r}")
         settings = np.ascontiguousarray(unwrapped.physics_settings(), dtype=float)
-        x_min, x_max, y_min, y_max = (float(settings[i]) for i in _BOUNDS)
+        x_min, x_max, y_min, y_max = settings[_BOUNDS].tolist()
         b = self.bounds_margin
         if not (2 * b < x_max - x_min and 2 * b < y_max - y_min):
             raise ValueError(
@@ -167,7 +167,7 @@ class SafetyFilter(Agent):
         x, y, theta = (float(v) for v in self._env.state)
         self._settings[_TAU1] = self._threshold(x, y)
         x_min, x_max, y_min, y_max = self._inner
-        self._settings[list(_BOUNDS)] = (min(x_min, x), max(x_max, x), min(y_min, y), max(y_max, y))
+        self._settings[_BOUNDS] = (min(x_min, x), max(x_max, x), min(y_min, y), max(y_max, y))
         if self._is_safe(action, x, y, theta):
             return action, state
         self.interventions += 1

@@ -296,7 +296,10 @@ def seed_study(record: dict[str, Any], replaced: bool = False) -> Table:
         "protocol). NTA, out, timeout: pooled over seeds' episodes. Cost / expert: paired "
         "on the episodes both solve, pooled over seeds, with 95 % bootstrap intervals.",
         *(
-            ["Replaced steps: the share of steps whose action the safety filter replaced."]
+            [
+                "Replaced steps: the mean over episodes of the share of steps whose action "
+                "the safety filter replaced."
+            ]
             if replaced
             else []
         ),
