@@ -182,9 +182,6 @@ def unprivileged():
         shutil.rmtree(base, ignore_errors=True)
 
 
-# a preexec_fn makes subprocess fork (and exec at once): JAX, imported by another test of
-# the same worker, warns at any fork of a process it runs threads in
-@pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning")
 def test_import_with_an_unwritable_home_and_package_folder_falls_back_to_no_cache(unprivileged):
     """ "`import trav_env` where the home folder is not writable and the package
     folder is not writable (numba's on-disk cache, `cache=True` on many njit functions):
@@ -212,7 +209,6 @@ def test_an_unusable_cache_folder_of_the_env_warns_once_and_plans(unprivileged, 
     assert left == (["keep"] if name == "foreign" else [])  # nothing written, nothing lost
 
 
-@pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning")  # (see above)
 def test_an_unwritable_output_folder_for_real(unprivileged):
     """ "CLI output paths: ... `--json` or `--plot` under ... an unwritable
     folder: check output paths before the work; any OSError on output is a clear message

@@ -62,9 +62,6 @@ def alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
-# a preexec_fn makes subprocess fork (and exec at once): JAX, imported by another test of
-# the same worker, warns at any fork of a process it runs threads in
-@pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning")
 @pytest.mark.parametrize("target", ["group", "parent"])
 def test_ctrl_c_while_two_workers_start_is_one_line_and_exit_130(tmp_path, target):
     """``trav-env plan --suite ... --workers 2``: SIGINT as soon as both workers import the
