@@ -14,7 +14,7 @@ import pytest
 from PIL import Image
 from scipy.interpolate import RegularGridInterpolator
 
-from trav_env.compiled_terrain import bilinear_value_and_gradient_at
+from trav_env.compiled_terrain import bilinear_value_and_gradient_at, raster_lipschitz
 from trav_env.maps import (
     PerlinTerrain,
     RasterTerrain,
@@ -171,6 +171,30 @@ def test_raster_terrain_matches_regular_grid_interpolator():
     gx, gy = np.meshgrid(x, y, indexing="ij")
     np.testing.assert_allclose(terrain(gx, gy), values, atol=1e-15)
     assert terrain.bounds == (x[0], x[-1], y[0], y[-1])
+
+
+def test_a_rasters_lipschitz_constant_bounds_its_slopes_and_is_reached_at_a_corner():
+    """Against finite differences of scipy's bilinear interpolation: no slope inside a cell
+    exceeds the constant, and the steepest cell's corner (nearly) reaches it."""
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        nx, ny = rng.integers(2, 12, 2)
+        x = np.cumsum(rng.uniform(0.05, 0.5, nx))
+        y = np.cumsum(rng.uniform(0.05, 0.5, ny))
+        values = rng.uniform(0, 1, (nx, ny)) ** rng.uniform(0.3, 3)
+        bound = raster_lipschitz(values, x, y)
+        reference = RegularGridInterpolator((x, y), values, method="linear")
+        steepest = 0.0
+        for i, j in itertools.product(range(nx - 1), range(ny - 1)):
+            for tu, tv in itertools.product((1e-4, 0.3, 1 - 1e-4), repeat=2):
+                px = x[i] + tu * (x[i + 1] - x[i])
+                py = y[j] + tv * (y[j + 1] - y[j])
+                d = 1e-5 * min(x[i + 1] - x[i], y[j + 1] - y[j])  # inside the cell
+                gx = (reference([[px + d, py]]) - reference([[px - d, py]]))[0] / (2 * d)
+                gy = (reference([[px, py + d]]) - reference([[px, py - d]]))[0] / (2 * d)
+                steepest = max(steepest, float(np.hypot(gx, gy)))
+        assert steepest <= bound * (1 + 1e-6)
+        assert steepest >= bound * (1 - 1e-3)  # (1e-4 of a cell from its corners)
 
 
 def test_bilinear_at_matches_regular_grid_interpolator_on_a_uniform_grid():

@@ -258,6 +258,26 @@ def test_equal_to_scipy_ndbspline(fit, random_values, rng):
     np.testing.assert_allclose(tx[3:-3], x, atol=1e-12)
 
 
+@pytest.mark.parametrize("fit", FITS)
+@pytest.mark.parametrize("upsampling", [1, 3, 4])
+def test_a_sampled_grid_is_scipys_ndbspline_on_the_refined_grid(fit, upsampling, random_values):
+    values, x, y = random_values
+    surface = BSplineSurface(values, x, y, fit=fit)
+    sampled, fx, fy = surface.sample(upsampling)
+    assert sampled.shape == (upsampling * (x.size - 1) + 1, upsampling * (y.size - 1) + 1)
+    np.testing.assert_allclose(fx[::upsampling], x, atol=1e-12)
+    np.testing.assert_allclose(fy[::upsampling], y, atol=1e-12)
+    gx, gy = np.meshgrid(fx, fy, indexing="ij")
+    reference = surface.to_scipy()(np.stack([gx, gy], axis=-1))
+    np.testing.assert_allclose(sampled, reference, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("upsampling", [0, -2, 2.0, True, "4"])
+def test_a_bad_upsampling_is_refused_by_name(upsampling, random_values):
+    with pytest.raises(ValueError, match=f"upsampling must be an integer >= 1, got {upsampling!r}"):
+        BSplineSurface(*random_values).sample(upsampling)
+
+
 def test_interpolate_equals_scipy_not_a_knot(random_values, rng):
     """Independent construction: scipy's not-a-knot cubic interpolation along x, then y."""
     values, x, y = random_values

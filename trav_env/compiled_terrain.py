@@ -17,6 +17,7 @@ of :mod:`trav_env.physics` uses to certify that nothing happens between two samp
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba
@@ -140,17 +141,28 @@ class CompiledTerrain:
         cls, values: NDArray[np.float64], x: NDArray[np.float64], y: NDArray[np.float64]
     ) -> CompiledTerrain:
         """A raster terrain on increasing axes ``x (nx,)``, ``y (ny,)`` (metres)."""
+        values = np.ascontiguousarray(values, dtype=float)
+        x = np.ascontiguousarray(x, dtype=float)
+        y = np.ascontiguousarray(y, dtype=float)
         params = np.zeros(PARAMETERS)
         params[0] = KIND_RASTER
         params[LIPSCHITZ] = raster_lipschitz(values, x, y)
-        return cls(
-            params,
-            np.ascontiguousarray(values, dtype=float),
-            np.ascontiguousarray(x, dtype=float),
-            np.ascontiguousarray(y, dtype=float),
-        )
+        return cls(params, values, x, y)
 
 
+@numba.njit(cache=True)
+def _cell_slopes(
+    values: NDArray[np.float64], x: NDArray[np.float64], y: NDArray[np.float64], i: int, j: int
+) -> tuple[float, float]:
+    """The largest ``|dT/dx|`` and ``|dT/dy|`` (1/m) of the bilinear cell ``(i, j)``."""
+    v00, v10 = values[i, j], values[i + 1, j]
+    v01, v11 = values[i, j + 1], values[i + 1, j + 1]
+    gx = max(abs(v10 - v00), abs(v11 - v01)) / (x[i + 1] - x[i])
+    gy = max(abs(v01 - v00), abs(v11 - v10)) / (y[j + 1] - y[j])
+    return gx, gy
+
+
+@numba.njit(cache=True)
 def raster_lipschitz(
     values: NDArray[np.float64], x: NDArray[np.float64], y: NDArray[np.float64]
 ) -> float:
@@ -159,13 +171,22 @@ def raster_lipschitz(
     In a cell, ``dT/dx`` is a convex combination of the cell's two x-differences over its
     width, and ``dT/dy`` likewise, so ``|grad T| <= hypot(max |dx diff| / hx, max |dy diff|
     / hy)`` per cell; the constant is the largest over the cells (outside, ``T`` is
-    constant across the border).
+    constant across the border). Compiled: one pass finds the largest squared slope, and
+    ``hypot`` is taken only on the cells within rounding of it (the same result as on all).
     """
-    gx = np.abs(np.diff(values, axis=0)) / np.diff(x)[:, None]  # (nx - 1, ny)
-    gy = np.abs(np.diff(values, axis=1)) / np.diff(y)[None, :]  # (nx, ny - 1)
-    cell_x = np.maximum(gx[:, 1:], gx[:, :-1])
-    cell_y = np.maximum(gy[1:, :], gy[:-1, :])
-    return float(np.hypot(cell_x, cell_y).max()) * (1.0 + 1e-12)
+    nx, ny = values.shape[0] - 1, values.shape[1] - 1
+    steepest = 0.0
+    for i in range(nx):
+        for j in range(ny):
+            gx, gy = _cell_slopes(values, x, y, i, j)
+            steepest = max(steepest, gx * gx + gy * gy)
+    largest = 0.0
+    for i in range(nx):
+        for j in range(ny):
+            gx, gy = _cell_slopes(values, x, y, i, j)
+            if gx * gx + gy * gy >= steepest * (1.0 - 1e-9):
+                largest = max(largest, math.hypot(gx, gy))
+    return largest * (1.0 + 1e-12)
 
 
 @numba.njit(cache=True)

@@ -27,6 +27,7 @@ nearest border cell (as :class:`scipy.interpolate.NdBSpline` extrapolates).
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Literal
@@ -82,11 +83,12 @@ def surface_point(
 ) -> tuple[float, float, float, float, float, float]:
     """The surface of ``coef`` at one point: ``(S, dS/dx, dS/dy, d2S/dx2, d2S/dxdy, d2S/dy2)``.
 
-    The single implementation of the cubic B-spline surface (eq. (6)): in the cell of
+    The pointwise implementation of the cubic B-spline surface (eq. (6)): in the cell of
     ``(px, py)`` (the nearest border cell outside the grid), ``S = w(t) P w(s)^T`` with
     ``w(t) = [1 t t^2 t^3] M``, ``P`` the cell's 4 x 4 control points; the derivatives
     differentiate the power vectors (exact). Numba code (e.g. an environment's step
-    kernel) calls it directly with :attr:`BSplineSurface.coefficients`.
+    kernel) calls it directly with :attr:`BSplineSurface.coefficients`. On a whole refined
+    grid, :meth:`BSplineSurface.sample` applies the same ``w(t)`` row by row.
 
     Args:
         coef: padded control points, shape ``(nx + 2, ny + 2)``.
@@ -156,8 +158,10 @@ def evaluate_kernel(
             out[5, k] = d_yy
 
 
+@functools.lru_cache(maxsize=16)
 def _not_a_knot_system(n: int) -> NDArray[np.float64]:
-    """Banded form (4 sub-, 4 super-diagonals) of the interpolation system of one axis.
+    """Banded form (4 sub-, 4 super-diagonals) of the interpolation system of one axis,
+    read-only (one per ``n``, cached).
 
     Unknowns ``c[-1] .. c[n]``; rows: not-a-knot at node 1, ``(c[k-1] + 4 c[k] +
     c[k+1]) / 6 = f[k]`` for ``k = 0 .. n-1``, not-a-knot at node ``n-2``.
@@ -173,6 +177,7 @@ def _not_a_knot_system(n: int) -> NDArray[np.float64]:
     for j in range(size):
         for i in range(max(0, j - upper), min(size, j + lower + 1)):
             banded[upper + i - j, j] = dense[i, j]
+    banded.setflags(write=False)
     return banded
 
 
@@ -204,6 +209,50 @@ def _paper_coefficients(values: NDArray[np.float64]) -> NDArray[np.float64]:
         coef[i, 0] = 2.0 * coef[i, 1] - coef[i, 2]
         coef[i, ny + 1] = 2.0 * coef[i, ny] - coef[i, ny - 1]
     return coef
+
+
+def _sampling_weights(
+    axis: NDArray[np.float64], k: int
+) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
+    """``k`` points per cell of ``axis`` (its last node too): each point's cell ``i`` (its
+    control points ``i .. i + 3`` of the padded ones), its weights ``w(t)`` (shape ``(points,
+    4)``) and the points, metres."""
+    n = axis.size
+    index = np.arange(k * (n - 1) + 1)
+    cells = np.minimum(index // k, n - 2)  # the last node: t = 1 in the last cell
+    t = index / k - cells
+    return (
+        cells,
+        np.vander(t, 4, increasing=True) @ BASIS_MATRIX,
+        np.linspace(axis[0], axis[-1], t.size),
+    )
+
+
+@numba.njit(cache=True)
+def _sample_kernel(
+    coef: NDArray[np.float64],
+    cells_x: NDArray[np.intp],
+    w_x: NDArray[np.float64],
+    cells_y: NDArray[np.intp],
+    w_y: NDArray[np.float64],
+    out: NDArray[np.float64],
+) -> None:
+    """``out[r, q] = w_x[r] P w_y[q]^T``, ``P`` the 4 x 4 control points of the cell of point
+    ``(r, q)`` (:func:`_sampling_weights`): the rows of ``coef`` weighted along x, then
+    their columns along y."""
+    along_x = np.zeros(coef.shape[1])
+    for r in range(cells_x.size):
+        along_x[:] = 0.0
+        for a in range(4):
+            along_x += w_x[r, a] * coef[cells_x[r] + a]
+        for q in range(cells_y.size):
+            j = cells_y[q]
+            out[r, q] = (
+                w_y[q, 0] * along_x[j]
+                + w_y[q, 1] * along_x[j + 1]
+                + w_y[q, 2] * along_x[j + 2]
+                + w_y[q, 3] * along_x[j + 3]
+            )
 
 
 @dataclass(frozen=True)
@@ -368,6 +417,22 @@ class BSplineSurface:
     def value_at(self, x: float, y: float) -> float:
         """Scalar fast path of :meth:`value`."""
         return self.value_and_gradient_at(x, y)[0]
+
+    def sample(
+        self, upsampling: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``S`` on the node grid refined ``upsampling`` times per cell and axis: ``(values,
+        x, y)``, ``values`` of shape ``(upsampling * (nx - 1) + 1, upsampling * (ny - 1) +
+        1)``, axes in metres. The weights ``w(t) = [1 t t^2 t^3] M`` of :func:`surface_point`
+        applied along x, then along y (compiled, four products per point and axis)."""
+        integral = isinstance(upsampling, (int, np.integer)) and not isinstance(upsampling, bool)
+        if not (integral and upsampling >= 1):
+            raise ValueError(f"upsampling must be an integer >= 1, got {upsampling!r}")
+        cells_x, w_x, x = _sampling_weights(self.x, int(upsampling))
+        cells_y, w_y, y = _sampling_weights(self.y, int(upsampling))
+        values = np.empty((x.size, y.size))
+        _sample_kernel(self.coefficients, cells_x, w_x, cells_y, w_y, values)
+        return values, x, y
 
     @property
     def knots(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
