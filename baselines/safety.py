@@ -3,20 +3,25 @@
 :class:`SafetyFilter` wraps an :class:`~trav_env.baselines.agents.Agent`. Before each step
 it drives the agent's action over the next control period with the env's own physics
 (:func:`trav_env.physics.advance`, the speed limit (9) and the certified event search) on
-what the robot knows: the **map**, interpolated bilinearly, not the true terrain. An action
-is *unsafe* when that period enters ``T > tau1 - margin`` on the map or comes within
-``bounds_margin`` metres of the bounds. An unsafe action is replaced by the nearest safe
-one (in the normalised action space) among slower speeds and other turn rates; when none
-is safe the robot turns in place (``u1 = 0``, the agent's turn rate), which never moves
-it. Because the car can always stop, checking one period ahead keeps it from climbing into
-the map's ``T > tau1 - margin`` as the filter's model drives: the speed limit read on the
-map, the commanded turn rate. The env scores NTA on the true terrain (``T > tau1``), and its
-period can differ from the filter's: where the true terrain rises above the map's
-interpolation by more than ``margin``, where the speed limit on the true terrain differs
-from the map's (the positions by millimetres, which ``bounds_margin`` covers at the
-bounds), or under a steering bias the filter does not know of.
+what the robot knows: the **map**, not the true terrain. The filter reads the map through
+:func:`map_view`: the map's interpolating cubic B-spline
+(:class:`~trav_env.spline.BSplineSurface`, ``fit="interpolate"``), sampled on a grid
+:data:`VIEW_UPSAMPLING` times finer and interpolated bilinearly between those samples.
+Between the nodes a smooth terrain follows a cubic interpolation much more closely than the
+map's bilinear one (which is biased low under every crest), so a small margin covers the
+difference. An action is *unsafe* when that period enters ``T > tau1 - margin`` on the view
+or comes within ``bounds_margin`` metres of the bounds. An unsafe action is replaced by the
+nearest safe one (in the normalised action space) among slower speeds and other turn rates;
+when none is safe the robot turns in place (``u1 = 0``, the agent's turn rate), which never
+moves it. Because the car can always stop, checking one period ahead keeps it from climbing
+into the view's ``T > tau1 - margin`` as the filter's model drives: the speed limit read on
+the view, the commanded turn rate. The env scores NTA on the true terrain (``T > tau1``),
+and its period can differ from the filter's: where the true terrain rises above the view by
+more than ``margin``, where the speed limit on the true terrain differs from the view's (the
+positions by millimetres, which ``bounds_margin`` covers at the bounds), or under a steering
+bias the filter does not know of.
 
-Where the robot already stands above ``tau1 - margin`` on the map, the threshold of the
+Where the robot already stands above ``tau1 - margin`` on the view, the threshold of the
 check is raised to the traversability there, and where it stands within ``bounds_margin``
 of the bounds, the check's bounds are widened to its position: actions that neither climb
 nor move further out stay allowed.
@@ -41,13 +46,23 @@ from trav_env.compiled_terrain import CompiledTerrain, terrain_value_and_gradien
 from trav_env.maps import TraversabilityMap
 from trav_env.physics import EVENT_NTA, EVENT_OUT_OF_BOUNDS, PERIOD, PHYSICS, advance
 from trav_env.plans import PlanResult
+from trav_env.spline import BSplineSurface
 
-__all__ = ["DEFAULT_BOUNDS_MARGIN", "DEFAULT_MARGIN", "SafetyFilter", "safe_suffix"]
+__all__ = [
+    "DEFAULT_BOUNDS_MARGIN",
+    "DEFAULT_MARGIN",
+    "VIEW_UPSAMPLING",
+    "SafetyFilter",
+    "map_view",
+    "safe_suffix",
+]
 
 #: the default ``margin`` of :class:`SafetyFilter`
-DEFAULT_MARGIN = 0.01
+DEFAULT_MARGIN = 0.005
 #: the default ``bounds_margin`` of :class:`SafetyFilter`, metres
 DEFAULT_BOUNDS_MARGIN = 0.05
+#: samples per map cell and axis of :func:`map_view`'s raster
+VIEW_UPSAMPLING = 4
 
 _NO_TRACE = np.zeros((0, 5))
 _EVENT, _TAU1 = PERIOD.at.event, PHYSICS.at.tau1
@@ -60,6 +75,16 @@ def safe_suffix(margin: float) -> str:
     return "+safe" if margin == DEFAULT_MARGIN else f"+safe@{margin!r}"
 
 
+def map_view(traversability_map: TraversabilityMap) -> CompiledTerrain:
+    """The map as :class:`SafetyFilter` reads it: its interpolating cubic B-spline, clipped
+    to ``[0, 1]`` and sampled :data:`VIEW_UPSAMPLING` times per cell and axis, as a raster
+    terrain (bilinear between the samples). It equals the map at the nodes; about 3 ms for
+    the default 76 x 76 grid."""
+    surface = BSplineSurface.from_map(traversability_map, fit="interpolate")
+    values, x, y = surface.sample(VIEW_UPSAMPLING)
+    return CompiledTerrain.raster(np.clip(values, 0.0, 1.0), x, y)
+
+
 def _number(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
@@ -70,9 +95,9 @@ class SafetyFilter(Agent):
 
     Args:
         agent: the agent whose actions are filtered.
-        margin: traversability margin below ``tau1`` that the map's interpolation must keep,
-            in ``[0, tau1)`` (the map's values are samples of the terrain: between the nodes
-            the terrain can rise above the interpolation).
+        margin: traversability margin below ``tau1`` that :func:`map_view` must keep, in
+            ``[0, tau1)`` (the map's values are samples of the terrain: between the nodes
+            the terrain can rise above any interpolation of them).
         bounds_margin: distance to keep from the bounds, metres, ``>= 0``.
         turn_rates: number of turn rates, evenly spaced over ``[-omega_max, omega_max]``,
             that replace an unsafe action's (with its own), at least 2.
@@ -142,9 +167,7 @@ class SafetyFilter(Agent):
         self.agent.reset(env, info)
         traversability_map = unwrapped.scenario.map
         if traversability_map is not self._map:  # maps are immutable
-            self._terrain = CompiledTerrain.raster(
-                traversability_map.values, traversability_map.x, traversability_map.y
-            )
+            self._terrain = map_view(traversability_map)
             self._map = traversability_map
         self._env, self._settings, self._tau1 = unwrapped, settings, tau1
         self._inner = (x_min + b, x_max - b, y_min + b, y_max - b)
@@ -209,7 +232,7 @@ class SafetyFilter(Agent):
     # ------------------------------------------------------------------ internals
 
     def _threshold(self, x: float, y: float) -> float:
-        """``tau1 - margin``, raised to the map's traversability at ``(x, y)`` where the
+        """``tau1 - margin``, raised to the view's traversability at ``(x, y)`` where the
         robot already stands above it."""
         t = self._terrain
         assert t is not None  # (predict checked)
@@ -217,7 +240,7 @@ class SafetyFilter(Agent):
         return max(self._tau1 - self.margin, here)
 
     def _is_safe(self, action: NDArray[np.float32], x: float, y: float, theta: float) -> bool:
-        """Whether the period under ``action`` from ``(x, y, theta)`` stays, on the map,
+        """Whether the period under ``action`` from ``(x, y, theta)`` stays, on the view,
         below the threshold and inside the bounds less ``bounds_margin``."""
         t = self._terrain
         assert t is not None  # (predict checked)

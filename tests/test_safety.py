@@ -1,5 +1,6 @@
-"""The safety filter: an action is kept exactly when the env's own period keeps off the map's
-NTA, a filtered agent never enters it, and ``safe:AGENT`` in evaluations."""
+"""The safety filter: an action is kept exactly when the env's own period keeps off the NTA of
+the filter's view of the map, a filtered agent never enters it, and ``safe:AGENT`` in
+evaluations."""
 
 from __future__ import annotations
 
@@ -8,10 +9,11 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
+from scipy.interpolate import make_interp_spline
 
 import trav_env  # noqa: F401 (registers the envs)
 from trav_env.baselines.agents import Agent
-from trav_env.baselines.safety import DEFAULT_MARGIN, SafetyFilter
+from trav_env.baselines.safety import DEFAULT_MARGIN, VIEW_UPSAMPLING, SafetyFilter, map_view
 from trav_env.maps import RasterTerrain, TraversabilityMap
 from trav_env.scenarios import Scenario
 from trav_env.training.evaluation import run_episode
@@ -32,14 +34,18 @@ class Constant(Agent):
         return self.action.copy(), state
 
 
-def blobs_map() -> TraversabilityMap:
-    """Smooth hills of traversability up to 1 around free ground at the origin."""
-    x, y = np.meshgrid(AXIS, AXIS, indexing="ij")
-    hills = sum(
+def hills(x, y):
+    """Four Gaussian hills of height 1, metres in, values in ``(0, 1.001)`` out."""
+    return sum(
         np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / 1.5)
         for cx, cy in [(2.0, 0.5), (-1.5, 2.5), (0.5, -2.5), (-3.0, -1.0)]
     )
-    return TraversabilityMap(np.clip(1.2 * hills, 0.0, 1.0), AXIS, AXIS.copy())
+
+
+def blobs_map() -> TraversabilityMap:
+    """Smooth hills of traversability up to 1 around free ground at the origin."""
+    x, y = np.meshgrid(AXIS, AXIS, indexing="ij")
+    return TraversabilityMap(np.clip(1.2 * hills(x, y), 0.0, 1.0), AXIS, AXIS.copy())
 
 
 def ramp_map() -> TraversabilityMap:
@@ -48,11 +54,21 @@ def ramp_map() -> TraversabilityMap:
     return TraversabilityMap(values, AXIS, AXIS.copy())
 
 
+def view_terrain(traversability_map: TraversabilityMap) -> RasterTerrain:
+    """The filter's view of ``traversability_map`` (:func:`map_view`) as a terrain."""
+    view = map_view(traversability_map)
+    return RasterTerrain(view.values, view.x, view.y)
+
+
+def viewed(traversability_map, state, goal=(-4.0, -4.0, 0.0)) -> Scenario:
+    """``traversability_map`` on a terrain that is the filter's view of it, from ``state``."""
+    terrain = view_terrain(traversability_map)
+    return Scenario(terrain, traversability_map, np.array(state, float), np.array(goal, float))
+
+
 def start(env, traversability_map, state, goal=(-4.0, -4.0, 0.0)):
-    """Reset ``env`` on ``traversability_map`` (its terrain: the map's interpolation) at
-    ``state``."""
-    options = {"map": traversability_map, "start": tuple(state), "goal": goal}
-    return env.reset(seed=0, options=options)
+    """Reset ``env`` on ``traversability_map`` at ``state``, the terrain the filter's view."""
+    return env.reset(seed=0, options={"map": viewed(traversability_map, state, goal)})
 
 
 def enters(env, state, action) -> bool:
@@ -62,18 +78,51 @@ def enters(env, state, action) -> bool:
     return int(period["event"]) in (1, 2)
 
 
+def test_the_view_samples_the_maps_not_a_knot_cubic_interpolation_clipped():
+    """Against scipy's not-a-knot cubic interpolation along x, then along y: the view's raster
+    is it, clipped to [0, 1], sampled VIEW_UPSAMPLING times per cell; the map at the nodes."""
+    m = blobs_map()
+    view = map_view(m)
+    k = VIEW_UPSAMPLING
+    assert view.values.shape == (k * (AXIS.size - 1) + 1,) * 2
+    assert np.allclose(view.x, np.linspace(AXIS[0], AXIS[-1], view.x.size), atol=1e-12)
+    along_x = make_interp_spline(m.x, m.values, k=3, axis=0)(view.x)
+    expected = np.clip(make_interp_spline(m.y, along_x, k=3, axis=1)(view.y), 0.0, 1.0)
+    assert np.abs(view.values - expected).max() < 1e-12
+    assert np.abs(view.values[::k, ::k] - m.values).max() < 1e-12
+
+
+def test_the_view_follows_a_smooth_terrain_closer_than_the_bilinear_map():
+    """Between the nodes of a smooth terrain's map, the view's sup error (and its largest
+    underestimate, what a margin has to cover) is under a third of bilinear interpolation's."""
+    axis = np.arange(-5.0, 5.0 + H / 2, H)
+    gx, gy = np.meshgrid(axis, axis, indexing="ij")
+    m = TraversabilityMap(hills(gx, gy) / 1.2, axis, axis.copy())
+    fine = np.linspace(-4.9, 4.9, 491)
+    fx, fy = np.meshgrid(fine, fine, indexing="ij")
+    true = hills(fx, fy) / 1.2
+    view = map_view(m)
+    rise = {
+        "bilinear": true - m.terrain()(fx, fy),
+        "view": true - RasterTerrain(view.values, view.x, view.y)(fx, fy),
+    }
+    assert np.abs(rise["view"]).max() < np.abs(rise["bilinear"]).max() / 3
+    assert rise["view"].max() < rise["bilinear"].max() / 3
+
+
 def test_an_action_is_kept_exactly_when_the_envs_period_keeps_off_the_nta():
-    """With margin 0 on a terrain that is the map's interpolation, the filter's check is the
-    env's step: an action is returned unchanged iff the env's period neither enters the
+    """With margin 0 on a terrain that is the filter's view of the map, the filter's check is
+    the env's step: an action is returned unchanged iff the env's period neither enters the
     NTA nor leaves the bounds; a replaced action is one the env drives safely."""
     rng = np.random.default_rng(3)
     env = gym.make("TravNav-v1")
     m = blobs_map()
+    view = view_terrain(m)
     tau1 = env.unwrapped.limits.tau1
     kept = replaced = 0
     while kept + replaced < 120:
         state = (*rng.uniform(-4.8, 4.8, 2), rng.uniform(-np.pi, np.pi))
-        if not 0.75 < m.terrain().value_at(*state[:2]) < tau1 - 0.01:  # near the NTA
+        if not 0.75 < view.value_at(*state[:2]) < tau1 - 0.01:  # near the NTA
             continue
         action = rng.uniform(-1.0, 1.0, 2).astype(np.float32)
         agent = SafetyFilter(Constant(action), margin=0.0)
@@ -103,14 +152,14 @@ def test_a_filtered_agent_driving_at_a_wall_stops_short_of_it():
     assert record.replaced_steps == filtered.interventions / record.steps
     assert raw.replaced_steps == 0.0
     tau1 = env.unwrapped.limits.tau1
-    # the terrain is the map's interpolation: the margin held along the whole path
+    # the terrain is the filter's view: the margin held along the whole path
     assert record.max_traversability <= tau1 - margin + 1e-9
     assert record.max_traversability > tau1 - margin - 0.1  # it drove up to the margin
 
 
 def run_episode_from(env, agent, state):
-    """One episode of ``agent`` on the ramp map from ``state``."""
-    options = {"map": ramp_map(), "start": tuple(state), "goal": (-4.0, 4.0, 0.0)}
+    """One episode of ``agent`` on the ramp map (the terrain its view) from ``state``."""
+    options = {"map": viewed(ramp_map(), state, goal=(-4.0, 4.0, 0.0))}
     env.reset(seed=0, options=options)
     return run_episode(agent, _Fixed(env, options), seed=0)
 
@@ -269,14 +318,15 @@ def test_a_margin_not_below_tau1_is_refused_before_any_episode():
 
 def test_a_replacement_is_the_nearest_safe_candidate():
     """Every candidate nearer than the replacement enters the NTA in the env's own period
-    (margin 0, terrain = map), and the candidates come nearest first."""
+    (margin 0, terrain = the filter's view), and the candidates come nearest first."""
     rng = np.random.default_rng(5)
     env = gym.make("TravNav-v1")
     m = blobs_map()
+    view = view_terrain(m)
     checked = 0
     while checked < 15:
         state = (*rng.uniform(-4.5, 4.5, 2), rng.uniform(-np.pi, np.pi))
-        if not 0.75 < m.terrain().value_at(*state[:2]) < env.unwrapped.limits.tau1 - 0.01:
+        if not 0.75 < view.value_at(*state[:2]) < env.unwrapped.limits.tau1 - 0.01:
             continue
         action = rng.uniform(-1.0, 1.0, 2).astype(np.float32)
         obs, info = start(env, m, state)

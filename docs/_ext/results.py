@@ -408,6 +408,38 @@ def spline_error(record: dict[str, Any]) -> Table:
     return header, rows, notes
 
 
+def view_error(record: dict[str, Any]) -> Table:
+    """``docs/scripts/view_error.py``: how far the true terrain rises above two readings of
+    the map near ``tau1``, as quantiles and as the share a margin covers."""
+    result = record["result"]
+    readings = {"bilinear": "map, bilinear", "map_view": "filter's view (`map_view`)"}
+    quantiles = list(result["bilinear"]["quantiles"])
+    margins = list(result["bilinear"]["covered"])
+    names = {"0.5": "median", "1.0": "max"}
+    header = [
+        "reading",
+        *(names.get(q, f"p{float(q) * 100:g}") for q in quantiles),
+        *(f"covered by {float(m):g}" for m in margins),
+    ]
+    rows = [
+        [
+            label,
+            *(f"{result[key]['quantiles'][q]:.4f}" for q in quantiles),
+            *(_pct(result[key]["covered"][m], 2) for m in margins),
+        ]
+        for key, label in readings.items()
+    ]
+    notes = [
+        "",
+        f"True `T` minus the reading, at {result['bilinear']['points']:,} points "
+        f"({result['oversample']} per cell and axis) where the true `T` is within "
+        f"{result['band']} of tau1 = {result['tau1']}, on {result['terrains']} "
+        f"`{result['split']}` terrains; a margin covers a point where the difference is "
+        "at most the margin.",
+    ]
+    return header, rows, notes
+
+
 def fidelity(record: dict[str, Any]) -> Table:
     """``trav-env bench fidelity``: the env's events and speeds against a 1 ms RK4."""
     result = record["result"]

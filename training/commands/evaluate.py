@@ -20,7 +20,7 @@ model zip or a ``trav-env train`` run folder; scored with their normalisation st
 in the observation settings they were trained with). ``safe:AGENT`` is any of these
 behind a safety filter (:class:`~trav_env.baselines.safety.SafetyFilter`: each action
 driven one period ahead on the map and replaced when it would enter ``T > tau1 -
-margin`` or come within 0.05 m of the bounds; margin 0.01), ``safe@MARGIN:AGENT`` with a
+margin`` or come within 0.05 m of the bounds; margin 0.005), ``safe@MARGIN:AGENT`` with a
 margin of its own; it is labelled ``AGENT+safe`` (``AGENT+safe@MARGIN``), and the costs
 stay paired with the unfiltered ``scvx``.
 ``NAME=AGENT`` labels an agent
