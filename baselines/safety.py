@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 
 from trav_env.baselines.agents import Agent
 from trav_env.compiled_terrain import CompiledTerrain, terrain_value_and_gradient
-from trav_env.maps import TraversabilityMap
+from trav_env.maps import MAX_GRID_NODES, TraversabilityMap
 from trav_env.physics import EVENT_NTA, EVENT_OUT_OF_BOUNDS, PERIOD, PHYSICS, advance
 from trav_env.plans import PlanResult
 from trav_env.spline import BSplineSurface
@@ -78,11 +78,23 @@ def safe_suffix(margin: float) -> str:
 def map_view(traversability_map: TraversabilityMap) -> CompiledTerrain:
     """The map as :class:`SafetyFilter` reads it: its interpolating cubic B-spline, clipped
     to ``[0, 1]`` and sampled :data:`VIEW_UPSAMPLING` times per cell and axis, as a raster
-    terrain (bilinear between the samples). It equals the map at the nodes; about 3 ms for
-    the default 76 x 76 grid."""
-    surface = BSplineSurface.from_map(traversability_map, fit="interpolate")
-    values, x, y = surface.sample(VIEW_UPSAMPLING)
-    return CompiledTerrain.raster(np.clip(values, 0.0, 1.0), x, y)
+    terrain (bilinear between the samples). It equals the map at the nodes; about 1.5 ms
+    for the default 76 x 76 grid. Fewer samples are taken where the refined grid would
+    exceed :data:`~trav_env.maps.MAX_GRID_NODES` nodes, and a map of fewer than 4 nodes
+    along an axis (too few for the cubic) is read bilinearly."""
+    m = traversability_map
+    nx, ny = m.shape
+    if min(nx, ny) < 4:
+        return CompiledTerrain.raster(m.values, m.x, m.y)
+    upsampling = next(
+        k
+        for k in range(VIEW_UPSAMPLING, 0, -1)
+        if (k * (nx - 1) + 1) * (k * (ny - 1) + 1) <= MAX_GRID_NODES or k == 1
+    )
+    surface = BSplineSurface.from_map(m, fit="interpolate")
+    values, x, y = surface.sample(upsampling)
+    np.clip(values, 0.0, 1.0, out=values)
+    return CompiledTerrain.raster(values, x, y)
 
 
 def _number(value: Any) -> bool:

@@ -197,6 +197,23 @@ def test_a_rasters_lipschitz_constant_bounds_its_slopes_and_is_reached_at_a_corn
         assert steepest >= bound * (1 - 1e-3)  # (1e-4 of a cell from its corners)
 
 
+def test_a_rasters_lipschitz_constant_is_the_per_cell_formula_bitwise():
+    """The compiled constant equals the per-cell formula written with numpy arrays (the
+    same rounding), ties and two-node axes included."""
+    rng = np.random.default_rng(9)
+    for k in range(300):
+        nx, ny = rng.integers(2, 30, 2)
+        values = rng.uniform(0, 1, (nx, ny))
+        if k % 3 == 0:  # many equal slopes
+            values = np.round(values * 4) / 4
+        x = np.cumsum(rng.uniform(0.01, 1.0, nx))
+        y = np.cumsum(rng.uniform(0.01, 1.0, ny))
+        gx = np.abs(np.diff(values, axis=0)) / np.diff(x)[:, None]
+        gy = np.abs(np.diff(values, axis=1)) / np.diff(y)[None, :]
+        slopes = np.hypot(np.maximum(gx[:, 1:], gx[:, :-1]), np.maximum(gy[1:, :], gy[:-1, :]))
+        assert raster_lipschitz(values, x, y) == float(slopes.max()) * (1.0 + 1e-12)
+
+
 def test_bilinear_at_matches_regular_grid_interpolator_on_a_uniform_grid():
     rng = np.random.default_rng(6)
     h, x0, y0 = 0.3, -1.2, 0.4

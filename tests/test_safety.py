@@ -14,7 +14,7 @@ from scipy.interpolate import make_interp_spline
 import trav_env  # noqa: F401 (registers the envs)
 from trav_env.baselines.agents import Agent
 from trav_env.baselines.safety import DEFAULT_MARGIN, VIEW_UPSAMPLING, SafetyFilter, map_view
-from trav_env.maps import RasterTerrain, TraversabilityMap
+from trav_env.maps import MAX_GRID_NODES, RasterTerrain, TraversabilityMap
 from trav_env.scenarios import Scenario
 from trav_env.training.evaluation import run_episode
 from trav_env.training.scoring import agent_specs, evaluate_suite, parse_agent, summarise
@@ -85,11 +85,36 @@ def test_the_view_samples_the_maps_not_a_knot_cubic_interpolation_clipped():
     view = map_view(m)
     k = VIEW_UPSAMPLING
     assert view.values.shape == (k * (AXIS.size - 1) + 1,) * 2
-    assert np.allclose(view.x, np.linspace(AXIS[0], AXIS[-1], view.x.size), atol=1e-12)
+    for axis in (view.x, view.y):
+        np.testing.assert_allclose(axis[::k], AXIS, atol=1e-12)
+        np.testing.assert_allclose(np.diff(axis), H / k, atol=1e-12)
     along_x = make_interp_spline(m.x, m.values, k=3, axis=0)(view.x)
     expected = np.clip(make_interp_spline(m.y, along_x, k=3, axis=1)(view.y), 0.0, 1.0)
     assert np.abs(view.values - expected).max() < 1e-12
     assert np.abs(view.values[::k, ::k] - m.values).max() < 1e-12
+
+
+def test_a_large_map_is_viewed_with_fewer_samples_and_a_tiny_one_bilinearly():
+    """The view keeps within MAX_GRID_NODES nodes (3 samples per cell on a 600 x 600 map,
+    where 4 would give 5.7 million); a map of 3 nodes per axis is its own bilinear raster,
+    on which the filter replaces an action the env's period drives into the NTA."""
+    axis = np.linspace(0.0, 119.8, 600)
+    values = np.random.default_rng(2).uniform(0.0, 1.0, (600, 600))
+    view = map_view(TraversabilityMap(values, axis, axis.copy()))
+    assert view.values.shape == (1798, 1798) and view.values.size <= MAX_GRID_NODES
+    np.testing.assert_allclose(view.values[::3, ::3], values, atol=1e-12)
+    axis = np.array([-5.0, 0.0, 5.0])
+    tiny = TraversabilityMap(np.array([[0, 0, 0], [0, 0.5, 1.0], [0, 1.0, 1.0]]), axis, axis)
+    view = map_view(tiny)
+    assert np.array_equal(view.values, tiny.values) and np.array_equal(view.x, axis)
+    env = gym.make("TravNav-v1")  # its terrain: the tiny map's bilinear interpolation
+    state, full_speed = (2.6, 2.6, 0.78), np.float32([1.0, 0.0])  # T = 0.885, uphill
+    obs, info = env.reset(seed=0, options={"map": tiny, "start": state, "goal": (-4, 4, 0)})
+    assert enters(env, state, full_speed)
+    agent = SafetyFilter(Constant(full_speed), margin=0.0)
+    agent.reset(env, info)
+    action, _ = agent.predict(obs)
+    assert agent.interventions == 1 and not enters(env, state, action)
 
 
 def test_the_view_follows_a_smooth_terrain_closer_than_the_bilinear_map():
@@ -176,7 +201,7 @@ class _Fixed(gym.Wrapper):
 
 
 def test_in_the_margin_band_actions_leading_out_are_kept():
-    """Standing above ``tau1 - margin`` on the map, the filter keeps an action that lowers
+    """Standing above ``tau1 - margin`` on the view, the filter keeps an action that lowers
     the traversability and replaces one that raises it past where the robot stands."""
     env = gym.make("TravNav-v1")
     margin = 0.3

@@ -258,10 +258,18 @@ def test_equal_to_scipy_ndbspline(fit, random_values, rng):
     np.testing.assert_allclose(tx[3:-3], x, atol=1e-12)
 
 
-@pytest.mark.parametrize("fit", FITS)
 @pytest.mark.parametrize("upsampling", [1, 3, 4])
-def test_a_sampled_grid_is_scipys_ndbspline_on_the_refined_grid(fit, upsampling, random_values):
+@pytest.mark.parametrize(
+    ("fit", "shape"),  # the fixture's grid, and each fit's smallest grids, non-square
+    [("paper", None), ("interpolate", None), ("paper", (2, 3)), ("paper", (3, 2)),
+     ("interpolate", (4, 5)), ("interpolate", (5, 4))],
+)  # fmt: skip
+def test_a_sampled_grid_is_scipys_ndbspline_on_the_refined_grid(
+    fit, shape, upsampling, random_values
+):
     values, x, y = random_values
+    if shape is not None:
+        values, x, y = values[: shape[0], : shape[1]], x[: shape[0]], y[: shape[1]]
     surface = BSplineSurface(values, x, y, fit=fit)
     sampled, fx, fy = surface.sample(upsampling)
     assert sampled.shape == (upsampling * (x.size - 1) + 1, upsampling * (y.size - 1) + 1)

@@ -19,10 +19,10 @@ trained policies ``ppo:PATH``, ``sac:PATH``, ``tqc:PATH``, ``td3:PATH``, ``bc:PA
 model zip or a ``trav-env train`` run folder; scored with their normalisation statistics,
 in the observation settings they were trained with). ``safe:AGENT`` is any of these
 behind a safety filter (:class:`~trav_env.baselines.safety.SafetyFilter`: each action
-driven one period ahead on the map and replaced when it would enter ``T > tau1 -
-margin`` or come within 0.05 m of the bounds; margin 0.005), ``safe@MARGIN:AGENT`` with a
-margin of its own; it is labelled ``AGENT+safe`` (``AGENT+safe@MARGIN``), and the costs
-stay paired with the unfiltered ``scvx``.
+driven one period ahead on the map's cubic view (``map_view``) and replaced when it
+would enter ``T > tau1 - margin`` or come within 0.05 m of the bounds; margin 0.005),
+``safe@MARGIN:AGENT`` with a margin of its own; it is labelled ``AGENT+safe``
+(``AGENT+safe@MARGIN``), and the costs stay paired with the unfiltered ``scvx``.
 ``NAME=AGENT`` labels an agent
 ``NAME`` in every table, file and plot; without it an agent is labelled by its name, a
 policy by its kind and run folder or zip (``sac:TravNav-v1_2``); labels are unique (the
