@@ -205,9 +205,14 @@ def _filtered(spec: AgentSpec, margin: float, suffix: bool = True) -> AgentSpec:
         spec,
         name=spec.name + end,
         group=spec.group + end,
-        spec=f"{SAFE_PREFIX}@{margin!r}:{spec.spec}",
+        spec=_filter_prefix(margin) + spec.spec,
         filter_margin=margin,
     )
+
+
+def _filter_prefix(margin: float) -> str:
+    """What a filter of ``margin`` puts before its agent's spec: ``safe@MARGIN:``."""
+    return f"{SAFE_PREFIX}@{margin!r}:"
 
 
 def _unfiltered(spec: AgentSpec) -> AgentSpec:
@@ -243,7 +248,7 @@ def _places(policy: ShippedPolicy) -> list[Path]:
 
 def _target(spec: AgentSpec) -> str:
     """What ``spec`` scores, whatever it is called: the agent, or the policy's file."""
-    prefix = "" if spec.filter_margin is None else f"{SAFE_PREFIX}@{spec.filter_margin!r}:"
+    prefix = "" if spec.filter_margin is None else _filter_prefix(spec.filter_margin)
     if not spec.is_policy:
         return prefix + spec.kind
     return f"{prefix}{spec.kind}:{os.path.abspath(expand_path(spec.path))}"
@@ -282,21 +287,14 @@ def _distinct_labels(parsed: list[tuple[bool, AgentSpec]]) -> list[AgentSpec]:
     changed, parts = True, 1
     while changed:
         changed, parts = False, parts + 1
-        counts = Counter(_bare_name(s) for s in specs)
+        counts = Counter(_unfiltered(s).name for s in specs)
         for k, (labelled, spec) in enumerate(parsed):
-            if not labelled and spec.is_policy and counts[_bare_name(specs[k])] > 1:
+            if not labelled and spec.is_policy and counts[_unfiltered(specs[k]).name] > 1:
                 label = _policy_label(spec.kind, spec.path, parts)
                 label += "" if spec.filter_margin is None else safe_suffix(spec.filter_margin)
                 changed = changed or label != specs[k].name
                 specs[k] = replace(specs[k], name=label, group=label)
     return specs
-
-
-def _bare_name(spec: AgentSpec) -> str:
-    """The label of the agent behind ``spec``'s safety filter."""
-    if spec.filter_margin is None:
-        return spec.name
-    return spec.name.removesuffix(safe_suffix(spec.filter_margin))
 
 
 def _refuse_repeated(labels: Sequence[str], what: str) -> None:
