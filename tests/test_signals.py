@@ -3,16 +3,20 @@ the command's one line, no traceback of a worker, no worker left running."""
 
 from __future__ import annotations
 
+import concurrent.futures
+import multiprocessing
 import os
 import signal
 import subprocess
 import sys
 import time
+from concurrent.futures.process import _threads_wakeups
 from pathlib import Path
 
 import pytest
 
 from trav_env.plan_store import PlanStore
+from trav_env.training.backends import _ignore_interrupts, _terminate
 
 REPO = Path(__file__).resolve().parents[1]
 PROC = Path("/proc")
@@ -106,3 +110,22 @@ def test_ctrl_c_while_two_workers_start_is_one_line_and_exit_130(tmp_path, targe
     assert not any(alive(pid) for pid in started)  # the parent ended its workers
     # ended, not waited for: the 40 plans were not all made after the interrupt
     assert len(PlanStore(tmp_path / "s")) < 40
+
+
+def test_an_ended_pool_leaves_nothing_for_the_exit_hook_to_wake():
+    """After a pool is ended on an interrupt, its manager thread has ended and closed its
+    wake-up pipe, so Python's exit hook, which writes to every pool's pipe, cannot write to
+    this one as it closes (a traceback after the command's one line)."""
+    pool = concurrent.futures.ProcessPoolExecutor(
+        2, mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_interrupts
+    )
+    for _ in range(2):
+        pool.submit(time.sleep, 60)
+    manager, wakeup = pool._executor_manager_thread, pool._executor_manager_thread_wakeup
+    assert _threads_wakeups[manager] is wakeup  # what the exit hook wakes
+    deadline = time.monotonic() + 120
+    while len(workers(os.getpid())) < 2:
+        assert time.monotonic() < deadline, "the workers never started"
+        time.sleep(0.01)
+    _terminate(pool)
+    assert not manager.is_alive() and wakeup._closed

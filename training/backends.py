@@ -222,8 +222,10 @@ def _map_pool(
 
 def _terminate(pool: concurrent.futures.ProcessPoolExecutor) -> None:
     """End ``pool``'s workers now, and the pool."""
-    # the executor keeps its processes there (no public handle before Python 3.14)
+    # the executor keeps its processes and manager thread there (no public handle before
+    # Python 3.14), and shutdown drops them
     processes = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         with contextlib.suppress(OSError, ValueError):
@@ -231,6 +233,11 @@ def _terminate(pool: concurrent.futures.ProcessPoolExecutor) -> None:
     for process in processes:
         with contextlib.suppress(OSError, ValueError, AssertionError):
             process.join(timeout=10)
+    # the manager thread closes the pool's wake-up pipe as it ends: until then Python
+    # 3.11's exit hook can write to the pipe as it closes ("Exception ignored ... Bad file
+    # descriptor" after the interrupt's one line)
+    if manager is not None:
+        manager.join(timeout=10)
 
 
 def map_tasks(
